@@ -1,0 +1,41 @@
+# Two commands do everything on a fresh clone (see README):
+#   make run    set up .venv (once) and run the main job: python scripts/run_stack.py
+#   make test   set up .venv (once) and run ruff, mypy and the whole test suite
+# Both are idempotent: the venv is (re)built only when pyproject.toml changes.
+
+PYTHON ?= $(shell command -v python3.11 2>/dev/null || command -v python3)
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+ARGS ?=
+PYTEST_WORKERS ?= 2
+
+.PHONY: setup run test lint unit slow clean
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e '.[dev]'
+	touch $(STAMP)
+
+setup: $(STAMP)
+
+run: setup
+	$(PY) scripts/run_stack.py $(ARGS)
+
+lint: setup
+	$(PY) -m ruff check .
+	$(PY) -m ruff format --check .
+	$(PY) -m mypy
+
+# Fast tests in parallel, then the learning / end-to-end tests one at a time (they assert wall-clock budgets).
+unit: setup
+	$(PY) -m pytest -m "not slow" -n $(PYTEST_WORKERS) --timeout 600
+
+slow: setup
+	$(PY) -m pytest -m slow --timeout 900; rc=$$?; [ $$rc -eq 5 ] && rc=0; exit $$rc
+
+test: lint unit slow
+
+clean:
+	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache .hypothesis

@@ -1,0 +1,1 @@
+"""DDPG agent: networks, normalizer, the update and an inference-only policy."""

@@ -1,0 +1,138 @@
+"""DDPG for goal-conditioned sparse rewards, with HER's settings (baselines).
+
+One update on a batch (ô, ĝ normalized and clipped; w the IS weights):
+
+    y      = clip(r + γ Q'(x', π'(x')), -1/(1-γ), 0)
+    δ      = y - Q(x, a)
+    L_Q    = mean(w δ²)
+    L_π    = -mean(Q(x, π(x))) + λ mean(π(x)²)          λ = action_l2
+    θ'     ← polyak θ' + (1 - polyak) θ                  every target_update_interval updates
+
+δ is returned for the priority update.
+"""
+
+from __future__ import annotations
+
+import copy
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+import torch
+
+from pher_learner_node.agent.networks import Actor, Critic
+from pher_learner_node.agent.normalizer import Normalizer
+from pher_learner_node.config import DDPGConfig, NetworkConfig
+from pher_learner_node.episode import EpisodeDims
+from pher_learner_node.replay.her import TransitionBatch
+
+FloatArray = npt.NDArray[np.float64]
+
+
+class DDPG:
+    """Actor, critic, their targets, optimizers and the observation/goal normalizers."""
+
+    def __init__(self, config: DDPGConfig, network: NetworkConfig, dims: EpisodeDims) -> None:
+        self.config = config
+        self.dims = dims
+        self.actor = Actor(dims, network)
+        self.critic = Critic(dims, network)
+        self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
+        self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
+        self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=config.actor_lr)
+        self.critic_optimizer = torch.optim.Adam(self.critic.parameters(), lr=config.critic_lr)
+        self.observation_normalizer = Normalizer(dims.observation, config.normalizer_eps, config.observation_clip)
+        self.goal_normalizer = Normalizer(dims.goal, config.normalizer_eps, config.observation_clip)
+
+    def network_input(self, observation: npt.NDArray[Any], goal: npt.NDArray[Any]) -> torch.Tensor:
+        """``[ô, ĝ]`` float32."""
+        inputs = np.concatenate(
+            [self.observation_normalizer.normalize(observation), self.goal_normalizer.normalize(goal)], axis=1
+        )
+        return torch.from_numpy(inputs)
+
+    def update(self, batch: TransitionBatch) -> tuple[dict[str, float], FloatArray]:
+        """One critic and one actor step; returns (metrics, δ per row)."""
+        cfg = self.config
+        inputs = self.network_input(batch.observation, batch.desired_goal)
+        next_inputs = self.network_input(batch.next_observation, batch.desired_goal)
+        action = torch.from_numpy(np.asarray(batch.action, dtype=np.float32))
+        reward = torch.from_numpy(np.asarray(batch.reward, dtype=np.float32))
+        weight = torch.from_numpy(np.asarray(batch.weight, dtype=np.float32))
+
+        # critic
+        with torch.no_grad():
+            target = reward + cfg.gamma * self.critic_target(next_inputs, self.actor_target(next_inputs))
+            if cfg.clip_target:
+                low, high = cfg.target_range
+                target = target.clamp(low, high)
+        q = self.critic(inputs, action)
+        td_error = target - q
+        critic_loss = (weight * td_error.square()).mean()
+        self.critic_optimizer.zero_grad(set_to_none=True)
+        critic_loss.backward()  # type: ignore[no-untyped-call]
+        self.critic_optimizer.step()
+
+        # actor (critic frozen so its weights get no gradient)
+        self.critic.requires_grad_(False)
+        pi = self.actor(inputs)
+        actor_loss = -self.critic(inputs, pi).mean() + cfg.action_l2 * pi.square().mean()
+        self.actor_optimizer.zero_grad(set_to_none=True)
+        actor_loss.backward()  # type: ignore[no-untyped-call]
+        self.actor_optimizer.step()
+        self.critic.requires_grad_(True)
+
+        td = td_error.detach().numpy().astype(np.float64)
+        metrics = {
+            "critic_loss": float(critic_loss.detach()),
+            "actor_loss": float(actor_loss.detach()),
+            "mean_q": float(q.detach().mean()),
+            "mean_abs_td": float(np.abs(td).mean()),
+        }
+        return metrics, td
+
+    def update_targets(self) -> None:
+        """``θ' ← polyak θ' + (1 - polyak) θ`` for both target networks."""
+        weight = 1.0 - self.config.polyak
+        with torch.no_grad():
+            for target, source in ((self.actor_target, self.actor), (self.critic_target, self.critic)):
+                target_params = list(target.parameters())
+                source_params = list(source.parameters())
+                torch._foreach_lerp_(target_params, source_params, weight)
+
+    def policy_tensors(self) -> dict[str, npt.NDArray[np.generic]]:
+        """float32 actor weights + float64 normalizer mean/std, as :class:`ActorPolicy` loads them."""
+        tensors: dict[str, npt.NDArray[np.generic]] = {
+            f"actor.{name}": value.detach().numpy().astype(np.float32, copy=True)
+            for name, value in self.actor.state_dict().items()
+        }
+        for prefix, normalizer in (
+            ("observation_normalizer", self.observation_normalizer),
+            ("goal_normalizer", self.goal_normalizer),
+        ):
+            tensors[f"{prefix}.mean"] = normalizer.mean.astype(np.float64, copy=True)
+            tensors[f"{prefix}.std"] = normalizer.std.astype(np.float64, copy=True)
+        return tensors
+
+    def state_dict(self) -> dict[str, object]:
+        return {
+            "actor": self.actor.state_dict(),
+            "critic": self.critic.state_dict(),
+            "actor_target": self.actor_target.state_dict(),
+            "critic_target": self.critic_target.state_dict(),
+            "actor_optimizer": self.actor_optimizer.state_dict(),
+            "critic_optimizer": self.critic_optimizer.state_dict(),
+            "observation_normalizer": self.observation_normalizer.state_dict(),
+            "goal_normalizer": self.goal_normalizer.state_dict(),
+        }
+
+    def load_state_dict(self, state: Mapping[str, Any]) -> None:
+        self.actor.load_state_dict(state["actor"])
+        self.critic.load_state_dict(state["critic"])
+        self.actor_target.load_state_dict(state["actor_target"])
+        self.critic_target.load_state_dict(state["critic_target"])
+        self.actor_optimizer.load_state_dict(state["actor_optimizer"])
+        self.critic_optimizer.load_state_dict(state["critic_optimizer"])
+        self.observation_normalizer.load_state_dict(state["observation_normalizer"])
+        self.goal_normalizer.load_state_dict(state["goal_normalizer"])

@@ -1,0 +1,286 @@
+"""Hyperparameters of the PHER learner, as frozen, validated dataclasses.
+
+Every field has a docstring (the string literal under it) that :mod:`pher_learner_node.params`
+turns into CLI help, and every field is a scalar (int, float, bool, str or an Enum) so that it
+maps 1:1 onto a ROS parameter named ``<section>.<field>`` (e.g. ``replay.alpha``).
+
+Choice of defaults (FetchPush on a 2-core machine)
+--------------------------------------------------
+OpenAI baselines' single-worker HER defaults (3x256, batch 256, 2 envs, 40 updates per 2 episodes,
+i.e. 0.4 updates of 256 samples per env step) are known not to solve FetchPush; with 19 MPI workers
+the same update rule sees an *effective* batch of 19x256 = 4864 and learns. mrl reaches ~0.85 at
+250k env steps with 3x512, batch 2000, 8 envs and one update per 16 env steps. What matters is a
+large effective batch and roughly 100 replayed samples per collected transition, not many small
+updates. A 3x512 network at batch 2000 costs ~15 GFLOP per update (~0.15 s here), too slow on 2
+cores, so the default is the compromise:
+
+* 3x256 networks (baselines' width), batch 1024 (4x baselines, half of mrl);
+* 4 envs in lockstep, 4 episodes per cycle (200 transitions), 20 updates per cycle, so
+  0.1 updates and ~100 samples per env step (baselines 1-worker: 0.4 updates / ~100 samples);
+* 25 cycles per epoch = 100 episodes = 5000 env steps, the same epoch size as baselines'
+  single worker, so "epoch" in our plots means the same amount of experience as in the paper's.
+
+The in-process FetchReach CI test overrides these with a smaller network and batch.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from enum import Enum
+
+
+class ConfigError(ValueError):
+    """A hyperparameter is out of range or inconsistent; the message names the field."""
+
+
+class ReplayMode(Enum):
+    """How a training batch is drawn from the replay buffer.
+
+    Notation: N stored transitions ``i = (episode e, step t)``; ``p_i = |δ_i| + ε`` the priority
+    of transition i (``δ_i`` its last TD error); ``P(i) = p_i^α / Σ_j p_j^α``; ``k`` = ``replay_k``,
+    ``future_p = 1 - 1/(1+k)``; "relabel" = HER *future*: replace the goal g of transition
+    (e, t) by the achieved goal ``ag_{e,t'}`` with ``t' ~ U{t+1..T}`` and recompute
+    ``r = compute_reward(ag_{e,t+1}, g')``. Importance weights ``w_i = (N P(i))^-β / max_batch w``
+    with β annealed linearly from β0 to 1.
+    """
+
+    UNIFORM = "uniform"
+    """HER, uniform: ``i ~ U{1..N}``; each sample relabelled with probability future_p; w = 1
+    (OpenAI baselines' behaviour)."""
+
+    PER = "per"
+    """Prioritized replay without relabelling: ``i ~ P(i)``, weight ``w_i``, after the update
+    ``p_i ← |δ_i| + ε``. New transitions get the maximum priority seen so far."""
+
+    PHER = "pher"
+    """The paper: ``i ~ P(i)`` over real transitions; a future_p fraction (Bernoulli per sample)
+    is then relabelled. Real samples get ``w_i``, relabelled samples get w = 1. Only the real
+    samples' TD errors update priorities: ``p_i ← |δ_i| + ε``."""
+
+    PHER_WEIGHTED = "pher_weighted"
+    """The proposed fix: relabelled transitions are weighted and prioritized too. Two priority
+    trees over the same transitions: ``p^real_i`` (TD error of i with its own goal) and
+    ``p^her_i`` (TD error of i's most recent hindsight replay). A batch of B holds
+    ``n_her ~ Binomial(B, future_p)`` samples drawn from ``P^her(i) = (p^her_i)^α / Σ (p^her)^α``
+    and relabelled, and ``B - n_her`` real samples drawn from ``P^real``. Each sample gets the IS
+    weight of the distribution it was drawn from, ``w_i = (N P^src(i))^-β``, normalized by the
+    batch maximum, and its |δ| updates the priority in its own tree. New transitions get the
+    running max priority in both trees."""
+
+    NONE = "none"
+    """No relabelling, uniform sampling, w = 1 (plain DDPG on sparse rewards; a control)."""
+
+    @property
+    def relabels(self) -> bool:
+        """True where hindsight relabelling is used."""
+        return self in (ReplayMode.UNIFORM, ReplayMode.PHER, ReplayMode.PHER_WEIGHTED)
+
+    @property
+    def prioritized(self) -> bool:
+        """True where transitions are drawn from a sum tree and priorities are updated."""
+        return self in (ReplayMode.PER, ReplayMode.PHER, ReplayMode.PHER_WEIGHTED)
+
+
+def _require(condition: bool, where: str, message: str) -> None:
+    if not condition:
+        raise ConfigError(f"{where}: {message}")
+
+
+def _check_int(where: str, value: object, minimum: int) -> None:
+    _require(
+        isinstance(value, int) and not isinstance(value, bool) and value >= minimum,
+        where,
+        f"must be an int >= {minimum}, got {value!r}",
+    )
+
+
+def _check_float(where: str, value: object, low: float, high: float, *, low_open: bool = False) -> None:
+    ok = isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(float(value))
+    if ok:
+        number = float(value)  # type: ignore[arg-type]
+        ok = (number > low if low_open else number >= low) and number <= high
+    bracket = "(" if low_open else "["
+    _require(ok, where, f"must be a finite number in {bracket}{low}, {high}], got {value!r}")
+
+
+@dataclass(frozen=True)
+class ReplayConfig:
+    """Replay buffer and sampling."""
+
+    mode: ReplayMode = ReplayMode.PHER
+    """Sampling mode, see :class:`ReplayMode`."""
+    capacity_transitions: int = 1_000_000
+    """Buffer capacity in transitions; stored as ``capacity_transitions // T`` whole episodes."""
+    replay_k: int = 4
+    """HER ratio k: a fraction ``future_p = 1 - 1/(1+k)`` of each batch is relabelled (k=4 → 0.8)."""
+    alpha: float = 0.6
+    """Priority exponent α in ``P(i) = p_i^α / Σ p^α`` (Schaul et al.: 0.6)."""
+    beta0: float = 0.4
+    """Initial IS exponent β, annealed linearly to 1 (Schaul et al.: 0.4)."""
+    beta_annealing_updates: int = 25_000
+    """Updates over which β goes linearly from beta0 to 1; 25k = a 50-epoch default run
+    (50 epochs x 25 cycles x 20 updates)."""
+    priority_epsilon: float = 1e-6
+    """ε in ``p_i = |δ_i| + ε``, keeps every transition drawable."""
+
+    def __post_init__(self) -> None:
+        _require(isinstance(self.mode, ReplayMode), "replay.mode", f"must be a ReplayMode, got {self.mode!r}")
+        _check_int("replay.capacity_transitions", self.capacity_transitions, 1)
+        _check_int("replay.replay_k", self.replay_k, 0)
+        _check_float("replay.alpha", self.alpha, 0.0, 10.0)
+        _check_float("replay.beta0", self.beta0, 0.0, 1.0)
+        _check_int("replay.beta_annealing_updates", self.beta_annealing_updates, 1)
+        _check_float("replay.priority_epsilon", self.priority_epsilon, 0.0, 1.0, low_open=True)
+
+    @property
+    def future_p(self) -> float:
+        """Probability that a sample is relabelled: ``1 - 1/(1+k)``."""
+        return 1.0 - 1.0 / (1.0 + self.replay_k)
+
+    def beta(self, updates: int) -> float:
+        """β after ``updates`` updates: ``β0 + (1-β0) min(1, updates / beta_annealing_updates)``."""
+        fraction = min(1.0, max(0, updates) / self.beta_annealing_updates)
+        return self.beta0 + (1.0 - self.beta0) * fraction
+
+
+@dataclass(frozen=True)
+class NetworkConfig:
+    """Actor and critic MLPs (same shape for both)."""
+
+    hidden_size: int = 256
+    """Units per hidden layer (baselines: 256; mrl: 512, 4x the cost)."""
+    hidden_layers: int = 3
+    """Number of hidden ReLU layers."""
+
+    def __post_init__(self) -> None:
+        _check_int("network.hidden_size", self.hidden_size, 1)
+        _check_int("network.hidden_layers", self.hidden_layers, 1)
+
+
+@dataclass(frozen=True)
+class DDPGConfig:
+    """DDPG with the settings that make HER work (baselines)."""
+
+    gamma: float = 0.98
+    """Discount γ; targets are clipped to ``[-1/(1-γ), 0]`` (rewards are in {-1, 0})."""
+    polyak: float = 0.95
+    """Target update ``θ' ← polyak θ' + (1-polyak) θ``."""
+    actor_lr: float = 1e-3
+    """Adam learning rate of the actor."""
+    critic_lr: float = 1e-3
+    """Adam learning rate of the critic."""
+    action_l2: float = 1.0
+    """Weight of the actor's action penalty ``mean((π(s)/max_u)²)``."""
+    observation_clip: float = 5.0
+    """Normalized observations and goals are clipped to ``[-clip, clip]``."""
+    normalizer_eps: float = 0.01
+    """Lower bound of the normalizer's standard deviation."""
+    batch_size: int = 1024
+    """Transitions per update (see the module docstring for why 1024, not baselines' 256)."""
+    target_update_interval: int = 20
+    """Polyak-update the target networks every this many updates (baselines: once per cycle)."""
+    clip_target: bool = True
+    """Clip the TD target to ``[-1/(1-γ), 0]``."""
+
+    def __post_init__(self) -> None:
+        _check_float("ddpg.gamma", self.gamma, 0.0, 1.0)
+        _require(self.gamma < 1.0, "ddpg.gamma", f"must be < 1, got {self.gamma!r}")
+        _check_float("ddpg.polyak", self.polyak, 0.0, 1.0)
+        _check_float("ddpg.actor_lr", self.actor_lr, 0.0, 1.0, low_open=True)
+        _check_float("ddpg.critic_lr", self.critic_lr, 0.0, 1.0, low_open=True)
+        _check_float("ddpg.action_l2", self.action_l2, 0.0, 1e6)
+        _check_float("ddpg.observation_clip", self.observation_clip, 0.0, 1e9, low_open=True)
+        _check_float("ddpg.normalizer_eps", self.normalizer_eps, 0.0, 1e3, low_open=True)
+        _check_int("ddpg.batch_size", self.batch_size, 1)
+        _check_int("ddpg.target_update_interval", self.target_update_interval, 1)
+        _require(isinstance(self.clip_target, bool), "ddpg.clip_target", f"must be a bool, got {self.clip_target!r}")
+
+    @property
+    def target_range(self) -> tuple[float, float]:
+        """``(-1/(1-γ), 0)``: the range of returns of a {-1, 0} reward."""
+        return (-1.0 / (1.0 - self.gamma), 0.0)
+
+
+@dataclass(frozen=True)
+class ExplorationConfig:
+    """Behaviour policy while training: ``a = clip(π(s) + noise_eps N(0,1)) `` replaced by a
+    uniform random action with probability random_eps."""
+
+    random_eps: float = 0.3
+    """Probability of a uniform random action in [-1, 1]."""
+    noise_eps: float = 0.2
+    """Standard deviation of the Gaussian action noise (times max action 1)."""
+
+    def __post_init__(self) -> None:
+        _check_float("exploration.random_eps", self.random_eps, 0.0, 1.0)
+        _check_float("exploration.noise_eps", self.noise_eps, 0.0, 10.0)
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """The in-process training loop (the ROS stack reuses env_id, seed and the update ratio)."""
+
+    env_id: str = "FetchPush-v4"
+    """gymnasium-robotics environment id."""
+    seed: int = 0
+    """Seed of the learner's RNGs and of the environments."""
+    epochs: int = 50
+    """Epochs to train (defaults: 5000 env steps each, so 50 epochs = 250k env steps)."""
+    cycles_per_epoch: int = 25
+    """Collect-then-update cycles per epoch."""
+    episodes_per_cycle: int = 4
+    """Episodes collected per cycle; a multiple of num_envs."""
+    num_envs: int = 4
+    """Environments stepped in lockstep with batched actor inference."""
+    updates_per_cycle: int = 20
+    """Gradient updates per cycle."""
+    test_episodes: int = 10
+    """Deterministic test episodes per epoch (test success = mean final is_success)."""
+    torch_threads: int = 2
+    """torch.set_num_threads for updates and inference."""
+    warmup_episodes: int = 0
+    """Episodes of uniform random actions collected before the first cycle (0: none)."""
+
+    def __post_init__(self) -> None:
+        _require(isinstance(self.env_id, str) and bool(self.env_id), "train.env_id", f"empty: {self.env_id!r}")
+        _check_int("train.seed", self.seed, 0)
+        _check_int("train.epochs", self.epochs, 0)
+        _check_int("train.cycles_per_epoch", self.cycles_per_epoch, 1)
+        _check_int("train.episodes_per_cycle", self.episodes_per_cycle, 1)
+        _check_int("train.num_envs", self.num_envs, 1)
+        _check_int("train.updates_per_cycle", self.updates_per_cycle, 0)
+        _check_int("train.test_episodes", self.test_episodes, 0)
+        _check_int("train.torch_threads", self.torch_threads, 1)
+        _check_int("train.warmup_episodes", self.warmup_episodes, 0)
+        _require(
+            self.episodes_per_cycle % self.num_envs == 0,
+            "train.episodes_per_cycle",
+            f"must be a multiple of train.num_envs={self.num_envs}, got {self.episodes_per_cycle}",
+        )
+
+
+@dataclass(frozen=True)
+class LearnerConfig:
+    """Everything the learner needs; flat names are ``<section>.<field>``."""
+
+    replay: ReplayConfig = field(default_factory=ReplayConfig)
+    """Replay buffer and sampling."""
+    network: NetworkConfig = field(default_factory=NetworkConfig)
+    """Actor and critic shapes."""
+    ddpg: DDPGConfig = field(default_factory=DDPGConfig)
+    """DDPG update."""
+    exploration: ExplorationConfig = field(default_factory=ExplorationConfig)
+    """Behaviour policy noise."""
+    train: TrainConfig = field(default_factory=TrainConfig)
+    """Training loop."""
+
+    def __post_init__(self) -> None:
+        for name, cls in (
+            ("replay", ReplayConfig),
+            ("network", NetworkConfig),
+            ("ddpg", DDPGConfig),
+            ("exploration", ExplorationConfig),
+            ("train", TrainConfig),
+        ):
+            _require(isinstance(getattr(self, name), cls), name, f"must be a {cls.__name__}")

@@ -1,0 +1,1 @@
+"""Replay: episode ring buffer, sum tree, prioritized samplers and hindsight relabelling."""

@@ -1,0 +1,260 @@
+"""In-process PHER training: ``python -m pher_learner_node.train_local --env FetchReach-v4 --replay pher``.
+
+Each epoch: ``cycles_per_epoch`` x (collect ``episodes_per_cycle`` episodes with ``num_envs``
+lockstep envs and the exploring policy, then ``updates_per_cycle`` updates), then
+``test_episodes`` deterministic episodes on separate test envs → test success (mean final
+is_success). The run folder ``--out`` holds ``config.yaml``, ``progress.csv`` (one row per epoch),
+``checkpoint.pt`` (after every epoch) and ``success.png``. ``--resume`` reloads the checkpoint
+(config, learner, envs, RNGs, CSV rows) and continues bit-for-bit; ``--epochs`` may then raise the
+total. CLI: every config field as ``--<section>.<field>`` plus the short aliases below.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import random
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import yaml
+
+from pher_learner_node.agent.policy import ActorPolicy
+from pher_learner_node.checkpoint import load_checkpoint, save_checkpoint
+from pher_learner_node.config import LearnerConfig
+from pher_learner_node.learner_core import LearnerCore
+from pher_learner_node.params import add_arguments, flatten, overrides_from_args, unflatten
+from pher_learner_node.rollout import LockstepEnvs
+
+ALIASES = {
+    "--env": "train.env_id",
+    "--replay": "replay.mode",
+    "--seed": "train.seed",
+    "--epochs": "train.epochs",
+    "--cycles": "train.cycles_per_epoch",
+    "--episodes-per-cycle": "train.episodes_per_cycle",
+    "--num-envs": "train.num_envs",
+    "--updates-per-cycle": "train.updates_per_cycle",
+    "--test-episodes": "train.test_episodes",
+    "--batch-size": "ddpg.batch_size",
+    "--torch-threads": "train.torch_threads",
+}
+CSV_COLUMNS = (
+    "epoch", "env_steps", "updates", "episodes", "test_success", "train_success", "mean_q",
+    "mean_abs_td", "critic_loss", "actor_loss", "beta", "buffer_transitions", "wall_s",
+)  # fmt: skip
+CHECKPOINT_NAME = "checkpoint.pt"
+TEST_SEED_OFFSET = 1_000_003
+
+
+class LocalTrainer:
+    """The in-process training loop around :class:`LearnerCore`."""
+
+    def __init__(self, config: LearnerConfig, out_dir: str | Path) -> None:
+        self.config = config
+        self.out_dir = Path(out_dir)
+        train = config.train
+        torch.set_num_threads(train.torch_threads)
+        random.seed(train.seed)
+        self.envs = LockstepEnvs(train.env_id, [train.seed * 1000 + i for i in range(train.num_envs)])
+        self.test_envs = LockstepEnvs(
+            train.env_id, [TEST_SEED_OFFSET + train.seed * 1000 + i for i in range(train.test_episodes)]
+        ) if train.test_episodes else None  # fmt: skip
+        info = self.envs.info
+        self.core = LearnerCore(config, info.dims, info.max_episode_steps, info.compute_reward, train.seed)
+        self.policy = ActorPolicy(config.network, info.dims, config.exploration, config.ddpg.observation_clip)
+        self.rollout_rng = np.random.default_rng([train.seed, 1])
+        self.epoch = 0
+        self.env_steps = 0
+        self.wall_s = 0.0
+        self.rows: list[dict[str, float]] = []
+
+    # -- one epoch -----------------------------------------------------------------------------
+    def _collect(self, explore: bool, random_actions: bool = False) -> float:
+        """Run num_envs episodes, store them; returns their mean final success."""
+        def act(observation: np.ndarray, goal: np.ndarray) -> np.ndarray:
+            if random_actions:
+                return self.policy.random_actions(observation.shape[0], self.rollout_rng)
+            return self.policy.act(observation, goal, explore=explore, rng=self.rollout_rng)
+
+        episodes, success = self.envs.run(act)
+        for episode in episodes:
+            self.core.add_episode(episode)
+            self.env_steps += episode.steps
+        return float(success.mean())
+
+    def test_success(self) -> float:
+        if self.test_envs is None:
+            return float("nan")
+        self.policy.load_tensors(self.core.policy_tensors())
+        _, success = self.test_envs.run(lambda o, g: self.policy.act(o, g, explore=False))
+        return float(success.mean())
+
+    def run_epoch(self) -> dict[str, float]:
+        train = self.config.train
+        start = time.perf_counter()
+        if self.core.episodes == 0:
+            for _ in range(0, train.warmup_episodes, train.num_envs):
+                self._collect(explore=True, random_actions=True)
+        sums: dict[str, float] = {}
+        train_success: list[float] = []
+        for _ in range(train.cycles_per_epoch):
+            self.policy.load_tensors(self.core.policy_tensors())
+            for _ in range(train.episodes_per_cycle // train.num_envs):
+                train_success.append(self._collect(explore=True))
+            for name, value in self.core.update(train.updates_per_cycle).items():
+                sums[name] = sums.get(name, 0.0) + value
+            if self.progress is not None:
+                self.progress.update(1)
+        success = self.test_success()
+        self.epoch += 1
+        self.wall_s += time.perf_counter() - start
+        cycles = train.cycles_per_epoch
+        row = {
+            "epoch": self.epoch,
+            "env_steps": self.env_steps,
+            "updates": self.core.updates,
+            "episodes": self.core.episodes,
+            "test_success": success,
+            "train_success": float(np.mean(train_success)),
+            **{name: sums.get(name, float("nan")) / cycles for name in ("mean_q", "mean_abs_td", "critic_loss", "actor_loss")},
+            "beta": self.config.replay.beta(self.core.updates),
+            "buffer_transitions": self.core.transitions_stored,
+            "wall_s": round(self.wall_s, 3),
+        }
+        self.rows.append(row)
+        return row
+
+    progress: Any = None
+
+    # -- persistence ---------------------------------------------------------------------------
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "config": flatten(self.config),
+            "core": self.core.state_dict(),
+            "trainer": {
+                "epoch": self.epoch,
+                "env_steps": self.env_steps,
+                "wall_s": self.wall_s,
+                "rows": self.rows,
+                "rollout_rng": self.rollout_rng.bit_generator.state,
+                "python_rng": random.getstate(),
+                "envs": self.envs.state(),
+                "test_envs": self.test_envs.state() if self.test_envs is not None else None,
+            },
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.core.load_state_dict(state["core"])
+        trainer = state["trainer"]
+        self.epoch = int(trainer["epoch"])
+        self.env_steps = int(trainer["env_steps"])
+        self.wall_s = float(trainer["wall_s"])
+        self.rows = [dict(row) for row in trainer["rows"]]
+        self.rollout_rng.bit_generator.state = trainer["rollout_rng"]
+        random.setstate(trainer["python_rng"])
+        self.envs.load_state(trainer["envs"])
+        if self.test_envs is not None:
+            self.test_envs.load_state(trainer["test_envs"])
+
+    def save(self) -> None:
+        save_checkpoint(self.out_dir / CHECKPOINT_NAME, self.state_dict())
+        write_csv(self.out_dir / "progress.csv", self.rows)
+
+    def train(self, show_progress: bool = True) -> list[dict[str, float]]:
+        """Run until ``train.epochs`` epochs are done, checkpointing after each."""
+        from tqdm import tqdm
+
+        train = self.config.train
+        total = train.epochs * train.cycles_per_epoch
+        with tqdm(total=total, initial=self.epoch * train.cycles_per_epoch, disable=not show_progress,
+                  desc=f"{train.env_id} {self.config.replay.mode.value}", unit="cycle") as bar:  # fmt: skip
+            self.progress = bar
+            while self.epoch < train.epochs:
+                row = self.run_epoch()
+                bar.set_postfix(epoch=self.epoch, success=f"{row['test_success']:.2f}", steps=self.env_steps)
+                self.save()
+            self.progress = None
+        return self.rows
+
+    def close(self) -> None:
+        self.envs.close()
+        if self.test_envs is not None:
+            self.test_envs.close()
+
+
+def write_csv(path: Path, rows: Sequence[dict[str, float]]) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    temporary = path.with_name(f".{path.name}.tmp")
+    with open(temporary, "w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=CSV_COLUMNS, extrasaction="ignore")
+        writer.writeheader()
+        writer.writerows(rows)
+    temporary.replace(path)
+
+
+def nested(flat: dict[str, Any]) -> dict[str, Any]:
+    """``{"replay.alpha": 1}`` → ``{"replay": {"alpha": 1}}`` (for config.yaml)."""
+    tree: dict[str, Any] = {}
+    for key, value in flat.items():
+        section, name = key.split(".", 1)
+        tree.setdefault(section, {})[name] = value
+    return tree
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="python -m pher_learner_node.train_local", description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter, allow_abbrev=False,
+    )  # fmt: skip
+    parser.add_argument("--out", required=True, type=Path, help="run folder (created)")
+    parser.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--no-plot", action="store_true", help="skip success.png at the end")
+    add_arguments(parser, LearnerConfig, ALIASES)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    overrides = overrides_from_args(args, LearnerConfig)
+    out: Path = args.out
+    state: dict[str, Any] | None = None
+    if args.resume:
+        state = load_checkpoint(out / CHECKPOINT_NAME)
+        config = unflatten(LearnerConfig, state["config"])
+        changed = {k: v for k, v in overrides.items() if k != "train.epochs" and flatten(config)[k] != v}
+        if changed:
+            print(f"--resume keeps the run's config; ignoring {changed}", file=sys.stderr)
+        if "train.epochs" in overrides:
+            config = unflatten(LearnerConfig, {"train.epochs": overrides["train.epochs"]}, base=config)
+    else:
+        config = unflatten(LearnerConfig, overrides)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "config.yaml").write_text(yaml.safe_dump(nested(flatten(config)), sort_keys=False))
+    trainer = LocalTrainer(config, out)
+    try:
+        if state is not None:
+            trainer.load_state_dict(state)
+        rows = trainer.train(show_progress=not args.no_progress)
+    finally:
+        trainer.close()
+    if not args.no_plot and rows:
+        from pher_learner_node.plotting import plot_success
+
+        plot_success([out / "progress.csv"], out / "success.png",
+                     f"{config.train.env_id} {config.replay.mode.value} seed {config.train.seed}")  # fmt: skip
+    if rows:
+        last = rows[-1]
+        print(f"epoch {last['epoch']} env_steps {last['env_steps']} test_success {last['test_success']:.3f} "
+              f"wall_s {last['wall_s']:.1f}")  # fmt: skip
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

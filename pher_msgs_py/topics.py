@@ -1,0 +1,121 @@
+"""Topic names, QoS profiles and the contract version: the one place they are defined.
+
+Each simulator instance is one "robot" with namespace ``/pher/<sim_id>``. See docs/topics.md for the table.
+"""
+
+from __future__ import annotations
+
+import re
+
+from rclpy.qos import (
+    DurabilityPolicy,
+    HistoryPolicy,
+    QoSProfile,
+    ReliabilityPolicy,
+    qos_profile_sensor_data,
+)
+
+CONTRACT_VERSION = 1
+"""Bumped on any incompatible change of a record's layout or meaning."""
+
+NAMESPACE = "/pher"
+SIM_ID_PATTERN = re.compile(r"^[a-z][a-z0-9_]{0,62}$")
+
+POLICY_WEIGHTS_TOPIC = f"{NAMESPACE}/policy/weights"
+LEARNER_STATS_TOPIC = f"{NAMESPACE}/learner/stats"
+POLICY_STATS_TOPIC = f"{NAMESPACE}/policy/stats"
+DIAGNOSTICS_TOPIC = "/diagnostics"
+
+
+def check_sim_id(sim_id: str) -> str:
+    """Return ``sim_id`` if it is a valid ROS name token (lowercase, digits, underscores), else raise."""
+    if not SIM_ID_PATTERN.match(sim_id):
+        raise ValueError(
+            f"sim_id {sim_id!r} must match {SIM_ID_PATTERN.pattern} (a ROS name token, e.g. 'fetch_push_0')"
+        )
+    return sim_id
+
+
+def sim_namespace(sim_id: str) -> str:
+    return f"{NAMESPACE}/{check_sim_id(sim_id)}"
+
+
+def spec_topic(sim_id: str) -> str:
+    return f"{sim_namespace(sim_id)}/spec"
+
+
+def step_topic(sim_id: str) -> str:
+    return f"{sim_namespace(sim_id)}/step"
+
+
+def command_topic(sim_id: str) -> str:
+    return f"{sim_namespace(sim_id)}/joint_command"
+
+
+def joint_states_topic(sim_id: str) -> str:
+    return f"{sim_namespace(sim_id)}/joint_states"
+
+
+def goal_topic(sim_id: str) -> str:
+    return f"{sim_namespace(sim_id)}/goal"
+
+
+def clock_topic(sim_id: str) -> str:
+    return f"{sim_namespace(sim_id)}/clock"
+
+
+def image_topic(sim_id: str) -> str:
+    return f"{sim_namespace(sim_id)}/camera/image_raw"
+
+
+def reset_service(sim_id: str) -> str:
+    return f"{sim_namespace(sim_id)}/reset"
+
+
+def sim_id_from_topic(topic: str) -> str | None:
+    """``/pher/<sim_id>/step`` → ``sim_id``; None for any other topic."""
+    match = re.match(rf"^{NAMESPACE}/([a-z][a-z0-9_]*)/[a-z_/]+$", topic)
+    if match is None or match.group(1) in ("policy", "learner"):
+        return None
+    return match.group(1)
+
+
+LATCHED_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+"""Spec, goal and weights: late joiners get the last message."""
+
+STEP_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=100,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
+"""Step records: reliable so that no transition of an episode is lost; deep so that a busy learner keeps up."""
+
+COMMAND_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=10,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
+
+STATS_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=10,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+
+SENSOR_QOS = qos_profile_sensor_data
+"""joint_states, camera images: best effort, keep last 5."""
+
+CLOCK_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
+    reliability=ReliabilityPolicy.BEST_EFFORT,
+    durability=DurabilityPolicy.VOLATILE,
+)

@@ -1,0 +1,123 @@
+"""Start ROS 2 nodes as real subprocesses, wait until they are discovered, and always stop them by pid."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+from rclpy.node import Node
+
+
+class NodeProcess:
+    """A node process whose stdout+stderr go to a log file; stop() is idempotent."""
+
+    def __init__(self, args: Sequence[str], name: str, log_dir: Path, env: dict[str, str] | None = None) -> None:
+        self.args = list(args)
+        self.name = name
+        self.log_path = log_dir / f"{name}.log"
+        self._log = open(self.log_path, "wb")  # noqa: SIM115 - closed in stop()
+        self.process = subprocess.Popen(
+            self.args,
+            stdout=self._log,
+            stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL,
+            env=env if env is not None else dict(os.environ),
+            start_new_session=True,
+        )
+        self.pid = self.process.pid
+
+    @classmethod
+    def python_module(cls, module: str, ros_args: Sequence[str], name: str, log_dir: Path, **kwargs: object) -> NodeProcess:
+        return cls([sys.executable, "-m", module, *ros_args], name, log_dir, **kwargs)  # type: ignore[arg-type]
+
+    @property
+    def returncode(self) -> int | None:
+        return self.process.poll()
+
+    def log(self) -> str:
+        if not self._log.closed:
+            self._log.flush()
+        return self.log_path.read_text(errors="replace")
+
+    def send(self, sig: int) -> None:
+        if self.process.poll() is None:
+            os.kill(self.pid, sig)
+
+    def wait(self, timeout: float) -> int:
+        return self.process.wait(timeout=timeout)
+
+    def stop(self, sig: int = signal.SIGINT, timeout: float = 5.0) -> int:
+        """Send ``sig`` to the pid, wait, then SIGKILL the whole process group if it is still alive."""
+        try:
+            if self.process.poll() is None:
+                os.kill(self.pid, sig)
+                try:
+                    self.process.wait(timeout=timeout)
+                except subprocess.TimeoutExpired:
+                    os.killpg(self.pid, signal.SIGKILL)
+                    self.process.wait(timeout=5.0)
+        finally:
+            try:
+                os.killpg(self.pid, signal.SIGKILL)  # children of the node, if any
+            except (ProcessLookupError, PermissionError):
+                pass
+            self._log.close()
+        return self.process.returncode
+
+
+_executors: dict[int, object] = {}
+
+
+def executor_for(node: Node) -> object:
+    """One SingleThreadedExecutor per test node, bound to the node's own context."""
+    from rclpy.executors import SingleThreadedExecutor
+
+    key = id(node)
+    if key not in _executors:
+        executor = SingleThreadedExecutor(context=node.context)
+        executor.add_node(node)
+        _executors[key] = executor
+    return _executors[key]
+
+
+def release_executor(node: Node) -> None:
+    executor = _executors.pop(id(node), None)
+    if executor is not None:
+        executor.shutdown()  # type: ignore[attr-defined]
+
+
+def spin_until(node: Node, predicate: Callable[[], bool], timeout: float) -> bool:
+    """Spin ``node`` until ``predicate()`` holds or ``timeout`` seconds pass; returns the predicate's last value."""
+    executor = executor_for(node)
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        executor.spin_once(timeout_sec=0.02)  # type: ignore[attr-defined]
+    return predicate()
+
+
+def spin_for(node: Node, seconds: float) -> None:
+    """Spin ``node`` for ``seconds`` (to collect whatever arrives)."""
+    spin_until(node, lambda: False, seconds)
+
+
+def wait_for_publishers(node: Node, topics: Sequence[str], timeout: float, processes: Sequence[NodeProcess] = ()) -> None:
+    """Block until every topic has a publisher in the graph; raise with the processes' logs if not."""
+    deadline = time.monotonic() + timeout
+    missing = list(topics)
+    while time.monotonic() < deadline:
+        missing = [t for t in topics if node.count_publishers(t) == 0]
+        if not missing:
+            return
+        dead = [p for p in processes if p.returncode is not None]
+        if dead:
+            raise RuntimeError(f"{dead[0].name} exited with {dead[0].returncode} before {missing} appeared:\n{dead[0].log()}")
+        time.sleep(0.05)
+    logs = "\n".join(f"--- {p.name}\n{p.log()[-3000:]}" for p in processes)
+    raise TimeoutError(f"no publisher for {missing} after {timeout}s\n{logs}")
