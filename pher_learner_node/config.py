@@ -237,8 +237,10 @@ class TrainConfig:
     """Gradient updates per cycle."""
     test_episodes: int = 10
     """Deterministic test episodes per epoch (test success = mean final is_success)."""
-    torch_threads: int = 2
-    """torch.set_num_threads for updates and inference."""
+    torch_threads: int = 1
+    """torch.set_num_threads for updates and inference. 1 by default: on this 2-core machine other
+    processes (sims, CI jobs) share the cores, and 2 OpenMP threads under load measured ~5-10x
+    slower per update than 1 thread (scripts/bench_replay.py); use 2 only on an idle machine."""
     warmup_episodes: int = 0
     """Episodes of uniform random actions collected before the first cycle (0: none)."""
 

@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import enum
+import itertools
 import typing
 from collections.abc import Mapping
 from typing import Any, TypeVar
@@ -128,7 +129,7 @@ def field_docs(cls: type, prefix: str = "") -> dict[str, str]:
     own: dict[str, str] = {}
     if tree is not None:
         body = tree.body[0].body if tree.body and isinstance(tree.body[0], ast.ClassDef) else []
-        for previous, node in zip(body, body[1:], strict=False):
+        for previous, node in itertools.pairwise(body):
             if (
                 isinstance(previous, ast.AnnAssign)
                 and isinstance(previous.target, ast.Name)

@@ -4,8 +4,9 @@ All N envs run one episode of ``max_episode_steps`` at the same time; the caller
 ``act(observation[N, obs], desired_goal[N, goal]) -> action[N, act]`` is called once per step.
 Each env's first reset is seeded (``seeds[i]``); later resets continue its own RNG. The full
 MuJoCo integration state and each env's RNG are exposed by :meth:`LockstepEnvs.state` so that a
-resumed run continues bit-for-bit (MuJoCo's reset does not clear e.g. the mocap target or the
-solver warm start, so a fresh env would not behave identically).
+resumed run continues bit-for-bit. (Fetch's reset calls ``mj_resetData``, so there the RNG alone
+determines the next episode; the MuJoCo state is saved too, cheaply, for envs whose reset keeps
+some of it.)
 """
 
 from __future__ import annotations
@@ -82,7 +83,11 @@ class LockstepEnvs:
         goal_now = np.zeros((n, dims.goal))
         for i, env in enumerate(self.envs):
             obs, _ = env.reset(seed=None if self._seeded else self.seeds[i])
-            observation[i, 0], achieved[i, 0], goal_now[i] = obs["observation"], obs["achieved_goal"], obs["desired_goal"]
+            observation[i, 0], achieved[i, 0], goal_now[i] = (
+                obs["observation"],
+                obs["achieved_goal"],
+                obs["desired_goal"],
+            )
         self._seeded = True
         for t in range(steps):
             desired[:, t] = goal_now

@@ -73,10 +73,13 @@ class LocalTrainer:
         self.env_steps = 0
         self.wall_s = 0.0
         self.rows: list[dict[str, float]] = []
+        self.progress: Any = None
+        """The tqdm bar while :meth:`train` runs (advanced once per cycle)."""
 
     # -- one epoch -----------------------------------------------------------------------------
     def _collect(self, explore: bool, random_actions: bool = False) -> float:
         """Run num_envs episodes, store them; returns their mean final success."""
+
         def act(observation: np.ndarray, goal: np.ndarray) -> np.ndarray:
             if random_actions:
                 return self.policy.random_actions(observation.shape[0], self.rollout_rng)
@@ -122,15 +125,16 @@ class LocalTrainer:
             "episodes": self.core.episodes,
             "test_success": success,
             "train_success": float(np.mean(train_success)),
-            **{name: sums.get(name, float("nan")) / cycles for name in ("mean_q", "mean_abs_td", "critic_loss", "actor_loss")},
+            **{
+                name: sums.get(name, float("nan")) / cycles
+                for name in ("mean_q", "mean_abs_td", "critic_loss", "actor_loss")
+            },
             "beta": self.config.replay.beta(self.core.updates),
             "buffer_transitions": self.core.transitions_stored,
             "wall_s": round(self.wall_s, 3),
         }
         self.rows.append(row)
         return row
-
-    progress: Any = None
 
     # -- persistence ---------------------------------------------------------------------------
     def state_dict(self) -> dict[str, Any]:

@@ -40,8 +40,8 @@ class DDPG:
         self.critic = Critic(dims, network)
         self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
-        self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=config.actor_lr)
-        self.critic_optimizer = torch.optim.Adam(self.critic.parameters(), lr=config.critic_lr)
+        self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=config.actor_lr, fused=True)
+        self.critic_optimizer = torch.optim.Adam(self.critic.parameters(), lr=config.critic_lr, fused=True)
         self.observation_normalizer = Normalizer(dims.observation, config.normalizer_eps, config.observation_clip)
         self.goal_normalizer = Normalizer(dims.goal, config.normalizer_eps, config.observation_clip)
 
@@ -71,7 +71,7 @@ class DDPG:
         td_error = target - q
         critic_loss = (weight * td_error.square()).mean()
         self.critic_optimizer.zero_grad(set_to_none=True)
-        critic_loss.backward()  # type: ignore[no-untyped-call]
+        critic_loss.backward()
         self.critic_optimizer.step()
 
         # actor (critic frozen so its weights get no gradient)
@@ -79,7 +79,7 @@ class DDPG:
         pi = self.actor(inputs)
         actor_loss = -self.critic(inputs, pi).mean() + cfg.action_l2 * pi.square().mean()
         self.actor_optimizer.zero_grad(set_to_none=True)
-        actor_loss.backward()  # type: ignore[no-untyped-call]
+        actor_loss.backward()
         self.actor_optimizer.step()
         self.critic.requires_grad_(True)
 
@@ -97,8 +97,8 @@ class DDPG:
         weight = 1.0 - self.config.polyak
         with torch.no_grad():
             for target, source in ((self.actor_target, self.actor), (self.critic_target, self.critic)):
-                target_params = list(target.parameters())
-                source_params = list(source.parameters())
+                target_params: list[torch.Tensor] = list(target.parameters())
+                source_params: list[torch.Tensor] = list(source.parameters())
                 torch._foreach_lerp_(target_params, source_params, weight)
 
     def policy_tensors(self) -> dict[str, npt.NDArray[np.generic]]:

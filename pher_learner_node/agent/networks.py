@@ -1,7 +1,7 @@
 """Actor and critic MLPs of goal-conditioned DDPG (baselines' ActorCritic, max action 1).
 
-    actor:  π(x) = tanh(MLP([ô, ĝ]))              x = normalized observation ô and goal ĝ
-    critic: Q(x, a) = MLP([ô, ĝ, a])               (ReLU hidden layers, linear output)
+actor:  π(x) = tanh(MLP([ô, ĝ]))              x = normalized observation ô and goal ĝ
+critic: Q(x, a) = MLP([ô, ĝ, a])               (ReLU hidden layers, linear output)
 """
 
 from __future__ import annotations
@@ -43,4 +43,5 @@ class Critic(nn.Module):
         self.net = mlp(dims.observation + dims.goal + dims.action, network, 1)
 
     def forward(self, inputs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        return self.net(torch.cat([inputs, action], dim=-1)).squeeze(-1)
+        output: torch.Tensor = self.net(torch.cat([inputs, action], dim=-1))
+        return output.squeeze(-1)

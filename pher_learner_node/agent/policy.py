@@ -75,8 +75,9 @@ class ActorPolicy:
                 raise ValueError(f"tensor {name!r} has dtype {array.dtype}, expected {dtype}")
             if not np.all(np.isfinite(array)):
                 raise ValueError(f"tensor {name!r} contains NaN or inf")
-        if np.any(tensors["observation_normalizer.std"] <= 0) or np.any(tensors["goal_normalizer.std"] <= 0):
-            raise ValueError("normalizer std must be > 0")
+        for name in ("observation_normalizer.std", "goal_normalizer.std"):
+            if np.any(np.asarray(tensors[name], dtype=np.float64) <= 0.0):
+                raise ValueError(f"tensor {name!r} must be > 0 everywhere")
         state = {
             name[len("actor.") :]: torch.from_numpy(np.array(tensors[name], copy=True))
             for name in expected
@@ -120,7 +121,8 @@ class ActorPolicy:
             random_action = rng.uniform(-1.0, 1.0, size=action.shape)
             use_random = rng.random(action.shape[0]) < eps.random_eps
             action = np.where(use_random[:, None], random_action, action)
-        return action.astype(np.float32)
+        result: npt.NDArray[np.float32] = action.astype(np.float32)
+        return result
 
     def random_actions(self, batch: int, rng: np.random.Generator) -> npt.NDArray[np.float32]:
         """Uniform random actions (the warm-up policy before any weights arrive)."""

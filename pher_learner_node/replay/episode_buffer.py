@@ -37,9 +37,7 @@ class EpisodeBuffer:
         if not isinstance(steps, int) or steps < 1:
             raise ValueError(f"steps must be a positive int, got {steps!r}")
         if capacity_transitions < steps:
-            raise ValueError(
-                f"capacity_transitions={capacity_transitions} holds no episode of {steps} steps"
-            )
+            raise ValueError(f"capacity_transitions={capacity_transitions} holds no episode of {steps} steps")
         self.dims = dims
         self.steps = steps
         self.capacity_episodes = capacity_transitions // steps
@@ -113,7 +111,9 @@ class EpisodeBuffer:
             array = np.asarray(state[name])
             target = getattr(self, name)
             if array.shape != (size, *target.shape[1:]):
-                raise ValueError(f"replay buffer state {name} has shape {array.shape}, expected {(size, *target.shape[1:])}")
+                raise ValueError(
+                    f"replay buffer state {name} has shape {array.shape}, expected {(size, *target.shape[1:])}"
+                )
             target[:size] = array
             target[size:] = 0.0
         self.size = size

@@ -106,8 +106,11 @@ def reencode_for_rosbags(cdr: bytes | memoryview, msgtype: str, topic: str = "?"
         raise UnreadableMessageError(topic, msgtype, f"{type(error).__name__}: {error}") from None
 
 
-def make_rosbags_readable(cdr: bytes | memoryview, msgtype: str, topic: str = "?") -> tuple[bytes, bool]:
-    """``(bytes, reencoded)``: the wire bytes if rosbags reads them, else the rosbags re-encoding."""
-    if rosbags_can_read(cdr, msgtype):
-        return bytes(cdr), False
-    return reencode_for_rosbags(cdr, msgtype, topic), True
+def make_rosbags_readable(cdr: bytes | memoryview, msgtype: str, topic: str = "?") -> tuple[bytes, Any, bool]:
+    """``(bytes, rosbags message, reencoded)``: the wire bytes if rosbags reads them, else the re-encoding."""
+    data = bytes(cdr)
+    try:
+        return data, typestore().deserialize_cdr(data, msgtype), False
+    except Exception:  # see rosbags_can_read
+        data = reencode_for_rosbags(cdr, msgtype, topic)
+        return data, typestore().deserialize_cdr(data, msgtype), True

@@ -22,7 +22,7 @@ import yaml
 from rosbags.rosbag2 import Reader
 
 from pher_msgs_py.bag.errors import BagError, CorruptSplitError, NotABagError, SplitNotClosedError
-from pher_msgs_py.bag.recorder import SPLIT_PREFIX
+from pher_msgs_py.bag.recorder import CHECKSUM_FILE, SPLIT_PREFIX, file_checksum
 
 
 @dataclass(frozen=True)
@@ -106,20 +106,50 @@ def summarize_split(split: Path) -> SplitSummary:
         custom = {str(k): str(v) for k, v in (info.get("custom_data") or {}).items()}
         files = tuple(split / str(p) for p in info["relative_file_paths"])
     except (OSError, yaml.YAMLError, KeyError, TypeError, AttributeError) as error:
-        raise CorruptSplitError(split, f"{metadata_path}: unreadable metadata ({type(error).__name__}: {error})") from None
+        raise CorruptSplitError(
+            split, f"{metadata_path}: unreadable metadata ({type(error).__name__}: {error})"
+        ) from None
     for file in files:
         if not file.exists():
             raise CorruptSplitError(split, f"{file}: storage file listed in metadata.yaml is missing")
+    _verify_checksums(split)
     try:
         with Reader(split) as reader:
             topics = tuple(
-                TopicSummary(name, info_.msgtype or "?", info_.msgcount) for name, info_ in sorted(reader.topics.items())
+                TopicSummary(name, info_.msgtype or "?", info_.msgcount)
+                for name, info_ in sorted(reader.topics.items())
             )
             count = reader.message_count
-            start, end = (reader.start_time, reader.end_time) if count else (0, 0)
+            # rosbags' end_time is exclusive (last timestamp + 1)
+            start, end = (reader.start_time, reader.end_time - 1) if count else (0, 0)
     except Exception as error:  # rosbags raises ReaderError, but also struct/zstd/mcap errors on damaged files
         raise CorruptSplitError(split, f"{_files_text(files)}: {type(error).__name__}: {error}") from None
     return SplitSummary(split, start, end, count, topics, custom, files)
+
+
+def _verify_checksums(split: Path) -> None:
+    """Compare each storage file with the size and CRC32 the recorder wrote on closing, if it did."""
+    checksum_path = split / CHECKSUM_FILE
+    if not checksum_path.exists():
+        return  # a bag from another recorder: nothing to compare with
+    try:
+        entries = yaml.safe_load(checksum_path.read_text())["files"]
+        expected = {str(name): (int(e["bytes"]), int(e["crc32"])) for name, e in entries.items()}
+    except (OSError, yaml.YAMLError, KeyError, TypeError, ValueError, AttributeError) as error:
+        raise CorruptSplitError(split, f"{checksum_path}: unreadable ({type(error).__name__}: {error})") from None
+    for name, (size, crc) in expected.items():
+        file = split / name
+        if not file.exists():
+            raise CorruptSplitError(split, f"{file}: missing (listed in {CHECKSUM_FILE})")
+        actual_size, actual_crc = file_checksum(file)
+        if actual_size != size:
+            raise CorruptSplitError(
+                split, f"{file}: truncated or extended: {actual_size} bytes, the recorder closed it at {size}"
+            )
+        if actual_crc != crc:
+            raise CorruptSplitError(
+                split, f"{file}: CRC32 {actual_crc:08x} differs from {crc:08x} written on closing (corrupted)"
+            )
 
 
 def _files_text(files: tuple[Path, ...]) -> str:

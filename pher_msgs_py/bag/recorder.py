@@ -20,29 +20,37 @@ If the process dies without :meth:`BagRecorderCore.close`, only the open split l
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import zlib
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
-from rclpy.serialization import deserialize_message
+import yaml
 from rosbags.interfaces import Connection, Qos
 from rosbags.rosbag2 import StoragePlugin, Writer
-from std_msgs.msg import Float64MultiArray
 
 from pher_msgs_py.bag.cdr import make_rosbags_readable, typestore
 from pher_msgs_py.bag.errors import BagError
-from pher_msgs_py.errors import ContractError
-from pher_msgs_py.step import StepRecord
 from pher_msgs_py.topics import sim_id_from_topic
 
 BAG_VERSION: Literal[9] = 9
+CHECKSUM_FILE = "pher_checksums.yaml"
+"""Written beside ``metadata.yaml`` after a split is closed: size and CRC32 of each storage file.
+
+rosbags writes MCAP chunks without a CRC, so this is what lets a reader tell a corrupted split from a
+good one. Other rosbag2 readers ignore the file."""
 STEP_TYPE = "std_msgs/msg/Float64MultiArray"
 SPLIT_PREFIX = "split_"
 
 
 def split_name(index: int) -> str:
     return f"{SPLIT_PREFIX}{index:04d}"
+
+
+def _split_index(name: str) -> int | None:
+    digits = name.removeprefix(SPLIT_PREFIX)
+    return int(digits) if name.startswith(SPLIT_PREFIX) and digits.isdigit() else None
 
 
 def is_step_topic(topic: str) -> bool:
@@ -94,14 +102,26 @@ class RecorderCounters:
 class BagRecorderCore:
     """Writes raw CDR messages into split rosbag2 bags under ``directory``; see the module docstring."""
 
-    def __init__(self, directory: Path | str, policy: SplitPolicy | None = None) -> None:
+    def __init__(
+        self,
+        directory: Path | str,
+        policy: SplitPolicy | None = None,
+        on_split_closed: Callable[[SplitState], None] | None = None,
+        append: bool = False,
+    ) -> None:
+        """``append``: continue after the highest ``split_NNNN`` already in ``directory`` (a respawned recorder)."""
         self.directory = Path(directory)
         self.policy = policy or SplitPolicy()
-        if self.directory.exists() and any(self.directory.iterdir()):
+        self.on_split_closed = on_split_closed
+        existing = sorted(self.directory.iterdir()) if self.directory.exists() else []
+        if existing and not append:
             raise BagError(f"{self.directory}: exists and is not empty, not overwriting")
+        foreign = [p.name for p in existing if not (p.is_dir() and _split_index(p.name) is not None)]
+        if foreign:
+            raise BagError(f"{self.directory}: holds {foreign}, which are not {SPLIT_PREFIX}NNNN splits; not appending")
         self.directory.mkdir(parents=True, exist_ok=True)
         self.counters = RecorderCounters()
-        self._next_index = 0
+        self._next_index = max((_split_index(p.name) or 0 for p in existing), default=-1) + 1
         self._writer: Writer | None = None
         self._split: SplitState | None = None
         self._connections: dict[str, Connection] = {}
@@ -139,7 +159,7 @@ class BagRecorderCore:
             self._connections[topic] = connection
         elif connection.msgtype != msgtype:
             raise BagError(f"{topic}: type changed from {connection.msgtype} to {msgtype} while recording")
-        data, reencoded = make_rosbags_readable(cdr, msgtype, topic)
+        data, decoded, reencoded = make_rosbags_readable(cdr, msgtype, topic)
         if reencoded:
             self.counters.reencoded[topic] = self.counters.reencoded.get(topic, 0) + 1
         t_ns = max(int(t_ns), self._last_t_ns + 1)
@@ -148,7 +168,7 @@ class BagRecorderCore:
         split.messages[topic] = split.messages.get(topic, 0) + 1
         self.counters.messages[topic] = self.counters.messages.get(topic, 0) + 1
         split.payload_bytes += len(data)
-        if msgtype == STEP_TYPE and is_step_topic(topic) and _closes_episode(data):
+        if msgtype == STEP_TYPE and is_step_topic(topic) and closes_episode(decoded):
             sim_id = sim_id_from_topic(topic) or "?"
             split.episodes[sim_id] = split.episodes.get(sim_id, 0) + 1
             self.counters.episodes[sim_id] = self.counters.episodes.get(sim_id, 0) + 1
@@ -169,7 +189,10 @@ class BagRecorderCore:
         writer.set_custom_data("pher.split_index", str(split.index))
         writer.set_custom_data("pher.episodes", ",".join(f"{k}={v}" for k, v in sorted(split.episodes.items())))
         writer.close()
+        write_checksums(split.path)
         self.counters.splits_closed += 1
+        if self.on_split_closed is not None:
+            self.on_split_closed(split)
 
     def close(self) -> None:
         """Close the open split (writing its metadata); idempotent."""
@@ -178,8 +201,39 @@ class BagRecorderCore:
             self._closed = True
 
 
-def _closes_episode(cdr: bytes) -> bool:
-    try:
-        return StepRecord.from_msg(deserialize_message(cdr, Float64MultiArray)).done
-    except ContractError:
-        return False
+def file_checksum(path: Path) -> tuple[int, int]:
+    """``(size in bytes, zlib CRC32)`` of a file, read in 1 MiB blocks."""
+    crc = 0
+    size = 0
+    with path.open("rb") as handle:
+        while block := handle.read(1 << 20):
+            crc = zlib.crc32(block, crc)
+            size += len(block)
+    return size, crc
+
+
+def write_checksums(split: Path) -> None:
+    """Record size and CRC32 of the split's storage files in :data:`CHECKSUM_FILE` (tmp + rename)."""
+    entries = {}
+    for file in sorted(split.glob("*.mcap")):
+        size, crc = file_checksum(file)
+        entries[file.name] = {"bytes": size, "crc32": crc}
+    tmp = split / f"{CHECKSUM_FILE}.tmp"
+    tmp.write_text(yaml.safe_dump({"format": "pher_checksums", "version": 1, "files": entries}, sort_keys=True))
+    tmp.replace(split / CHECKSUM_FILE)
+
+
+def closes_episode(message: Any) -> bool:
+    """Whether a step record (a rosbags ``Float64MultiArray``) has ``terminated`` or ``truncated`` set.
+
+    Reads the two labelled segments only (a few µs, where a full :meth:`StepRecord.from_msg` costs ~0.4 ms);
+    it counts episodes for splitting and never validates: the learner's assembly does that on reading.
+    """
+    data = message.data
+    return any(
+        dim.label in ("terminated", "truncated")
+        and dim.size == 1
+        and 0 <= dim.stride < len(data)
+        and data[dim.stride] == 1.0
+        for dim in message.layout.dim
+    )

@@ -1,0 +1,53 @@
+"""The comparison figure in the paper's style (its Figure 6): median test success with an
+interquartile band, one line per replay mode; left panel against env steps, right against epochs.
+matplotlib with the Agg backend (no display)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+from pher_learner_node.experiments.aggregate import Band
+
+MODE_COLOURS = {
+    "uniform": "tab:blue",
+    "per": "tab:purple",
+    "pher": "tab:red",
+    "pher_weighted": "tab:green",
+    "none": "tab:gray",
+}
+
+
+def plot_bands(bands: Sequence[Band], out_png: str | Path, title: str) -> Path:
+    """Write the two-panel PNG; returns its path."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
+
+    figure, (by_steps, by_epoch) = plt.subplots(1, 2, figsize=(12, 4.2), sharey=True)
+    for item in bands:
+        colour = MODE_COLOURS.get(item.mode)
+        label = f"{item.mode} (n={item.seeds})"
+        for axis, x in ((by_steps, item.env_steps), (by_epoch, item.epoch)):
+            axis.plot(x, item.median, color=colour, label=label, linewidth=1.8)
+            axis.fill_between(x, item.lower, item.upper, color=colour, alpha=0.2, linewidth=0)
+    by_steps.set_xlabel("env steps")
+    by_epoch.set_xlabel("epoch")
+    by_steps.set_ylabel("median test success (band: 25-75%)")
+    for axis in (by_steps, by_epoch):
+        axis.set_ylim(-0.02, 1.02)
+        axis.set_xlim(left=0)
+        axis.grid(alpha=0.3)
+    by_steps.ticklabel_format(axis="x", style="sci", scilimits=(3, 3))
+    by_epoch.xaxis.set_major_locator(MaxNLocator(integer=True))
+    if bands:
+        by_epoch.legend(loc="best", fontsize="small")
+    figure.suptitle(title)
+    figure.tight_layout()
+    out = Path(out_png)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(out, dpi=100)
+    plt.close(figure)
+    return out

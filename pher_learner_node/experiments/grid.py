@@ -1,0 +1,243 @@
+"""A resumable grid of replay modes x seeds on one env, each cell one ``train_local`` run folder.
+
+Layout::
+
+    GRID_DIR/grid.yaml                 env, modes, seeds, epochs, extra train_local arguments
+    GRID_DIR/<mode>/seed<k>/           a train_local run folder (config.yaml, progress.csv,
+                                       checkpoint.pt, train.log)
+
+A run's state comes from its own files: *done* if ``progress.csv`` has ``epochs`` rows, *resume*
+if a ``checkpoint.pt`` exists (then ``train_local --resume --epochs N`` continues it bit-for-bit
+from its last finished epoch), otherwise *new*. Rerunning the same grid command therefore skips
+finished runs and continues interrupted ones; raising the budget extends finished runs. The extra
+train_local arguments are fixed when the grid is created: rerunning with other ones raises
+:class:`GridError` instead of silently mixing configs.
+
+The env-step budget is turned into epochs with the run's config:
+``epochs = ceil((budget - warmup_episodes T) / (cycles_per_epoch episodes_per_cycle T))`` where
+T is the env's ``max_episode_steps``.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from enum import Enum
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+REPOSITORY = Path(__file__).resolve().parents[2]
+GRID_FILE = "grid.yaml"
+CHECKPOINT_NAME = "checkpoint.pt"
+PROGRESS_NAME = "progress.csv"
+LOG_NAME = "train.log"
+
+
+class GridError(RuntimeError):
+    """A grid folder is inconsistent with the command that (re)runs it, or a run failed."""
+
+
+class RunState(Enum):
+    """What a grid cell needs."""
+
+    NEW = "new"
+    """No checkpoint: start from scratch."""
+    RESUME = "resume"
+    """A checkpoint with fewer epochs than the budget: ``--resume``."""
+    DONE = "done"
+    """The budget's epochs are in progress.csv."""
+
+
+@dataclass(frozen=True)
+class GridSpec:
+    """One env, its modes and seeds, the epoch budget and the extra train_local arguments."""
+
+    env_id: str
+    modes: tuple[str, ...]
+    seeds: tuple[int, ...]
+    epochs: int
+    extra_args: tuple[str, ...] = ()
+    """Passed verbatim to every train_local run (e.g. ``--batch-size 256``)."""
+
+    def __post_init__(self) -> None:
+        if not self.modes or len(set(self.modes)) != len(self.modes):
+            raise GridError(f"modes must be non-empty and distinct, got {self.modes}")
+        if not self.seeds or len(set(self.seeds)) != len(self.seeds) or min(self.seeds) < 0:
+            raise GridError(f"seeds must be non-empty, distinct and >= 0, got {self.seeds}")
+        if self.epochs < 1:
+            raise GridError(f"epochs must be >= 1, got {self.epochs}")
+        forbidden = {"--env", "--replay", "--seed", "--epochs", "--out", "--resume",
+                     "train.env_id", "replay.mode", "train.seed", "train.epochs"}  # fmt: skip
+        clash = sorted({arg.split("=")[0].lstrip("-") for arg in self.extra_args} & {f.lstrip("-") for f in forbidden})
+        if clash:
+            raise GridError(f"extra train_local arguments may not set {clash}: the grid sets them")
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One run of the grid."""
+
+    mode: str
+    seed: int
+    folder: Path
+
+
+def cells(spec: GridSpec, grid_dir: Path) -> list[Cell]:
+    """Seed-major order (all modes of seed 0, then seed 1, ...), so an interrupted grid has
+    comparable seeds for every mode."""
+    return [Cell(mode, seed, grid_dir / mode / f"seed{seed}") for seed in spec.seeds for mode in spec.modes]
+
+
+def finished_epochs(folder: Path) -> int:
+    """Rows in ``folder/progress.csv`` (0 if absent)."""
+    path = folder / PROGRESS_NAME
+    if not path.is_file():
+        return 0
+    with open(path, newline="") as handle:
+        return sum(1 for _ in csv.DictReader(handle))
+
+
+def run_state(cell: Cell, epochs: int) -> RunState:
+    """See the module docstring."""
+    if finished_epochs(cell.folder) >= epochs:
+        return RunState.DONE
+    if (cell.folder / CHECKPOINT_NAME).is_file():
+        return RunState.RESUME
+    return RunState.NEW
+
+
+def train_command(spec: GridSpec, cell: Cell, state: RunState) -> list[str]:
+    """The ``python -m pher_learner_node.train_local ...`` argv for a cell."""
+    command = [sys.executable, "-m", "pher_learner_node.train_local",
+               "--env", spec.env_id, "--replay", cell.mode, "--seed", str(cell.seed),
+               "--epochs", str(spec.epochs), "--out", str(cell.folder), "--no-progress", "--no-plot"]  # fmt: skip
+    if state is RunState.RESUME:
+        command.append("--resume")
+    return command + list(spec.extra_args)
+
+
+def check_or_write_grid_file(spec: GridSpec, grid_dir: Path) -> None:
+    """Record the spec in ``grid.yaml``; on a rerun, refuse other env / extra arguments."""
+    path = grid_dir / GRID_FILE
+    if path.is_file():
+        recorded = yaml.safe_load(path.read_text()) or {}
+        if recorded.get("env_id") != spec.env_id:
+            raise GridError(f"{path} is a grid of {recorded.get('env_id')!r}, not {spec.env_id!r}")
+        if list(recorded.get("extra_args", [])) != list(spec.extra_args):
+            raise GridError(
+                f"{path} was created with train_local arguments {recorded.get('extra_args')}, "
+                f"this command gives {list(spec.extra_args)}; use another --grid-dir"
+            )
+        modes = list(dict.fromkeys([*recorded.get("modes", []), *spec.modes]))
+        seeds = sorted({*recorded.get("seeds", []), *spec.seeds})
+        epochs = max(int(recorded.get("epochs", 0)), spec.epochs)
+    else:
+        modes, seeds, epochs = list(spec.modes), sorted(spec.seeds), spec.epochs
+    grid_dir.mkdir(parents=True, exist_ok=True)
+    document = {"env_id": spec.env_id, "modes": modes, "seeds": seeds, "epochs": epochs,
+                "extra_args": list(spec.extra_args)}  # fmt: skip
+    temporary = path.with_name(f".{GRID_FILE}.tmp")
+    temporary.write_text(yaml.safe_dump(document, sort_keys=False))
+    temporary.replace(path)
+
+
+def steps_per_epoch(env_id: str, extra_args: Sequence[str]) -> tuple[int, int]:
+    """``(env steps per epoch, warm-up env steps)`` of the config that train_local would build."""
+    from pher_learner_node.config import LearnerConfig
+    from pher_learner_node.params import overrides_from_args, unflatten
+    from pher_learner_node.rollout import make_env
+    from pher_learner_node.train_local import build_parser
+
+    args = build_parser().parse_args(["--out", os.devnull, "--env", env_id, *extra_args])
+    config = unflatten(LearnerConfig, overrides_from_args(args, LearnerConfig))
+    env = make_env(env_id)
+    try:
+        horizon = env.spec.max_episode_steps if env.spec is not None else None
+    finally:
+        env.close()
+    if horizon is None:
+        raise GridError(f"{env_id} has no max_episode_steps")
+    train = config.train
+    return train.cycles_per_epoch * train.episodes_per_cycle * horizon, train.warmup_episodes * horizon
+
+
+def epochs_for_budget(env_steps: int, per_epoch: int, warmup: int = 0) -> int:
+    """The fewest epochs whose env steps reach ``env_steps`` (at least 1)."""
+    if per_epoch < 1:
+        raise GridError(f"env steps per epoch must be >= 1, got {per_epoch}")
+    return max(1, math.ceil((env_steps - warmup) / per_epoch))
+
+
+Reporter = Callable[[str], None]
+
+
+def run_grid(spec: GridSpec, grid_dir: Path, jobs: int = 1, report: Reporter = print,
+             environment: dict[str, str] | None = None) -> list[Cell]:  # fmt: skip
+    """Bring every cell to ``spec.epochs`` epochs, ``jobs`` train_local processes at a time.
+
+    Each run's output is appended to ``<run>/train.log``. On KeyboardInterrupt the running
+    children are terminated (each keeps its last finished epoch) and the interrupt propagates.
+    Returns the cells that failed (non-zero exit); the others are done.
+    """
+    if jobs < 1:
+        raise GridError(f"jobs must be >= 1, got {jobs}")
+    check_or_write_grid_file(spec, grid_dir)
+    env = dict(os.environ if environment is None else environment)
+    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(REPOSITORY), env.get("PYTHONPATH", "")]))
+    pending = []
+    for cell in cells(spec, grid_dir):
+        state = run_state(cell, spec.epochs)
+        if state is RunState.DONE:
+            report(f"[done]   {cell.mode} seed {cell.seed}: {finished_epochs(cell.folder)} epochs")
+        else:
+            pending.append((cell, state))
+    running: list[tuple[Cell, subprocess.Popen[Any], Any, float]] = []
+    failed: list[Cell] = []
+    try:
+        while pending or running:
+            while pending and len(running) < jobs:
+                cell, state = pending.pop(0)
+                cell.folder.mkdir(parents=True, exist_ok=True)
+                log = open(cell.folder / LOG_NAME, "a")  # noqa: SIM115 (closed when the child ends)
+                command = train_command(spec, cell, state)
+                log.write(f"\n$ {' '.join(command)}\n")
+                log.flush()
+                report(f"[{state.value:6}] {cell.mode} seed {cell.seed}: from epoch "
+                       f"{finished_epochs(cell.folder)} to {spec.epochs}")  # fmt: skip
+                child = subprocess.Popen(command, cwd=REPOSITORY, env=env, stdout=log, stderr=subprocess.STDOUT)
+                running.append((cell, child, log, time.monotonic()))
+            time.sleep(0.2)
+            still = []
+            for cell, child, log, started in running:
+                code = child.poll()
+                if code is None:
+                    still.append((cell, child, log, started))
+                    continue
+                log.close()
+                elapsed = time.monotonic() - started
+                if code == 0:
+                    report(f"[ok]     {cell.mode} seed {cell.seed}: {finished_epochs(cell.folder)} epochs "
+                           f"({elapsed:.0f} s)")  # fmt: skip
+                else:
+                    failed.append(cell)
+                    report(f"[FAILED] {cell.mode} seed {cell.seed}: exit {code}, see {cell.folder / LOG_NAME}")
+            running = still
+    finally:
+        for _cell, child, log, _started in running:
+            if child.poll() is None:
+                child.terminate()
+                try:
+                    child.wait(timeout=30)
+                except subprocess.TimeoutExpired:
+                    child.kill()
+                    child.wait()
+            log.close()
+    return failed

@@ -1,0 +1,88 @@
+"""Committed results of a grid: copy each run's CSV and config out of the grid folder, read them
+back, and write the figure and the table.
+
+Layout of a results folder (what goes into git; checkpoints stay in the grid folder)::
+
+    RESULTS_DIR/runs/<mode>/seed<k>/progress.csv
+    RESULTS_DIR/runs/<mode>/seed<k>/config.yaml
+    RESULTS_DIR/<env_id>.png        median + interquartile band per mode
+    RESULTS_DIR/table.md            the summary table (see aggregate.format_table)
+"""
+
+from __future__ import annotations
+
+import re
+import shutil
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+
+from pher_learner_node.experiments.aggregate import (
+    DEFAULT_THRESHOLDS,
+    ResultsError,
+    RunCurve,
+    band,
+    format_table,
+    group_by_mode,
+    read_run_csv,
+    summaries_by_mode,
+)
+from pher_learner_node.experiments.figures import plot_bands
+
+RUNS = "runs"
+TABLE_NAME = "table.md"
+_SEED_FOLDER = re.compile(r"^seed(\d+)$")
+
+
+def export_runs(grid_dir: Path, results_dir: Path, modes: Iterable[str] | None = None) -> int:
+    """Copy ``<mode>/seed<k>/{progress.csv,config.yaml}`` from the grid; returns runs copied."""
+    wanted = set(modes) if modes is not None else None
+    copied = 0
+    for progress in sorted(grid_dir.glob("*/seed*/progress.csv")):
+        run = progress.parent
+        mode = run.parent.name
+        if (wanted is not None and mode not in wanted) or not _SEED_FOLDER.match(run.name):
+            continue
+        target = results_dir / RUNS / mode / run.name
+        target.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(progress, target / "progress.csv")
+        if (run / "config.yaml").is_file():
+            shutil.copyfile(run / "config.yaml", target / "config.yaml")
+        copied += 1
+    return copied
+
+
+def load_runs(results_dir: Path, modes: Sequence[str] | None = None) -> list[RunCurve]:
+    """Every ``runs/<mode>/seed<k>/progress.csv`` under ``results_dir`` (modes in the given order,
+    else alphabetical), skipping runs with no finished epoch."""
+    root = results_dir / RUNS
+    if not root.is_dir():
+        raise ResultsError(f"no {root} folder: nothing to plot")
+    found = sorted(p.name for p in root.iterdir() if p.is_dir())
+    order = [m for m in modes if m in found] if modes is not None else found
+    curves = []
+    for mode in order:
+        for run in sorted((root / mode).iterdir()):
+            match = _SEED_FOLDER.match(run.name)
+            if match and (run / "progress.csv").is_file():
+                curve = read_run_csv(run / "progress.csv", mode, int(match.group(1)))
+                if len(curve):
+                    curves.append(curve)
+    return curves
+
+
+def write_report(
+    curves: Sequence[RunCurve],
+    results_dir: Path,
+    title: str,
+    png_name: str,
+    thresholds: Iterable[float] = DEFAULT_THRESHOLDS,
+    header: str = "",
+) -> tuple[Path, str]:
+    """Plot the bands and write ``table.md``; returns (PNG path, table text)."""
+    groups = group_by_mode(curves)
+    if not groups:
+        raise ResultsError(f"no finished epoch in any run under {results_dir}")
+    png = plot_bands([band(group) for group in groups.values()], results_dir / png_name, title)
+    table = format_table(summaries_by_mode(groups, thresholds))
+    (results_dir / TABLE_NAME).write_text(header + table)
+    return png, table

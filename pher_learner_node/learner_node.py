@@ -1,0 +1,259 @@
+"""The learner node: assembles every sim's episodes and trains PHER on them (thin shell over LearnerLoop).
+
+    python -m pher_learner_node.learner_node --ros-args -p sim_ids:="[fetch_reach_0]" \
+        -p eval_sim_ids:="[fetch_reach_eval]" -p out_dir:=runs/x -p train.epochs:=5
+
+Parameters: every LearnerConfig field as ``<section>.<field>`` (``replay.mode``, ``ddpg.batch_size``,
+``train.epochs``…, see ``pher_learner_node/config.py``), plus the node's own:
+
+- ``sim_ids``, ``eval_sim_ids`` (string arrays): training and evaluation sims; ``sim_ids`` empty:
+  discover ``/pher/*/spec`` (every sim not in ``eval_sim_ids`` is a training sim).
+- ``out_dir`` (string): run folder for ``checkpoint.pt`` and ``progress.csv``; empty: no files.
+- ``resume`` (bool): load ``out_dir/checkpoint.pt`` (networks, optimizers, normalizers, replay buffer
+  with priorities, RNGs, counters, CSV rows) and continue; ``train.epochs`` may raise the total.
+- ``weights_interval``, ``checkpoint_period_s``, ``eval_round_timeout_s``: see :class:`LoopSettings`.
+- ``stats_period_s`` (float): period of ``/pher/learner/stats``.
+
+The reward function comes from the env itself: ``gymnasium.make(spec.env_id).unwrapped.compute_reward``
+for the env id in the first training sim's spec. Training runs in its own thread (see learner_loop).
+SIGINT/SIGTERM: the training thread stops after its current update, writes the checkpoint, exit 0.
+"""
+
+from __future__ import annotations
+
+import functools
+import signal
+import sys
+import threading
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import rclpy
+import torch
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.utilities import ok, try_shutdown
+from std_msgs.msg import Float64MultiArray, String, UInt8MultiArray
+
+from pher_learner_node.checkpoint import load_checkpoint
+from pher_learner_node.episode_assembly import EpisodeAssembler
+from pher_learner_node.learner_core import LearnerCore
+from pher_learner_node.learner_loop import CHECKPOINT_NAME, LearnerLoop, LoopSettings
+from pher_learner_node.params import unflatten
+from pher_learner_node.policy_node import declare_learner_config, string_list
+from pher_learner_node.rollout import make_env, task_info
+from pher_msgs_py import ContractError, EnvSpec, StepRecord, WeightsPayload
+from pher_msgs_py.ros_env import ensure_ros_isolation
+from pher_msgs_py.topics import (
+    LATCHED_QOS,
+    LEARNER_STATS_TOPIC,
+    POLICY_WEIGHTS_TOPIC,
+    STATS_QOS,
+    STEP_QOS,
+    sim_id_from_topic,
+    spec_topic,
+    step_topic,
+)
+
+SWITCH_INTERVAL_S = 0.0005
+
+
+class LearnerNode(Node):
+    def __init__(self) -> None:
+        super().__init__("pher_learner")
+        self.log: Any = self.get_logger()  # type: ignore[no-untyped-call]
+        self.config = declare_learner_config(self)
+        self.sim_ids = string_list(self, "sim_ids")
+        self.eval_sim_ids = string_list(self, "eval_sim_ids")
+        out_dir = str(self.declare_parameter("out_dir", "").value)
+        self.out_dir = Path(out_dir) if out_dir else None
+        self.resume = bool(self.declare_parameter("resume", False).value)
+        self.settings = LoopSettings(
+            weights_interval=int(self.declare_parameter("weights_interval", 0).value),
+            checkpoint_period_s=float(self.declare_parameter("checkpoint_period_s", 120.0).value),
+            eval_round_timeout_s=float(self.declare_parameter("eval_round_timeout_s", 60.0).value),
+        )
+        stats_period = float(self.declare_parameter("stats_period_s", 0.5).value)
+        self.resume_state: dict[str, Any] | None = None
+        if self.resume:
+            if self.out_dir is None:
+                raise ValueError("resume:=true needs out_dir")
+            self.resume_state = load_checkpoint(self.out_dir / CHECKPOINT_NAME)
+            saved = unflatten(type(self.config), self.resume_state["config"])
+            # the run's own config wins, except that train.epochs may be raised
+            self.config = unflatten(type(self.config), {"train.epochs": self.config.train.epochs}, base=saved)
+        torch.set_num_threads(self.config.train.torch_threads)
+        self.weights_publisher = self.create_publisher(UInt8MultiArray, POLICY_WEIGHTS_TOPIC, LATCHED_QOS)
+        self.stats_publisher = self.create_publisher(Float64MultiArray, LEARNER_STATS_TOPIC, STATS_QOS)
+        self.specs: dict[str, EnvSpec] = {}
+        self._spec_json: dict[str, str] = {}
+        self.assembler: EpisodeAssembler | None = None
+        self.loop: LearnerLoop | None = None
+        self.malformed_records = 0
+        self.republished_ignored = 0
+        self.records_received = 0
+        self._last_record: dict[str, StepRecord] = {}
+        self.stop = threading.Event()
+        self.thread: threading.Thread | None = None
+        self._spec_subscriptions: dict[str, object] = {}
+        for sim_id in [*self.sim_ids, *self.eval_sim_ids]:
+            self._watch(sim_id)
+        if not self.sim_ids:
+            self.create_timer(1.0, self._discover)
+        self.create_timer(stats_period, self._publish_stats)
+        self.create_timer(10.0, self._log_progress)
+
+    # -- sims ------------------------------------------------------------------------------------
+    def _discover(self) -> None:
+        for topic, _types in self.get_topic_names_and_types():
+            sim_id = sim_id_from_topic(topic)
+            if sim_id is not None and topic.endswith("/spec"):
+                self._watch(sim_id)
+
+    def _watch(self, sim_id: str) -> None:
+        if sim_id not in self._spec_subscriptions:
+            self._spec_subscriptions[sim_id] = self.create_subscription(
+                String, spec_topic(sim_id), functools.partial(self._on_spec, sim_id), LATCHED_QOS
+            )
+
+    def _on_spec(self, sim_id: str, message: String) -> None:
+        if sim_id in self.specs:
+            if message.data != self._spec_json.get(sim_id) and self.assembler is not None:
+                # A respawned sim (run_stack gives it a new seed): drop the episode its crash cut short
+                # (INCOMPLETE) and forget its completed ids, since its episode ids may start again at 0.
+                self._spec_json[sim_id] = message.data
+                self.assembler.drop_sim(sim_id)
+                self.log.warning(f"{sim_id} re-announced its spec (respawned?): open episode dropped")
+            return
+        try:
+            spec = EnvSpec.from_msg(message)
+        except ContractError as error:
+            self.log.error(f"ignoring {sim_id}: bad spec: {error}")
+            return
+        if self.specs:
+            first = next(iter(self.specs.values()))
+            if (spec.env_id, spec.sizes, spec.max_episode_steps) != (
+                first.env_id,
+                first.sizes,
+                first.max_episode_steps,
+            ):
+                self.log.error(f"ignoring {sim_id}: {spec.env_id} differs from {first.env_id}")
+                return
+        self.specs[sim_id] = spec
+        self._spec_json[sim_id] = message.data
+        if self.loop is None:
+            self._start_training(spec)
+        self.create_subscription(
+            Float64MultiArray, step_topic(sim_id), functools.partial(self._on_step, sim_id), STEP_QOS
+        )
+        self.log.info(f"listening to {sim_id} ({'eval' if sim_id in self.eval_sim_ids else 'training'})")
+
+    def _start_training(self, spec: EnvSpec) -> None:
+        if spec.env_id != self.config.train.env_id:
+            self.log.warning(f"train.env_id is {self.config.train.env_id}, the sims run {spec.env_id}")
+        env = make_env(spec.env_id)
+        info = task_info(env)
+        if (info.dims.observation, info.dims.goal, info.dims.action) != (
+            spec.observation_size, spec.goal_size, spec.action_size
+        ):  # fmt: skip
+            raise ValueError(f"spec sizes {spec.sizes} differ from the local {spec.env_id}: {info.dims}")
+        self._env = env  # keeps compute_reward's env alive
+        core = LearnerCore(self.config, info.dims, spec.max_episode_steps, info.compute_reward, self.config.train.seed)
+        self.assembler = EpisodeAssembler(expected_steps=spec.max_episode_steps)
+        self.loop = LearnerLoop(self.config, core, self._publish_weights, self.out_dir, self.settings)
+        self.loop.dropped_episodes = lambda: self.assembler.counters.dropped_total if self.assembler else 0
+        if self.resume_state is not None:
+            self.loop.load_state_dict(self.resume_state)
+            self.log.info(f"resumed at epoch {self.loop.epoch}, {core.updates} updates")
+            self.resume_state = None
+        if self.out_dir is not None:
+            self.out_dir.mkdir(parents=True, exist_ok=True)
+        self.thread = threading.Thread(target=self.loop.run, args=(self.stop,), name="pher_training", daemon=True)
+        self.thread.start()
+
+    # -- step stream ----------------------------------------------------------------------------
+    def _on_step(self, sim_id: str, message: Float64MultiArray) -> None:
+        assert self.assembler is not None and self.loop is not None
+        self.records_received += 1
+        try:
+            record = StepRecord.from_msg(message, self.specs[sim_id].sizes)
+        except ContractError:
+            self.malformed_records += 1
+            return
+        last = self._last_record.get(sim_id)
+        if last is not None and (last.episode, last.step) == (record.episode, record.step) and last.equals(record):
+            self.republished_ignored += 1  # a lockstep republish (timeout): the same record again
+            return
+        self._last_record[sim_id] = record
+        assembled = self.assembler.add(sim_id, record)
+        if assembled is None:
+            return
+        if sim_id in self.eval_sim_ids:
+            self.loop.submit_eval(bool(assembled.episode.is_success[-1]))
+        else:
+            self.loop.submit_training(assembled.episode)
+
+    def _publish_weights(self, payload: WeightsPayload) -> None:
+        self.weights_publisher.publish(payload.to_msg())
+
+    def dropped(self) -> dict[str, int]:
+        counts = {reason.value: n for reason, n in self.assembler.counters.dropped.items()} if self.assembler else {}
+        counts["malformed"] = counts.get("malformed", 0) + self.malformed_records
+        return counts
+
+    def _publish_stats(self) -> None:
+        if self.loop is not None:
+            self.stats_publisher.publish(self.loop.stats(self.dropped()).to_msg())
+
+    def _log_progress(self) -> None:
+        if self.loop is None or self.assembler is None:
+            return
+        counters = self.assembler.counters
+        self.log.info(
+            f"records {self.records_received} (republished {self.republished_ignored}, malformed "
+            f"{self.malformed_records}), episodes stored {self.loop.episodes_stored} queued {self.loop.queued_episodes} "
+            f"dropped {self.dropped()} assembled {counters.stored}, updates {self.loop.core.updates}, "
+            f"epoch {self.loop.epoch}/{self.loop.boundaries}"
+        )
+
+    def shutdown(self) -> None:
+        """Stop the training thread (it writes the final checkpoint) and publish the last stats."""
+        self.stop.set()
+        if self.loop is not None:
+            self.loop.wake()
+        if self.thread is not None:
+            self.thread.join(timeout=120.0)
+        if self.loop is not None:
+            self.log.info(
+                f"stopped: epoch {self.loop.epoch}, {self.loop.core.updates} updates, "
+                f"{self.loop.episodes_stored} episodes, checkpoint in {self.out_dir}"
+            )
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ensure_ros_isolation()
+    # The training thread holds the GIL between torch kernels; a short switch interval lets the
+    # executor thread take step records promptly (the default 5 ms starves it: records pile up).
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
+    rclpy.init(args=list(argv) if argv is not None else sys.argv)
+    signal.signal(signal.SIGTERM, lambda *_: try_shutdown())
+    node = None
+    try:
+        node = LearnerNode()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while ok():
+            executor.spin_once(timeout_sec=0.2)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.shutdown()
+            node.destroy_node()  # type: ignore[no-untyped-call]
+        try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

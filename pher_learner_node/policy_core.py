@@ -1,0 +1,401 @@
+"""The policy node's ROS-free core: decode step records, batch, act, encode commands, load weights.
+
+Per served sim the core holds a :class:`StepCodec` built from the sim's spec; it checks each incoming
+step message against the spec's layout (labels, sizes, offsets: one tuple comparison) and slices out
+what acting needs (episode, step, observation, desired goal, done), without building a full
+:class:`~pher_msgs_py.StepRecord`. A message that does not match is decoded the slow way, which
+raises the precise :class:`~pher_msgs_py.ContractError`; it is counted and never answered.
+
+Acting (``a`` for every pending record, one batch per mode):
+
+    warm-up (no weights loaded yet):  a ~ U[-1, 1]^action                      (both modes)
+    TRAIN:  a = clip(π(ô, ĝ) + noise_eps N(0, I), -1, 1), replaced by U[-1, 1] w.p. random_eps
+    EVAL:   a = π(ô, ĝ)                                                      (deterministic)
+
+π runs in numpy (:class:`NumpyActor`): the weights are validated by
+:meth:`ActorPolicy.load_tensors` (manifest names, shapes, dtypes, finiteness) and then copied out as
+float32 matrices, because a 3x256 torch forward of one row costs ~3x more than the numpy one and
+this path sits in the lockstep loop. The result equals ``ActorPolicy.act(explore=False)`` to float32
+rounding (tested).
+
+Evaluation rounds. Eval sims are answered only inside a round: the learner asks for round ``r`` of
+``n`` episodes with the weights metadata ``eval_round = r``, ``eval_episodes = n``; the payload that
+first carries a new ``r`` becomes the eval snapshot. The core admits the next ``n`` eval episodes
+(counted at their step 0) and holds every other eval step 0 unanswered (the lockstep sim waits), so
+each round's episodes are driven by one fixed set of weights while training goes on.
+
+Throttle (``max_backlog_episodes`` > 0): the learner's weights metadata carries ``backlog_episodes``
+(episodes received but not yet stored and trained on). While ``backlog + finished ≥ max_backlog``,
+where ``finished`` counts the training episodes this policy finished since that payload, a training
+sim's step 0 is held, so rollouts cannot run arbitrarily far ahead of the updates. The hold ends with
+the next payload, or after ``THROTTLE_TIMEOUT_S`` without one (episodes the learner never receives,
+e.g. before it subscribed, never produce a payload; the timeout keeps that from stalling the run).
+"""
+
+from __future__ import annotations
+
+import array
+import math
+from collections import deque
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from enum import Enum
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension, MultiArrayLayout, UInt8MultiArray
+
+from pher_learner_node.agent.policy import ActorPolicy
+from pher_learner_node.config import LearnerConfig
+from pher_learner_node.episode import EpisodeDims
+from pher_msgs_py import ContractError, EnvSpec, PolicyStats, StepRecord, WeightsPayload
+from pher_msgs_py.errors import Violation
+from pher_msgs_py.step import SEGMENTS
+
+FloatArray = npt.NDArray[np.float64]
+THROTTLE_TIMEOUT_S = 2.0
+
+
+class PolicyMode(Enum):
+    """How a sim is served."""
+
+    TRAIN = "train"
+    """Exploring behaviour policy; the sim's episodes are training data."""
+    EVAL = "eval"
+    """Deterministic π, only inside evaluation rounds."""
+
+
+class RejectReason(Enum):
+    """Why an incoming message was not used."""
+
+    MALFORMED_STEP = "malformed_step"
+    UNKNOWN_SIM = "unknown_sim"
+    MALFORMED_WEIGHTS = "malformed_weights"
+    MISMATCHED_WEIGHTS = "mismatched_weights"
+
+
+@dataclass(frozen=True)
+class StepView:
+    """What acting needs from one step record."""
+
+    sim_id: str
+    episode: int
+    step: int
+    observation: FloatArray
+    desired_goal: FloatArray
+    done: bool
+    received_s: float
+
+
+class StepCodec:
+    """Fast checked decode of a sim's step messages and encode of its commands (see module doc)."""
+
+    def __init__(self, spec: EnvSpec) -> None:
+        self.spec = spec
+        sizes = {"observation": spec.observation_size, "achieved_goal": spec.goal_size,
+                 "desired_goal": spec.goal_size, "action": spec.action_size}  # fmt: skip
+        layout: list[tuple[str, int, int]] = []
+        offset = 0
+        self.offsets: dict[str, int] = {}
+        for name in SEGMENTS:
+            size = sizes.get(name, 1)
+            layout.append((name, size, offset))
+            self.offsets[name] = offset
+            offset += size
+        self.layout = tuple(layout)
+        self.length = offset
+        self._command_dims = [
+            MultiArrayDimension(label="episode", size=1, stride=0),
+            MultiArrayDimension(label="step", size=1, stride=1),
+            MultiArrayDimension(label="action", size=spec.action_size, stride=2),
+        ]
+
+    def decode(self, message: Float64MultiArray, received_s: float) -> StepView:
+        """Checked slice of ``message``; ContractError if it does not match the spec's layout."""
+        dims = message.layout.dim
+        signature = tuple((d.label, d.size, d.stride) for d in dims)
+        data = np.frombuffer(message.data, dtype=np.float64) if len(message.data) else np.zeros(0)
+        if signature != self.layout or message.layout.data_offset != 0 or data.size != self.length:
+            StepRecord.from_msg(message, self.spec.sizes)  # raises the precise ContractError
+            raise ContractError("StepRecord", "layout", Violation.BAD_LAYOUT, "does not match the sim's spec")
+        o = self.offsets
+        observation = data[o["observation"] : o["observation"] + self.spec.observation_size]
+        goal = data[o["desired_goal"] : o["desired_goal"] + self.spec.goal_size]
+        episode, step = data[0], data[1]
+        if not (np.isfinite(observation).all() and np.isfinite(goal).all()):
+            StepRecord.from_msg(message, self.spec.sizes)
+            raise ContractError("StepRecord", "observation", Violation.NON_FINITE, "contains NaN or inf")
+        if not (episode == int(episode) >= 0 and step == int(step) >= 0 and episode <= 2**53 and step <= 2**53):
+            StepRecord.from_msg(message, self.spec.sizes)
+            raise ContractError("StepRecord", "episode", Violation.NON_INTEGER, f"bad ids {episode}, {step}")
+        done = bool(data[o["terminated"]] == 1.0 or data[o["truncated"]] == 1.0)
+        return StepView(self.spec.sim_id, int(episode), int(step), observation, goal, done, received_s)
+
+    def command(self, episode: int, step: int, action: npt.NDArray[Any]) -> Float64MultiArray:
+        """The JointCommand message for (episode, step) (same bytes as ``JointCommand.to_msg``)."""
+        message = Float64MultiArray()
+        message.layout = MultiArrayLayout(dim=self._command_dims, data_offset=0)
+        values = np.empty(2 + self.spec.action_size, dtype=np.float64)
+        values[0], values[1] = episode, step
+        values[2:] = action
+        data = array.array("d")
+        data.frombytes(values.tobytes())
+        message.data = data
+        return message
+
+
+class NumpyActor:
+    """``π(x) = tanh(W_L relu(... relu(W_1 x + b_1)) + b_L)`` in float32 numpy, from an ActorPolicy."""
+
+    def __init__(self, policy: ActorPolicy) -> None:
+        state = policy.actor.state_dict()
+        linear = sorted({int(name.split(".")[1]) for name in state if name.startswith("net.")})
+        self.weights = [state[f"net.{i}.weight"].numpy().T.astype(np.float32).copy() for i in linear]
+        self.biases = [state[f"net.{i}.bias"].numpy().astype(np.float32).copy() for i in linear]
+        stats = policy.statistics
+        self.observation_mean = stats["observation_normalizer.mean"].copy()
+        self.observation_std = stats["observation_normalizer.std"].copy()
+        self.goal_mean = stats["goal_normalizer.mean"].copy()
+        self.goal_std = stats["goal_normalizer.std"].copy()
+        self.clip = policy.observation_clip
+
+    def __call__(self, observation: FloatArray, goal: FloatArray) -> npt.NDArray[np.float32]:
+        clip = self.clip
+        inputs = np.concatenate(
+            [
+                np.clip((observation - self.observation_mean) / self.observation_std, -clip, clip),
+                np.clip((goal - self.goal_mean) / self.goal_std, -clip, clip),
+            ],
+            axis=1,
+        ).astype(np.float32)
+        hidden = inputs
+        last = len(self.weights) - 1
+        for i, (weight, bias) in enumerate(zip(self.weights, self.biases, strict=True)):
+            hidden = hidden @ weight + bias
+            if i < last:
+                np.maximum(hidden, 0.0, out=hidden)
+        return np.tanh(hidden)
+
+
+@dataclass
+class PolicyCounters:
+    commands_sent: int = 0
+    batches: int = 0
+    batch_rows: int = 0
+    weights_loaded: int = 0
+    weights_rejected: int = 0
+    weights_version: int = 0
+    rejected: dict[RejectReason, int] = field(default_factory=lambda: dict.fromkeys(RejectReason, 0))
+    training_episodes_finished: int = 0
+    eval_episodes_admitted: int = 0
+    held_step0: int = 0
+
+
+class LatencyWindow:
+    """The last ``size`` per-step latencies (record received → command handed to the publisher)."""
+
+    def __init__(self, size: int = 2048) -> None:
+        self.values: deque[float] = deque(maxlen=size)
+
+    def add(self, seconds: float) -> None:
+        self.values.append(seconds)
+
+    def mean_ms(self) -> float:
+        return float(np.mean(self.values)) * 1e3 if self.values else math.nan
+
+    def p99_ms(self) -> float:
+        return float(np.percentile(np.asarray(self.values), 99)) * 1e3 if self.values else math.nan
+
+
+class PolicyCore:
+    """Serves many sims; see the module docstring."""
+
+    def __init__(self, config: LearnerConfig, seed: int, max_backlog_episodes: int = 0) -> None:
+        if max_backlog_episodes < 0:
+            raise ValueError(f"max_backlog_episodes must be >= 0, got {max_backlog_episodes}")
+        self.config = config
+        self.rng = np.random.default_rng(seed)
+        self.max_backlog_episodes = max_backlog_episodes
+        self.codecs: dict[str, StepCodec] = {}
+        self.modes: dict[str, PolicyMode] = {}
+        self.dims: EpisodeDims | None = None
+        self.policy: ActorPolicy | None = None
+        self.train_actor: NumpyActor | None = None
+        self.eval_actor: NumpyActor | None = None
+        self.counters = PolicyCounters()
+        self.latency = LatencyWindow()
+        self.pending: dict[str, StepView] = {}
+        self.held: dict[str, StepView] = {}
+        self.eval_round = 0
+        self.eval_remaining = 0
+        self._eval_admitted: dict[str, int] = {}
+        self._backlog: int | None = None
+        self._finished_since_payload = 0
+        self._payload_time_s = 0.0
+        self._now_s = 0.0
+
+    # -- sims ------------------------------------------------------------------------------------
+    def add_sim(self, spec: EnvSpec, mode: PolicyMode) -> None:
+        """Serve ``spec.sim_id``; every sim must have the same vector sizes (one network)."""
+        dims = EpisodeDims(spec.observation_size, spec.goal_size, spec.action_size)
+        if self.dims is None:
+            self.dims = dims
+            self.policy = ActorPolicy(self.config.network, dims, self.config.exploration,
+                                      self.config.ddpg.observation_clip)  # fmt: skip
+        elif dims != self.dims:
+            raise ValueError(f"sim {spec.sim_id} has sizes {dims}, the policy serves {self.dims}")
+        if any(low != -1.0 for low in spec.action_low) or any(high != 1.0 for high in spec.action_high):
+            raise ValueError(f"sim {spec.sim_id}: the actor outputs [-1, 1], the spec bounds differ")
+        self.codecs[spec.sim_id] = StepCodec(spec)
+        self.modes[spec.sim_id] = mode
+
+    # -- steps -----------------------------------------------------------------------------------
+    def on_step(self, sim_id: str, message: Float64MultiArray, received_s: float) -> None:
+        """Decode and queue the record for acting (or hold it, or count it as rejected)."""
+        codec = self.codecs.get(sim_id)
+        if codec is None:
+            self.counters.rejected[RejectReason.UNKNOWN_SIM] += 1
+            return
+        try:
+            view = codec.decode(message, received_s)
+        except ContractError:
+            self.counters.rejected[RejectReason.MALFORMED_STEP] += 1
+            return
+        self._now_s = received_s
+        if view.done:
+            if self.modes[sim_id] is PolicyMode.TRAIN:
+                self.counters.training_episodes_finished += 1
+                self._finished_since_payload += 1
+            self.pending.pop(sim_id, None)
+            return
+        if view.step == 0:
+            if not self._admit(view):
+                self.held[sim_id] = view
+                self.counters.held_step0 += 1
+                return
+            self.held.pop(sim_id, None)
+        else:
+            self.held.pop(sim_id, None)
+        if self.modes[sim_id] is PolicyMode.EVAL and self._eval_admitted.get(sim_id) != view.episode:
+            return  # the rest of an eval episode that began outside a round
+        self.pending[sim_id] = view
+
+    def _admit(self, view: StepView) -> bool:
+        """May a new episode start on this sim now?"""
+        if self.modes[view.sim_id] is PolicyMode.EVAL:
+            if self._eval_admitted.get(view.sim_id) == view.episode:
+                return True  # a republished step 0 of an admitted episode
+            if self.eval_remaining <= 0 or self.eval_actor is None:
+                return False
+            self.eval_remaining -= 1
+            self.counters.eval_episodes_admitted += 1
+            self._eval_admitted[view.sim_id] = view.episode
+            return True
+        return not self.throttled()
+
+    def throttled(self) -> bool:
+        if self.max_backlog_episodes == 0 or self._backlog is None:
+            return False
+        if self._now_s - self._payload_time_s > THROTTLE_TIMEOUT_S:
+            return False
+        return self._backlog + self._finished_since_payload >= self.max_backlog_episodes
+
+    def release_held(self) -> None:
+        """Re-admit held step-0 records (after new weights / a new eval round)."""
+        for sim_id, view in list(self.held.items()):
+            if self._admit(view):
+                del self.held[sim_id]
+                self.pending[sim_id] = view
+
+    def act_pending(self) -> list[tuple[str, Float64MultiArray, float]]:
+        """Commands for every pending record: ``(sim_id, message, received_s)``; one batch per mode."""
+        if not self.pending:
+            return []
+        views = list(self.pending.values())
+        self.pending.clear()
+        out: list[tuple[str, Float64MultiArray, float]] = []
+        for mode in PolicyMode:
+            group = [v for v in views if self.modes[v.sim_id] is mode]
+            if not group:
+                continue
+            actions = self._actions(mode, group)
+            self.counters.batches += 1
+            self.counters.batch_rows += len(group)
+            for view, action in zip(group, actions, strict=True):
+                message = self.codecs[view.sim_id].command(view.episode, view.step, action)
+                out.append((view.sim_id, message, view.received_s))
+        self.counters.commands_sent += len(out)
+        return out
+
+    def _actions(self, mode: PolicyMode, group: list[StepView]) -> npt.NDArray[Any]:
+        assert self.dims is not None
+        actor = self.eval_actor if mode is PolicyMode.EVAL else self.train_actor
+        if actor is None:
+            return self.rng.uniform(-1.0, 1.0, size=(len(group), self.dims.action))
+        observation = np.stack([v.observation for v in group])
+        goal = np.stack([v.desired_goal for v in group])
+        action = actor(observation, goal).astype(np.float64)
+        if mode is PolicyMode.TRAIN:
+            eps = self.config.exploration
+            action = np.clip(action + eps.noise_eps * self.rng.standard_normal(action.shape), -1.0, 1.0)
+            use_random = self.rng.random(len(group)) < eps.random_eps
+            if use_random.any():
+                action[use_random] = self.rng.uniform(-1.0, 1.0, size=(int(use_random.sum()), self.dims.action))
+        return action
+
+    def record_latency(self, received_s: float, sent_s: float) -> None:
+        self.latency.add(sent_s - received_s)
+
+    # -- weights ---------------------------------------------------------------------------------
+    def on_weights(self, message: UInt8MultiArray, now_s: float | None = None) -> bool:
+        """Decode, check against the network and load; False (counted) on any problem."""
+        if self.policy is None:
+            return False  # no spec yet: the latched payload is re-read when the first sim is added
+        try:
+            payload = WeightsPayload.from_msg(message)
+        except ContractError:
+            self.counters.weights_rejected += 1
+            self.counters.rejected[RejectReason.MALFORMED_WEIGHTS] += 1
+            return False
+        return self.load_payload(payload, now_s)
+
+    def load_payload(self, payload: WeightsPayload, now_s: float | None = None) -> bool:
+        assert self.policy is not None
+        try:
+            self.policy.load_tensors(payload.tensors)
+        except ValueError:
+            self.counters.weights_rejected += 1
+            self.counters.rejected[RejectReason.MISMATCHED_WEIGHTS] += 1
+            return False
+        self.train_actor = NumpyActor(self.policy)
+        self.counters.weights_loaded += 1
+        self.counters.weights_version = payload.version
+        metadata: Mapping[str, Any] = payload.metadata
+        backlog = metadata.get("backlog_episodes")
+        if isinstance(backlog, int):
+            self._backlog = backlog
+            self._finished_since_payload = 0
+            self._payload_time_s = self._now_s if now_s is None else now_s
+        round_id = metadata.get("eval_round")
+        episodes = metadata.get("eval_episodes")
+        if isinstance(round_id, int) and isinstance(episodes, int) and round_id > self.eval_round:
+            self.eval_round = round_id
+            self.eval_remaining = max(0, episodes)
+            self.eval_actor = self.train_actor
+        self.release_held()
+        return True
+
+    # -- stats -----------------------------------------------------------------------------------
+    def stats(self) -> PolicyStats:
+        c = self.counters
+        return PolicyStats(
+            commands_sent=c.commands_sent,
+            weights_version=c.weights_version,
+            weights_loaded=c.weights_loaded,
+            weights_rejected=c.weights_rejected,
+            batches=c.batches,
+            mean_batch_size=c.batch_rows / c.batches if c.batches else math.nan,
+            latency_mean_ms=self.latency.mean_ms(),
+            latency_p99_ms=self.latency.p99_ms(),
+        )

@@ -1,0 +1,191 @@
+"""The policy node: answers every sim's step record with a joint command (thin shell over PolicyCore).
+
+    python -m pher_learner_node.policy_node --ros-args -p sim_ids:="[fetch_reach_0]" \
+        -p eval_sim_ids:="[fetch_reach_eval]" -p network.hidden_size:=64
+
+Parameters: every LearnerConfig field (``network.*``, ``exploration.*``, ``ddpg.observation_clip`` are
+used; the others are accepted so one params file serves learner and policy), plus
+
+- ``sim_ids`` (string array): training sims served in TRAIN mode; empty: discover ``/pher/*/spec``.
+- ``eval_sim_ids`` (string array): sims served in EVAL mode (also with discovery).
+- ``seed`` (int): exploration and warm-up RNG.
+- ``max_backlog_episodes`` (int, 0 = off): see :mod:`pher_learner_node.policy_core`.
+- ``stats_period_s`` (float): period of ``/pher/policy/stats``.
+
+Topics: subscribes ``/pher/<sim>/spec`` and ``/pher/<sim>/step`` per sim and the latched
+``/pher/policy/weights``; publishes ``/pher/<sim>/joint_command`` and ``/pher/policy/stats``.
+
+Spinning: one executor callback is taken (blocking); when several sims are served, the callbacks that
+are already ready are taken too (no wait), and then all pending records are answered in one batch per
+mode. Latency = time from entering the step callback to handing the command to ``publish``.
+"""
+
+from __future__ import annotations
+
+import functools
+import signal
+import sys
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.publisher import Publisher
+from rclpy.utilities import ok, try_shutdown
+from std_msgs.msg import Float64MultiArray, String, UInt8MultiArray
+
+from pher_learner_node.config import LearnerConfig
+from pher_learner_node.params import flatten, unflatten
+from pher_learner_node.policy_core import PolicyCore, PolicyMode
+from pher_msgs_py import ContractError, EnvSpec
+from pher_msgs_py.ros_env import ensure_ros_isolation
+from pher_msgs_py.topics import (
+    COMMAND_QOS,
+    LATCHED_QOS,
+    POLICY_STATS_TOPIC,
+    POLICY_WEIGHTS_TOPIC,
+    STATS_QOS,
+    STEP_QOS,
+    command_topic,
+    sim_id_from_topic,
+    spec_topic,
+    step_topic,
+)
+
+
+def declare_learner_config(node: Node) -> LearnerConfig:
+    """Declare every LearnerConfig field as a ROS parameter and read the config back."""
+    defaults = flatten(LearnerConfig())
+    for name, value in defaults.items():
+        node.declare_parameter(name, value)
+    return unflatten(LearnerConfig, {name: node.get_parameter(name).value for name in defaults})
+
+
+def string_list(node: Node, name: str) -> list[str]:
+    node.declare_parameter(name, Parameter.Type.STRING_ARRAY)
+    value = node.get_parameter(name).value
+    if value is None:
+        return []
+    if isinstance(value, str):  # -p name:=a,b
+        return [v.strip() for v in value.split(",") if v.strip()]
+    return [str(v) for v in value]
+
+
+class PolicyNode(Node):
+    def __init__(self) -> None:
+        super().__init__("pher_policy")
+        self.log: Any = self.get_logger()  # type: ignore[no-untyped-call]
+        self.config = declare_learner_config(self)
+        self.sim_ids = string_list(self, "sim_ids")
+        self.eval_sim_ids = string_list(self, "eval_sim_ids")
+        seed = int(self.declare_parameter("seed", 0).value)
+        backlog = int(self.declare_parameter("max_backlog_episodes", 0).value)
+        stats_period = float(self.declare_parameter("stats_period_s", 1.0).value)
+        self.core = PolicyCore(self.config, seed, backlog)
+        self.command_publishers: dict[str, Publisher] = {}
+        self._spec_subscriptions: dict[str, object] = {}
+        self._step_subscriptions: dict[str, object] = {}
+        self._last_weights: UInt8MultiArray | None = None
+        self.stats_publisher = self.create_publisher(Float64MultiArray, POLICY_STATS_TOPIC, STATS_QOS)
+        self.create_subscription(UInt8MultiArray, POLICY_WEIGHTS_TOPIC, self._on_weights, LATCHED_QOS)
+        self.create_timer(stats_period, self._publish_stats)
+        self.discover = not self.sim_ids
+        for sim_id in [*self.sim_ids, *self.eval_sim_ids]:
+            self._watch(sim_id)
+        if self.discover:
+            self.create_timer(1.0, self._discover)
+            self._discover()
+        self.log.info(f"serving {self.sim_ids or 'discovered sims'} (train) and {self.eval_sim_ids} (eval)")
+
+    # -- sims ------------------------------------------------------------------------------------
+    def _discover(self) -> None:
+        for topic, _types in self.get_topic_names_and_types():
+            sim_id = sim_id_from_topic(topic)
+            if sim_id is not None and topic.endswith("/spec"):
+                self._watch(sim_id)
+
+    def _watch(self, sim_id: str) -> None:
+        if sim_id in self._spec_subscriptions:
+            return
+        self._spec_subscriptions[sim_id] = self.create_subscription(
+            String, spec_topic(sim_id), functools.partial(self._on_spec, sim_id), LATCHED_QOS
+        )
+
+    def _on_spec(self, sim_id: str, message: String) -> None:
+        if sim_id in self._step_subscriptions:
+            return  # a respawned sim re-announces the same spec
+        try:
+            spec = EnvSpec.from_msg(message)
+            mode = PolicyMode.EVAL if sim_id in self.eval_sim_ids else PolicyMode.TRAIN
+            self.core.add_sim(spec, mode)
+        except (ContractError, ValueError) as error:
+            self.log.error(f"not serving {sim_id}: {error}")
+            return
+        self.command_publishers[sim_id] = self.create_publisher(Float64MultiArray, command_topic(sim_id), COMMAND_QOS)
+        self._step_subscriptions[sim_id] = self.create_subscription(
+            Float64MultiArray, step_topic(sim_id), functools.partial(self._on_step, sim_id), STEP_QOS
+        )
+        self.log.info(f"serving {sim_id} ({spec.env_id}) in {mode.value} mode")
+        if self.core.train_actor is None and self._last_weights is not None:
+            self._on_weights(self._last_weights)
+
+    # -- hot path ----------------------------------------------------------------------------------
+    def _on_step(self, sim_id: str, message: Float64MultiArray) -> None:
+        self.core.on_step(sim_id, message, time.perf_counter())
+
+    def answer_pending(self) -> None:
+        for sim_id, message, received_s in self.core.act_pending():
+            self.command_publishers[sim_id].publish(message)
+            self.core.record_latency(received_s, time.perf_counter())
+
+    def _on_weights(self, message: UInt8MultiArray) -> None:
+        self._last_weights = message
+        if self.core.policy is None:
+            return
+        if not self.core.on_weights(message, time.perf_counter()):
+            self.log.warning(
+                f"rejected a weights payload (rejected so far: {self.core.counters.weights_rejected}); "
+                f"keeping weights version {self.core.counters.weights_version}",
+                throttle_duration_sec=5.0,
+            )
+
+    def _publish_stats(self) -> None:
+        self.stats_publisher.publish(self.core.stats().to_msg())
+
+    def spin(self, executor: SingleThreadedExecutor) -> None:
+        while ok(context=self.context):
+            executor.spin_once(timeout_sec=0.2)
+            if not self.core.pending:
+                continue
+            served = len(self.core.codecs)
+            before = -1
+            while served > 1 and before != len(self.core.pending) and len(self.core.pending) < served:
+                before = len(self.core.pending)
+                executor.spin_once(timeout_sec=0.0)
+            self.answer_pending()
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ensure_ros_isolation()
+    rclpy.init(args=list(argv) if argv is not None else sys.argv)
+    signal.signal(signal.SIGTERM, lambda *_: try_shutdown())
+    node = None
+    try:
+        node = PolicyNode()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        node.spin(executor)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()  # type: ignore[no-untyped-call]
+        try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

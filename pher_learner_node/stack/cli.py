@@ -1,0 +1,248 @@
+"""``python scripts/run_stack.py``: train with N sims, an eval sim, the policy and the learner as processes.
+
+    python scripts/run_stack.py                                   # FetchPush-v4, pher, config/stack.yaml
+    python scripts/run_stack.py --env FetchReach-v4 --epochs 5    # the quick demo (config/env/FetchReach-v4.yaml)
+    python scripts/run_stack.py --out runs/x --resume             # continue runs/x from its checkpoint
+
+Every LearnerConfig field is also an option (``--replay.alpha 0.5``, ``--ddpg.batch_size 512``…).
+The run folder (``--out``, default ``runs/<time>_<env>_<replay>``) gets ``params.yaml`` and
+``run_config.json`` (the resolved config), ``logs/<node>.log``, ``progress.csv`` (one row per epoch,
+written by the learner), ``checkpoint.pt``, ``supervisor.json`` (pids, respawns, exit codes),
+``summary.json`` and, at the end, ``success.png``. Ctrl-C (SIGINT) or SIGTERM stops every node cleanly:
+the learner writes its checkpoint; exit code 0. A crashed sim or policy is respawned (``--max-respawns``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import json
+import math
+import signal
+import sys
+import time
+from collections.abc import Sequence
+from datetime import datetime
+from pathlib import Path
+from typing import Any
+
+from pher_learner_node.config import LearnerConfig
+from pher_learner_node.params import add_arguments, overrides_from_args
+from pher_learner_node.stack.settings import CONFIG_DIR, SettingsError, StackSettings, resolve
+from pher_learner_node.stack.supervisor import ChildRole, ChildSpec, Supervisor
+from pher_learner_node.train_local import TEST_SEED_OFFSET
+from pher_msgs_py.ros_env import Discovery, child_environment
+
+ALIASES = {"--env": "train.env_id", "--replay": "replay.mode", "--seed": "train.seed", "--epochs": "train.epochs"}
+EPISODE_ID_STRIDE = 1_000_000
+"""A respawned sim starts its episode ids at ``respawns · EPISODE_ID_STRIDE`` (never reused)."""
+RECORDER_MODULE = Path(__file__).resolve().parents[2] / "pher_msgs_py" / "tools" / "record.py"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="run_stack.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
+        allow_abbrev=False,
+    )  # fmt: skip
+    parser.add_argument("--num-sims", type=int, default=None, help="training sims (default: config/stack.yaml)")
+    parser.add_argument("--out", type=Path, default=None, help="run folder (default: runs/<time>_<env>_<replay>)")
+    parser.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
+    parser.add_argument("--record", type=Path, default=None, metavar="DIR", help="also record a rosbag2 bag into DIR")
+    parser.add_argument("--discovery", choices=["localhost", "subnet"], default="localhost",
+                        help="DDS discovery range of every node (default: localhost; subnet leaves the host)")  # fmt: skip
+    parser.add_argument("--max-respawns", type=int, default=None, help="respawns allowed per sim/policy")
+    parser.add_argument("--config-dir", type=Path, default=CONFIG_DIR, help="folder of stack.yaml, policy.yaml, env/")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--no-plot", action="store_true", help="no success.png at the end")
+    add_arguments(parser, LearnerConfig, ALIASES)
+    return parser
+
+
+def sim_base_name(env_id: str) -> str:
+    """``FetchReach-v4`` → ``fetch_reach``; ``HandManipulateBlockRotateZ-v1`` → ``hand_manipulate_block_rotate_z``."""
+    name = env_id.split("-")[0]
+    out = []
+    for i, char in enumerate(name):
+        if char.isupper() and i:
+            out.append("_")
+        out.append(char.lower() if char.isalnum() else "_")
+    return "".join(out)[:40]
+
+
+def ros_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, list | tuple):
+        return "[" + ", ".join(str(v) for v in value) + "]"
+    return str(value)
+
+
+class Stack:
+    """The children of one run and the argv of each."""
+
+    def __init__(self, settings: StackSettings, run_dir: Path, resume: bool, record: Path | None) -> None:
+        self.settings = settings
+        self.run_dir = run_dir
+        config = settings.learner_config
+        base = sim_base_name(config.train.env_id)
+        self.sim_ids = [f"{base}_{i}" for i in range(settings.num_sims)]
+        self.eval_sim_ids = [f"{base}_eval{'' if i == 0 else i}" for i in range(settings.eval_sims)]
+        self.params_file = run_dir / "params.yaml"
+        self.resume = resume
+        self.record = record
+
+    def _sim_argv(self, sim_id: str, seed: int, respawns: int) -> list[str]:
+        params = {
+            "env_id": self.settings.learner_config.train.env_id,
+            "sim_id": sim_id,
+            "seed": seed + 100 * respawns,
+            "first_episode": respawns * EPISODE_ID_STRIDE,
+            **self.settings.sim_params,
+        }
+        argv = [sys.executable, "-m", "pher_sim_node", "--ros-args"]
+        for name, value in params.items():
+            argv += ["-p", f"{name}:={ros_value(value)}"]
+        return argv
+
+    def _sim_argv_at(self, sim_id: str, seed: int, respawns: int) -> list[str]:
+        return self._sim_argv(sim_id, seed, respawns)
+
+    def _node_argv(self, module: str, extra: dict[str, Any]) -> list[str]:
+        argv = [sys.executable, "-m", module, "--ros-args", "--params-file", str(self.params_file)]
+        for name, value in extra.items():
+            argv += ["-p", f"{name}:={ros_value(value)}"]
+        return argv
+
+    def _learner_resumes(self, respawns: int) -> bool:
+        """--resume, or a respawned learner with a checkpoint to continue from."""
+        return self.resume or (respawns > 0 and (self.run_dir / "checkpoint.pt").is_file())
+
+    def specs(self) -> list[ChildSpec]:
+        seed = self.settings.learner_config.train.seed
+        ids: dict[str, Any] = {"sim_ids": self.sim_ids}
+        if self.eval_sim_ids:
+            ids["eval_sim_ids"] = self.eval_sim_ids
+        specs = [
+            ChildSpec(
+                "learner", ChildRole.LEARNER,
+                lambda r: self._node_argv("pher_learner_node.learner_node",
+                                          {**ids, "out_dir": str(self.run_dir), "resume": self._learner_resumes(r)}),
+                stop_timeout_s=120.0,
+            ),
+            ChildSpec("policy", ChildRole.POLICY,
+                      lambda r: self._node_argv("pher_learner_node.policy_node", {**ids, "seed": seed * 1000 + 7 + r})),
+        ]  # fmt: skip
+        for i, sim_id in enumerate(self.sim_ids):
+            specs.append(ChildSpec(sim_id, ChildRole.SIM,
+                                   functools.partial(self._sim_argv_at, sim_id, seed * 1000 + i)))  # fmt: skip
+        for i, sim_id in enumerate(self.eval_sim_ids):
+            specs.append(ChildSpec(sim_id, ChildRole.EVAL_SIM,
+                                   functools.partial(self._sim_argv_at, sim_id, TEST_SEED_OFFSET + seed * 1000 + i)))  # fmt: skip
+        if self.record is not None:
+            record = self.record
+            specs.append(ChildSpec("recorder", ChildRole.RECORDER,
+                                   lambda r: [sys.executable, "-m", "pher_msgs_py.tools.record", str(record)],
+                                   stop_timeout_s=30.0))  # fmt: skip
+        return specs
+
+
+def default_run_dir(settings: StackSettings) -> Path:
+    config = settings.learner_config
+    stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+    return Path("runs") / f"{stamp}_{config.train.env_id}_{config.replay.mode.value}_seed{config.train.seed}"
+
+
+def prepare(args: argparse.Namespace) -> tuple[StackSettings, Path]:
+    overrides = overrides_from_args(args, LearnerConfig)
+    stack_overrides = {"num_sims": args.num_sims, "max_respawns": args.max_respawns}
+    if args.resume:
+        if args.out is None:
+            raise SettingsError("--resume needs --out DIR (the run folder to continue)")
+        saved = args.out / "run_config.json"
+        if not (saved.is_file() and (args.out / "checkpoint.pt").is_file()):
+            raise SettingsError(f"--resume: {args.out} has no run_config.json and checkpoint.pt")
+        settings = StackSettings.from_json(json.loads(saved.read_text()))
+        if "train.epochs" in overrides:
+            from pher_learner_node.params import unflatten
+
+            settings.learner_config = unflatten(
+                LearnerConfig, {"train.epochs": overrides["train.epochs"]}, base=settings.learner_config
+            )
+        ignored = {k: v for k, v in overrides.items() if k != "train.epochs"}
+        if ignored:
+            print(f"--resume keeps the run's config; ignoring {ignored}", file=sys.stderr)
+        return settings, args.out
+    env_id = overrides.pop("train.env_id", None)
+    settings = resolve(str(env_id) if env_id is not None else None, overrides, stack_overrides, args.config_dir)
+    return settings, args.out if args.out is not None else default_run_dir(settings)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        settings, run_dir = prepare(args)
+    except (SettingsError, ValueError) as error:
+        print(f"run_stack: {error}", file=sys.stderr)
+        return 2
+    if args.record is not None and not RECORDER_MODULE.is_file():
+        print("run_stack: --record is not available yet (pher_msgs_py/tools/record.py is missing)", file=sys.stderr)
+        return 2
+    if args.record is not None and args.record.exists() and any(args.record.iterdir()):
+        print(f"run_stack: --record {args.record} must be a new or empty folder", file=sys.stderr)
+        return 2
+    run_dir.mkdir(parents=True, exist_ok=True)
+    settings.write(run_dir)
+    discovery = Discovery.SUBNET if args.discovery == "subnet" else Discovery.LOCALHOST
+    env = child_environment(discovery)
+    env.setdefault("PYTHONUNBUFFERED", "1")
+    # numpy's OpenBLAS threads only add spinning on a small machine (our matrices are one row or one
+    # batch); torch's threads are set by train.torch_threads.
+    env.setdefault("OPENBLAS_NUM_THREADS", "1")
+    root = str(Path(__file__).resolve().parents[2])
+    env["PYTHONPATH"] = root + (":" + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    stack = Stack(settings, run_dir, args.resume, args.record)
+    supervisor = Supervisor(stack.specs(), run_dir / "logs", env, settings.max_respawns, run_dir / "supervisor.json")
+    from pher_learner_node.stack.monitor import run_monitor
+
+    config = settings.learner_config
+    print(
+        f"run_stack: {config.train.env_id} {config.replay.mode.value} seed {config.train.seed}, "
+        f"{config.train.epochs} epochs, {len(stack.sim_ids)} training sim(s) + {len(stack.eval_sim_ids)} eval sim(s); "
+        f"run folder {run_dir}",
+        file=sys.stderr,
+    )
+    outcome = run_monitor(supervisor, settings, discovery, show_progress=not args.no_progress)
+    summary = {**outcome, "run_dir": str(run_dir), "respawns": {n: s.respawns for n, s in supervisor.children.items()}}
+    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=str))
+    if not args.no_plot and (run_dir / "progress.csv").is_file():
+        try:
+            from pher_learner_node.plotting import plot_success
+
+            plot_success([run_dir / "progress.csv"], run_dir / "success.png",
+                         f"{config.train.env_id} {config.replay.mode.value} seed {config.train.seed} (ROS stack)")  # fmt: skip
+        except (ValueError, OSError) as error:
+            print(f"run_stack: no plot: {error}", file=sys.stderr)
+    success = outcome.get("test_success")
+    print(
+        f"run_stack: {outcome['reason']}: epoch {outcome.get('epoch')} env_steps {outcome.get('env_steps')} "
+        f"test_success {success if success is None or math.isnan(success) else round(success, 3)} "
+        f"wall_s {outcome.get('wall_s', 0):.1f}; see {run_dir}",
+        file=sys.stderr,
+    )
+    return 0 if outcome["reason"] in ("finished", "interrupted") else 1
+
+
+def install_stop_signals() -> list[int]:
+    """SIGINT/SIGTERM → a flag (the list gets the signal number); the monitor loop polls it."""
+    received: list[int] = []
+
+    def handler(signum: int, _frame: object) -> None:
+        received.append(signum)
+
+    signal.signal(signal.SIGINT, handler)
+    signal.signal(signal.SIGTERM, handler)
+    return received
+
+
+def wait_s(start: float) -> float:
+    return time.monotonic() - start

@@ -1,0 +1,112 @@
+"""run_stack's own small ROS node: reads the learner's and policy's stats, drives the bar, decides when to stop.
+
+The loop: spin the stats subscriptions, let the supervisor respawn crashed children, and stop when
+the learner reports ``epoch >= train.epochs`` (finished), on SIGINT/SIGTERM (interrupted), or when a
+child that may not be respawned exits (failed). Stopping = :meth:`Supervisor.stop` (SIGINT to every
+child, the learner writes its checkpoint, process groups are killed).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import signal
+import time
+from typing import Any
+
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.signals import SignalHandlerOptions
+from std_msgs.msg import Float64MultiArray
+
+from pher_learner_node.stack.progress import Progress
+from pher_learner_node.stack.settings import StackSettings
+from pher_learner_node.stack.supervisor import EventKind, Supervisor
+from pher_msgs_py import ContractError, LearnerStats, PolicyStats
+from pher_msgs_py.ros_env import DISCOVERY_VARIABLE, Discovery
+from pher_msgs_py.topics import LEARNER_STATS_TOPIC, POLICY_STATS_TOPIC, STATS_QOS
+
+
+def run_monitor(
+    supervisor: Supervisor, settings: StackSettings, discovery: Discovery, show_progress: bool = True
+) -> dict[str, Any]:
+    import os
+
+    os.environ[DISCOVERY_VARIABLE] = discovery.value
+    received: list[int] = []
+    previous = {sig: signal.signal(sig, lambda s, _f: received.append(s)) for sig in (signal.SIGINT, signal.SIGTERM)}
+    context = Context()
+    rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
+    node = rclpy.create_node("pher_run_stack", context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    config = settings.learner_config
+    progress = Progress(config.train.epochs, f"{config.train.env_id} {config.replay.mode.value}", show_progress)
+
+    def on_learner(message: Float64MultiArray) -> None:
+        try:
+            progress.update(LearnerStats.from_msg(message))
+        except ContractError as error:
+            progress.write(f"run_stack: bad learner stats: {error}")
+
+    def on_policy(message: Float64MultiArray) -> None:
+        with contextlib.suppress(ContractError):
+            progress.policy = PolicyStats.from_msg(message)
+
+    node.create_subscription(Float64MultiArray, LEARNER_STATS_TOPIC, on_learner, STATS_QOS)
+    node.create_subscription(Float64MultiArray, POLICY_STATS_TOPIC, on_policy, STATS_QOS)
+    start = time.monotonic()
+    reason = "finished"
+    failed: dict[str, Any] = {}
+    try:
+        supervisor.start()
+        while True:
+            executor.spin_once(timeout_sec=0.1)
+            if received:
+                reason = "interrupted"
+                break
+            for event in supervisor.poll():
+                if event.kind is EventKind.RESPAWNED:
+                    progress.respawns = supervisor.respawns
+                    progress.write(
+                        f"run_stack: {event.name} exited with {event.exit_code}; respawned ({event.respawns}/"
+                        f"{supervisor.max_respawns}), log in logs/{event.name}.log"
+                    )
+                else:
+                    failed = {"child": event.name, "exit_code": event.exit_code, "respawns": event.respawns}
+            if failed:
+                reason = "failed"
+                progress.write(
+                    f"run_stack: {failed['child']} exited with {failed['exit_code']} and may not be respawned "
+                    f"(respawns {failed['respawns']}/{supervisor.max_respawns}); stopping. See its log."
+                )
+                break
+            if progress.last is not None and progress.last.epoch >= config.train.epochs:
+                break
+    finally:
+        progress.write("run_stack: stopping the nodes (the learner writes its checkpoint)...")
+        codes = supervisor.stop()
+        progress.close()
+        executor.shutdown()
+        node.destroy_node()
+        context.try_shutdown()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    last = progress.last
+    outcome: dict[str, Any] = {
+        "reason": reason,
+        "wall_s": time.monotonic() - start,
+        "stop_exit_codes": codes,
+        "epoch": last.epoch if last else 0,
+        "env_steps": last.env_steps if last else 0,
+        "updates": last.updates if last else 0,
+        "test_success": last.test_success if last else math.nan,
+        "dropped_episodes": last.dropped_episodes if last else 0,
+        "policy_latency_mean_ms": progress.policy.latency_mean_ms if progress.policy else math.nan,
+        "policy_latency_p99_ms": progress.policy.latency_p99_ms if progress.policy else math.nan,
+        "policy_weights_rejected": progress.policy.weights_rejected if progress.policy else 0,
+    }
+    if failed:
+        outcome["failed"] = failed
+    return outcome

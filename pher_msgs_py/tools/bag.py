@@ -1,0 +1,161 @@
+"""``pher-bag``: ``info`` and ``episodes`` of a recorded directory (or of one rosbag2 bag).
+
+``info DIR`` prints, like ``ros2 bag info``, the duration, start and end, message count, each topic
+with its type and count, and the episodes per sim, summed over all splits, then one line per split
+(``closed``, or why it cannot be read: ``split_0003: not closed (recorder killed?)``).
+
+``episodes DIR`` assembles the step records through the learner's
+:class:`~pher_learner_node.episode_assembly.EpisodeAssembler` (exactly as training from the bag does)
+and lists every stored episode per sim with its length, return and final success, then the drop counts.
+
+Exit status: 0 when every split is readable, 1 when some split is not (the others are still reported),
+2 when DIR is not a bag at all.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from datetime import UTC, datetime
+from pathlib import Path
+
+from rclpy.serialization import deserialize_message
+from std_msgs.msg import Float64MultiArray
+
+from pher_msgs_py.bag import BagError, open_bag_set
+from pher_msgs_py.bag.reader import BagSet
+from pher_msgs_py.bag.recorder import STEP_TYPE, is_step_topic
+from pher_msgs_py.errors import ContractError
+from pher_msgs_py.step import StepRecord
+from pher_msgs_py.topics import sim_id_from_topic
+
+EXIT_PROBLEMS = 1
+EXIT_NOT_A_BAG = 2
+
+
+def _time(t_ns: int) -> str:
+    stamp = datetime.fromtimestamp(t_ns / 1e9, tz=UTC)
+    return f"{stamp:%b %d %Y %H:%M:%S.%f} ({t_ns / 1e9:.9f})"
+
+
+def episodes_per_sim(bag_set: BagSet) -> dict[str, int]:
+    """Completed episodes per sim: the recorder's own count, or counted from the step records."""
+    counts: dict[str, int] = {}
+    uncounted = []
+    for split in bag_set.splits:
+        written = split.custom_data.get("pher.episodes")
+        if written is None:
+            uncounted.append(split.path)
+            continue
+        for item in filter(None, written.split(",")):
+            sim, _, count = item.partition("=")
+            counts[sim] = counts.get(sim, 0) + int(count)
+    if uncounted:
+        step_topics = {
+            t.topic for s in bag_set.splits if s.path in uncounted for t in s.topics if is_step_topic(t.topic)
+        }
+        for message in bag_set.messages(step_topics):
+            if message.split not in uncounted or message.msgtype != STEP_TYPE:
+                continue
+            try:
+                done = StepRecord.from_msg(deserialize_message(message.cdr, Float64MultiArray)).done
+            except ContractError:
+                continue
+            if done:
+                sim = sim_id_from_topic(message.topic) or "?"
+                counts[sim] = counts.get(sim, 0) + 1
+    return counts
+
+
+def cmd_info(bag_set: BagSet) -> None:
+    splits = bag_set.splits
+    count = sum(s.message_count for s in splits)
+    nonempty = [s for s in splits if s.message_count]
+    start = min((s.start_ns for s in nonempty), default=0)
+    end = max((s.end_ns for s in nonempty), default=0)
+    topics: dict[str, tuple[str, int]] = {}
+    for split in splits:
+        for topic in split.topics:
+            previous = topics.get(topic.topic, (topic.msgtype, 0))
+            topics[topic.topic] = (topic.msgtype, previous[1] + topic.count)
+    size = sum(f.stat().st_size for s in splits for f in s.storage_files if f.exists())
+    print(f"Files:             {bag_set.path}")
+    print(f"Bag size:          {size / 1e6:.3f} MB")
+    print("Storage id:        mcap")
+    print(f"Splits:            {len(splits)} readable, {len(bag_set.problems)} not")
+    print(f"Duration:          {(end - start) / 1e9:.9f}s")
+    print(f"Start:             {_time(start) if nonempty else '-'}")
+    print(f"End:               {_time(end) if nonempty else '-'}")
+    print(f"Messages:          {count}")
+    print("Topic information:")
+    width = max((len(t) for t in topics), default=0)
+    for name, (msgtype, topic_count) in sorted(topics.items()):
+        print(f"  Topic: {name:<{width}} | Type: {msgtype} | Count: {topic_count} | Serialization Format: cdr")
+    print("Episodes per sim (step records closing an episode; `episodes` validates them):")
+    for sim, episodes in sorted(episodes_per_sim(bag_set).items()):
+        print(f"  {sim}: {episodes}")
+    print("Splits:")
+    for split in splits:
+        print(f"  {split.path.name}: closed, {split.message_count} messages, {split.duration_ns / 1e9:.3f}s")
+    for problem in bag_set.problems:
+        print(f"  {problem}")
+
+
+def cmd_episodes(bag_set: BagSet, expected_steps: int | None) -> None:
+    from pher_learner_node.bag_ingest import BagIngestError, episodes_from_bags
+
+    try:
+        result = episodes_from_bags([bag_set.path], expected_steps=expected_steps)
+    except BagIngestError as error:
+        print(f"pher-bag: {error}", file=sys.stderr)
+        return
+    by_sim: dict[str, list[str]] = {}
+    for item in result.episodes:
+        episode = item.episode
+        by_sim.setdefault(item.sim_id, []).append(
+            f"  episode {item.episode_id:>6}: steps {episode.steps:>4}  return {float(episode.reward.sum()):>10.4f}  "
+            f"success {bool(episode.is_success[-1])}"
+        )
+    for sim in sorted(by_sim):
+        print(f"{sim}: {len(by_sim[sim])} episodes")
+        print("\n".join(by_sim[sim]))
+    counters = result.counters
+    dropped = ", ".join(f"{reason.value} {n}" for reason, n in counters.dropped.items())
+    print(
+        f"stored {counters.stored} episodes from {result.step_records} step records; dropped {dropped}; "
+        f"republished records ignored {result.republished_ignored + counters.republished_ignored}; "
+        f"malformed records {result.malformed_records}; respawned sims {result.respawns}"
+    )
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="pher-bag", description=__doc__.split("\n")[0])
+    verbs = parser.add_subparsers(dest="verb", required=True)
+    info = verbs.add_parser("info", help="duration, topics, types, counts, episodes per sim, splits")
+    info.add_argument("directory", type=Path)
+    episodes = verbs.add_parser("episodes", help="list and validate the episodes, as training would")
+    episodes.add_argument("directory", type=Path)
+    episodes.add_argument(
+        "--expected-steps", type=int, default=None, help="episode length to require (default: the spec's, as live)"
+    )
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        bag_set = open_bag_set(args.directory)
+    except BagError as error:
+        print(f"pher-bag: error: {error}", file=sys.stderr)
+        return EXIT_NOT_A_BAG
+    if args.verb == "info":
+        cmd_info(bag_set)
+    else:
+        cmd_episodes(bag_set, args.expected_steps)
+    for problem in bag_set.problems:
+        print(f"pher-bag: warning: {problem}", file=sys.stderr)
+    return EXIT_PROBLEMS if bag_set.problems else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,7 @@
+"""pher_sim_node: a MuJoCo goal env (Fetch, ShadowHand) on ROS 2 topics, in lockstep with the policy.
+
+- :mod:`pher_sim_node.envs`: the supported env ids and their contract mapping.
+- :mod:`pher_sim_node.core`: the ROS-free lockstep state machine (:class:`~pher_sim_node.core.SimCore`).
+- :mod:`pher_sim_node.node`: the thin rclpy node (``python -m pher_sim_node``).
+- :mod:`pher_sim_node.gym_client`: :class:`~pher_sim_node.gym_client.RosGoalEnv`, a gymnasium env over ROS.
+"""

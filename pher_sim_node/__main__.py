@@ -1,0 +1,89 @@
+"""Entry point: ``python -m pher_sim_node --ros-args -p env_id:=FetchPush-v4 ...`` (console script ``pher-sim-node``).
+
+Exit codes: 0 after SIGINT/SIGTERM (within 2 s, no traceback); 2 for a bad parameter or an unsupported env id
+(one line on stderr naming the problem and, for env ids, listing the supported ones).
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import sys
+import threading
+from types import FrameType
+
+EXIT_OK = 0
+EXIT_BAD_PARAMETER = 2
+
+
+def main(argv: list[str] | None = None) -> int:
+    stop = threading.Event()
+
+    def _on_signal(_signum: int, _frame: FrameType | None) -> None:
+        stop.set()
+
+    # Installed first, so a signal during the (slow) imports and env construction also ends cleanly.
+    signal.signal(signal.SIGINT, _on_signal)
+    signal.signal(signal.SIGTERM, _on_signal)
+    try:
+        return _run(sys.argv if argv is None else argv, stop)
+    except KeyboardInterrupt:
+        return EXIT_OK
+
+
+def _run(argv: list[str], stop: threading.Event) -> int:
+    from pher_msgs_py.ros_env import ensure_ros_isolation
+
+    ensure_ros_isolation()
+    # Offscreen camera rendering: EGL (headless GPU or Mesa) unless the user chose a backend.
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
+
+    from pher_sim_node.envs import UnsupportedEnvError
+    from pher_sim_node.node import SimNode, spin_executor
+
+    context = rclpy.context.Context()
+    rclpy.init(args=argv, context=context, signal_handler_options=SignalHandlerOptions.NO)
+    sim: SimNode | None = None
+    executor: SingleThreadedExecutor | None = None
+    threads: list[threading.Thread] = []
+    try:
+        try:
+            sim = SimNode(context=context)
+        except (UnsupportedEnvError, ValueError, TypeError) as error:
+            print(f"pher_sim_node: error: {error}", file=sys.stderr)
+            return EXIT_BAD_PARAMETER
+        except rclpy.exceptions.ParameterException as error:
+            print(f"pher_sim_node: error: bad parameter: {error}", file=sys.stderr)
+            return EXIT_BAD_PARAMETER
+        if stop.is_set():
+            return EXIT_OK
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(sim.node)
+        threads = [
+            threading.Thread(target=spin_executor, args=(sim.node, executor), name="executor", daemon=True),
+            threading.Thread(target=sim.run, name="lockstep", daemon=True),
+        ]
+        for thread in threads:
+            thread.start()
+        while not stop.wait(0.5):
+            if not all(thread.is_alive() for thread in threads):
+                print("pher_sim_node: error: a worker thread died", file=sys.stderr)
+                return 1
+        return EXIT_OK
+    finally:
+        if sim is not None:
+            sim.stop()
+        if executor is not None:
+            executor.shutdown(timeout_sec=1.0)
+        for thread in threads:
+            thread.join(timeout=1.0)
+        if sim is not None:
+            sim.destroy()
+        context.try_shutdown()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,357 @@
+"""The thin rclpy shell around :class:`~pher_sim_node.core.SimCore` (see docs/sim_node.md).
+
+Threads: the *lockstep thread* owns the core (every env call happens there) and waits directly on the
+command subscription (:mod:`pher_sim_node.direct`) with a timeout, so an idle sim sleeps in the kernel.
+An *executor thread* serves the reset service, parameter services, the step publisher's matched events and
+the diagnostics timer; it hands work to the lockstep thread through a queue and a guard condition.
+The main thread only waits for SIGINT/SIGTERM (see ``__main__``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import functools
+import queue
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PoseStamped
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.context import Context
+from rclpy.event_handler import PublisherEventCallbacks
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import Image, JointState
+from std_msgs.msg import Float64MultiArray, String
+from std_srvs.srv import Trigger
+
+from pher_msgs_py import StepRecord, topics
+from pher_sim_node.codec import StepEncoder
+from pher_sim_node.core import Mode, Outcome, OutcomeKind, SimConfig, SimCore, TimeoutPolicy
+from pher_sim_node.direct import DirectReader
+
+NODE_NAME = "pher_sim_node"
+IDLE_WAIT_S = 1.0
+"""Longest single wait of the lockstep thread when no deadline is pending (a wake-up per second at most)."""
+FLOAT = ParameterDescriptor(dynamic_typing=True)
+
+
+@dataclass
+class _Request:
+    """Work handed from the executor thread to the lockstep thread."""
+
+    action: Callable[[], str]
+    done: threading.Event = field(default_factory=threading.Event)
+    result: str = ""
+    error: str = ""
+
+
+def _to_time(seconds: float) -> tuple[int, int]:
+    whole = int(seconds)
+    return whole, round((seconds - whole) * 1e9) % 1_000_000_000
+
+
+class SimNode:
+    """Declares the parameters, builds the core, and connects it to topics; ``run()`` blocks until ``stop()``."""
+
+    def __init__(self, context: Context | None = None) -> None:
+        self.node = Node(NODE_NAME, context=context)
+        self.config, self.extra = self._read_parameters()
+        self.core = SimCore(self.config)
+        sim_id = self.config.sim_id
+        node = self.node
+        self.spec_pub = node.create_publisher(String, topics.spec_topic(sim_id), topics.LATCHED_QOS)
+        self.step_pub = node.create_publisher(
+            Float64MultiArray,
+            topics.step_topic(sim_id),
+            topics.STEP_QOS,
+            event_callbacks=PublisherEventCallbacks(matched=self._on_step_matched),
+        )
+        self.joint_pub = node.create_publisher(JointState, topics.joint_states_topic(sim_id), topics.SENSOR_QOS)
+        self.goal_pub = node.create_publisher(PoseStamped, topics.goal_topic(sim_id), topics.LATCHED_QOS)
+        self.clock_pub = node.create_publisher(Clock, topics.clock_topic(sim_id), topics.CLOCK_QOS)
+        self.diagnostics_pub = node.create_publisher(DiagnosticArray, topics.DIAGNOSTICS_TOPIC, 10)
+        self.image_pub = (
+            node.create_publisher(Image, topics.image_topic(sim_id), topics.SENSOR_QOS)
+            if self.config.render_size is not None
+            else None
+        )
+        self.reader: DirectReader[Float64MultiArray] = DirectReader(
+            node, Float64MultiArray, topics.command_topic(sim_id), topics.COMMAND_QOS
+        )
+        node.create_service(Trigger, topics.reset_service(sim_id), self._on_reset)
+        node.add_on_set_parameters_callback(self._on_set_parameters)
+        node.create_timer(self.extra["diagnostics_period_s"], self._publish_diagnostics)
+        self._encoder = StepEncoder(self.core.spec.sizes)
+        self._requests: queue.SimpleQueue[_Request] = queue.SimpleQueue()
+        self._stopping = threading.Event()
+        self._joint_msg = JointState()
+        self._joint_msg.name = list(self.core.spec.joint_names)
+        self._clock_msg = Clock()
+        self._last_frame_time = 0.0
+        self._logged_spec_seed = -1
+        self._publish_spec()
+        node.get_logger().info(
+            f"{self.config.env_id} as /pher/{sim_id} ({self.config.mode.value}, seed {self.config.seed}, "
+            f"timeout {self.config.step_timeout_s}s {self.config.timeout_policy.value})"
+        )
+
+    # ---- parameters ---------------------------------------------------------------------------------
+    def _read_parameters(self) -> tuple[SimConfig, dict[str, Any]]:
+        node = self.node
+        declared: dict[str, Any] = {
+            "env_id": "FetchPush-v4",
+            "sim_id": "",
+            "seed": 0,
+            "mode": Mode.LOCKSTEP.value,
+            "timeout_policy": TimeoutPolicy.REPUBLISH.value,
+            "max_timeout_republish": 10,
+            "max_episode_steps": 0,
+            "first_episode": 0,
+            "camera_enabled": False,
+            "camera_width": 320,
+            "camera_height": 240,
+        }
+        floats = {"step_timeout_s": 1.0, "rate_hz": 25.0, "camera_rate_hz": 10.0, "diagnostics_period_s": 1.0}
+        values = {name: node.declare_parameter(name, default).value for name, default in declared.items()}
+        for name, default in floats.items():
+            value = node.declare_parameter(name, default, FLOAT).value
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise ValueError(f"parameter {name} must be a number, got {value!r}")
+            values[name] = float(value)
+        for name, enum in (("mode", Mode), ("timeout_policy", TimeoutPolicy)):
+            choices = [member.value for member in enum]
+            if values[name] not in choices:
+                raise ValueError(f"parameter {name} must be one of {choices}, got {values[name]!r}")
+        if values["camera_enabled"] and not (values["camera_rate_hz"] > 0):
+            raise ValueError(f"parameter camera_rate_hz must be > 0, got {values['camera_rate_hz']}")
+        if not values["diagnostics_period_s"] > 0:
+            raise ValueError(f"parameter diagnostics_period_s must be > 0, got {values['diagnostics_period_s']}")
+        config = SimConfig(
+            env_id=values["env_id"],
+            sim_id=values["sim_id"],
+            seed=values["seed"],
+            mode=Mode(values["mode"]),
+            step_timeout_s=values["step_timeout_s"],
+            timeout_policy=TimeoutPolicy(values["timeout_policy"]),
+            max_timeout_republish=values["max_timeout_republish"],
+            max_episode_steps=values["max_episode_steps"],
+            rate_hz=values["rate_hz"],
+            render_size=(values["camera_width"], values["camera_height"]) if values["camera_enabled"] else None,
+            first_episode=values["first_episode"],
+        )
+        extra = {"camera_rate_hz": values["camera_rate_hz"], "diagnostics_period_s": values["diagnostics_period_s"]}
+        return config, extra
+
+    def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
+        """Only ``seed`` may change at run time: it seeds the next reset (service or episode end)."""
+        for parameter in parameters:
+            if parameter.name != "seed":
+                return SetParametersResult(successful=False, reason=f"{parameter.name} is read-only at run time")
+            value = parameter.value
+            if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value < 2**32:
+                return SetParametersResult(successful=False, reason=f"seed must be an int in [0, 2**32), got {value!r}")
+        for parameter in parameters:
+            self._submit(functools.partial(self._set_seed, int(parameter.value)))
+        return SetParametersResult(successful=True)
+
+    def _set_seed(self, seed: int) -> str:
+        self.core.set_seed(seed)
+        return f"next reset seeded with {seed}"
+
+    # ---- executor-thread callbacks ------------------------------------------------------------------
+    def _submit(self, action: Callable[[], str], wait_s: float = 0.0) -> _Request:
+        request = _Request(action)
+        self._requests.put(request)
+        self.reader.wake()
+        if wait_s > 0:
+            request.done.wait(wait_s)
+        return request
+
+    def _on_reset(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        request = self._submit(self._reset, wait_s=10.0)
+        response.success = request.done.is_set() and not request.error
+        response.message = request.result if response.success else (request.error or "reset timed out")
+        return response
+
+    def _reset(self) -> str:
+        record = self.core.reset()
+        self._publish_records((record,))
+        return f"episode {record.episode}"
+
+    def _on_step_matched(self, info: Any) -> None:
+        """A new step subscriber: re-send the current record so that it need not wait for a timeout."""
+        if info.current_count_change > 0:
+            self._submit(self._republish_current)
+
+    def _republish_current(self) -> str:
+        self.step_pub.publish(self._encoder.encode(self.core.current))
+        return "republished"
+
+    def _publish_diagnostics(self) -> None:
+        core = self.core
+        status = DiagnosticStatus(
+            level=DiagnosticStatus.OK,
+            name=f"{NODE_NAME}: {self.config.sim_id}",
+            hardware_id=self.config.sim_id,
+            message=f"{self.config.mode.value} episode {core.current.episode} step {core.current.step}",
+        )
+        values = dict(core.counters.as_dict())
+        values.update(episode=core.current.episode, step=core.current.step)
+        status.values = [KeyValue(key=key, value=str(value)) for key, value in values.items()]
+        array = DiagnosticArray(status=[status])
+        array.header.stamp = self.node.get_clock().now().to_msg()
+        self.diagnostics_pub.publish(array)
+
+    # ---- lockstep thread ----------------------------------------------------------------------------
+    def run(self) -> None:
+        """The lockstep (or free-running) loop; returns after ``stop()``."""
+        self._publish_records((self.core.current,))
+        if self.config.mode is Mode.FREE_RUNNING:
+            self._run_free()
+        else:
+            self._run_lockstep()
+
+    def stop(self) -> None:
+        self._stopping.set()
+        self.reader.wake()
+
+    def _serve_requests(self) -> bool:
+        served = False
+        while True:
+            try:
+                request = self._requests.get_nowait()
+            except queue.Empty:
+                return served
+            try:
+                request.result = request.action()
+            except Exception as error:  # a request must never kill the loop
+                request.error = f"{type(error).__name__}: {error}"
+            request.done.set()
+            served = True
+
+    def _run_lockstep(self) -> None:
+        timeout_s = self.config.step_timeout_s
+        deadline = time.monotonic() + timeout_s if timeout_s > 0 else None
+        reader = self.reader
+        while not self._stopping.is_set():
+            wait_s = IDLE_WAIT_S if deadline is None else min(IDLE_WAIT_S, max(0.0, deadline - time.monotonic()))
+            reader.wait(wait_s)
+            progressed = self._serve_requests()
+            while (message := reader.take()) is not None:
+                outcome = self._handle(message)
+                progressed |= outcome.kind is OutcomeKind.APPLIED
+            if deadline is None:
+                continue
+            now = time.monotonic()
+            if progressed:
+                deadline = now + timeout_s
+            elif now >= deadline:
+                outcome = self.core.on_timeout()
+                self._publish_records(outcome.records)
+                deadline = now + timeout_s
+
+    def _run_free(self) -> None:
+        period = 1.0 / self.config.rate_hz
+        next_tick = time.monotonic() + period
+        reader = self.reader
+        while not self._stopping.is_set():
+            reader.wait(max(0.0, next_tick - time.monotonic()))
+            self._serve_requests()
+            while (message := reader.take()) is not None:
+                self._handle(message)
+            now = time.monotonic()
+            if now >= next_tick:
+                self._publish_records(self.core.tick().records)
+                next_tick = max(next_tick + period, now)
+
+    def _handle(self, message: Float64MultiArray) -> Outcome:
+        try:
+            outcome = self.core.handle_command(message)
+        except Exception as error:  # defensive: no input may crash the node
+            self.node.get_logger().error(f"command handling failed: {type(error).__name__}: {error}")
+            return Outcome(OutcomeKind.REJECTED, detail=str(error))
+        if outcome.kind is OutcomeKind.REJECTED:
+            reject = outcome.reject.value if outcome.reject is not None else "error"
+            self.node.get_logger().warning(f"rejected command ({reject}): {outcome.detail}", throttle_duration_sec=1.0)
+        elif outcome.records:
+            self._publish_records(outcome.records)
+        return outcome
+
+    def _publish_records(self, records: tuple[StepRecord, ...]) -> None:
+        """Step records first (the hot path), then the derived topics."""
+        for record in records:
+            self.step_pub.publish(self._encoder.encode(record))
+        if not records:
+            return
+        stamp = _to_time(self.core.sim_time_s)
+        if any(record.step == 0 for record in records):
+            self._publish_goal(stamp)
+            if self.core.spec.seed != self._logged_spec_seed:
+                self._publish_spec()
+        if self.clock_pub.get_subscription_count() > 0:
+            self._clock_msg.clock.sec, self._clock_msg.clock.nanosec = stamp
+            self.clock_pub.publish(self._clock_msg)
+        if self.joint_pub.get_subscription_count() > 0:
+            self._publish_joint_state(stamp)
+        if self.image_pub is not None:
+            self._publish_image(stamp)
+
+    def _publish_spec(self) -> None:
+        self.spec_pub.publish(self.core.spec.to_msg())
+        self._logged_spec_seed = self.core.spec.seed
+
+    def _publish_goal(self, stamp: tuple[int, int]) -> None:
+        position, quaternion = self.core.goal_pose()
+        goal = PoseStamped()
+        goal.header.frame_id = "world"
+        goal.header.stamp.sec, goal.header.stamp.nanosec = stamp
+        goal.pose.position.x, goal.pose.position.y, goal.pose.position.z = (float(v) for v in position)
+        w, x, y, z = (float(v) for v in quaternion)
+        goal.pose.orientation.w, goal.pose.orientation.x = w, x
+        goal.pose.orientation.y, goal.pose.orientation.z = y, z
+        self.goal_pub.publish(goal)
+
+    def _publish_joint_state(self, stamp: tuple[int, int]) -> None:
+        _names, position, velocity, effort = self.core.joint_state()
+        message = self._joint_msg
+        message.header.stamp.sec, message.header.stamp.nanosec = stamp
+        # velocity and effort always have len(position): rosbags cannot read rclpy's CDR of empty ones.
+        message.position = position.tolist()
+        message.velocity = velocity.tolist()
+        message.effort = effort.tolist()
+        self.joint_pub.publish(message)
+
+    def _publish_image(self, stamp: tuple[int, int]) -> None:
+        now = time.monotonic()
+        if self.image_pub is None or now - self._last_frame_time < 1.0 / self.extra["camera_rate_hz"]:
+            return
+        self._last_frame_time = now
+        frame = self.core.render()
+        if frame is None:
+            return
+        image = Image()
+        image.header.frame_id = "camera"
+        image.header.stamp.sec, image.header.stamp.nanosec = stamp
+        image.height, image.width = int(frame.shape[0]), int(frame.shape[1])
+        image.encoding = "rgb8"
+        image.step = image.width * 3
+        image.data = np.ascontiguousarray(frame[:, :, :3]).tobytes()
+        self.image_pub.publish(image)
+
+    def destroy(self) -> None:
+        self.core.close()
+        self.node.destroy_node()
+
+
+def spin_executor(node: Node, executor: SingleThreadedExecutor) -> None:
+    """Executor thread body: spin until shutdown, swallowing the shutdown exceptions."""
+    with contextlib.suppress(ExternalShutdownException, KeyboardInterrupt):
+        executor.spin()

@@ -1,0 +1,194 @@
+#!/usr/bin/env python3
+"""Env steps/s through the ROS lockstep vs a raw gymnasium loop on the same env (a benchmark, not a test).
+
+For each env id it starts a real ``pher_sim_node`` process (lockstep), then alternates, ``--rounds`` times:
+
+- raw:       ``gym.make(env_id)``; ``step`` with precomputed random actions (reset at episode end);
+- lean:      an in-process client that answers each step record with the next precomputed action, using the
+             contract codecs (``StepRecord.from_msg``, ``JointCommand.to_msg``) and a direct subscription read;
+- gym:       the same through :class:`pher_sim_node.gym_client.RosGoalEnv` (what a gymnasium learner sees).
+
+It prints the median steps/s of each and the ratios to raw. Timings are wall-clock on a shared machine.
+
+    python scripts/bench_sim.py [--env-ids FetchPush-v4 HandManipulateBlock-v1] [--steps 2000] [--rounds 3]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+
+def _isolate() -> None:
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    if "ROS_DOMAIN_ID" not in os.environ:
+        from tests.harness.domain import reserve_domain_id
+
+        os.environ["ROS_DOMAIN_ID"] = str(reserve_domain_id())
+    os.environ["PYTHONPATH"] = os.pathsep.join(p for p in (str(ROOT), os.environ.get("PYTHONPATH", "")) if p)
+
+
+def raw_loop(env_id: str, actions: list, seed: int) -> float:
+    import gymnasium as gym
+
+    env = gym.make(env_id)
+    env.reset(seed=seed)
+    start = time.perf_counter()
+    for action in actions:
+        _obs, _reward, terminated, truncated, _info = env.step(action)
+        if terminated or truncated:
+            env.reset()
+    elapsed = time.perf_counter() - start
+    env.close()
+    return len(actions) / elapsed
+
+
+def lean_loop(context, sim_id: str, sizes, actions: list, timeout_s: float = 10.0) -> float:
+    """Answer every record of a fresh episode (and the ones after it) with the next action; returns steps/s."""
+    from rclpy.node import Node
+    from std_msgs.msg import Float64MultiArray
+    from std_srvs.srv import Trigger
+
+    from pher_msgs_py import SegmentSizes, StepRecord, topics
+    from pher_sim_node.codec import CommandEncoder, StepDecoder
+    from pher_sim_node.direct import DirectReader
+
+    decoder = StepDecoder(SegmentSizes(*sizes))
+    encoder = CommandEncoder(sizes[2])
+    node = Node("bench_lean_client", context=context)
+    try:
+        reader = DirectReader(node, Float64MultiArray, topics.step_topic(sim_id), topics.STEP_QOS)
+        publisher = node.create_publisher(Float64MultiArray, topics.command_topic(sim_id), topics.COMMAND_QOS)
+        reset = node.create_client(Trigger, topics.reset_service(sim_id))
+        while publisher.get_subscription_count() == 0 or reader.subscription.get_publisher_count() == 0:
+            time.sleep(0.01)
+        from rclpy.executors import SingleThreadedExecutor
+
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        reset.wait_for_service(timeout_sec=timeout_s)
+        future = reset.call_async(Trigger.Request())
+        executor.spin_until_future_complete(future, timeout_sec=timeout_s)
+        executor.remove_node(node)
+        answered = (int(future.result().message.split()[1]), -1)
+        steps = 0
+        start = 0.0
+        deadline = time.monotonic() + timeout_s
+        while steps < len(actions):
+            message = reader.take()
+            if message is None:
+                if time.monotonic() > deadline:
+                    raise TimeoutError(f"no step record after {steps} steps")
+                reader.wait(0.5)
+                continue
+            record = decoder.decode(message) or StepRecord.from_msg(message)
+            if record.done or (record.episode, record.step) <= answered:
+                continue  # closing records (the next episode follows at once), republished or old records
+            publisher.publish(encoder.encode(record.episode, record.step, actions[steps]))
+            if steps == 0:
+                start = time.perf_counter()
+            steps += 1
+            answered = (record.episode, record.step)
+            deadline = time.monotonic() + timeout_s
+        return (steps - 1) / (time.perf_counter() - start)
+    finally:
+        node.destroy_node()
+
+
+def gym_loop(context, sim_id: str, actions: list, seed: int) -> float:
+    from pher_sim_node.gym_client import RosGoalEnv
+
+    env = RosGoalEnv(sim_id, context=context)
+    try:
+        env.reset(seed=seed)
+        start = time.perf_counter()
+        for action in actions:
+            _obs, _reward, terminated, truncated, _info = env.step(action)
+            if terminated or truncated:
+                env.reset()
+        return len(actions) / (time.perf_counter() - start)
+    finally:
+        env.close()
+
+
+def bench(env_id: str, steps: int, rounds: int, seed: int) -> dict[str, float]:
+    import numpy as np
+    import rclpy
+    from rclpy.context import Context
+
+    from pher_sim_node.envs import default_sim_id, make_env
+
+    probe = make_env(env_id)
+    action_size = int(probe.action_space.shape[0])
+    space = probe.observation_space
+    sizes = (space["observation"].shape[0], space["desired_goal"].shape[0], action_size)
+    probe.close()
+    rng = np.random.default_rng(seed)
+    actions = list(rng.uniform(-1.0, 1.0, (steps, action_size)))
+    sim_id = default_sim_id(env_id)
+    node_process = subprocess.Popen(
+        [sys.executable, "-m", "pher_sim_node", "--ros-args", "-p", f"env_id:={env_id}", "-p", f"seed:={seed}"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    context = Context()
+    rclpy.init(context=context)
+    results: dict[str, list[float]] = {"raw": [], "lean": [], "gym": []}
+    try:
+        # measure nothing while the node process is still importing and building its env
+        from rclpy.node import Node
+        from std_msgs.msg import String
+
+        from pher_msgs_py import topics
+
+        probe_node = Node("bench_probe", context=context)
+        probe_node.create_subscription(String, topics.spec_topic(sim_id), lambda _m: None, topics.LATCHED_QOS)
+        deadline = time.monotonic() + 60
+        while probe_node.count_publishers(topics.spec_topic(sim_id)) == 0 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        probe_node.destroy_node()
+        time.sleep(1.0)
+        for _ in range(rounds):
+            results["raw"].append(raw_loop(env_id, actions, seed))
+            results["lean"].append(lean_loop(context, sim_id, sizes, actions))
+            results["gym"].append(gym_loop(context, sim_id, actions, seed))
+    finally:
+        context.try_shutdown()
+        node_process.send_signal(2)
+        try:
+            node_process.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            node_process.kill()
+    return {name: statistics.median(values) for name, values in results.items()}
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--env-ids", nargs="+", default=["FetchPush-v4", "HandManipulateBlock-v1"])
+    parser.add_argument("--steps", type=int, default=2000, help="env steps per measurement")
+    parser.add_argument("--rounds", type=int, default=3, help="alternating measurements per loop (median)")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+    _isolate()
+    print(f"{'env id':<26}{'raw steps/s':>12}{'lean ROS':>10}{'ratio':>7}{'RosGoalEnv':>12}{'ratio':>7}")
+    for env_id in args.env_ids:
+        result = bench(env_id, args.steps, args.rounds, args.seed)
+        raw = result["raw"]
+        print(
+            f"{env_id:<26}{raw:>12.0f}{result['lean']:>10.0f}{result['lean'] / raw:>7.2f}"
+            f"{result['gym']:>12.0f}{result['gym'] / raw:>7.2f}",
+            flush=True,
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

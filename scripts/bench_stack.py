@@ -1,0 +1,90 @@
+#!/usr/bin/env python3
+"""Benchmark (not a test): the same config for the same env steps, in-process trainer vs the ROS stack.
+
+    python scripts/bench_stack.py                              # FetchReach-v4, 5 epochs (10k env steps)
+    python scripts/bench_stack.py --env FetchPush-v4 --epochs 2
+
+Both runs get exactly the resolved run_stack config (config/*.yaml + overrides), the in-process one with
+``train.num_envs = num_sims`` lockstep envs. Printed per run: the process wall time (start-up included),
+the training wall time from the run's CSV (``wall_s`` of the last epoch), env steps, updates and the last
+test success; then the ratio stack / in-process of both times (target <= 1.0: the stack overlaps
+rollouts and updates in separate processes, the in-process loop alternates them).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from pher_learner_node.params import flatten  # noqa: E402
+from pher_learner_node.stack.settings import resolve  # noqa: E402
+
+
+def last_row(path: Path) -> dict[str, str]:
+    with open(path, newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    if not rows:
+        raise RuntimeError(f"{path} has no rows")
+    return rows[-1]
+
+
+def timed(argv: list[str], log: Path) -> float:
+    env = dict(os.environ)
+    env.setdefault("OPENBLAS_NUM_THREADS", "1")  # what run_stack gives its nodes; the same for both runs
+    start = time.perf_counter()
+    with open(log, "wb") as handle:
+        code = subprocess.call(argv, stdout=handle, stderr=subprocess.STDOUT, cwd=ROOT, env=env)
+    elapsed = time.perf_counter() - start
+    if code != 0:
+        raise RuntimeError(f"{argv[1:3]} exited with {code}; see {log}")
+    return elapsed
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--env", default="FetchReach-v4")
+    parser.add_argument("--epochs", type=int, default=5)
+    parser.add_argument("--replay", default="pher")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--num-sims", type=int, default=None)
+    parser.add_argument("--out", type=Path, default=None, help="folder for both runs (default: a temp folder)")
+    args = parser.parse_args()
+    overrides = {"train.epochs": args.epochs, "replay.mode": args.replay, "train.seed": args.seed}
+    settings = resolve(args.env, overrides, {"num_sims": args.num_sims})
+    flat = flatten(settings.learner_config)
+    flat["train.num_envs"] = settings.num_sims
+    out = args.out or Path(tempfile.mkdtemp(prefix="bench_stack_"))
+    out.mkdir(parents=True, exist_ok=True)
+    local_argv = [sys.executable, "-m", "pher_learner_node.train_local", "--out", str(out / "in_process"),
+                  "--no-progress", "--no-plot"]  # fmt: skip
+    for name, value in flat.items():
+        local_argv += [f"--{name}", str(value).lower() if isinstance(value, bool) else str(value)]
+    stack_argv = [sys.executable, str(ROOT / "scripts" / "run_stack.py"), "--env", args.env, "--epochs",
+                  str(args.epochs), "--replay", args.replay, "--seed", str(args.seed), "--num-sims",
+                  str(settings.num_sims), "--out", str(out / "stack"), "--no-progress", "--no-plot"]  # fmt: skip
+    print(f"bench_stack: {args.env} {args.replay}, {args.epochs} epochs, {settings.num_sims} sims/envs; runs in {out}")
+    results = {}
+    for name, argv in (("in-process", local_argv), ("stack", stack_argv)):
+        process_s = timed(argv, out / f"{name}.log")
+        folder = out / ("in_process" if name == "in-process" else "stack")
+        row = last_row(folder / "progress.csv")
+        results[name] = (process_s, float(row["wall_s"]))
+        print(f"  {name:10s}  process {process_s:7.1f} s   training {float(row['wall_s']):7.1f} s   "
+              f"env_steps {row['env_steps']}  updates {row['updates']}  test_success {float(row['test_success']):.2f}")  # fmt: skip
+    (stack_process, stack_training), (local_process, local_training) = results["stack"], results["in-process"]
+    print(f"  ratio stack / in-process: process {stack_process / local_process:.2f}, "
+          f"training {stack_training / local_training:.2f} (target <= 1.0)")  # fmt: skip
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

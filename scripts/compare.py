@@ -1,0 +1,129 @@
+#!/usr/bin/env python3
+"""Compare replay modes on one env: a resumable grid of modes x seeds with a fixed env-step budget.
+
+    python scripts/compare.py --env FetchReach-v4 --modes uniform per pher pher_weighted none \\
+        --seeds 0 1 2 3 4 --env-steps 10000 -- --cycles 10 --batch-size 256 --torch-threads 1
+
+Everything after ``--`` goes verbatim to every ``pher_learner_node.train_local`` run (fixed when
+the grid folder is created). Runs live in ``--grid-dir`` (default ``runs/compare/<env>``, not
+committed): rerunning the same command skips finished runs and resumes unfinished ones from their
+last epoch checkpoint, so an interrupted grid (Ctrl-C, SIGTERM, a crash) loses at most one epoch
+per run. After the grid (or with ``--plot-only``, from the committed CSVs alone) it writes to
+``--results-dir`` (default ``docs/results/<env>``): ``runs/<mode>/seed<k>/progress.csv`` and
+``config.yaml``, ``<env>.png`` (median test success with interquartile band against env steps and
+epochs, one line per mode) and ``table.md`` (env steps to 0.5 and 0.9 success, final success,
+normalized AUC; see ``pher_learner_node/experiments/aggregate.py`` for the definitions), and prints
+the table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import signal
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from types import FrameType
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from pher_learner_node.experiments.aggregate import ResultsError
+from pher_learner_node.experiments.grid import (
+    GRID_FILE,
+    REPOSITORY,
+    GridError,
+    GridSpec,
+    epochs_for_budget,
+    run_grid,
+    steps_per_epoch,
+)
+from pher_learner_node.experiments.report import export_runs, load_runs, write_report
+
+ALL_MODES = ("uniform", "per", "pher", "pher_weighted", "none")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--env", required=True, help="gymnasium-robotics env id, e.g. FetchPush-v4")
+    parser.add_argument("--modes", nargs="+", default=list(ALL_MODES), choices=ALL_MODES, help="replay modes")
+    parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2], help="seeds (default 0 1 2)")
+    budget = parser.add_mutually_exclusive_group()
+    budget.add_argument("--env-steps", type=int, help="env-step budget per run (converted to whole epochs)")
+    budget.add_argument("--epochs", type=int, help="epoch budget per run")
+    parser.add_argument("--grid-dir", type=Path, help="run folders (default runs/compare/<env>)")
+    parser.add_argument("--results-dir", type=Path, help="CSVs, PNG, table (default docs/results/<env>)")
+    parser.add_argument("--jobs", type=int, default=1, help="train_local processes at a time (default 1)")
+    parser.add_argument("--plot-only", action="store_true", help="only regenerate PNG and table from the CSVs "
+                        "in --results-dir (no training, no grid folder needed)")  # fmt: skip
+    parser.add_argument("--no-export", action="store_true", help="train only; do not copy CSVs or plot")
+    parser.add_argument("--thresholds", nargs="+", type=float, default=[0.5, 0.9], help="success levels")
+    return parser
+
+
+def split_argv(argv: Sequence[str]) -> tuple[list[str], list[str]]:
+    """``[compare args] -- [train_local args]``."""
+    items = list(argv)
+    if "--" in items:
+        cut = items.index("--")
+        return items[:cut], items[cut + 1 :]
+    return items, []
+
+
+def _interrupt(signum: int, frame: FrameType | None) -> None:
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    own, extra = split_argv(sys.argv[1:] if argv is None else argv)
+    args = build_parser().parse_args(own)
+    grid_dir: Path = args.grid_dir or REPOSITORY / "runs" / "compare" / args.env
+    results_dir: Path = args.results_dir or REPOSITORY / "docs" / "results" / args.env
+    status = 0
+    try:
+        if not args.plot_only:
+            if args.epochs is None and args.env_steps is None:
+                print("give --env-steps or --epochs (or --plot-only)", file=sys.stderr)
+                return 2
+            epochs = args.epochs
+            if epochs is None:
+                per_epoch, warmup = steps_per_epoch(args.env, extra)
+                epochs = epochs_for_budget(args.env_steps, per_epoch, warmup)
+                print(f"{args.env}: {per_epoch} env steps per epoch -> {epochs} epochs for {args.env_steps} steps")
+            spec = GridSpec(args.env, tuple(args.modes), tuple(args.seeds), epochs, tuple(extra))
+            signal.signal(signal.SIGTERM, _interrupt)
+            failed = run_grid(spec, grid_dir, jobs=args.jobs)
+            if failed:
+                print(f"{len(failed)} run(s) failed: {[(c.mode, c.seed) for c in failed]}", file=sys.stderr)
+                status = 1
+            if args.no_export:
+                return status
+            export_runs(grid_dir, results_dir)
+            (results_dir / GRID_FILE).write_text((grid_dir / GRID_FILE).read_text())
+            command = "python scripts/compare.py " + shlex.join(sys.argv[1:] if argv is None else list(argv))
+            (results_dir / "command.txt").write_text(command + "\n")
+        curves = load_runs(results_dir, args.modes)
+        header = (f"# {args.env}\n\nRegenerate: `python scripts/compare.py --env {args.env} --results-dir "
+                  f"{_relative(results_dir)} --plot-only`\n\n")  # fmt: skip
+        title = f"{args.env}: median test success, band = interquartile range over seeds"
+        png, table = write_report(curves, results_dir, title, f"{args.env}.png", args.thresholds, header)
+    except (GridError, ResultsError) as error:
+        print(f"compare.py: {error}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted; rerun the same command to continue the grid", file=sys.stderr)
+        return 130
+    print(table, end="")
+    print(f"wrote {png} and {results_dir / 'table.md'}")
+    return status
+
+
+def _relative(path: Path) -> str:
+    try:
+        return str(path.resolve().relative_to(REPOSITORY))
+    except ValueError:
+        return str(path)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

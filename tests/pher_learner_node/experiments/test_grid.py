@@ -1,0 +1,93 @@
+"""The grid's bookkeeping: budget → epochs, run states from real files, commands, grid.yaml."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from pher_learner_node.experiments.grid import (
+    GRID_FILE,
+    Cell,
+    GridError,
+    GridSpec,
+    RunState,
+    cells,
+    check_or_write_grid_file,
+    epochs_for_budget,
+    run_state,
+    steps_per_epoch,
+    train_command,
+)
+
+
+def test_epochs_for_budget_rounds_up_and_counts_warmup() -> None:
+    assert epochs_for_budget(10_000, 1_000) == 10
+    assert epochs_for_budget(10_001, 1_000) == 11
+    assert epochs_for_budget(10_000, 1_000, warmup=500) == 10  # ceil(9500 / 1000)
+    assert epochs_for_budget(10, 1_000) == 1
+    with pytest.raises(GridError, match="per epoch"):
+        epochs_for_budget(10, 0)
+
+
+def test_steps_per_epoch_follows_the_train_local_config() -> None:
+    """FetchReach has 50-step episodes: 10 cycles x 2 episodes = 1000 steps; warm-up 4 x 50."""
+    extra = ["--cycles", "10", "--episodes-per-cycle", "2", "--num-envs", "2", "--train.warmup_episodes", "4"]
+    assert steps_per_epoch("FetchReach-v4", extra) == (1000, 200)
+
+
+def test_spec_refuses_arguments_that_the_grid_sets() -> None:
+    for bad in (["--seed", "3"], ["--train.seed=3"], ["--replay", "per"], ["--out", "x"], ["--epochs", "2"]):
+        with pytest.raises(GridError, match="may not set"):
+            GridSpec("FetchReach-v4", ("pher",), (0,), 1, tuple(bad))
+    with pytest.raises(GridError, match="distinct"):
+        GridSpec("FetchReach-v4", ("pher", "pher"), (0,), 1)
+    with pytest.raises(GridError, match="seeds"):
+        GridSpec("FetchReach-v4", ("pher",), (), 1)
+
+
+def test_cells_are_seed_major(tmp_path: Path) -> None:
+    spec = GridSpec("FetchReach-v4", ("uniform", "pher"), (0, 1), 2)
+    order = [(c.mode, c.seed) for c in cells(spec, tmp_path)]
+    assert order == [("uniform", 0), ("pher", 0), ("uniform", 1), ("pher", 1)]
+    assert cells(spec, tmp_path)[1].folder == tmp_path / "pher" / "seed0"
+
+
+def write_progress(folder: Path, epochs: int) -> None:
+    folder.mkdir(parents=True, exist_ok=True)
+    rows = "".join(f"{e},{e * 100},0.0\n" for e in range(1, epochs + 1))
+    (folder / "progress.csv").write_text("epoch,env_steps,test_success\n" + rows)
+
+
+def test_run_state_from_files(tmp_path: Path) -> None:
+    cell = Cell("pher", 0, tmp_path / "pher" / "seed0")
+    assert run_state(cell, 3) is RunState.NEW
+    write_progress(cell.folder, 2)
+    assert run_state(cell, 3) is RunState.NEW  # a CSV without checkpoint cannot be resumed
+    (cell.folder / "checkpoint.pt").write_bytes(b"x")
+    assert run_state(cell, 3) is RunState.RESUME
+    assert run_state(cell, 2) is RunState.DONE
+
+
+def test_train_command_resumes_only_when_asked(tmp_path: Path) -> None:
+    spec = GridSpec("FetchReach-v4", ("pher",), (4,), 7, ("--batch-size", "64"))
+    cell = cells(spec, tmp_path)[0]
+    fresh = train_command(spec, cell, RunState.NEW)
+    assert fresh[1:3] == ["-m", "pher_learner_node.train_local"]
+    assert "--resume" not in fresh
+    assert fresh[-2:] == ["--batch-size", "64"]
+    joined = " ".join(fresh)
+    assert "--replay pher --seed 4 --epochs 7" in joined and f"--out {cell.folder}" in joined
+    assert "--resume" in train_command(spec, cell, RunState.RESUME)
+
+
+def test_grid_file_refuses_other_arguments_and_merges_modes(tmp_path: Path) -> None:
+    first = GridSpec("FetchReach-v4", ("pher",), (0,), 2, ("--batch-size", "64"))
+    check_or_write_grid_file(first, tmp_path)
+    check_or_write_grid_file(GridSpec("FetchReach-v4", ("uniform",), (1,), 5, ("--batch-size", "64")), tmp_path)
+    text = (tmp_path / GRID_FILE).read_text()
+    assert "- pher\n- uniform" in text and "epochs: 5" in text
+    with pytest.raises(GridError, match="batch-size"):
+        check_or_write_grid_file(GridSpec("FetchReach-v4", ("pher",), (0,), 2, ("--batch-size", "32")), tmp_path)
+    with pytest.raises(GridError, match="FetchPush"):
+        check_or_write_grid_file(GridSpec("FetchPush-v4", ("pher",), (0,), 2, ("--batch-size", "64")), tmp_path)

@@ -1,0 +1,78 @@
+"""Hindsight relabelling with the REAL FetchReach compute_reward."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pher_learner_node.replay.her import future_time, make_batch, relabel_goals
+from tests.pher_learner_node.helpers import fetch_reach_episodes
+
+
+@pytest.fixture(scope="module")
+def fetch_reach() -> tuple[dict[str, np.ndarray], object]:
+    episodes, compute_reward, envs = fetch_reach_episodes(3, seed=11)
+    envs.close()
+    arrays = {
+        name: np.stack([getattr(e, name) for e in episodes])
+        for name in ("observation", "achieved_goal", "desired_goal", "action", "reward")
+    }
+    return arrays, compute_reward
+
+
+def test_future_time_is_uniform_over_later_steps() -> None:
+    rng = np.random.default_rng(0)
+    steps = 5
+    time = np.repeat(np.arange(steps), 20_000)
+    later = future_time(time, steps, rng)
+    assert np.all(later > time) and np.all(later <= steps)
+    for t in range(steps):
+        counts = np.bincount(later[time == t], minlength=steps + 1)[t + 1 :]
+        expected = 20_000 / (steps - t)
+        assert np.all(np.abs(counts - expected) < 5 * np.sqrt(expected))
+
+
+def test_unrelabelled_rewards_equal_the_env_rewards(fetch_reach: tuple[dict[str, np.ndarray], object]) -> None:
+    arrays, compute_reward = fetch_reach
+    episode, time = np.repeat(np.arange(3), 50), np.tile(np.arange(50), 3)
+    batch = make_batch(
+        arrays["observation"], arrays["achieved_goal"], arrays["desired_goal"], arrays["action"],
+        episode, time, np.zeros(150, bool), np.ones(150), np.random.default_rng(0), compute_reward,  # type: ignore[arg-type]
+    )  # fmt: skip
+    np.testing.assert_array_equal(batch.reward, arrays["reward"][episode, time])
+    np.testing.assert_array_equal(batch.desired_goal, arrays["desired_goal"][episode, time])
+    np.testing.assert_array_equal(batch.next_observation, arrays["observation"][episode, time + 1])
+    np.testing.assert_array_equal(batch.transition_id, episode * 50 + time)
+
+
+def test_relabelled_goals_are_future_achieved_goals(fetch_reach: tuple[dict[str, np.ndarray], object]) -> None:
+    arrays, compute_reward = fetch_reach
+    rng = np.random.default_rng(4)
+    n = 4000
+    episode, time = rng.integers(0, 3, n), rng.integers(0, 50, n)
+    relabel = rng.random(n) < 0.8
+    batch = make_batch(
+        arrays["observation"], arrays["achieved_goal"], arrays["desired_goal"], arrays["action"],
+        episode, time, relabel, np.ones(n), rng, compute_reward,  # type: ignore[arg-type]
+    )  # fmt: skip
+    achieved = arrays["achieved_goal"]
+    for b in np.flatnonzero(relabel)[:500]:
+        future = achieved[episode[b], time[b] + 1 :]
+        assert np.any(np.all(future == batch.desired_goal[b], axis=1)), "goal is not a future achieved goal"
+    np.testing.assert_array_equal(batch.desired_goal[~relabel], arrays["desired_goal"][episode, time][~relabel])
+    # rewards come from the env's own function, row by row
+    for b in range(0, n, 97):
+        expected = compute_reward(achieved[episode[b], time[b] + 1], batch.desired_goal[b], {})  # type: ignore[operator]
+        assert batch.reward[b] == expected
+    # the goal achieved right after the action is reached by definition: reward 0
+    last = relabel & (time == 49)
+    np.testing.assert_array_equal(batch.reward[last], 0.0)
+    assert batch.relabelled.tolist() == relabel.tolist()
+
+
+def test_relabel_goals_draws_nothing_without_relabelling() -> None:
+    achieved, desired = np.zeros((1, 3, 2)), np.ones((1, 2, 2))
+    rng = np.random.default_rng(0)
+    state = rng.bit_generator.state
+    relabel_goals(achieved, desired, np.zeros(2, np.int64), np.arange(2), np.zeros(2, bool), rng)
+    assert rng.bit_generator.state == state

@@ -1,0 +1,103 @@
+"""scripts/run_stack.py end to end: every node a real process, real MuJoCo, real DDS.
+
+- The quick demo learns: FetchReach-v4, 5 epochs, test success >= 0.9 (slow).
+- A SIGKILLed training sim is respawned, training goes on, and the episode the crash cut short is
+  counted as dropped, never stored; Ctrl-C then stops everything with exit code 0 and a checkpoint.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from std_msgs.msg import Float64MultiArray
+
+from pher_msgs_py import LearnerStats
+from pher_msgs_py.topics import LEARNER_STATS_TOPIC, STATS_QOS
+from tests.harness.processes import spin_until
+
+pytestmark = pytest.mark.dds
+ROOT = Path(__file__).resolve().parents[3]
+RUN_STACK = str(ROOT / "scripts" / "run_stack.py")
+
+
+def alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as handle:
+            return handle.read().split()[2] != "Z"
+    except (FileNotFoundError, ProcessLookupError):
+        return False
+
+
+def children(run_dir: Path) -> dict:
+    return json.loads((run_dir / "supervisor.json").read_text())["children"]
+
+
+def assert_no_orphans(run_dir: Path) -> None:
+    pids = [pid for child in children(run_dir).values() for pid in child["pids"]]
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline and any(alive(pid) for pid in pids):
+        time.sleep(0.1)
+    assert not [pid for pid in pids if alive(pid)]
+
+
+@pytest.mark.slow
+def test_quick_demo_reaches_test_success_0_9(spawn, tmp_path: Path) -> None:
+    run_dir = tmp_path / "run"
+    stack = spawn([sys.executable, RUN_STACK, "--env", "FetchReach-v4", "--epochs", "5", "--out", str(run_dir),
+                   "--no-progress"], "run_stack")  # fmt: skip
+    code = stack.wait(timeout=420)
+    assert code == 0, stack.log()[-3000:]
+    rows = list(csv.DictReader(Path(run_dir / "progress.csv").read_text().splitlines()))
+    assert [int(r["epoch"]) for r in rows] == [1, 2, 3, 4, 5]
+    assert float(rows[-1]["test_success"]) >= 0.9, rows
+    assert int(rows[-1]["env_steps"]) == 10_000 and int(rows[-1]["test_episodes"]) == 10
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["reason"] == "finished" and set(summary["stop_exit_codes"].values()) == {0}
+    for name in ("checkpoint.pt", "success.png", "params.yaml", "run_config.json", "logs/learner.log",
+                 "logs/policy.log", "logs/fetch_reach_0.log", "logs/fetch_reach_eval.log"):  # fmt: skip
+        assert (run_dir / name).is_file(), name
+    assert_no_orphans(run_dir)
+
+
+def test_killed_sim_is_respawned_and_its_cut_episode_dropped(ros_node, spawn, tmp_path: Path) -> None:
+    node = ros_node
+    stats: list[LearnerStats] = []
+    node.create_subscription(
+        Float64MultiArray, LEARNER_STATS_TOPIC, lambda m: stats.append(LearnerStats.from_msg(m)), STATS_QOS
+    )
+    run_dir = tmp_path / "run"
+    stack = spawn([sys.executable, RUN_STACK, "--env", "FetchReach-v4", "--epochs", "50", "--num-sims", "1",
+                   "--out", str(run_dir), "--no-progress", "--no-plot"], "run_stack")  # fmt: skip
+    assert spin_until(node, lambda: bool(stats) and stats[-1].episodes_stored >= 3, 90.0), stack.log()[-3000:]
+    before = stats[-1]
+    sim_pid = children(run_dir)["fetch_reach_0"]["pid"]
+    os.kill(sim_pid, signal.SIGKILL)
+    # respawned by the supervisor, counted in supervisor.json
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline and children(run_dir)["fetch_reach_0"]["respawns"] < 1:
+        spin_until(node, lambda: False, 0.2)
+    sim = children(run_dir)["fetch_reach_0"]
+    assert sim["respawns"] == 1 and sim["exit_codes"] == [-signal.SIGKILL] and sim["pid"] != sim_pid
+    # training goes on with the new sim, and the cut episode is a drop, not a stored episode
+    assert spin_until(node, lambda: stats[-1].episodes_stored >= before.episodes_stored + 3, 60.0), stack.log()[-3000:]
+    after = stats[-1]
+    # Dropped as incomplete when the learner sees the new sim's step 0 or its new spec first, as out of
+    # order when the first new record it sees is mid-episode (records sent before discovery are lost).
+    assert after.dropped_incomplete + after.dropped_out_of_order >= before.dropped_episodes + 1, after
+    assert after.updates > before.updates
+    assert after.transitions_stored == 50 * after.episodes_stored == after.env_steps
+    # Ctrl-C: everything stops cleanly, the learner writes its checkpoint, exit code 0
+    stack.send(signal.SIGINT)
+    assert stack.wait(timeout=90) == 0, stack.log()[-3000:]
+    status = json.loads((run_dir / "supervisor.json").read_text())
+    assert set(status["stop_exit_codes"].values()) == {0}, status
+    assert (run_dir / "checkpoint.pt").is_file()
+    assert json.loads((run_dir / "summary.json").read_text())["reason"] == "interrupted"
+    assert_no_orphans(run_dir)

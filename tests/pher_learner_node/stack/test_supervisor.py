@@ -1,0 +1,145 @@
+"""Supervisor with real (non-ROS) child processes: respawn with fresh argv, limits, clean stop, no orphans."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from pher_learner_node.stack.supervisor import ChildRole, ChildSpec, EventKind, Supervisor
+
+SLEEPER = "import signal, sys, time; signal.signal(signal.SIGINT, lambda *a: sys.exit(0)); print('up', flush=True); time.sleep(60)"
+CRASHER = "import sys; print('crash', sys.argv[1], flush=True); sys.exit(3)"
+# starts a grandchild that ignores SIGINT, then waits: only the process-group kill can reap it
+PARENT_OF_STUBBORN = (
+    "import subprocess, sys, time, signal; "
+    "p = subprocess.Popen([sys.executable, '-c', 'import signal, time; signal.signal(signal.SIGINT, signal.SIG_IGN); time.sleep(120)']); "
+    "open(sys.argv[1], 'w').write(str(p.pid)); signal.signal(signal.SIGINT, lambda *a: sys.exit(0)); time.sleep(120)"
+)
+
+
+def python(code: str, *args: str):
+    return lambda respawns: [sys.executable, "-c", code, *args, str(respawns)]
+
+
+def wait_for(predicate, timeout: float = 10.0) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.05)
+    return predicate()
+
+
+def alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    try:  # a zombie is not alive
+        with open(f"/proc/{pid}/stat") as handle:
+            return handle.read().split()[2] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+def test_crashing_sim_is_respawned_with_new_argv_until_the_limit(tmp_path: Path) -> None:
+    supervisor = Supervisor(
+        [ChildSpec("sim", ChildRole.SIM, lambda r: [sys.executable, "-c", CRASHER, f"respawn{r}"])],
+        tmp_path / "logs", dict(os.environ), max_respawns=2, status_path=tmp_path / "supervisor.json",
+    )  # fmt: skip
+    supervisor.start()
+    events = []
+    assert wait_for(lambda: bool(events.extend(supervisor.poll())) or any(e.kind is EventKind.FAILED for e in events))
+    assert [(e.kind, e.respawns, e.exit_code) for e in events] == [
+        (EventKind.RESPAWNED, 1, 3), (EventKind.RESPAWNED, 2, 3), (EventKind.FAILED, 2, 3),
+    ]  # fmt: skip
+    log = (tmp_path / "logs" / "sim.log").read_text()
+    assert "crash respawn0" in log and "crash respawn1" in log and "crash respawn2" in log
+    status = json.loads((tmp_path / "supervisor.json").read_text())
+    assert status["children"]["sim"]["respawns"] == 2 and status["children"]["sim"]["exit_codes"] == [3, 3, 3]
+    supervisor.stop()
+
+
+def test_a_recorder_is_never_respawned(tmp_path: Path) -> None:
+    supervisor = Supervisor(
+        [ChildSpec("recorder", ChildRole.RECORDER, python(CRASHER, "x"))], tmp_path, dict(os.environ)
+    )
+    supervisor.start()
+    events = []
+    assert wait_for(lambda: bool(events.extend(supervisor.poll())) or bool(events))
+    assert [e.kind for e in events] == [EventKind.FAILED]
+    supervisor.stop()
+
+
+def test_stop_sends_sigint_then_kills_every_process_group(tmp_path: Path) -> None:
+    pid_file = tmp_path / "grandchild.pid"
+    supervisor = Supervisor(
+        [
+            ChildSpec("sim", ChildRole.SIM, python(SLEEPER)),
+            ChildSpec("learner", ChildRole.LEARNER, python(PARENT_OF_STUBBORN, str(pid_file)), stop_timeout_s=5.0),
+        ],
+        tmp_path / "logs", dict(os.environ), status_path=tmp_path / "supervisor.json",
+    )  # fmt: skip
+    supervisor.start()
+    assert wait_for(lambda: pid_file.is_file() and pid_file.read_text().strip() != "")
+    assert wait_for(lambda: "up" in (tmp_path / "logs" / "sim.log").read_text())
+    grandchild = int(pid_file.read_text())
+    children = [supervisor.pid("sim"), supervisor.pid("learner")]
+    assert alive(grandchild)
+    codes = supervisor.stop()
+    assert codes == {"sim": 0, "learner": 0}  # both handled SIGINT themselves
+    assert wait_for(lambda: not alive(grandchild))  # the stubborn grandchild went with its group
+    assert not any(alive(pid) for pid in children if pid is not None)
+    assert json.loads((tmp_path / "supervisor.json").read_text())["stop_exit_codes"] == {"sim": 0, "learner": 0}
+
+
+def test_a_child_that_ignores_sigint_is_killed_after_its_timeout(tmp_path: Path) -> None:
+    stubborn = (
+        "import signal, time; signal.signal(signal.SIGINT, signal.SIG_IGN); print('up', flush=True); time.sleep(60)"
+    )
+    supervisor = Supervisor([ChildSpec("policy", ChildRole.POLICY, python(stubborn), stop_timeout_s=0.5)],
+                            tmp_path, dict(os.environ))  # fmt: skip
+    supervisor.start()
+    assert wait_for(lambda: "up" in (tmp_path / "policy.log").read_text())
+    start = time.monotonic()
+    assert supervisor.stop() == {"policy": -signal.SIGKILL}
+    assert time.monotonic() - start < 5.0
+
+
+def test_names_must_be_unique(tmp_path: Path) -> None:
+    spec = ChildSpec("sim", ChildRole.SIM, python(SLEEPER))
+    with pytest.raises(ValueError, match="unique"):
+        Supervisor([spec, spec], tmp_path, {})
+
+
+def test_children_die_with_a_killed_supervisor(tmp_path: Path) -> None:
+    """Even SIGKILL of run_stack (no chance to stop anyone) leaves no orphan: PR_SET_PDEATHSIG."""
+    pid_file = tmp_path / "child.pid"
+    script = tmp_path / "supervise.py"
+    script.write_text(
+        "import os, sys, time\n"
+        "from pathlib import Path\n"
+        "from pher_learner_node.stack.supervisor import ChildRole, ChildSpec, Supervisor\n"
+        f"s = Supervisor([ChildSpec('sim', ChildRole.SIM, lambda r: [sys.executable, '-c', {SLEEPER!r}])], Path({str(tmp_path)!r}), dict(os.environ))\n"
+        "s.start()\n"
+        f"Path({str(pid_file)!r}).write_text(str(s.pid('sim')))\n"
+        "time.sleep(60)\n"
+    )
+    import subprocess
+
+    parent = subprocess.Popen([sys.executable, str(script)], env=dict(os.environ))
+    try:
+        assert wait_for(lambda: pid_file.is_file() and pid_file.read_text() != "")
+        child = int(pid_file.read_text())
+        assert wait_for(lambda: "up" in (tmp_path / "sim.log").read_text())
+        parent.kill()
+        parent.wait()
+        assert wait_for(lambda: not alive(child)), "the child outlived its supervisor"
+    finally:
+        parent.kill()

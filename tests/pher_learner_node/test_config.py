@@ -1,0 +1,47 @@
+"""Config validation: clear errors naming the field; derived quantities."""
+
+from __future__ import annotations
+
+import pytest
+
+from pher_learner_node.config import (
+    ConfigError,
+    DDPGConfig,
+    ExplorationConfig,
+    NetworkConfig,
+    ReplayConfig,
+    ReplayMode,
+    TrainConfig,
+)  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("build", "field"),
+    [
+        (lambda: ReplayConfig(alpha=-0.1), "replay.alpha"),
+        (lambda: ReplayConfig(capacity_transitions=1e6), "replay.capacity_transitions"),  # type: ignore[arg-type]
+        (lambda: ReplayConfig(beta0=1.5), "replay.beta0"),
+        (lambda: ReplayConfig(priority_epsilon=0.0), "replay.priority_epsilon"),
+        (lambda: ReplayConfig(mode="pher"), "replay.mode"),  # type: ignore[arg-type]
+        (lambda: NetworkConfig(hidden_size=0), "network.hidden_size"),
+        (lambda: DDPGConfig(gamma=1.0), "ddpg.gamma"),
+        (lambda: DDPGConfig(batch_size=True), "ddpg.batch_size"),  # type: ignore[arg-type]
+        (lambda: DDPGConfig(actor_lr=float("nan")), "ddpg.actor_lr"),
+        (lambda: ExplorationConfig(random_eps=1.2), "exploration.random_eps"),
+        (lambda: TrainConfig(num_envs=3, episodes_per_cycle=4), "train.episodes_per_cycle"),
+        (lambda: TrainConfig(env_id=""), "train.env_id"),
+    ],
+)
+def test_invalid_values_name_the_field(build: object, field: str) -> None:
+    with pytest.raises(ConfigError, match=field.replace(".", r"\.")):
+        build()  # type: ignore[operator]
+
+
+def test_derived_values() -> None:
+    replay = ReplayConfig(replay_k=4, beta0=0.4, beta_annealing_updates=100)
+    assert replay.future_p == pytest.approx(0.8)
+    assert replay.beta(0) == pytest.approx(0.4) and replay.beta(50) == pytest.approx(0.7)
+    assert replay.beta(1000) == 1.0
+    assert DDPGConfig(gamma=0.98).target_range == pytest.approx((-50.0, 0.0))
+    assert ReplayMode.PHER.relabels and ReplayMode.PHER.prioritized
+    assert not ReplayMode.PER.relabels and not ReplayMode.UNIFORM.prioritized

@@ -1,0 +1,273 @@
+"""PolicyCore without ROS: decoding, batching, warm-up, eval rounds, throttle, weight rejection."""
+
+from __future__ import annotations
+
+import array
+import math
+
+import numpy as np
+import pytest
+
+from pher_learner_node.agent.policy import ActorPolicy
+from pher_learner_node.config import LearnerConfig, NetworkConfig
+from pher_learner_node.episode import EpisodeDims
+from pher_learner_node.policy_core import NumpyActor, PolicyCore, PolicyMode, RejectReason, StepCodec
+from pher_msgs_py import EnvSpec, JointCommand, StepRecord, WeightsPayload
+
+DIMS = EpisodeDims(10, 3, 4)
+CONFIG = LearnerConfig(network=NetworkConfig(hidden_size=16, hidden_layers=2))
+
+
+def spec(sim_id: str) -> EnvSpec:
+    return EnvSpec(
+        sim_id=sim_id, env_id="FetchReach-v4", seed=0, observation_size=10, goal_size=3, action_size=4,
+        action_names=("dx", "dy", "dz", "gripper"), action_low=(-1.0,) * 4, action_high=(1.0,) * 4,
+        max_episode_steps=50, dt=0.04,
+    )  # fmt: skip
+
+
+def record(episode: int, step: int, seed: int = 0, done: bool = False) -> StepRecord:
+    rng = np.random.default_rng([episode, step, seed])
+    return StepRecord(
+        episode, step, rng.normal(size=10), rng.normal(size=3), rng.normal(size=3),
+        np.zeros(4) if step == 0 else rng.uniform(-1, 1, 4), 0.0 if step == 0 else -1.0, False, done, False,
+    )  # fmt: skip
+
+
+def trained_payload(version: int = 1, seed: int = 3, **metadata: int) -> WeightsPayload:
+    """A payload of a differently initialised actor with non-trivial normalizer stats."""
+    import torch
+
+    torch.manual_seed(seed)
+    policy = ActorPolicy(CONFIG.network, DIMS, CONFIG.exploration)
+    tensors = {f"actor.{k}": v.numpy().copy() for k, v in policy.actor.state_dict().items()}
+    rng = np.random.default_rng(seed)
+    tensors["observation_normalizer.mean"] = rng.normal(size=10)
+    tensors["observation_normalizer.std"] = rng.uniform(0.5, 2.0, 10)
+    tensors["goal_normalizer.mean"] = rng.normal(size=3)
+    tensors["goal_normalizer.std"] = rng.uniform(0.5, 2.0, 3)
+    return WeightsPayload(version, tensors, dict(metadata))
+
+
+def make_core(train: int = 1, evaluation: int = 0, backlog: int = 0) -> PolicyCore:
+    core = PolicyCore(CONFIG, seed=0, max_backlog_episodes=backlog)
+    for i in range(train):
+        core.add_sim(spec(f"train_{i}"), PolicyMode.TRAIN)
+    for i in range(evaluation):
+        core.add_sim(spec(f"eval_{i}"), PolicyMode.EVAL)
+    return core
+
+
+def test_codec_slices_what_the_record_holds() -> None:
+    codec = StepCodec(spec("train_0"))
+    rec = record(5, 7)
+    view = codec.decode(rec.to_msg(), 1.5)
+    assert (view.episode, view.step, view.done, view.received_s) == (5, 7, False, 1.5)
+    assert view.observation.tobytes() == rec.observation.tobytes()
+    assert view.desired_goal.tobytes() == rec.desired_goal.tobytes()
+    assert codec.decode(record(5, 50, done=True).to_msg(), 0.0).done
+
+
+def test_command_bytes_equal_the_contract_codec() -> None:
+    codec = StepCodec(spec("train_0"))
+    action = np.array([0.5, -0.25, 1.0, -1.0])
+    ours = codec.command(9, 3, action)
+    reference = JointCommand(9, 3, action).to_msg()
+    assert bytes(ours.data) == bytes(reference.data)
+    assert [(d.label, d.size, d.stride) for d in ours.layout.dim] == [
+        (d.label, d.size, d.stride) for d in reference.layout.dim
+    ]
+    decoded = JointCommand.from_msg(ours, 4)
+    assert (decoded.episode, decoded.step) == (9, 3)
+
+
+def _bad_messages() -> dict[str, object]:
+    good = record(1, 2).to_msg()
+    wrong_label = record(1, 2).to_msg()
+    wrong_label.layout.dim[2].label = "obs"
+    nan = record(1, 2).to_msg()
+    values = np.frombuffer(nan.data, dtype=np.float64).copy()
+    values[3] = math.nan
+    nan.data = array.array("d", values.tobytes())
+    fractional = record(1, 2).to_msg()
+    values = np.frombuffer(fractional.data, dtype=np.float64).copy()
+    values[0] = 1.5
+    fractional.data = array.array("d", values.tobytes())
+    short = record(1, 2).to_msg()
+    short.data = array.array("d", bytes(short.data)[:-8])
+    other_env = StepRecord(1, 2, np.zeros(25), np.zeros(3), np.zeros(3), np.zeros(4), 0.0, False, False, False)
+    return {"wrong_label": wrong_label, "nan": nan, "fractional_episode": fractional, "short": short,
+            "other_sizes": other_env.to_msg(), "good": good}  # fmt: skip
+
+
+@pytest.mark.parametrize("name", ["wrong_label", "nan", "fractional_episode", "short", "other_sizes"])
+def test_malformed_step_is_counted_and_never_answered(name: str) -> None:
+    core = make_core()
+    core.on_step("train_0", _bad_messages()[name], 0.0)
+    assert core.act_pending() == []
+    assert core.counters.rejected[RejectReason.MALFORMED_STEP] == 1
+
+
+def test_unknown_sim_and_done_records_are_not_answered() -> None:
+    core = make_core()
+    core.on_step("nobody", record(0, 0).to_msg(), 0.0)
+    core.on_step("train_0", record(0, 50, done=True).to_msg(), 0.0)
+    assert core.act_pending() == []
+    assert core.counters.rejected[RejectReason.UNKNOWN_SIM] == 1
+    assert core.counters.training_episodes_finished == 1
+
+
+def test_several_waiting_sims_are_answered_in_one_batch_each_with_its_own_ids() -> None:
+    core = make_core(train=3)
+    for i in range(3):
+        core.on_step(f"train_{i}", record(i, 4 + i, seed=i).to_msg(), 0.0)
+    commands = core.act_pending()
+    assert core.counters.batches == 1 and core.stats().mean_batch_size == 3.0
+    decoded = {sim: JointCommand.from_msg(message, 4) for sim, message, _ in commands}
+    assert {sim: (c.episode, c.step) for sim, c in decoded.items()} == {f"train_{i}": (i, 4 + i) for i in range(3)}
+    assert all(np.all(np.abs(c.action) <= 1.0) for c in decoded.values())
+
+
+def test_warm_up_actions_are_uniform_random_until_weights_arrive() -> None:
+    core = make_core()
+    actions = []
+    for step in range(400):
+        core.on_step("train_0", record(0, step).to_msg(), 0.0)
+        actions.append(JointCommand.from_msg(core.act_pending()[0][1], 4).action)
+    stacked = np.stack(actions)
+    assert stacked.min() >= -1.0 and stacked.max() <= 1.0
+    assert abs(stacked.mean()) < 0.1 and 0.28 < stacked.var() < 0.39  # U[-1, 1]: mean 0, variance 1/3
+    assert core.train_actor is None
+
+
+def test_numpy_actor_equals_the_torch_actor() -> None:
+    policy = ActorPolicy(CONFIG.network, DIMS, CONFIG.exploration)
+    policy.load_tensors(trained_payload().tensors)
+    rng = np.random.default_rng(1)
+    observation, goal = rng.normal(size=(64, 10)) * 3, rng.normal(size=(64, 3)) * 3
+    expected = policy.act(observation, goal, explore=False)
+    np.testing.assert_allclose(NumpyActor(policy)(observation, goal), expected, atol=2e-6)
+
+
+def _eval_action(core: PolicyCore, sim: str = "eval_0", episode: int = 0) -> np.ndarray:
+    core.on_step(sim, record(episode, 3).to_msg(), 0.0)
+    ((_, message, _),) = core.act_pending()
+    return JointCommand.from_msg(message, 4).action
+
+
+def _open_round(core: PolicyCore, payload: WeightsPayload, episode: int = 0, sim: str = "eval_0") -> None:
+    assert core.load_payload(payload)
+    core.on_step(sim, record(episode, 0).to_msg(), 0.0)
+    core.act_pending()
+
+
+def test_eval_mode_is_deterministic_and_uses_the_round_snapshot() -> None:
+    core = make_core(train=1, evaluation=1)
+    _open_round(core, trained_payload(1, seed=3, eval_round=1, eval_episodes=5))
+    first = _eval_action(core)
+    assert np.array_equal(first, _eval_action(core))
+    policy = ActorPolicy(CONFIG.network, DIMS, CONFIG.exploration)
+    policy.load_tensors(trained_payload(1, seed=3).tensors)
+    rec = record(0, 3)
+    np.testing.assert_allclose(first, policy.act(rec.observation, rec.desired_goal, explore=False)[0], atol=2e-6)
+    # newer weights without a new round change the training actor, not the round's snapshot
+    assert core.load_payload(trained_payload(2, seed=4, eval_round=1, eval_episodes=5))
+    assert np.array_equal(first, _eval_action(core))
+
+
+@pytest.mark.parametrize("corruption", ["crc", "labels", "truncated", "shape_mismatch", "missing_tensor"])
+def test_bad_weights_are_rejected_and_the_last_good_ones_kept(corruption: str) -> None:
+    core = make_core(train=1, evaluation=1)
+    _open_round(core, trained_payload(1, seed=3, eval_round=1, eval_episodes=5))
+    before = _eval_action(core)
+    good = trained_payload(2, seed=5, eval_round=2, eval_episodes=5)
+    if corruption == "shape_mismatch":
+        other = LearnerConfig(network=NetworkConfig(hidden_size=8, hidden_layers=2))
+        policy = ActorPolicy(other.network, DIMS, other.exploration)
+        tensors = {f"actor.{k}": v.numpy().copy() for k, v in policy.actor.state_dict().items()}
+        tensors.update({k: v for k, v in good.tensors.items() if not k.startswith("actor.")})
+        message = WeightsPayload(2, tensors, dict(good.metadata)).to_msg()
+    elif corruption == "missing_tensor":
+        tensors = {k: v for k, v in good.tensors.items() if k != "goal_normalizer.std"}
+        message = WeightsPayload(2, tensors, dict(good.metadata)).to_msg()
+    else:
+        message = good.to_msg()
+        raw = bytearray(bytes(message.data))
+        if corruption == "crc":
+            raw[-3] ^= 0xFF
+            message.data = array.array("B", bytes(raw))
+        elif corruption == "labels":
+            message.layout.dim[0].label = "header"
+        else:
+            message.data = array.array("B", bytes(raw[:-10]))
+    assert not core.on_weights(message)
+    assert core.counters.weights_rejected == 1 and core.counters.weights_version == 1
+    assert core.eval_round == 1
+    assert np.array_equal(before, _eval_action(core))
+    assert core.on_weights(good.to_msg())  # a later good payload is loaded again
+    assert core.counters.weights_version == 2
+
+
+def test_eval_episodes_run_only_inside_rounds_and_count_at_step_zero() -> None:
+    core = make_core(train=0, evaluation=1)
+    core.on_step("eval_0", record(0, 0).to_msg(), 0.0)
+    assert core.act_pending() == [] and "eval_0" in core.held  # no round yet: the sim waits
+    assert core.load_payload(trained_payload(1, eval_round=1, eval_episodes=2))
+    assert [c[0] for c in core.act_pending()] == ["eval_0"]  # the held step 0 is released
+    core.on_step("eval_0", record(0, 0).to_msg(), 0.0)  # a republish of the admitted step 0
+    core.on_step("eval_0", record(0, 1).to_msg(), 0.0)
+    assert len(core.act_pending()) == 1 and core.eval_remaining == 1
+    core.on_step("eval_0", record(0, 50, done=True).to_msg(), 0.0)
+    core.on_step("eval_0", record(1, 0).to_msg(), 0.0)
+    assert len(core.act_pending()) == 1 and core.eval_remaining == 0
+    core.on_step("eval_0", record(2, 0).to_msg(), 0.0)
+    assert core.act_pending() == []  # round exhausted: held
+    core.on_step("eval_0", record(7, 5).to_msg(), 0.0)
+    assert core.act_pending() == []  # steps of an episode that was never admitted
+    assert core.load_payload(trained_payload(2, eval_round=1, eval_episodes=2))
+    assert core.act_pending() == []  # same round id: nothing new admitted
+    assert core.load_payload(trained_payload(3, eval_round=2, eval_episodes=1))
+    assert len(core.act_pending()) == 1
+
+
+def test_throttle_holds_new_training_episodes_while_the_learner_lags() -> None:
+    core = make_core(train=1, backlog=2)
+    assert core.load_payload(trained_payload(1, backlog_episodes=0), now_s=0.0)
+    for episode in range(2):
+        core.on_step("train_0", record(episode, 0).to_msg(), 0.1)
+        assert len(core.act_pending()) == 1
+        core.on_step("train_0", record(episode, 50, done=True).to_msg(), 0.1)
+    core.on_step("train_0", record(2, 0).to_msg(), 0.2)
+    assert core.act_pending() == [] and core.throttled()
+    core.on_step("train_0", record(1, 7).to_msg(), 0.3)  # mid-episode records are always answered
+    assert len(core.act_pending()) == 1
+    assert core.load_payload(trained_payload(2, backlog_episodes=1), now_s=0.4)  # the learner caught up
+    assert [sim for sim, _, _ in core.act_pending()] == ["train_0"]
+
+
+def test_throttle_gives_up_without_news_from_the_learner() -> None:
+    """Episodes the learner never received (it was not listening yet) must not stall the run."""
+    core = make_core(train=1, backlog=1)
+    assert core.load_payload(trained_payload(1, backlog_episodes=5), now_s=10.0)
+    core.on_step("train_0", record(0, 0).to_msg(), 11.0)
+    assert core.act_pending() == []
+    core.on_step("train_0", record(0, 0).to_msg(), 12.5)  # the sim republishes after its timeout
+    assert len(core.act_pending()) == 1
+
+
+def test_sims_with_other_sizes_or_bounds_are_refused() -> None:
+    core = make_core()
+    other = EnvSpec(sim_id="push", env_id="FetchPush-v4", seed=0, observation_size=25, goal_size=3, action_size=4,
+                    action_names=("a", "b", "c", "d"), action_low=(-1.0,) * 4, action_high=(1.0,) * 4,
+                    max_episode_steps=50, dt=0.04)  # fmt: skip
+    with pytest.raises(ValueError, match="sizes"):
+        core.add_sim(other, PolicyMode.TRAIN)
+
+
+def test_latency_statistics() -> None:
+    core = make_core()
+    for i in range(100):
+        core.record_latency(0.0, (i + 1) * 1e-4)
+    stats = core.stats()
+    assert stats.latency_mean_ms == pytest.approx(5.05)
+    assert stats.latency_p99_ms == pytest.approx(9.901, abs=1e-3)

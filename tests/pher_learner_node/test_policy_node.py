@@ -1,0 +1,88 @@
+"""The policy node as a real process over DDS; the test plays the sim and the learner.
+
+A malformed weights payload is rejected (counted on /pher/policy/stats) and the node keeps acting
+with its previous weights: its deterministic eval-mode actions are unchanged.
+"""
+
+from __future__ import annotations
+
+import array
+import sys
+
+import numpy as np
+import pytest
+from std_msgs.msg import Float64MultiArray, String, UInt8MultiArray
+
+from pher_msgs_py import JointCommand, PolicyStats
+from pher_msgs_py.topics import (
+    COMMAND_QOS,
+    LATCHED_QOS,
+    POLICY_STATS_TOPIC,
+    POLICY_WEIGHTS_TOPIC,
+    STATS_QOS,
+    STEP_QOS,
+    command_topic,
+    spec_topic,
+    step_topic,
+)
+from tests.harness.processes import spin_until, wait_for_publishers
+from tests.pher_learner_node.test_policy_core import record, spec, trained_payload
+
+pytestmark = pytest.mark.dds
+SIM = "eval_0"
+
+
+def test_malformed_weights_are_rejected_and_the_previous_weights_keep_acting(ros_node, spawn) -> None:
+    node = ros_node
+    spec_publisher = node.create_publisher(String, spec_topic(SIM), LATCHED_QOS)
+    spec_publisher.publish(spec(SIM).to_msg())
+    step_publisher = node.create_publisher(Float64MultiArray, step_topic(SIM), STEP_QOS)
+    weights_publisher = node.create_publisher(UInt8MultiArray, POLICY_WEIGHTS_TOPIC, LATCHED_QOS)
+    commands: list[JointCommand] = []
+    stats: list[PolicyStats] = []
+    node.create_subscription(
+        Float64MultiArray, command_topic(SIM), lambda m: commands.append(JointCommand.from_msg(m, 4)), COMMAND_QOS
+    )
+    node.create_subscription(
+        Float64MultiArray, POLICY_STATS_TOPIC, lambda m: stats.append(PolicyStats.from_msg(m)), STATS_QOS
+    )
+    policy = spawn(
+        [sys.executable, "-m", "pher_learner_node.policy_node", "--ros-args", "-p", f"eval_sim_ids:=[{SIM}]",
+         "-p", "sim_ids:=[unused_train_sim]", "-p", "network.hidden_size:=16", "-p", "network.hidden_layers:=2",
+         "-p", "stats_period_s:=0.2"],
+        "policy",
+    )  # fmt: skip
+    wait_for_publishers(node, [command_topic(SIM)], timeout=30.0, processes=[policy])
+    assert spin_until(node, lambda: node.get_subscriptions_info_by_topic(step_topic(SIM)) != [], 10.0)
+
+    def ask(episode: int, step: int) -> JointCommand:
+        before = len(commands)
+        for _ in range(50):  # republish like a lockstep sim until answered
+            step_publisher.publish(record(episode, step).to_msg())
+            if spin_until(node, lambda: len(commands) > before, 0.2):
+                break
+        assert len(commands) > before, f"no command for ({episode}, {step})\n{policy.log()}"
+        return commands[-1]
+
+    weights_publisher.publish(trained_payload(1, seed=3, eval_round=1, eval_episodes=3).to_msg())
+    assert spin_until(node, lambda: bool(stats) and stats[-1].weights_loaded == 1, 15.0), policy.log()
+    assert (ask(0, 0).episode, commands[-1].step) == (0, 0)
+    before = ask(0, 5).action
+    assert np.array_equal(before, ask(0, 5).action)  # eval mode is deterministic
+
+    bad = trained_payload(2, seed=9, eval_round=2, eval_episodes=3).to_msg()
+    raw = bytearray(bytes(bad.data))
+    raw[-5] ^= 0x55  # payload corrupted in transit: the CRC no longer matches
+    bad.data = array.array("B", bytes(raw))
+    weights_publisher.publish(bad)
+    assert spin_until(node, lambda: stats[-1].weights_rejected == 1, 15.0), policy.log()
+    assert stats[-1].weights_version == 1 and stats[-1].weights_loaded == 1
+    after = ask(0, 5).action
+    assert np.array_equal(before, after)
+
+    weights_publisher.publish(trained_payload(3, seed=9, eval_round=2, eval_episodes=3).to_msg())
+    assert spin_until(node, lambda: stats[-1].weights_version == 3, 15.0), policy.log()
+    assert ask(1, 0).step == 0  # the new round admits a new episode with the new weights
+    assert not np.array_equal(before, ask(1, 5).action)
+    assert stats[-1].latency_mean_ms > 0 and stats[-1].commands_sent >= 4
+    assert policy.stop() == 0
