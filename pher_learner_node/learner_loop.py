@@ -21,7 +21,9 @@ metadata ``eval_round``, ``eval_episodes``) to run ``train.test_episodes`` deter
 the eval sim(s) with that snapshot. ``test_success`` of epoch k = mean final ``is_success`` of those
 episodes. Rounds run one at a time, in epoch order, while training goes on; a round that makes no
 progress for ``eval_round_timeout_s`` is re-requested for its missing episodes. The epoch's CSV row
-is written when its round completes. After the last epoch's boundary no more episodes are stored.
+is written when its round completes. After the last epoch's boundary no more episodes are stored, and
+the weights metadata ``training_done = 1`` tells the policy to start no more training episodes (the
+CPU goes to the last evaluation).
 """
 
 from __future__ import annotations
@@ -243,6 +245,7 @@ class LearnerLoop:
             "eval_round": active.request_id if active is not None and active.request_id else 0,
             "eval_episodes": (self.config.train.test_episodes - len(active.successes)) if active is not None else 0,
             "env_id": self.config.train.env_id,
+            "training_done": int(self.training_done),
         }
         self.publish_weights(WeightsPayload(self.weights_version, dict(tensors), metadata))
 

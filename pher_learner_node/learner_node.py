@@ -22,7 +22,6 @@ SIGINT/SIGTERM: the training thread stops after its current update, writes the c
 from __future__ import annotations
 
 import functools
-import signal
 import sys
 import threading
 from collections.abc import Sequence
@@ -31,8 +30,9 @@ from typing import Any
 
 import rclpy
 import torch
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import ok, try_shutdown
 from std_msgs.msg import Float64MultiArray, String, UInt8MultiArray
 
@@ -41,7 +41,7 @@ from pher_learner_node.episode_assembly import EpisodeAssembler
 from pher_learner_node.learner_core import LearnerCore
 from pher_learner_node.learner_loop import CHECKPOINT_NAME, LearnerLoop, LoopSettings
 from pher_learner_node.params import unflatten
-from pher_learner_node.policy_node import declare_learner_config, string_list
+from pher_learner_node.policy_node import declare_learner_config, make_executor, stop_on_signals, string_list
 from pher_learner_node.rollout import make_env, task_info
 from pher_msgs_py import ContractError, EnvSpec, StepRecord, WeightsPayload
 from pher_msgs_py.ros_env import ensure_ros_isolation
@@ -61,7 +61,7 @@ SWITCH_INTERVAL_S = 0.0005
 
 class LearnerNode(Node):
     def __init__(self) -> None:
-        super().__init__("pher_learner")
+        super().__init__("pher_learner", start_parameter_services=False)
         self.log: Any = self.get_logger()  # type: ignore[no-untyped-call]
         self.config = declare_learner_config(self)
         self.sim_ids = string_list(self, "sim_ids")
@@ -236,14 +236,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     # The training thread holds the GIL between torch kernels; a short switch interval lets the
     # executor thread take step records promptly (the default 5 ms starves it: records pile up).
     sys.setswitchinterval(SWITCH_INTERVAL_S)
-    rclpy.init(args=list(argv) if argv is not None else sys.argv)
-    signal.signal(signal.SIGTERM, lambda *_: try_shutdown())
+    stop = stop_on_signals()
+    rclpy.init(args=list(argv) if argv is not None else sys.argv, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     try:
         node = LearnerNode()
-        executor = SingleThreadedExecutor()
+        executor = make_executor()
         executor.add_node(node)
-        while ok():
+        while ok() and not stop.is_set():
             executor.spin_once(timeout_sec=0.2)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

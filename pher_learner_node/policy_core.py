@@ -24,6 +24,8 @@ first carries a new ``r`` becomes the eval snapshot. The core admits the next ``
 (counted at their step 0) and holds every other eval step 0 unanswered (the lockstep sim waits), so
 each round's episodes are driven by one fixed set of weights while training goes on.
 
+End of training: a payload with metadata ``training_done = 1`` holds every new training episode.
+
 Throttle (``max_backlog_episodes`` > 0): the learner's weights metadata carries ``backlog_episodes``
 (episodes received but not yet stored and trained on). While ``backlog + finished ≥ max_backlog``,
 where ``finished`` counts the training episodes this policy finished since that payload, a training
@@ -230,6 +232,8 @@ class PolicyCore:
         self.eval_round = 0
         self.eval_remaining = 0
         self._eval_admitted: dict[str, int] = {}
+        self.training_done = False
+        """The learner stored its last training episode (weights metadata ``training_done``)."""
         self._backlog: int | None = None
         self._finished_since_payload = 0
         self._payload_time_s = 0.0
@@ -269,16 +273,15 @@ class PolicyCore:
                 self._finished_since_payload += 1
             self.pending.pop(sim_id, None)
             return
-        if view.step == 0:
-            if not self._admit(view):
-                self.held[sim_id] = view
-                self.counters.held_step0 += 1
-                return
-            self.held.pop(sim_id, None)
-        else:
-            self.held.pop(sim_id, None)
+        if view.step == 0 and not self._admit(view):
+            self.held[sim_id] = view
+            self.counters.held_step0 += 1
+            return
         if self.modes[sim_id] is PolicyMode.EVAL and self._eval_admitted.get(sim_id) != view.episode:
             return  # the rest of an eval episode that began outside a round
+        held = self.held.get(sim_id)
+        if held is not None and (view.episode, view.step) > (held.episode, held.step):
+            del self.held[sim_id]  # the sim has moved on: its held record is stale
         self.pending[sim_id] = view
 
     def _admit(self, view: StepView) -> bool:
@@ -292,7 +295,7 @@ class PolicyCore:
             self.counters.eval_episodes_admitted += 1
             self._eval_admitted[view.sim_id] = view.episode
             return True
-        return not self.throttled()
+        return not (self.training_done or self.throttled())
 
     def throttled(self) -> bool:
         if self.max_backlog_episodes == 0 or self._backlog is None:
@@ -372,6 +375,7 @@ class PolicyCore:
         self.counters.weights_loaded += 1
         self.counters.weights_version = payload.version
         metadata: Mapping[str, Any] = payload.metadata
+        self.training_done = metadata.get("training_done") == 1
         backlog = metadata.get("backlog_episodes")
         if isinstance(backlog, int):
             self._backlog = backlog

@@ -15,9 +15,9 @@ used; the others are accepted so one params file serves learner and policy), plu
 Topics: subscribes ``/pher/<sim>/spec`` and ``/pher/<sim>/step`` per sim and the latched
 ``/pher/policy/weights``; publishes ``/pher/<sim>/joint_command`` and ``/pher/policy/stats``.
 
-Spinning: one executor callback is taken (blocking); when several sims are served, the callbacks that
-are already ready are taken too (no wait), and then all pending records are answered in one batch per
-mode. Latency = time from entering the step callback to handing the command to ``publish``.
+Spinning: one executor callback is taken (blocking); when several sims are served, the step records
+other sims have already delivered are taken too (one non-blocking take per subscription, no wait),
+and then all pending records are answered in one batch per mode. Latency = time from entering the step callback to handing the command to ``publish``.
 """
 
 from __future__ import annotations
@@ -25,15 +25,17 @@ from __future__ import annotations
 import functools
 import signal
 import sys
+import threading
 import time
 from collections.abc import Sequence
 from typing import Any
 
 import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.publisher import Publisher
+from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import ok, try_shutdown
 from std_msgs.msg import Float64MultiArray, String, UInt8MultiArray
 
@@ -76,7 +78,8 @@ def string_list(node: Node, name: str) -> list[str]:
 
 class PolicyNode(Node):
     def __init__(self) -> None:
-        super().__init__("pher_policy")
+        # no parameter services: fewer entities in the executor's wait set on the per-step path
+        super().__init__("pher_policy", start_parameter_services=False)
         self.log: Any = self.get_logger()  # type: ignore[no-untyped-call]
         self.config = declare_learner_config(self)
         self.sim_ids = string_list(self, "sim_ids")
@@ -87,7 +90,7 @@ class PolicyNode(Node):
         self.core = PolicyCore(self.config, seed, backlog)
         self.command_publishers: dict[str, Publisher] = {}
         self._spec_subscriptions: dict[str, object] = {}
-        self._step_subscriptions: dict[str, object] = {}
+        self._step_subscriptions: dict[str, Any] = {}
         self._last_weights: UInt8MultiArray | None = None
         self.stats_publisher = self.create_publisher(Float64MultiArray, POLICY_STATS_TOPIC, STATS_QOS)
         self.create_subscription(UInt8MultiArray, POLICY_WEIGHTS_TOPIC, self._on_weights, LATCHED_QOS)
@@ -155,29 +158,63 @@ class PolicyNode(Node):
     def _publish_stats(self) -> None:
         self.stats_publisher.publish(self.core.stats().to_msg())
 
-    def spin(self, executor: SingleThreadedExecutor) -> None:
-        while ok(context=self.context):
+    def _take_waiting_steps(self) -> None:
+        """Take the step records other sims have already delivered (one non-blocking take each).
+
+        Cheaper than another executor wait (which rebuilds the wait set); the executor later finds
+        nothing to take for these and skips them.
+        """
+        for sim_id, subscription in self._step_subscriptions.items():
+            if sim_id in self.core.pending:
+                continue
+            try:
+                with subscription.handle:
+                    taken = subscription.handle.take_message(subscription.msg_type, subscription.raw)
+            except Exception:  # InvalidHandle during shutdown
+                return
+            if taken is not None:
+                self._on_step(sim_id, taken[0])
+
+    def spin(self, executor: Executor, stop: threading.Event) -> None:
+        """Take one callback; if it left a record pending, batch it with any other waiting ones."""
+        while ok(context=self.context) and not stop.is_set():
             executor.spin_once(timeout_sec=0.2)
             if not self.core.pending:
                 continue
-            served = len(self.core.codecs)
-            before = -1
-            while served > 1 and before != len(self.core.pending) and len(self.core.pending) < served:
-                before = len(self.core.pending)
-                executor.spin_once(timeout_sec=0.0)
+            if len(self._step_subscriptions) > 1:
+                self._take_waiting_steps()
             self.answer_pending()
+
+
+def make_executor() -> Executor:
+    """rclpy's C++ EventsExecutor (far less Python per callback), else the SingleThreadedExecutor."""
+    try:
+        from rclpy.experimental import EventsExecutor
+
+        return EventsExecutor()
+    except ImportError:
+        return SingleThreadedExecutor()
+
+
+def stop_on_signals() -> threading.Event:
+    """SIGINT/SIGTERM set the returned event (the spin loops poll it; rclpy's own handlers are off, so
+    the context stays valid until the node has finished its shutdown work)."""
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    return stop
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     ensure_ros_isolation()
-    rclpy.init(args=list(argv) if argv is not None else sys.argv)
-    signal.signal(signal.SIGTERM, lambda *_: try_shutdown())
+    stop = stop_on_signals()
+    rclpy.init(args=list(argv) if argv is not None else sys.argv, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     try:
         node = PolicyNode()
-        executor = SingleThreadedExecutor()
+        executor = make_executor()
         executor.add_node(node)
-        node.spin(executor)
+        node.spin(executor, stop)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

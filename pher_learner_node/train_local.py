@@ -25,6 +25,7 @@ import torch
 import yaml
 
 from pher_learner_node.agent.policy import ActorPolicy
+from pher_learner_node.bag_ingest import BagIngestError, episodes_from_bags
 from pher_learner_node.checkpoint import load_checkpoint, save_checkpoint
 from pher_learner_node.config import LearnerConfig
 from pher_learner_node.learner_core import LearnerCore
@@ -136,6 +137,48 @@ class LocalTrainer:
         self.rows.append(row)
         return row
 
+    # -- training from bags -------------------------------------------------------------------
+    def ingest_bags(self, paths: Sequence[Path]) -> int:
+        """Store the complete training episodes of recorded bags (see :mod:`pher_learner_node.bag_ingest`)."""
+        result = episodes_from_bags(paths, expected_steps=self.envs.info.max_episode_steps)
+        for problem in result.problems:
+            print(f"--from-bag: skipped {problem}", file=sys.stderr)
+        env_ids = {spec.env_id for spec in result.specs.values()}
+        if env_ids and env_ids != {self.config.train.env_id}:
+            raise BagIngestError(f"the bags hold {sorted(env_ids)}, this run trains {self.config.train.env_id}")
+        stored = 0
+        for assembled in result.episodes:
+            if "eval" in assembled.sim_id:
+                continue
+            if assembled.episode.dims != self.core.dims:
+                raise BagIngestError(
+                    f"episode {assembled.episode_id} of {assembled.sim_id} has dims {assembled.episode.dims}, "
+                    f"{self.config.train.env_id} has {self.core.dims}"
+                )
+            self.core.add_episode(assembled.episode)
+            self.env_steps += assembled.episode.steps
+            stored += 1
+        if stored == 0:
+            raise BagIngestError(f"no complete training episode in {[str(p) for p in paths]}")
+        return stored
+
+    def train_offline(self, updates: int) -> dict[str, float]:
+        """``updates`` updates on the stored (bag) data only, then one test evaluation; returns the CSV row."""
+        start = time.perf_counter()
+        metrics = self.core.update(updates)
+        success = self.test_success()
+        self.epoch += 1
+        self.wall_s += time.perf_counter() - start
+        row = {
+            "epoch": self.epoch, "env_steps": self.env_steps, "updates": self.core.updates,
+            "episodes": self.core.episodes, "test_success": success, "train_success": float("nan"),
+            **{name: metrics.get(name, float("nan")) for name in ("mean_q", "mean_abs_td", "critic_loss", "actor_loss")},
+            "beta": self.config.replay.beta(self.core.updates),
+            "buffer_transitions": self.core.transitions_stored, "wall_s": round(self.wall_s, 3),
+        }  # fmt: skip
+        self.rows.append(row)
+        return row
+
     # -- persistence ---------------------------------------------------------------------------
     def state_dict(self) -> dict[str, Any]:
         return {
@@ -220,6 +263,17 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--no-plot", action="store_true", help="skip success.png at the end")
+    parser.add_argument(
+        "--from-bag", nargs="+", type=Path, default=None, metavar="DIR",
+        help="pre-fill the replay buffer with the complete episodes of these recorded bags (pher-record / "
+        "run_stack --record), assembled exactly as the live learner does; episodes of eval sims (sim id "
+        "containing 'eval') are left out. Not repeated on --resume (they are in the checkpoint).",
+    )  # fmt: skip
+    parser.add_argument(
+        "--offline-updates", type=int, default=0, metavar="N",
+        help="with --from-bag: N updates on the bag data alone (no env interaction) instead of online epochs; "
+        "then one evaluation row is written",
+    )  # fmt: skip
     add_arguments(parser, LearnerConfig, ALIASES)
     return parser
 
@@ -241,11 +295,25 @@ def main(argv: Sequence[str] | None = None) -> int:
         config = unflatten(LearnerConfig, overrides)
     out.mkdir(parents=True, exist_ok=True)
     (out / "config.yaml").write_text(yaml.safe_dump(nested(flatten(config)), sort_keys=False))
+    if args.offline_updates and not args.from_bag:
+        print("--offline-updates needs --from-bag", file=sys.stderr)
+        return 2
     trainer = LocalTrainer(config, out)
     try:
         if state is not None:
             trainer.load_state_dict(state)
-        rows = trainer.train(show_progress=not args.no_progress)
+        elif args.from_bag:
+            try:
+                ingested = trainer.ingest_bags(args.from_bag)
+            except BagIngestError as error:
+                print(f"--from-bag: {error}", file=sys.stderr)
+                return 2
+            print(f"--from-bag: stored {ingested} episode(s)", file=sys.stderr)
+        if args.offline_updates:
+            rows = [trainer.train_offline(args.offline_updates)]
+            trainer.save()
+        else:
+            rows = trainer.train(show_progress=not args.no_progress)
     finally:
         trainer.close()
     if not args.no_plot and rows:

@@ -49,6 +49,14 @@ SERVICE_DISCOVERY_S = 30.0
 """Longest wait for the sim's reset/parameter services to be discovered (slow on a loaded machine)."""
 
 
+def qualified_node_name(endpoints: Any) -> str | None:
+    """``/namespace/name`` of the first endpoint whose node discovery has already named; None if none has."""
+    for endpoint in endpoints:
+        if "_UNKNOWN_" not in endpoint.node_name + endpoint.node_namespace:
+            return f"{endpoint.node_namespace.rstrip('/')}/{endpoint.node_name}"
+    return None
+
+
 class RemoteSimError(RuntimeError):
     """The remote sim did not answer as the contract requires (no spec, no record, failed service call)."""
 
@@ -241,18 +249,28 @@ class RosGoalEnv(gym.Env[Observation, npt.NDArray[np.float32]]):
 
     def _set_remote_seed(self, seed: int) -> None:
         if self._parameter_client is None:
-            endpoints = self.node.get_publishers_info_by_topic(topics.spec_topic(self.sim_id))
-            if not endpoints:
-                raise RemoteSimError(f"no node publishes {topics.spec_topic(self.sim_id)}")
-            namespace = endpoints[0].node_namespace.rstrip("/")
-            service = f"{namespace}/{endpoints[0].node_name}/set_parameters"
-            self._parameter_client = self.node.create_client(SetParameters, service)
+            self._parameter_client = self.node.create_client(SetParameters, self._sim_node_name() + "/set_parameters")
         value = ParameterValue(type=ParameterType.PARAMETER_INTEGER, integer_value=seed)
         request = SetParameters.Request(parameters=[ParameterMsg(name="seed", value=value)])
         response = self._call(self._parameter_client, request, "set seed")
         if not response.results or not response.results[0].successful:
             reason = response.results[0].reason if response.results else "no result"
             raise RemoteSimError(f"sim {self.sim_id} refused seed {seed}: {reason}")
+
+    def _sim_node_name(self) -> str:
+        """Fully qualified name of the node that publishes the spec (robust to ``__node``/``__ns`` remaps).
+
+        Discovery can report an endpoint before its node's name (``_NODE_NAME_UNKNOWN_``), so this waits.
+        """
+        topic = topics.spec_topic(self.sim_id)
+        deadline = time.monotonic() + SERVICE_DISCOVERY_S
+        while True:
+            name = qualified_node_name(self.node.get_publishers_info_by_topic(topic))
+            if name is not None:
+                return name
+            if time.monotonic() > deadline:
+                raise RemoteSimError(f"no named node publishes {topic} after {SERVICE_DISCOVERY_S}s")
+            time.sleep(0.02)
 
     def _observation(self, record: DecodedStep) -> Observation:
         return {

@@ -10,7 +10,7 @@ For each env id it starts a real ``pher_sim_node`` process (lockstep), then alte
 
 It prints the median steps/s of each and the ratios to raw. Timings are wall-clock on a shared machine.
 
-    python scripts/bench_sim.py [--env-ids FetchPush-v4 HandManipulateBlock-v1] [--steps 2000] [--rounds 3]
+    python scripts/bench_sim.py [--env-ids FetchPush-v4 HandManipulateBlock-v1] [--steps 2000] [--rounds 3] [--cpu 1]
 """
 
 from __future__ import annotations
@@ -176,7 +176,16 @@ def main() -> int:
     parser.add_argument("--steps", type=int, default=2000, help="env steps per measurement")
     parser.add_argument("--rounds", type=int, default=3, help="alternating measurements per loop (median)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--cpu",
+        type=int,
+        default=None,
+        help="pin this process and the node to one CPU: the ROS path then gets no second core (conservative; "
+        "on a machine shared with other load it also stops two processes from drawing two shares of CPU)",
+    )
     args = parser.parse_args()
+    if args.cpu is not None:
+        os.sched_setaffinity(0, {args.cpu})  # inherited by the node process
     _isolate()
     print(f"{'env id':<26}{'raw steps/s':>12}{'lean ROS':>10}{'ratio':>7}{'RosGoalEnv':>12}{'ratio':>7}")
     for env_id in args.env_ids:

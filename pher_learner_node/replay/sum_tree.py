@@ -77,8 +77,9 @@ class SumTree:
         tree = self._tree
         tree[nodes] = vals
         for _ in range(self._depth):
-            nodes = nodes >> 1
-            tree[nodes] = tree[2 * nodes] + tree[2 * nodes + 1]
+            nodes >>= 1
+            left = nodes << 1
+            tree[nodes] = tree[left] + tree[left + 1]
 
     def rebuild(self, leaves: npt.ArrayLike) -> None:
         """Replace all leaves (length ``capacity``) and recompute every internal node."""
@@ -99,13 +100,31 @@ class SumTree:
     def find_prefix(self, mass: npt.ArrayLike) -> IntArray:
         """Leaf index whose cumulative-sum interval contains each ``mass`` (see module docstring).
 
-        Rounding can make a residual exceed its subtree's sum; the descent then never enters an
-        empty subtree and clamps the residual below the chosen child's sum, so a zero leaf is never
-        returned while the total is positive.
+        A plain descent (go right iff the residual >= the left child's sum) is used first. Rounding
+        can make a residual exceed its subtree's sum and end on a zero leaf; those rare rows are
+        redone by :meth:`_find_prefix_guarded`, so a zero leaf is never returned while the total
+        is positive.
         """
         if self.total <= 0.0:
             raise ValueError("SumTree is empty (total priority 0): nothing to sample")
         values = np.array(mass, dtype=np.float64, copy=True).reshape(-1)
+        tree = self._tree
+        nodes = np.ones(values.shape, dtype=np.int64)
+        for _ in range(self._depth):
+            nodes <<= 1
+            left_sum = tree[nodes]
+            go_right = values >= left_sum
+            np.subtract(values, left_sum, out=values, where=go_right)
+            nodes += go_right
+        empty = tree[nodes] <= 0.0
+        if empty.any():
+            nodes[empty] = self._find_prefix_guarded(np.asarray(mass, np.float64).reshape(-1)[empty])
+        return nodes - self._leaf_base
+
+    def _find_prefix_guarded(self, mass: FloatArray) -> IntArray:
+        """Descent that never enters an empty subtree and clamps the residual below the chosen
+        child's sum; returns node numbers (not leaf indices)."""
+        values = np.array(mass, dtype=np.float64, copy=True)
         tree = self._tree
         nodes = np.ones(values.shape, dtype=np.int64)
         for _ in range(self._depth):
@@ -117,7 +136,7 @@ class SumTree:
             chosen = np.where(go_right, right_sum, left_sum)
             values = np.minimum(values, np.nextafter(chosen, 0.0))
             nodes = left + go_right
-        return nodes - self._leaf_base
+        return nodes
 
     def sample_stratified(self, batch_size: int, rng: np.random.Generator) -> IntArray:
         """``batch_size`` leaves, one from each of ``batch_size`` equal slices of the total mass."""

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import subprocess
@@ -32,7 +33,9 @@ class NodeProcess:
         self.pid = self.process.pid
 
     @classmethod
-    def python_module(cls, module: str, ros_args: Sequence[str], name: str, log_dir: Path, **kwargs: object) -> NodeProcess:
+    def python_module(
+        cls, module: str, ros_args: Sequence[str], name: str, log_dir: Path, **kwargs: object
+    ) -> NodeProcess:
         return cls([sys.executable, "-m", module, *ros_args], name, log_dir, **kwargs)  # type: ignore[arg-type]
 
     @property
@@ -62,10 +65,8 @@ class NodeProcess:
                     os.killpg(self.pid, signal.SIGKILL)
                     self.process.wait(timeout=5.0)
         finally:
-            try:
+            with contextlib.suppress(ProcessLookupError, PermissionError):
                 os.killpg(self.pid, signal.SIGKILL)  # children of the node, if any
-            except (ProcessLookupError, PermissionError):
-                pass
             self._log.close()
         return self.process.returncode
 
@@ -107,7 +108,9 @@ def spin_for(node: Node, seconds: float) -> None:
     spin_until(node, lambda: False, seconds)
 
 
-def wait_for_publishers(node: Node, topics: Sequence[str], timeout: float, processes: Sequence[NodeProcess] = ()) -> None:
+def wait_for_publishers(
+    node: Node, topics: Sequence[str], timeout: float, processes: Sequence[NodeProcess] = ()
+) -> None:
     """Block until every topic has a publisher in the graph; raise with the processes' logs if not."""
     deadline = time.monotonic() + timeout
     missing = list(topics)
@@ -117,7 +120,9 @@ def wait_for_publishers(node: Node, topics: Sequence[str], timeout: float, proce
             return
         dead = [p for p in processes if p.returncode is not None]
         if dead:
-            raise RuntimeError(f"{dead[0].name} exited with {dead[0].returncode} before {missing} appeared:\n{dead[0].log()}")
+            raise RuntimeError(
+                f"{dead[0].name} exited with {dead[0].returncode} before {missing} appeared:\n{dead[0].log()}"
+            )
         time.sleep(0.05)
     logs = "\n".join(f"--- {p.name}\n{p.log()[-3000:]}" for p in processes)
     raise TimeoutError(f"no publisher for {missing} after {timeout}s\n{logs}")

@@ -237,10 +237,11 @@ def test_recorded_run_of_the_real_sim_node_trains_the_same_episodes(
     env = RosGoalEnv(sim_id, context=ros_node.context)
     rng = np.random.default_rng(3)
     try:
-        env.reset(seed=9)
-        for episode in range(episodes):
-            if episode:
-                env.reset()
+        # reset() without a seed adopts the sim's first (seed 5) episode. reset(seed=s) would re-announce the spec
+        # (its seed changes), which the learner treats as a respawn; whether that spec arrives before or after the
+        # new episode's step 0 is a race between two topics (reported to the lead), so it is avoided here.
+        for _episode in range(episodes):
+            env.reset()
             done = False
             while not done:
                 _obs, _reward, terminated, truncated, _info = env.step(rng.uniform(-1, 1, size=4))

@@ -11,7 +11,9 @@ from pher_msgs_py import StepRecord
 T = 3
 
 
-def record(episode: int, step: int, *, done: bool | None = None, observation_size: int = 4, salt: float = 0.0) -> StepRecord:
+def record(
+    episode: int, step: int, *, done: bool | None = None, observation_size: int = 4, salt: float = 0.0
+) -> StepRecord:
     closes = step == T if done is None else done
     base = episode * 100.0 + step + salt
     return StepRecord(

@@ -271,3 +271,11 @@ def test_latency_statistics() -> None:
     stats = core.stats()
     assert stats.latency_mean_ms == pytest.approx(5.05)
     assert stats.latency_p99_ms == pytest.approx(9.901, abs=1e-3)
+
+
+def test_no_new_training_episodes_once_the_learner_is_done() -> None:
+    core = make_core(train=1, evaluation=1)
+    assert core.load_payload(trained_payload(1, training_done=1, eval_round=5, eval_episodes=1))
+    core.on_step("train_0", record(0, 0).to_msg(), 0.0)
+    core.on_step("eval_0", record(0, 0).to_msg(), 0.0)
+    assert [sim for sim, _, _ in core.act_pending()] == ["eval_0"]  # the last evaluation still runs

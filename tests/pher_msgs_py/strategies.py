@@ -68,8 +68,14 @@ def weights_payloads(draw: st.DrawFn) -> WeightsPayload:
         dtype = draw(st.sampled_from([np.float32, np.float64]))
         shape = draw(hnp.array_shapes(min_dims=1, max_dims=3, min_side=0, max_side=6))
         elements = st.floats(allow_nan=False, allow_infinity=False, width=32 if dtype == np.float32 else 64)
-        tensors[f"t{i}.{draw(st.sampled_from(['weight', 'bias', 'mean']))}"] = draw(hnp.arrays(dtype, shape, elements=elements))
-    metadata = draw(st.dictionaries(st.text(max_size=8), st.one_of(st.text(max_size=8), st.integers(-(2**40), 2**40), finite), max_size=4))
+        tensors[f"t{i}.{draw(st.sampled_from(['weight', 'bias', 'mean']))}"] = draw(
+            hnp.arrays(dtype, shape, elements=elements)
+        )
+    metadata = draw(
+        st.dictionaries(
+            st.text(max_size=8), st.one_of(st.text(max_size=8), st.integers(-(2**40), 2**40), finite), max_size=4
+        )
+    )
     return WeightsPayload(version=draw(st.integers(0, 2**40)), tensors=tensors, metadata=metadata)
 
 
@@ -78,7 +84,10 @@ nan_or_finite = st.one_of(finite, st.just(float("nan")))
 learner_stats = st.builds(
     LearnerStats,
     **{name: counters for name in LearnerStats.INTEGER_FIELDS},
-    **{name: nan_or_finite for name in ("buffer_fill", "mean_abs_td", "mean_q", "test_success", "updates_per_s", "wall_s")},
+    **{
+        name: nan_or_finite
+        for name in ("buffer_fill", "mean_abs_td", "mean_q", "test_success", "updates_per_s", "wall_s")
+    },
 )
 policy_stats = st.builds(
     PolicyStats,

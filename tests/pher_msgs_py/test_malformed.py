@@ -10,7 +10,16 @@ import numpy as np
 import pytest
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String, UInt8MultiArray
 
-from pher_msgs_py import ContractError, EnvSpec, JointCommand, LearnerStats, SegmentSizes, StepRecord, Violation, WeightsPayload
+from pher_msgs_py import (
+    ContractError,
+    EnvSpec,
+    JointCommand,
+    LearnerStats,
+    SegmentSizes,
+    StepRecord,
+    Violation,
+    WeightsPayload,
+)
 from pher_msgs_py.labelled import encode
 
 
@@ -125,7 +134,21 @@ def test_step_empty_segment() -> None:
 
 def test_step_record_refuses_to_encode_nan() -> None:
     """to_msg must never write what from_msg rejects."""
-    expect(Violation.NON_FINITE, "observation", StepRecord, 1, 1, np.array([np.nan]), np.zeros(1), np.zeros(1), np.zeros(1), 0.0, False, False, False)
+    expect(
+        Violation.NON_FINITE,
+        "observation",
+        StepRecord,
+        1,
+        1,
+        np.array([np.nan]),
+        np.zeros(1),
+        np.zeros(1),
+        np.zeros(1),
+        0.0,
+        False,
+        False,
+        False,
+    )
 
 
 def test_command_wrong_action_length() -> None:
@@ -149,7 +172,9 @@ def test_command_non_integer_step() -> None:
 
 
 def spec() -> EnvSpec:
-    return EnvSpec("fetch_push_0", "FetchPush-v4", 1, 25, 3, 4, ("dx", "dy", "dz", "gripper"), (-1.0,) * 4, (1.0,) * 4, 50, 0.04)
+    return EnvSpec(
+        "fetch_push_0", "FetchPush-v4", 1, 25, 3, 4, ("dx", "dy", "dz", "gripper"), (-1.0,) * 4, (1.0,) * 4, 50, 0.04
+    )
 
 
 def test_spec_check_action_out_of_range_names_the_dimension() -> None:

@@ -316,8 +316,9 @@ def test_spec_goal_joint_states_clock_and_reset_service(
     joints = received["joints"][-1]
     assert list(joints.name) == list(spec.joint_names)
     assert len(joints.position) == len(joints.velocity) == len(joints.effort) == len(spec.joint_names)
-    clock = received["clock"][-1].clock
-    assert clock.sec + clock.nanosec * 1e-9 == pytest.approx(3 * spec.dt)
+    # simulated time = applied steps x dt (the clock is best effort, so wait for the latest one)
+    assert until(lambda: received["clock"][-1].clock.nanosec == round(3 * spec.dt * 1e9), 5.0), received["clock"][-1]
+    assert received["clock"][-1].clock.sec == 0
     client = ros_node.create_client(Trigger, topics.reset_service(sim_id))
     assert client.wait_for_service(timeout_sec=10.0)
     future = client.call_async(Trigger.Request())

@@ -98,3 +98,24 @@ def test_state_round_trip_samples_identically() -> None:
     np.testing.assert_array_equal(x.desired_goal, y.desired_goal)
     with pytest.raises(ValueError, match="mode"):
         make_replay(ReplayMode.PER).load_state_dict(a.state_dict())
+
+
+@pytest.mark.parametrize("mode", [ReplayMode.PER, ReplayMode.PHER, ReplayMode.PHER_WEIGHTED])
+def test_weights_equal_the_formula(mode: ReplayMode) -> None:
+    """w = (N P_src(i))^-β normalized by the max over the weighted rows (all rows, or the real ones
+    in pher where relabelled rows get 1); P_src is the tree each row was drawn from."""
+    replay = make_replay(mode, seed=7)
+    assert replay.real is not None
+    replay.real.update_priority(np.arange(200), np.linspace(0.01, 3.0, 200))
+    if replay.hindsight is not None:
+        replay.hindsight.update_priority(np.arange(200), np.linspace(3.0, 0.01, 200))
+    beta = 0.6
+    batch = replay.sample(256, beta)
+    ids, relabelled = batch.transition_id, batch.relabelled
+    probability = replay.real.probability(ids)
+    if replay.hindsight is not None:
+        probability = np.where(relabelled, replay.hindsight.probability(ids), probability)
+    raw = (200 * probability) ** -beta
+    weighted = ~relabelled if mode is ReplayMode.PHER else np.ones_like(relabelled)
+    expected = np.where(weighted, raw / raw[weighted].max(), 1.0)
+    np.testing.assert_allclose(batch.weight, expected, rtol=1e-12)

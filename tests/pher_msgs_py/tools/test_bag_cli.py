@@ -26,17 +26,17 @@ def run_bag(*args: str) -> subprocess.CompletedProcess[str]:
 
 
 def _record(directory: Path) -> None:
-    """sim_a: episodes 0, 1 (3 steps); sim_b: episode 0, and episode 1 with step 2 missing."""
+    """sim_a: episodes 0, 1 (5 steps, as the spec says); sim_b: episode 0, and episode 1 with step 2 missing."""
     core = BagRecorderCore(directory, SplitPolicy(max_episodes=2))
     core.write("/pher/sim_a/spec", "std_msgs/msg/String", serialize_message(spec("sim_a").to_msg()), 1_000_000_000)
     t = 2_000_000_000
     for episode in range(2):
-        for k in range(4):
+        for k in range(6):
             for sim in ("sim_a", "sim_b"):
                 if (sim, episode, k) == ("sim_b", 1, 2):
                     continue
                 core.write(
-                    f"/pher/{sim}/step", STEP_TYPE, serialize_message(step_record(episode, k, k == 3).to_msg()), t
+                    f"/pher/{sim}/step", STEP_TYPE, serialize_message(step_record(episode, k, k == 5).to_msg()), t
                 )
                 t += 250_000_000
     core.close()
@@ -48,10 +48,10 @@ def test_info_sums_every_split(tmp_path: Path) -> None:
     assert result.returncode == 0, result.stderr
     out = result.stdout
     assert "Splits:            2 readable, 0 not" in out
-    assert "Messages:          16\n" in out
-    assert "Duration:          4.500000000s" in out  # spec at 1 s; 15 steps from 2 s, 0.25 s apart: last at 5.5 s
-    assert "Topic: /pher/sim_a/step | Type: std_msgs/msg/Float64MultiArray | Count: 8 |" in out
-    assert "Topic: /pher/sim_b/step | Type: std_msgs/msg/Float64MultiArray | Count: 7 |" in out
+    assert "Messages:          24\n" in out
+    assert "Duration:          6.500000000s" in out  # spec at 1 s; 23 steps from 2 s, 0.25 s apart: last at 7.5 s
+    assert "Topic: /pher/sim_a/step | Type: std_msgs/msg/Float64MultiArray | Count: 12 |" in out
+    assert "Topic: /pher/sim_b/step | Type: std_msgs/msg/Float64MultiArray | Count: 11 |" in out
     assert "Topic: /pher/sim_a/spec | Type: std_msgs/msg/String | Count: 1 |" in out
     assert "  sim_a: 2\n  sim_b: 2\n" in out  # closing records; `episodes` validates them
     assert "  split_0000: closed" in out and "  split_0001: closed" in out
@@ -63,9 +63,9 @@ def test_episodes_validates_through_the_assembler(tmp_path: Path) -> None:
     assert result.returncode == 0, result.stderr
     lines = result.stdout.splitlines()
     assert lines[0] == "sim_a: 2 episodes"
-    assert lines[1].startswith("  episode      0: steps    3  return    -3.0000  success True")
+    assert lines[1].startswith("  episode      0: steps    5  return    -5.0000  success True")
     assert "sim_b: 1 episodes" in lines
-    assert lines[-1].startswith("stored 3 episodes from 15 step records; dropped incomplete 0, out_of_order 1,")
+    assert lines[-1].startswith("stored 3 episodes from 23 step records; dropped incomplete 0, out_of_order 1,")
 
 
 def test_not_a_bag_and_a_corrupt_split(tmp_path: Path) -> None:
