@@ -25,7 +25,7 @@ run: setup
 
 lint: setup
 	$(PY) -m ruff check .
-	$(PY) -m ruff format --check .
+	$(PY) -m ruff format --check pher_msgs_py pher_sim_node pher_learner_node scripts tests
 	$(PY) -m mypy
 
 # Fast tests in parallel, then the learning / end-to-end tests one at a time (they assert wall-clock budgets).

@@ -26,7 +26,7 @@ pher_learner:
   ros__parameters:
     weights_interval: 0          # 0: publish weights every train.updates_per_cycle updates
     checkpoint_period_s: 120.0
-    eval_round_timeout_s: 60.0
+    eval_round_timeout_s: 10.0
     stats_period_s: 0.5
 
 # The launcher: how many sims, respawn limit, and parameters passed to every sim node (sim.*).

@@ -68,8 +68,9 @@ class LoopSettings:
     """Publish weights every this many updates; 0: train.updates_per_cycle (the trainer's refresh)."""
     checkpoint_period_s: float = 120.0
     """Seconds between periodic checkpoints (also one at every epoch end and on shutdown); 0: only those."""
-    eval_round_timeout_s: float = 60.0
-    """Re-request an evaluation round that made no progress for this long."""
+    eval_round_timeout_s: float = 10.0
+    """Re-request (for its missing episodes) an evaluation round that made no progress for this long:
+    an eval episode lost on the way (a dropped record) would otherwise stall the round."""
 
     def __post_init__(self) -> None:
         if self.weights_interval < 0:

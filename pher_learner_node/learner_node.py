@@ -32,6 +32,7 @@ import rclpy
 import torch
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.qos import QoSProfile
 from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import ok, try_shutdown
 from std_msgs.msg import Float64MultiArray, String, UInt8MultiArray
@@ -43,6 +44,7 @@ from pher_learner_node.learner_loop import CHECKPOINT_NAME, LearnerLoop, LoopSet
 from pher_learner_node.params import unflatten
 from pher_learner_node.policy_node import declare_learner_config, make_executor, stop_on_signals, string_list
 from pher_learner_node.rollout import make_env, task_info
+from pher_learner_node.step_codec import StepCodec
 from pher_msgs_py import ContractError, EnvSpec, StepRecord, WeightsPayload
 from pher_msgs_py.ros_env import ensure_ros_isolation
 from pher_msgs_py.topics import (
@@ -57,6 +59,11 @@ from pher_msgs_py.topics import (
 )
 
 SWITCH_INTERVAL_S = 0.0005
+LEARNER_STEP_QOS = QoSProfile(
+    history=STEP_QOS.history, depth=1000, reliability=STEP_QOS.reliability, durability=STEP_QOS.durability
+)
+"""STEP_QOS with a deeper reader history (20 FetchPush episodes per sim): a reliable keep_last reader
+that falls behind loses the oldest records, e.g. while the learner builds its core at start-up."""
 
 
 class LearnerNode(Node):
@@ -72,7 +79,7 @@ class LearnerNode(Node):
         self.settings = LoopSettings(
             weights_interval=int(self.declare_parameter("weights_interval", 0).value),
             checkpoint_period_s=float(self.declare_parameter("checkpoint_period_s", 120.0).value),
-            eval_round_timeout_s=float(self.declare_parameter("eval_round_timeout_s", 60.0).value),
+            eval_round_timeout_s=float(self.declare_parameter("eval_round_timeout_s", 10.0).value),
         )
         stats_period = float(self.declare_parameter("stats_period_s", 0.5).value)
         self.resume_state: dict[str, Any] | None = None
@@ -88,6 +95,7 @@ class LearnerNode(Node):
         self.stats_publisher = self.create_publisher(Float64MultiArray, LEARNER_STATS_TOPIC, STATS_QOS)
         self.specs: dict[str, EnvSpec] = {}
         self._spec_json: dict[str, str] = {}
+        self.codecs: dict[str, StepCodec] = {}
         self.assembler: EpisodeAssembler | None = None
         self.loop: LearnerLoop | None = None
         self.malformed_records = 0
@@ -141,11 +149,12 @@ class LearnerNode(Node):
                 self.log.error(f"ignoring {sim_id}: {spec.env_id} differs from {first.env_id}")
                 return
         self.specs[sim_id] = spec
+        self.codecs[sim_id] = StepCodec(spec)
         self._spec_json[sim_id] = message.data
         if self.loop is None:
             self._start_training(spec)
         self.create_subscription(
-            Float64MultiArray, step_topic(sim_id), functools.partial(self._on_step, sim_id), STEP_QOS
+            Float64MultiArray, step_topic(sim_id), functools.partial(self._on_step, sim_id), LEARNER_STEP_QOS
         )
         self.log.info(f"listening to {sim_id} ({'eval' if sim_id in self.eval_sim_ids else 'training'})")
 
@@ -177,7 +186,7 @@ class LearnerNode(Node):
         assert self.assembler is not None and self.loop is not None
         self.records_received += 1
         try:
-            record = StepRecord.from_msg(message, self.specs[sim_id].sizes)
+            record = self.codecs[sim_id].record(message)
         except ContractError:
             self.malformed_records += 1
             return
@@ -214,7 +223,8 @@ class LearnerNode(Node):
             f"records {self.records_received} (republished {self.republished_ignored}, malformed "
             f"{self.malformed_records}), episodes stored {self.loop.episodes_stored} queued {self.loop.queued_episodes} "
             f"dropped {self.dropped()} assembled {counters.stored}, updates {self.loop.core.updates}, "
-            f"epoch {self.loop.epoch}/{self.loop.boundaries}"
+            f"epoch {self.loop.epoch}/{self.loop.boundaries}, weights v{self.loop.weights_version}, "
+            f"test episodes {self.loop.test_episodes}"
         )
 
     def shutdown(self) -> None:

@@ -1,10 +1,8 @@
 """The policy node's ROS-free core: decode step records, batch, act, encode commands, load weights.
 
-Per served sim the core holds a :class:`StepCodec` built from the sim's spec; it checks each incoming
-step message against the spec's layout (labels, sizes, offsets: one tuple comparison) and slices out
-what acting needs (episode, step, observation, desired goal, done), without building a full
-:class:`~pher_msgs_py.StepRecord`. A message that does not match is decoded the slow way, which
-raises the precise :class:`~pher_msgs_py.ContractError`; it is counted and never answered.
+Per served sim the core holds a :class:`~pher_learner_node.step_codec.StepCodec` built from the sim's
+spec, which slices out what acting needs (episode, step, observation, desired goal, done); a message
+that does not match the spec raises :class:`~pher_msgs_py.ContractError`, is counted and never answered.
 
 Acting (``a`` for every pending record, one batch per mode):
 
@@ -36,7 +34,6 @@ e.g. before it subscribed, never produce a payload; the timeout keeps that from 
 
 from __future__ import annotations
 
-import array
 import math
 from collections import deque
 from collections.abc import Mapping
@@ -46,14 +43,13 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension, MultiArrayLayout, UInt8MultiArray
+from std_msgs.msg import Float64MultiArray, UInt8MultiArray
 
 from pher_learner_node.agent.policy import ActorPolicy
 from pher_learner_node.config import LearnerConfig
 from pher_learner_node.episode import EpisodeDims
-from pher_msgs_py import ContractError, EnvSpec, PolicyStats, StepRecord, WeightsPayload
-from pher_msgs_py.errors import Violation
-from pher_msgs_py.step import SEGMENTS
+from pher_learner_node.step_codec import StepCodec, StepView
+from pher_msgs_py import ContractError, EnvSpec, PolicyStats, WeightsPayload
 
 FloatArray = npt.NDArray[np.float64]
 THROTTLE_TIMEOUT_S = 2.0
@@ -75,76 +71,6 @@ class RejectReason(Enum):
     UNKNOWN_SIM = "unknown_sim"
     MALFORMED_WEIGHTS = "malformed_weights"
     MISMATCHED_WEIGHTS = "mismatched_weights"
-
-
-@dataclass(frozen=True)
-class StepView:
-    """What acting needs from one step record."""
-
-    sim_id: str
-    episode: int
-    step: int
-    observation: FloatArray
-    desired_goal: FloatArray
-    done: bool
-    received_s: float
-
-
-class StepCodec:
-    """Fast checked decode of a sim's step messages and encode of its commands (see module doc)."""
-
-    def __init__(self, spec: EnvSpec) -> None:
-        self.spec = spec
-        sizes = {"observation": spec.observation_size, "achieved_goal": spec.goal_size,
-                 "desired_goal": spec.goal_size, "action": spec.action_size}  # fmt: skip
-        layout: list[tuple[str, int, int]] = []
-        offset = 0
-        self.offsets: dict[str, int] = {}
-        for name in SEGMENTS:
-            size = sizes.get(name, 1)
-            layout.append((name, size, offset))
-            self.offsets[name] = offset
-            offset += size
-        self.layout = tuple(layout)
-        self.length = offset
-        self._command_dims = [
-            MultiArrayDimension(label="episode", size=1, stride=0),
-            MultiArrayDimension(label="step", size=1, stride=1),
-            MultiArrayDimension(label="action", size=spec.action_size, stride=2),
-        ]
-
-    def decode(self, message: Float64MultiArray, received_s: float) -> StepView:
-        """Checked slice of ``message``; ContractError if it does not match the spec's layout."""
-        dims = message.layout.dim
-        signature = tuple((d.label, d.size, d.stride) for d in dims)
-        data = np.frombuffer(message.data, dtype=np.float64) if len(message.data) else np.zeros(0)
-        if signature != self.layout or message.layout.data_offset != 0 or data.size != self.length:
-            StepRecord.from_msg(message, self.spec.sizes)  # raises the precise ContractError
-            raise ContractError("StepRecord", "layout", Violation.BAD_LAYOUT, "does not match the sim's spec")
-        o = self.offsets
-        observation = data[o["observation"] : o["observation"] + self.spec.observation_size]
-        goal = data[o["desired_goal"] : o["desired_goal"] + self.spec.goal_size]
-        episode, step = data[0], data[1]
-        if not (np.isfinite(observation).all() and np.isfinite(goal).all()):
-            StepRecord.from_msg(message, self.spec.sizes)
-            raise ContractError("StepRecord", "observation", Violation.NON_FINITE, "contains NaN or inf")
-        if not (episode == int(episode) >= 0 and step == int(step) >= 0 and episode <= 2**53 and step <= 2**53):
-            StepRecord.from_msg(message, self.spec.sizes)
-            raise ContractError("StepRecord", "episode", Violation.NON_INTEGER, f"bad ids {episode}, {step}")
-        done = bool(data[o["terminated"]] == 1.0 or data[o["truncated"]] == 1.0)
-        return StepView(self.spec.sim_id, int(episode), int(step), observation, goal, done, received_s)
-
-    def command(self, episode: int, step: int, action: npt.NDArray[Any]) -> Float64MultiArray:
-        """The JointCommand message for (episode, step) (same bytes as ``JointCommand.to_msg``)."""
-        message = Float64MultiArray()
-        message.layout = MultiArrayLayout(dim=self._command_dims, data_offset=0)
-        values = np.empty(2 + self.spec.action_size, dtype=np.float64)
-        values[0], values[1] = episode, step
-        values[2:] = action
-        data = array.array("d")
-        data.frombytes(values.tobytes())
-        message.data = data
-        return message
 
 
 class NumpyActor:

@@ -148,7 +148,13 @@ class PolicyNode(Node):
         self._last_weights = message
         if self.core.policy is None:
             return
-        if not self.core.on_weights(message, time.perf_counter()):
+        round_before, done_before = self.core.eval_round, self.core.training_done
+        loaded = self.core.on_weights(message, time.perf_counter())
+        if self.core.eval_round != round_before:
+            self.log.info(f"evaluation round {self.core.eval_round}: {self.core.eval_remaining} episode(s)")
+        if self.core.training_done and not done_before:
+            self.log.info("the learner is done training: no new training episodes")
+        if not loaded:
             self.log.warning(
                 f"rejected a weights payload (rejected so far: {self.core.counters.weights_rejected}); "
                 f"keeping weights version {self.core.counters.weights_version}",
@@ -189,7 +195,7 @@ class PolicyNode(Node):
 def make_executor() -> Executor:
     """rclpy's C++ EventsExecutor (far less Python per callback), else the SingleThreadedExecutor."""
     try:
-        from rclpy.experimental import EventsExecutor
+        from rclpy.experimental.events_executor import EventsExecutor
 
         return EventsExecutor()
     except ImportError:

@@ -4,18 +4,18 @@
 validated dataclasses. Per env step that costs ~0.1-0.3 ms of Python on each side, a sizeable share of a
 ~1 ms MuJoCo step. Here the layout of one sim is fixed by its spec, so:
 
-- :class:`StepEncoder` writes a ``StepRecord`` into a message whose layout is built once;
-  its bytes equal ``record.to_msg()``'s (tested);
-- :class:`CommandDecoder` / :class:`StepDecoder` accept only the canonical layout (exact labels, sizes and
-  strides, ``data_offset`` 0, finite values, exact non-negative integer ids, 0/1 flags) and return ``None``
-  for anything else, so the caller falls back to the reference decoder, which raises the typed
-  ``ContractError``. Every message a fast decoder accepts is accepted by the reference decoder with the same
-  values (tested), so the fast path changes timings only.
+- :class:`RawStepCodec` / :class:`RawCommandCodec` write and read the serialized CDR bytes directly: for a
+  fixed layout they are a constant prefix plus the raw doubles (publishers take bytes, subscriptions can be
+  raw), which skips rclpy's per-field (de)serialization of the layout;
+- every decoder (:class:`CommandDecoder`, :class:`StepDecoder`, the raw ones) accepts only the canonical layout
+  (exact labels, sizes and strides, ``data_offset`` 0, finite values, exact non-negative integer ids, 0/1 flags)
+  and returns ``None`` for anything else, so the caller falls back to the reference decoder, which raises the
+  typed ``ContractError``. Every message a fast decoder accepts is accepted by the reference decoder with the
+  same values (tested), so the fast paths change timings only.
 """
 
 from __future__ import annotations
 
-import array
 from dataclasses import dataclass
 
 import numpy as np
@@ -67,30 +67,6 @@ def _exact_id(value: float) -> bool:
     return 0 <= value <= MAX_EXACT_INTEGER and value == int(value)
 
 
-class StepEncoder:
-    """``StepRecord`` → ``Float64MultiArray`` for one sim's sizes."""
-
-    def __init__(self, sizes: SegmentSizes) -> None:
-        self._dims, _expected, self._total = _layout(step_segments(sizes))
-
-    def encode(self, record: StepRecord) -> Float64MultiArray:
-        message = Float64MultiArray()
-        message.layout.dim = self._dims
-        head = np.array([record.episode, record.step], dtype=np.float64)
-        tail = np.array(
-            [record.reward, float(record.terminated), float(record.truncated), float(record.is_success)],
-            dtype=np.float64,
-        )
-        data = array.array("d")
-        data.frombytes(
-            np.concatenate(
-                (head, record.observation, record.achieved_goal, record.desired_goal, record.action, tail)
-            ).tobytes()
-        )
-        message.data = data
-        return message
-
-
 class CommandDecoder:
     """Canonical ``JointCommand`` messages → ``(episode, step, action)``; None means "use the reference"."""
 
@@ -105,25 +81,6 @@ class CommandDecoder:
         if not (_exact_id(episode) and _exact_id(step)):
             return None
         return int(episode), int(step), data[2:].copy()
-
-
-class CommandEncoder:
-    """``(episode, step, action)`` → ``JointCommand`` message bytes identical to ``JointCommand.to_msg()``."""
-
-    def __init__(self, action_size: int) -> None:
-        self._dims, _expected, self._total = _layout([("episode", 1), ("step", 1), ("action", action_size)])
-        self._buffer = np.zeros(self._total, dtype=np.float64)
-
-    def encode(self, episode: int, step: int, action: FloatArray) -> Float64MultiArray:
-        buffer = self._buffer
-        buffer[0], buffer[1] = episode, step
-        buffer[2:] = action
-        message = Float64MultiArray()
-        message.layout.dim = self._dims
-        data = array.array("d")
-        data.frombytes(buffer.tobytes())
-        message.data = data
-        return message
 
 
 @dataclass(frozen=True, eq=False)
@@ -185,7 +142,11 @@ class StepDecoder:
 
     def decode(self, message: Float64MultiArray) -> DecodedStep | None:
         data = _matches(message, self._expected, self._total)
-        if data is None:
+        return None if data is None else self.decode_data(data)
+
+    def decode_data(self, data: FloatArray) -> DecodedStep | None:
+        """Value checks on the flat data of a message whose layout already matched."""
+        if data.size != self._total or not np.isfinite(data).all():
             return None
         episode, step = float(data[0]), float(data[1])
         flags = data[-3:]
@@ -205,3 +166,110 @@ class StepDecoder:
             bool(flags[1] == 1.0),
             bool(flags[2] == 1.0),
         )
+
+
+# ---- serialized (CDR) fast paths ------------------------------------------------------------------------
+# For a fixed layout, the CDR bytes of a Float64MultiArray are a constant prefix (encapsulation header, the
+# layout, the data length and its alignment padding) followed by the raw little-endian doubles. Building or
+# parsing that directly skips rclpy's per-field (de)serialization of the ten MultiArrayDimension objects.
+
+
+class _Prefix:
+    """The CDR bytes before the doubles, and a mask of the bytes that carry meaning (not alignment padding).
+
+    XCDR1 little endian: a 4-byte encapsulation header, then (offsets counted after it) the ``dim`` sequence
+    length; per dimension the label (uint32 length incl. NUL, the bytes, NUL), ``size`` and ``stride`` (uint32,
+    4-aligned); ``data_offset``; the data length; the doubles 8-aligned. Padding bytes are written as zeros
+    here; other writers (Fast CDR) may leave anything there, which the mask ignores when reading.
+    """
+
+    def __init__(self, dims: list[MultiArrayDimension], total: int) -> None:
+        body = bytearray()
+        meaningful: list[bool] = []
+
+        def pad(alignment: int) -> None:
+            while len(body) % alignment:
+                body.append(0)
+                meaningful.append(False)
+
+        def put(data: bytes) -> None:
+            body.extend(data)
+            meaningful.extend([True] * len(data))
+
+        put(len(dims).to_bytes(4, "little"))
+        for dim in dims:
+            pad(4)
+            label = dim.label.encode() + b"\0"
+            put(len(label).to_bytes(4, "little"))
+            put(label)
+            pad(4)
+            put(int(dim.size).to_bytes(4, "little"))
+            put(int(dim.stride).to_bytes(4, "little"))
+        pad(4)
+        put((0).to_bytes(4, "little"))  # data_offset
+        put(total.to_bytes(4, "little"))
+        pad(8)
+        self.data = b"\x00\x01\x00\x00" + bytes(body)
+        self.mask = np.frombuffer(b"\xff" * 4 + bytes(0xFF if m else 0 for m in meaningful), dtype=np.uint8)
+        self._masked = np.frombuffer(self.data, dtype=np.uint8) & self.mask
+        self.length = len(self.data) + 8 * total
+
+    def matches(self, raw: bytes) -> bool:
+        """``raw`` has exactly this layout and length (ignoring padding bytes)."""
+        if len(raw) != self.length:
+            return False
+        head = np.frombuffer(raw, dtype=np.uint8, count=len(self.data))
+        return bool(np.array_equal(head & self.mask, self._masked))
+
+
+class RawStepCodec:
+    """Step records ↔ serialized ``Float64MultiArray`` bytes, for raw publishers and subscriptions.
+
+    ``encode`` equals ``serialize_message(record.to_msg())`` in every byte but alignment padding (tested).
+    ``decode`` accepts only bytes with exactly this layout and length (then the same value checks as :class:`StepDecoder`) and
+    returns None otherwise, so the caller deserializes and uses the reference decoder.
+    """
+
+    def __init__(self, sizes: SegmentSizes) -> None:
+        dims, _expected, self._total = _layout(step_segments(sizes))
+        self._prefix = _Prefix(dims, self._total)
+        self._decoder = StepDecoder(sizes)
+
+    def encode(self, record: StepRecord) -> bytes:
+        tail = np.array(
+            [record.reward, float(record.terminated), float(record.truncated), float(record.is_success)],
+            dtype=np.float64,
+        )
+        head = np.array([record.episode, record.step], dtype=np.float64)
+        body = np.concatenate(
+            (head, record.observation, record.achieved_goal, record.desired_goal, record.action, tail)
+        )
+        return self._prefix.data + body.tobytes()
+
+    def decode(self, raw: bytes) -> DecodedStep | None:
+        if not self._prefix.matches(raw):
+            return None
+        data = np.frombuffer(raw, dtype=np.float64, offset=len(self._prefix.data))
+        return self._decoder.decode_data(data)
+
+
+class RawCommandCodec:
+    """Joint commands ↔ serialized bytes (same contract as :class:`RawStepCodec`)."""
+
+    def __init__(self, action_size: int) -> None:
+        dims, _expected, self._total = _layout([("episode", 1), ("step", 1), ("action", action_size)])
+        self._prefix = _Prefix(dims, self._total)
+
+    def encode(self, episode: int, step: int, action: FloatArray) -> bytes:
+        return self._prefix.data + np.concatenate((np.array([episode, step], dtype=np.float64), action)).tobytes()
+
+    def decode(self, raw: bytes) -> tuple[int, int, FloatArray] | None:
+        if not self._prefix.matches(raw):
+            return None
+        data = np.frombuffer(raw, dtype=np.float64, offset=len(self._prefix.data))
+        if not np.isfinite(data).all():
+            return None
+        episode, step = float(data[0]), float(data[1])
+        if not (_exact_id(episode) and _exact_id(step)):
+            return None
+        return int(episode), int(step), data[2:].copy()

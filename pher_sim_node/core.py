@@ -315,7 +315,15 @@ class SimCore:
                     reference = JointCommand.from_msg(command, self.spec.action_size)
                     fast = (reference.episode, reference.step, reference.action)
                 decoded = fast
-            episode, step, action = decoded
+        except ContractError as error:
+            return self._rejected(reject_of(error), str(error))
+        return self.handle_decoded(*decoded)
+
+    def handle_decoded(self, episode: int, step: int, action: FloatArray) -> Outcome:
+        """Like :meth:`handle_command`, for a command already decoded (ids exact; the action is checked here)."""
+        try:
+            if not np.isfinite(action).all():
+                raise ContractError("JointCommand", "action", Violation.NON_FINITE, f"contains NaN or inf: {action}")
             if action.shape != self._action_low.shape or not (
                 np.all(action >= self._action_low) and np.all(action <= self._action_high)
             ):

@@ -42,10 +42,14 @@ def _never_called(_message: Any) -> None:  # pragma: no cover - the group forbid
 class DirectReader(Generic[MessageT]):
     """Blocking ``wait`` and non-blocking ``take`` on one subscription, plus a thread-safe ``wake``."""
 
-    def __init__(self, node: Node, message_type: type[MessageT], topic: str, qos: QoSProfile) -> None:
+    def __init__(
+        self, node: Node, message_type: type[MessageT], topic: str, qos: QoSProfile, raw: bool = False
+    ) -> None:
+        """``raw``: ``take`` returns the serialized CDR bytes instead of a message."""
         self._group = DirectCallbackGroup()
+        self.raw = raw
         self.subscription = node.create_subscription(
-            message_type, topic, _never_called, qos, callback_group=self._group
+            message_type, topic, _never_called, qos, callback_group=self._group, raw=raw
         )
         self._guard = node.create_guard_condition(lambda: None, callback_group=self._group)
         self._wait_set = _rclpy.WaitSet(1, 1, 0, 0, 0, 0, node.context.handle)
@@ -60,9 +64,9 @@ class DirectReader(Generic[MessageT]):
         wait_set.wait(-1 if timeout_s is None else max(0, int(timeout_s * 1e9)))
         return bool(wait_set.get_ready_entities("subscription"))
 
-    def take(self) -> MessageT | None:
-        """The next queued message, or None."""
-        taken = self.subscription.handle.take_message(self._message_type, False)
+    def take(self) -> Any:
+        """The next queued message (bytes if ``raw``), or None."""
+        taken = self.subscription.handle.take_message(self._message_type, self.raw)
         return None if taken is None else taken[0]
 
     def wake(self) -> None:

@@ -36,12 +36,13 @@ from rcl_interfaces.srv import SetParameters
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 
 from pher_msgs_py import ContractError, EnvSpec, StepRecord, topics
 from pher_msgs_py.ros_env import ensure_ros_isolation
-from pher_sim_node.codec import CommandEncoder, DecodedStep, StepDecoder
+from pher_sim_node.codec import DecodedStep, RawCommandCodec, RawStepCodec
 from pher_sim_node.direct import DirectReader
 
 Observation = dict[str, npt.NDArray[np.float64]]
@@ -90,7 +91,7 @@ class RosGoalEnv(gym.Env[Observation, npt.NDArray[np.float32]]):
         self._spec_messages: list[String] = []
         self.node.create_subscription(String, topics.spec_topic(sim_id), self._spec_messages.append, topics.LATCHED_QOS)
         self._steps: DirectReader[Float64MultiArray] = DirectReader(
-            self.node, Float64MultiArray, topics.step_topic(sim_id), topics.STEP_QOS
+            self.node, Float64MultiArray, topics.step_topic(sim_id), topics.STEP_QOS, raw=True
         )
         self._command_pub = self.node.create_publisher(
             Float64MultiArray, topics.command_topic(sim_id), topics.COMMAND_QOS
@@ -113,8 +114,8 @@ class RosGoalEnv(gym.Env[Observation, npt.NDArray[np.float32]]):
             self._low.astype(np.float32), self._high.astype(np.float32), dtype=np.float32
         )
         self._last: DecodedStep | None = None
-        self._decoder = StepDecoder(self.sizes)
-        self._encoder = CommandEncoder(self.sim_spec.action_size)
+        self._codec = RawStepCodec(self.sizes)
+        self._encoder = RawCommandCodec(self.sim_spec.action_size)
         self._wait_for_subscribers(spec_timeout_s)
 
     @property
@@ -200,16 +201,17 @@ class RosGoalEnv(gym.Env[Observation, npt.NDArray[np.float32]]):
                 raise RemoteSimError(f"sim {self.sim_id} is not connected (command subscriber / step publisher)")
             time.sleep(0.01)
 
-    def _wait_for(self, predicate: Any, what: str, resend: Float64MultiArray | None = None) -> DecodedStep:
+    def _wait_for(self, predicate: Any, what: str, resend: bytes | None = None) -> DecodedStep:
         """Take step records until one satisfies ``predicate``; others (republished, old) are skipped."""
         deadline = time.monotonic() + self.step_timeout_s
         next_resend = time.monotonic() + 1.0
         while True:
-            message = self._steps.take()
-            if message is not None:
-                record = self._decoder.decode(message)
+            raw = self._steps.take()
+            if raw is not None:
+                record = self._codec.decode(raw)
                 if record is None:
                     try:
+                        message = deserialize_message(raw, Float64MultiArray)
                         record = DecodedStep.from_record(StepRecord.from_msg(message, self.sizes))
                     except ContractError:
                         continue

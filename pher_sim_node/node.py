@@ -27,13 +27,14 @@ from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Image, JointState
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 
 from pher_msgs_py import StepRecord, topics
-from pher_sim_node.codec import StepEncoder
+from pher_sim_node.codec import RawCommandCodec, RawStepCodec
 from pher_sim_node.core import Mode, Outcome, OutcomeKind, SimConfig, SimCore, TimeoutPolicy
 from pher_sim_node.direct import DirectReader
 
@@ -84,12 +85,13 @@ class SimNode:
             else None
         )
         self.reader: DirectReader[Float64MultiArray] = DirectReader(
-            node, Float64MultiArray, topics.command_topic(sim_id), topics.COMMAND_QOS
+            node, Float64MultiArray, topics.command_topic(sim_id), topics.COMMAND_QOS, raw=True
         )
+        self._command_codec = RawCommandCodec(self.core.spec.action_size)
         node.create_service(Trigger, topics.reset_service(sim_id), self._on_reset)
         node.add_on_set_parameters_callback(self._on_set_parameters)
         node.create_timer(self.extra["diagnostics_period_s"], self._publish_diagnostics)
-        self._encoder = StepEncoder(self.core.spec.sizes)
+        self._encoder = RawStepCodec(self.core.spec.sizes)
         self._requests: queue.SimpleQueue[_Request] = queue.SimpleQueue()
         self._stopping = threading.Event()
         self._joint_msg = JointState()
@@ -272,9 +274,14 @@ class SimNode:
                 self._publish_records(self.core.tick().records)
                 next_tick = max(next_tick + period, now)
 
-    def _handle(self, message: Float64MultiArray) -> Outcome:
+    def _handle(self, raw: bytes) -> Outcome:
+        """A serialized command: the canonical layout is parsed directly, anything else deserialized first."""
         try:
-            outcome = self.core.handle_command(message)
+            decoded = self._command_codec.decode(raw)
+            if decoded is not None:
+                outcome = self.core.handle_decoded(*decoded)
+            else:
+                outcome = self.core.handle_command(deserialize_message(raw, Float64MultiArray))
         except Exception as error:  # defensive: no input may crash the node
             self.node.get_logger().error(f"command handling failed: {type(error).__name__}: {error}")
             return Outcome(OutcomeKind.REJECTED, detail=str(error))

@@ -54,18 +54,19 @@ def raw_loop(env_id: str, actions: list, seed: int) -> float:
 def lean_loop(context, sim_id: str, sizes, actions: list, timeout_s: float = 10.0) -> float:
     """Answer every record of a fresh episode (and the ones after it) with the next action; returns steps/s."""
     from rclpy.node import Node
+    from rclpy.serialization import deserialize_message
     from std_msgs.msg import Float64MultiArray
     from std_srvs.srv import Trigger
 
     from pher_msgs_py import SegmentSizes, StepRecord, topics
-    from pher_sim_node.codec import CommandEncoder, StepDecoder
+    from pher_sim_node.codec import RawCommandCodec, RawStepCodec
     from pher_sim_node.direct import DirectReader
 
-    decoder = StepDecoder(SegmentSizes(*sizes))
-    encoder = CommandEncoder(sizes[2])
+    decoder = RawStepCodec(SegmentSizes(*sizes))
+    encoder = RawCommandCodec(sizes[2])
     node = Node("bench_lean_client", context=context)
     try:
-        reader = DirectReader(node, Float64MultiArray, topics.step_topic(sim_id), topics.STEP_QOS)
+        reader = DirectReader(node, Float64MultiArray, topics.step_topic(sim_id), topics.STEP_QOS, raw=True)
         publisher = node.create_publisher(Float64MultiArray, topics.command_topic(sim_id), topics.COMMAND_QOS)
         reset = node.create_client(Trigger, topics.reset_service(sim_id))
         while publisher.get_subscription_count() == 0 or reader.subscription.get_publisher_count() == 0:
@@ -78,6 +79,7 @@ def lean_loop(context, sim_id: str, sizes, actions: list, timeout_s: float = 10.
         future = reset.call_async(Trigger.Request())
         executor.spin_until_future_complete(future, timeout_sec=timeout_s)
         executor.remove_node(node)
+        executor.shutdown(timeout_sec=1.0)
         answered = (int(future.result().message.split()[1]), -1)
         steps = 0
         start = 0.0
@@ -89,7 +91,7 @@ def lean_loop(context, sim_id: str, sizes, actions: list, timeout_s: float = 10.
                     raise TimeoutError(f"no step record after {steps} steps")
                 reader.wait(0.5)
                 continue
-            record = decoder.decode(message) or StepRecord.from_msg(message)
+            record = decoder.decode(message) or StepRecord.from_msg(deserialize_message(message, Float64MultiArray))
             if record.done or (record.episode, record.step) <= answered:
                 continue  # closing records (the next episode follows at once), republished or old records
             publisher.publish(encoder.encode(record.episode, record.step, actions[steps]))

@@ -163,6 +163,17 @@ def test_duplicate_of_last_applied_and_stale_commands(state: str) -> None:
         _assert_not_applied(core, before, Reject.STALE)
 
 
+@pytest.mark.parametrize("value", [float("nan"), float("inf"), -float("inf")])
+def test_handle_decoded_rejects_non_finite_actions(value: float) -> None:
+    """Regression: NaN compares false with both bounds, so a bounds check alone let a NaN action through the
+    pre-decoded path; handle_decoded checks finiteness itself."""
+    core = make_core()
+    before = _snapshot(core)
+    outcome = core.handle_decoded(0, 0, np.array([0.0, value, 0.0, 0.0]))
+    assert outcome.reject is Reject.NON_FINITE
+    _assert_not_applied(core, before, Reject.NON_FINITE)
+
+
 def test_fresh_core_has_nothing_stale_or_duplicate() -> None:
     """At (0, 0) nothing precedes the current step, so every other address is early."""
     core = make_core()

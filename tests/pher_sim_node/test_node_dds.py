@@ -282,6 +282,26 @@ def test_unsupported_env_id_fails_with_one_clear_line(env_id: str) -> None:
     assert "Traceback" not in result.stderr + result.stdout
 
 
+@pytest.mark.parametrize(
+    ("parameter", "message"),
+    [
+        ("timeout_policy:=sometimes", "timeout_policy must be one of"),
+        ("seed:=abc", "seed"),
+        ("sim_id:=Bad-Id", "sim_id"),
+    ],
+)
+def test_bad_parameter_fails_with_one_clear_line(parameter: str, message: str) -> None:
+    result = subprocess.run(
+        [sys.executable, "-m", "pher_sim_node", "--ros-args", "-p", "env_id:=FetchReach-v4", "-p", parameter],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert result.returncode == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0] and "Traceback" not in result.stderr, result.stderr
+
+
 def test_spec_goal_joint_states_clock_and_reset_service(
     spawn: Callable[..., NodeProcess], ros_node: Any, until: Any
 ) -> None:

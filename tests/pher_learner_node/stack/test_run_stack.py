@@ -2,7 +2,8 @@
 
 - The quick demo learns: FetchReach-v4, 5 epochs, test success >= 0.9 (slow).
 - A SIGKILLed training sim is respawned, training goes on, and the episode the crash cut short is
-  counted as dropped, never stored; Ctrl-C then stops everything with exit code 0 and a checkpoint.
+  counted as dropped, never stored; a SIGKILLed policy is respawned and training goes on; Ctrl-C then
+  stops everything with exit code 0 and a checkpoint, leaving no process behind.
 """
 
 from __future__ import annotations
@@ -93,6 +94,13 @@ def test_killed_sim_is_respawned_and_its_cut_episode_dropped(ros_node, spawn, tm
     assert after.dropped_incomplete + after.dropped_out_of_order >= before.dropped_episodes + 1, after
     assert after.updates > before.updates
     assert after.transitions_stored == 50 * after.episodes_stored == after.env_steps
+    # the policy too: the lockstep sims wait (republishing their step) and the respawned policy answers
+    policy_pid = children(run_dir)["policy"]["pid"]
+    os.kill(policy_pid, signal.SIGKILL)
+    assert spin_until(node, lambda: children(run_dir)["policy"]["respawns"] == 1, 30.0)
+    stored = stats[-1].episodes_stored
+    assert spin_until(node, lambda: stats[-1].episodes_stored >= stored + 3, 60.0), stack.log()[-3000:]
+    assert stats[-1].transitions_stored == 50 * stats[-1].episodes_stored
     # Ctrl-C: everything stops cleanly, the learner writes its checkpoint, exit code 0
     stack.send(signal.SIGINT)
     assert stack.wait(timeout=90) == 0, stack.log()[-3000:]
