@@ -9,11 +9,11 @@ Rules, per sim (``last`` is the step of the last accepted record of the open epi
 
     record                                   action
     ---------------------------------------  ------------------------------------------------
+    same (episode, step) as last, same bytes  a lockstep republish (step 0 too): ignored, counted apart
+    same (episode, step) as last, other bytes DUPLICATE: the open episode is dropped
     step 0, episode id already completed      DUPLICATE: dropped, counted
     step 0, an episode is open                the open one is dropped INCOMPLETE; start anew
     step 0                                   start the episode
-    same (episode, step) as last, same bytes  a lockstep republish: ignored (counted separately)
-    same (episode, step) as last, other bytes DUPLICATE: the open episode is dropped
     step == last + 1, same episode            appended; if it closes the episode, emit it
     any other step / other episode id         OUT_OF_ORDER: the open episode is dropped
     vector sizes differ from the episode's    MALFORMED: the open episode is dropped
@@ -113,6 +113,12 @@ class EpisodeAssembler:
         """Feed one record; returns the episode it completes, if any."""
         completed = self._completed.setdefault(sim_id, set())
         current = self._open.get(sim_id)
+        if current is not None and record.episode == current.episode_id and record.step == current.records[-1].step:
+            if record.equals(current.records[-1]):
+                self.counters.republished_ignored += 1  # a lockstep republish, step 0 included
+            else:
+                self._drop(sim_id, DropReason.DUPLICATE)
+            return None
         if record.step == 0:
             if current is not None:
                 self._drop(sim_id, DropReason.INCOMPLETE)
@@ -124,12 +130,6 @@ class EpisodeAssembler:
         if current is None:
             return None  # the rest of an episode that was already dropped (or began before we listened)
         last = current.records[-1]
-        if record.episode == current.episode_id and record.step == last.step:
-            if record.equals(last):
-                self.counters.republished_ignored += 1
-            else:
-                self._drop(sim_id, DropReason.DUPLICATE)
-            return None
         if record.episode != current.episode_id or record.step != last.step + 1:
             self._drop(sim_id, DropReason.OUT_OF_ORDER)
             return None

@@ -41,7 +41,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from pher_learner_node.checkpoint import load_checkpoint, save_checkpoint
+from pher_learner_node.checkpoint import save_checkpoint
 from pher_learner_node.config import ConfigError, LearnerConfig
 from pher_learner_node.episode import Episode
 from pher_learner_node.learner_core import LearnerCore
@@ -414,10 +414,6 @@ class LearnerLoop:
         assert self.out_dir is not None
         save_checkpoint(self.out_dir / CHECKPOINT_NAME, self.state_dict())
         self._last_checkpoint = self.clock()
-
-
-def load_loop_checkpoint(path: Path) -> dict[str, Any]:
-    return load_checkpoint(path)
 
 
 def write_csv(path: Path, rows: Sequence[Mapping[str, float]]) -> None:

@@ -9,7 +9,8 @@ The run folder (``--out``, default ``runs/<time>_<env>_<replay>``) gets ``params
 ``run_config.json`` (the resolved config), ``logs/<node>.log``, ``progress.csv`` (one row per epoch,
 written by the learner), ``checkpoint.pt``, ``supervisor.json`` (pids, respawns, exit codes),
 ``summary.json`` and, at the end, ``success.png``. Ctrl-C (SIGINT) or SIGTERM stops every node cleanly:
-the learner writes its checkpoint; exit code 0. A crashed sim or policy is respawned (``--max-respawns``).
+the learner writes its checkpoint; exit code 0. A crashed sim, policy or learner is respawned
+(``--max-respawns``; the learner resumes from its checkpoint).
 """
 
 from __future__ import annotations
@@ -18,9 +19,7 @@ import argparse
 import functools
 import json
 import math
-import signal
 import sys
-import time
 from collections.abc import Sequence
 from datetime import datetime
 from pathlib import Path
@@ -99,7 +98,8 @@ class Stack:
             "first_episode": respawns * EPISODE_ID_STRIDE,
             **self.settings.sim_params,
         }
-        argv = [sys.executable, "-m", "pher_sim_node", "--ros-args"]
+        # A unique node name per sim: parameter services of several sims must not collide in one domain.
+        argv = [sys.executable, "-m", "pher_sim_node", "--ros-args", "-r", f"__node:=sim_{sim_id}"]
         for name, value in params.items():
             argv += ["-p", f"{name}:={ros_value(value)}"]
         return argv
@@ -230,19 +230,3 @@ def main(argv: Sequence[str] | None = None) -> int:
         file=sys.stderr,
     )
     return 0 if outcome["reason"] in ("finished", "interrupted") else 1
-
-
-def install_stop_signals() -> list[int]:
-    """SIGINT/SIGTERM → a flag (the list gets the signal number); the monitor loop polls it."""
-    received: list[int] = []
-
-    def handler(signum: int, _frame: object) -> None:
-        received.append(signum)
-
-    signal.signal(signal.SIGINT, handler)
-    signal.signal(signal.SIGTERM, handler)
-    return received
-
-
-def wait_s(start: float) -> float:
-    return time.monotonic() - start

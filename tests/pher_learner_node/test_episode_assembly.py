@@ -87,6 +87,16 @@ def test_identical_republish_is_ignored_not_dropped() -> None:
     assert assembler.counters.dropped_total == 0
 
 
+def test_republished_step_zero_is_ignored_not_a_restart() -> None:
+    """Regression: a lockstep republish of step 0 (identical bytes, sent when the first command times out)
+    was taken for a new episode start and dropped the open episode as INCOMPLETE."""
+    records = full(0)
+    assembler = EpisodeAssembler(expected_steps=T)
+    assert feed(assembler, [records[0], records[0], *records[1:]]) == [0]
+    assert assembler.counters.republished_ignored == 1
+    assert assembler.counters.dropped_total == 0
+
+
 def test_interleaved_sims_are_independent() -> None:
     assembler = EpisodeAssembler(expected_steps=T)
     a, b = full(0), full(0)

@@ -12,8 +12,7 @@ from pher_learner_node.agent.policy import ActorPolicy
 from pher_learner_node.config import LearnerConfig, NetworkConfig
 from pher_learner_node.episode import EpisodeDims
 from pher_learner_node.policy_core import NumpyActor, PolicyCore, PolicyMode, RejectReason
-from pher_learner_node.step_codec import StepCodec
-from pher_msgs_py import ContractError, EnvSpec, JointCommand, StepRecord, WeightsPayload
+from pher_msgs_py import EnvSpec, JointCommand, StepRecord, WeightsPayload
 
 DIMS = EpisodeDims(10, 3, 4)
 CONFIG = LearnerConfig(network=NetworkConfig(hidden_size=16, hidden_layers=2))
@@ -57,29 +56,6 @@ def make_core(train: int = 1, evaluation: int = 0, backlog: int = 0) -> PolicyCo
     for i in range(evaluation):
         core.add_sim(spec(f"eval_{i}"), PolicyMode.EVAL)
     return core
-
-
-def test_codec_slices_what_the_record_holds() -> None:
-    codec = StepCodec(spec("train_0"))
-    rec = record(5, 7)
-    view = codec.decode(rec.to_msg(), 1.5)
-    assert (view.episode, view.step, view.done, view.received_s) == (5, 7, False, 1.5)
-    assert view.observation.tobytes() == rec.observation.tobytes()
-    assert view.desired_goal.tobytes() == rec.desired_goal.tobytes()
-    assert codec.decode(record(5, 50, done=True).to_msg(), 0.0).done
-
-
-def test_command_bytes_equal_the_contract_codec() -> None:
-    codec = StepCodec(spec("train_0"))
-    action = np.array([0.5, -0.25, 1.0, -1.0])
-    ours = codec.command(9, 3, action)
-    reference = JointCommand(9, 3, action).to_msg()
-    assert bytes(ours.data) == bytes(reference.data)
-    assert [(d.label, d.size, d.stride) for d in ours.layout.dim] == [
-        (d.label, d.size, d.stride) for d in reference.layout.dim
-    ]
-    decoded = JointCommand.from_msg(ours, 4)
-    assert (decoded.episode, decoded.step) == (9, 3)
 
 
 def _bad_messages() -> dict[str, object]:
@@ -280,26 +256,3 @@ def test_no_new_training_episodes_once_the_learner_is_done() -> None:
     core.on_step("train_0", record(0, 0).to_msg(), 0.0)
     core.on_step("eval_0", record(0, 0).to_msg(), 0.0)
     assert [sim for sim, _, _ in core.act_pending()] == ["eval_0"]  # the last evaluation still runs
-
-
-@pytest.mark.parametrize(
-    "name", ["good", "wrong_label", "nan", "fractional_episode", "short", "other_sizes", "bad_flag"]
-)
-def test_fast_record_decode_equals_the_contract_codec(name: str) -> None:
-    """StepCodec.record (the learner's fast path) accepts and rejects exactly what StepRecord.from_msg does."""
-    messages = _bad_messages()
-    bad_flag = record(1, 2).to_msg()
-    values = np.frombuffer(bad_flag.data, dtype=np.float64).copy()
-    values[-2] = 0.5
-    bad_flag.data = array.array("d", values.tobytes())
-    messages["bad_flag"] = bad_flag
-    codec = StepCodec(spec("train_0"))
-    message = messages[name]
-    try:
-        expected = StepRecord.from_msg(message, spec("train_0").sizes)
-    except ContractError as error:
-        with pytest.raises(ContractError) as raised:
-            codec.record(message)
-        assert str(raised.value) == str(error)
-    else:
-        assert codec.record(message).equals(expected)

@@ -61,6 +61,7 @@ def test_quick_demo_reaches_test_success_0_9(spawn, tmp_path: Path) -> None:
     assert int(rows[-1]["env_steps"]) == 10_000 and int(rows[-1]["test_episodes"]) == 10
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["reason"] == "finished" and set(summary["stop_exit_codes"].values()) == {0}
+    assert summary["wall_s"] < 180, f"the quick demo took {summary['wall_s']:.0f} s, promised < 3 min"
     for name in ("checkpoint.pt", "success.png", "params.yaml", "run_config.json", "logs/learner.log",
                  "logs/policy.log", "logs/fetch_reach_0.log", "logs/fetch_reach_eval.log"):  # fmt: skip
         assert (run_dir / name).is_file(), name

@@ -1,0 +1,58 @@
+"""StepCodec: the fast step decode (policy and learner) and command encode, against the contract codecs."""
+
+from __future__ import annotations
+
+import array
+
+import numpy as np
+import pytest
+
+from pher_learner_node.step_codec import StepCodec
+from pher_msgs_py import ContractError, JointCommand, StepRecord
+from tests.pher_learner_node.test_policy_core import _bad_messages, record, spec
+
+
+def test_codec_slices_what_the_record_holds() -> None:
+    codec = StepCodec(spec("train_0"))
+    rec = record(5, 7)
+    view = codec.decode(rec.to_msg(), 1.5)
+    assert (view.episode, view.step, view.done, view.received_s) == (5, 7, False, 1.5)
+    assert view.observation.tobytes() == rec.observation.tobytes()
+    assert view.desired_goal.tobytes() == rec.desired_goal.tobytes()
+    assert codec.decode(record(5, 50, done=True).to_msg(), 0.0).done
+
+
+def test_command_bytes_equal_the_contract_codec() -> None:
+    codec = StepCodec(spec("train_0"))
+    action = np.array([0.5, -0.25, 1.0, -1.0])
+    ours = codec.command(9, 3, action)
+    reference = JointCommand(9, 3, action).to_msg()
+    assert bytes(ours.data) == bytes(reference.data)
+    assert [(d.label, d.size, d.stride) for d in ours.layout.dim] == [
+        (d.label, d.size, d.stride) for d in reference.layout.dim
+    ]
+    decoded = JointCommand.from_msg(ours, 4)
+    assert (decoded.episode, decoded.step) == (9, 3)
+
+
+@pytest.mark.parametrize(
+    "name", ["good", "wrong_label", "nan", "fractional_episode", "short", "other_sizes", "bad_flag"]
+)
+def test_fast_record_decode_equals_the_contract_codec(name: str) -> None:
+    """StepCodec.record (the learner's fast path) accepts and rejects exactly what StepRecord.from_msg does."""
+    messages = _bad_messages()
+    bad_flag = record(1, 2).to_msg()
+    values = np.frombuffer(bad_flag.data, dtype=np.float64).copy()
+    values[-2] = 0.5
+    bad_flag.data = array.array("d", values.tobytes())
+    messages["bad_flag"] = bad_flag
+    codec = StepCodec(spec("train_0"))
+    message = messages[name]
+    try:
+        expected = StepRecord.from_msg(message, spec("train_0").sizes)
+    except ContractError as error:
+        with pytest.raises(ContractError) as raised:
+            codec.record(message)
+        assert str(raised.value) == str(error)
+    else:
+        assert codec.record(message).equals(expected)
