@@ -98,7 +98,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 status = 1
             if args.no_export:
                 return status
-            export_runs(grid_dir, results_dir)
+            export_runs(grid_dir, results_dir, args.modes, epochs)
             (results_dir / GRID_FILE).write_text((grid_dir / GRID_FILE).read_text())
             command = "python scripts/compare.py " + shlex.join(sys.argv[1:] if argv is None else list(argv))
             (results_dir / "command.txt").write_text(command + "\n")

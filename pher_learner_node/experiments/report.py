@@ -33,8 +33,13 @@ TABLE_NAME = "table.md"
 _SEED_FOLDER = re.compile(r"^seed(\d+)$")
 
 
-def export_runs(grid_dir: Path, results_dir: Path, modes: Iterable[str] | None = None) -> int:
-    """Copy ``<mode>/seed<k>/{progress.csv,config.yaml}`` from the grid; returns runs copied."""
+def export_runs(
+    grid_dir: Path, results_dir: Path, modes: Iterable[str] | None = None, epochs: int | None = None
+) -> int:
+    """Copy ``<mode>/seed<k>/{progress.csv,config.yaml}`` from the grid; returns runs copied.
+
+    With ``epochs``, only the first ``epochs`` rows of each CSV are kept, so every mode is
+    committed at the grid's budget even if some run was trained further before."""
     wanted = set(modes) if modes is not None else None
     copied = 0
     for progress in sorted(grid_dir.glob("*/seed*/progress.csv")):
@@ -44,7 +49,11 @@ def export_runs(grid_dir: Path, results_dir: Path, modes: Iterable[str] | None =
             continue
         target = results_dir / RUNS / mode / run.name
         target.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(progress, target / "progress.csv")
+        if epochs is None:
+            shutil.copyfile(progress, target / "progress.csv")
+        else:
+            lines = progress.read_text().splitlines(keepends=True)
+            (target / "progress.csv").write_text("".join(lines[: epochs + 1]))
         if (run / "config.yaml").is_file():
             shutil.copyfile(run / "config.yaml", target / "config.yaml")
         copied += 1

@@ -219,11 +219,19 @@ def test_truncate_timeout_closes_the_episode_and_republish_keeps_waiting(
     wait_for_publishers(
         ros_node, [topics.step_topic("truncating"), topics.step_topic("waiting")], 30.0, [truncating, waiting]
     )
-    assert until(lambda: any(r.episode == 1 for r in truncated_listener.records), 15.0)
     records = truncated_listener.records
-    closing = next(r for r in records if r.step == 1)
-    start = next(r for r in records if (r.episode, r.step) == (0, 0))
-    assert closing.episode == 0 and closing.truncated and not closing.terminated
+
+    def first_whole_episode() -> int | None:
+        # The listener may join after the first records (volatile QoS, slow discovery under load): use the
+        # first episode of which it saw both the start (step 0, republished while waiting) and the close.
+        seen = {(r.episode, r.step) for r in records}
+        return next((e for e, s in sorted(seen) if s == 0 and (e, 1) in seen), None)
+
+    assert until(lambda: first_whole_episode() is not None, 20.0), [(r.episode, r.step) for r in records]
+    episode = first_whole_episode()
+    closing = next(r for r in records if (r.episode, r.step) == (episode, 1))
+    start = next(r for r in records if (r.episode, r.step) == (episode, 0))
+    assert closing.truncated and not closing.terminated
     assert closing.action.tobytes() == np.zeros(4).tobytes()
     assert closing.observation.tobytes() == start.observation.tobytes()
     assert until(lambda: truncated_listener.count("timeout_truncations") >= 1, 5.0)

@@ -19,8 +19,8 @@ from pathlib import Path
 import pytest
 from std_msgs.msg import Float64MultiArray
 
-from pher_msgs_py import LearnerStats
-from pher_msgs_py.topics import LEARNER_STATS_TOPIC, STATS_QOS
+from pher_msgs_py import LearnerStats, StepRecord
+from pher_msgs_py.topics import LEARNER_STATS_TOPIC, STATS_QOS, STEP_QOS, step_topic
 from tests.harness.processes import spin_until
 
 pytestmark = pytest.mark.dds
@@ -78,9 +78,18 @@ def test_killed_sim_is_respawned_and_its_cut_episode_dropped(ros_node, spawn, tm
     stack = spawn([sys.executable, RUN_STACK, "--env", "FetchReach-v4", "--epochs", "50", "--num-sims", "1",
                    "--out", str(run_dir), "--no-progress", "--no-plot"], "run_stack")  # fmt: skip
     assert spin_until(node, lambda: bool(stats) and stats[-1].episodes_stored >= 3, 90.0), stack.log()[-3000:]
-    before = stats[-1]
+    # Kill it mid-episode, as seen on its step topic (a kill between two episodes would cut nothing).
+    last_step: list[int] = []
+    node.create_subscription(
+        Float64MultiArray,
+        step_topic("fetch_reach_0"),
+        lambda m: last_step.append(StepRecord.from_msg(m).step),
+        STEP_QOS,
+    )
+    assert spin_until(node, lambda: bool(last_step) and 5 <= last_step[-1] <= 40, 60.0), last_step[-20:]
     sim_pid = children(run_dir)["fetch_reach_0"]["pid"]
     os.kill(sim_pid, signal.SIGKILL)
+    before = stats[-1]
     # respawned by the supervisor, counted in supervisor.json
     deadline = time.monotonic() + 30
     while time.monotonic() < deadline and children(run_dir)["fetch_reach_0"]["respawns"] < 1:
