@@ -16,9 +16,12 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 from std_msgs.msg import Float64MultiArray
 
+from pher_learner_node.bag_ingest import episodes_from_bags
+from pher_learner_node.checkpoint import load_checkpoint
 from pher_msgs_py import LearnerStats, StepRecord
 from pher_msgs_py.topics import LEARNER_STATS_TOPIC, STATS_QOS, STEP_QOS, step_topic
 from tests.harness.processes import spin_until
@@ -118,4 +121,36 @@ def test_killed_sim_is_respawned_and_its_cut_episode_dropped(ros_node, spawn, tm
     assert set(status["stop_exit_codes"].values()) == {0}, status
     assert (run_dir / "checkpoint.pt").is_file()
     assert json.loads((run_dir / "summary.json").read_text())["reason"] == "interrupted"
+    assert_no_orphans(run_dir)
+
+
+def _episode_key(observation: np.ndarray, achieved_goal: np.ndarray, action: np.ndarray) -> bytes:
+    return b"".join(np.ascontiguousarray(a, dtype=np.float32).tobytes() for a in (observation, achieved_goal, action))
+
+
+@pytest.mark.slow
+def test_recorded_bag_holds_exactly_the_episodes_the_live_learner_stored(spawn, tmp_path: Path) -> None:
+    """run_stack --record: the bag, ingested through the same assembly, gives the learner's own episodes bit for bit."""
+    run_dir, bag_dir = tmp_path / "run", tmp_path / "bag"
+    stack = spawn([sys.executable, RUN_STACK, "--env", "FetchReach-v4", "--epochs", "1", "--out", str(run_dir),
+                   "--record", str(bag_dir), "--no-progress", "--no-plot"], "run_stack")  # fmt: skip
+    assert stack.wait(timeout=300) == 0, stack.log()[-3000:]
+    buffer = load_checkpoint(run_dir / "checkpoint.pt")["core"]["replay"]["buffer"]
+    live = {
+        _episode_key(buffer["observation"][i], buffer["achieved_goal"][i], buffer["action"][i])
+        for i in range(int(buffer["size"]))
+    }
+    result = episodes_from_bags([bag_dir], strict=True)
+    recorded = {
+        _episode_key(e.episode.observation, e.episode.achieved_goal, e.episode.action)
+        for e in result.episodes
+        if "eval" not in e.sim_id
+    }
+    assert len(live) >= 10
+    common = live & recorded
+    # The recorder discovers topics within ~0.5 s of their appearance, so at most the very first episode may
+    # be missing from the bag. The bag holds more than the learner stored: the sims run on while the learner
+    # works through its per-epoch budget, and episodes beyond it (the backlog at the end) are not stored.
+    assert len(live - recorded) <= 1, (len(live), len(recorded), len(common))
+    assert any("eval" in e.sim_id for e in result.episodes), "the eval sim's episodes are recorded too"
     assert_no_orphans(run_dir)
