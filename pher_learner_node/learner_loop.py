@@ -28,12 +28,11 @@ CPU goes to the last evaluation).
 
 from __future__ import annotations
 
-import csv
 import math
 import threading
 import time
 from collections import deque
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -46,6 +45,7 @@ from pher_learner_node.config import ConfigError, LearnerConfig
 from pher_learner_node.episode import Episode
 from pher_learner_node.learner_core import LearnerCore
 from pher_learner_node.params import flatten
+from pher_learner_node.run_csv import write_csv
 from pher_msgs_py import LearnerStats, WeightsPayload
 
 CSV_COLUMNS = (
@@ -326,7 +326,7 @@ class LearnerLoop:
         self.rows.append(row)
         self.epoch = done.epoch
         if self.out_dir is not None:
-            write_csv(self.out_dir / CSV_NAME, self.rows)
+            write_csv(self.out_dir / CSV_NAME, self.rows, CSV_COLUMNS)
         if self._rounds and self.config.train.test_episodes:
             self._request_round()
 
@@ -414,14 +414,3 @@ class LearnerLoop:
         assert self.out_dir is not None
         save_checkpoint(self.out_dir / CHECKPOINT_NAME, self.state_dict())
         self._last_checkpoint = self.clock()
-
-
-def write_csv(path: Path, rows: Sequence[Mapping[str, float]]) -> None:
-    """Atomically (re)write the per-epoch CSV."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    temporary = path.with_name(f".{path.name}.tmp")
-    with open(temporary, "w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=CSV_COLUMNS, extrasaction="ignore")
-        writer.writeheader()
-        writer.writerows(rows)
-    temporary.replace(path)

@@ -12,7 +12,6 @@ total. CLI: every config field as ``--<section>.<field>`` plus the short aliases
 from __future__ import annotations
 
 import argparse
-import csv
 import random
 import sys
 import time
@@ -31,6 +30,7 @@ from pher_learner_node.config import LearnerConfig
 from pher_learner_node.learner_core import LearnerCore
 from pher_learner_node.params import add_arguments, flatten, overrides_from_args, unflatten
 from pher_learner_node.rollout import LockstepEnvs
+from pher_learner_node.run_csv import write_csv
 
 ALIASES = {
     "--env": "train.env_id",
@@ -211,7 +211,7 @@ class LocalTrainer:
 
     def save(self) -> None:
         save_checkpoint(self.out_dir / CHECKPOINT_NAME, self.state_dict())
-        write_csv(self.out_dir / "progress.csv", self.rows)
+        write_csv(self.out_dir / "progress.csv", self.rows, CSV_COLUMNS)
 
     def train(self, show_progress: bool = True) -> list[dict[str, float]]:
         """Run until ``train.epochs`` epochs are done, checkpointing after each."""
@@ -233,16 +233,6 @@ class LocalTrainer:
         self.envs.close()
         if self.test_envs is not None:
             self.test_envs.close()
-
-
-def write_csv(path: Path, rows: Sequence[dict[str, float]]) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    temporary = path.with_name(f".{path.name}.tmp")
-    with open(temporary, "w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=CSV_COLUMNS, extrasaction="ignore")
-        writer.writeheader()
-        writer.writerows(rows)
-    temporary.replace(path)
 
 
 def nested(flat: dict[str, Any]) -> dict[str, Any]:
