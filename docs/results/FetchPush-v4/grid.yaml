@@ -6,7 +6,7 @@ modes:
 seeds:
 - 0
 - 1
-epochs: 36
+epochs: 42
 extra_args:
 - --torch-threads
 - '1'
