@@ -11,6 +11,7 @@ import csv
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 
 @dataclass(frozen=True)
@@ -59,6 +60,13 @@ def plot_success(runs: Sequence[str | Path | Curve], out_png: str | Path, title:
         axis.grid(alpha=0.3)
     if curves:
         by_steps.legend(loc="lower right", fontsize="small")
+    return save_figure(figure, out_png, title)
+
+
+def save_figure(figure: Any, out_png: str | Path, title: str) -> Path:
+    """Title, lay out and write ``figure`` to ``out_png`` (parent folders created), then close it."""
+    import matplotlib.pyplot as plt
+
     figure.suptitle(title)
     figure.tight_layout()
     out = Path(out_png)

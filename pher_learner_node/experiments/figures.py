@@ -8,6 +8,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from pher_learner_node.experiments.aggregate import Band
+from pher_learner_node.plotting import save_figure
 
 MODE_COLOURS = {
     "uniform": "tab:blue",
@@ -44,10 +45,4 @@ def plot_bands(bands: Sequence[Band], out_png: str | Path, title: str) -> Path:
     by_epoch.xaxis.set_major_locator(MaxNLocator(integer=True))
     if bands:
         by_epoch.legend(loc="best", fontsize="small")
-    figure.suptitle(title)
-    figure.tight_layout()
-    out = Path(out_png)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    figure.savefig(out, dpi=100)
-    plt.close(figure)
-    return out
+    return save_figure(figure, out_png, title)
