@@ -244,6 +244,50 @@ def test_truncate_timeout_closes_the_episode_and_republish_keeps_waiting(
     assert waiting_listener.count("timeout_truncations") == 0
 
 
+def test_free_running_steps_at_its_rate_and_holds_the_last_accepted_command(
+    spawn: Callable[..., NodeProcess], ros_node: Any, until: Any
+) -> None:
+    """Free-running: one step per tick at rate_hz without any client; a command for a step already
+    published is held and applied on the following ticks, and a stale one is rejected."""
+    sim_id = "free"
+    rate_hz = 40.0
+    process = start_sim(
+        spawn, "FetchReach-v4", "sim", sim_id=sim_id, mode="free_running", rate_hz=rate_hz, diagnostics_period_s=0.1
+    )
+    listener = Listener(ros_node, sim_id)
+    publisher = ros_node.create_publisher(Float64MultiArray, topics.command_topic(sim_id), topics.COMMAND_QOS)
+    wait_for_publishers(ros_node, [topics.step_topic(sim_id)], 30.0, [process])
+    assert until(lambda: publisher.get_subscription_count() > 0 and len(listener.records) >= 3, 15.0)
+    # it advances with nobody commanding, holding the zero action
+    first = len(listener.records)
+    started = time.monotonic()
+    assert until(lambda: len(listener.records) >= first + 40, 10.0)
+    rate = (len(listener.records) - first) / (time.monotonic() - started)
+    assert 0.6 * rate_hz < rate < 1.4 * rate_hz, rate
+    assert all(r.action.tobytes() == np.zeros(4).tobytes() for r in listener.records[first:])
+    # (the first records may repeat one: a new subscriber gets the current record re-sent)
+    steps = [(r.episode, r.step) for r in listener.records[first:]]
+    assert all(b > a for a, b in zip(steps, steps[1:], strict=False)), f"records must advance: {steps}"
+    # a command for the newest published step is accepted and held from the next tick on (until the
+    # episode ends: a new episode starts from the zero action again); sent early in an episode
+    assert until(lambda: 2 <= listener.records[-1].step <= 8, 10.0)
+    latest = listener.records[-1]
+    held = [0.25, -0.5, 0.75, -1.0]
+    publisher.publish(raw_command(latest.episode, latest.step, held))
+    assert until(lambda: listener.count("commands_accepted") >= 1, 5.0), listener.diagnostics
+    after = len(listener.records)
+    assert until(lambda: len(listener.records) >= after + 3, 5.0)
+    same_episode = [r for r in listener.records[after:] if r.episode == latest.episode]
+    assert same_episode, "the episode ended before the held action could be seen"
+    assert all(r.action.tolist() == held for r in same_episode)
+    # a command for a step long gone is stale: counted, not applied
+    publisher.publish(raw_command(latest.episode, 0, [0.0] * 4))
+    assert until(lambda: listener.count("rejected_stale") >= 1, 5.0), listener.diagnostics
+    assert listener.count("commands_accepted") == 1
+    process.send(signal.SIGINT)
+    assert process.wait(timeout=2.0) == 0
+
+
 def _cpu_seconds(pid: int) -> float:
     with open(f"/proc/{pid}/stat") as handle:
         fields = handle.read().rsplit(")", 1)[1].split()
