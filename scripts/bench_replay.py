@@ -9,12 +9,18 @@ matmuls of one update, 2 B (4 M_actor + 7 M_critic) with M = multiply-adds per s
 forward pass (target actor + target critic + critic fwd/bwd + actor fwd/bwd through the critic),
 at ``--peak-gflops`` (facts.md: 330 GFLOP/s fp32 on 2 AVX-512 cores → ≈2.4 ms for 3x256, B=256).
 
+It also measures a *GEMM floor*: the matrix products one update needs (forward, input-gradient and
+weight-gradient products of every layer pass, with the update's shapes), run back to back as bare
+``torch.mm`` calls into preallocated outputs at the same thread count. No implementation of the update
+built on this BLAS can be faster; ``x gemm`` is the update time over it.
+
     python scripts/bench_replay.py --updates 200 --threads 2
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
 import sys
 import time
 from pathlib import Path
@@ -45,6 +51,46 @@ def flop_floor_ms(network: NetworkConfig, batch: int, peak_gflops: float) -> flo
     critic = macs(DIMS.observation + DIMS.goal + DIMS.action, 1)
     flops = 2 * batch * (4 * actor + 7 * critic)
     return flops / (peak_gflops * 1e9) * 1e3
+
+
+def gemm_shapes(network: NetworkConfig, batch: int) -> list[tuple[int, int, int]]:
+    """(m, k, n) of every matrix product of one update (m x k times k x n)."""
+
+    def layers(inputs: int, outputs: int) -> list[tuple[int, int]]:
+        widths = [inputs] + [network.hidden_size] * network.hidden_layers + [outputs]
+        return list(itertools.pairwise(widths))
+
+    actor = layers(DIMS.observation + DIMS.goal, DIMS.action)
+    critic = layers(DIMS.observation + DIMS.goal + DIMS.action, 1)
+
+    def forward(net: list[tuple[int, int]]) -> list[tuple[int, int, int]]:
+        return [(batch, i, o) for i, o in net]
+
+    def input_grads(net: list[tuple[int, int]], first: bool) -> list[tuple[int, int, int]]:
+        return [(batch, o, i) for j, (i, o) in enumerate(net) if first or j > 0]
+
+    def weight_grads(net: list[tuple[int, int]]) -> list[tuple[int, int, int]]:
+        return [(o, batch, i) for i, o in net]
+
+    return (
+        forward(actor) + forward(critic)  # targets
+        + forward(critic) + weight_grads(critic) + input_grads(critic, first=False)  # critic step
+        + forward(actor) + forward(critic) + input_grads(critic, first=True)  # actor step: Q(x, π(x))
+        + weight_grads(actor) + input_grads(actor, first=False)
+    )  # fmt: skip
+
+
+def gemm_floor_ms(network: NetworkConfig, batch: int, repeats: int = 200) -> float:
+    """Median time of one update's matrix products as bare ``torch.mm`` calls."""
+    operands = [(torch.randn(m, k), torch.randn(k, n), torch.empty(m, n)) for m, k, n in gemm_shapes(network, batch)]
+    times = []
+    for i in range(repeats + 20):
+        start = time.perf_counter()
+        for a, b, out in operands:
+            torch.mm(a, b, out=out)
+        if i >= 20:
+            times.append(time.perf_counter() - start)
+    return 1e3 * float(np.median(times))
 
 
 def fill(core: LearnerCore, rng: np.random.Generator, episodes: int) -> None:
@@ -117,10 +163,13 @@ def main() -> int:
     compute_reward = make_env("FetchPush-v4").unwrapped.compute_reward  # type: ignore[attr-defined]
     network = NetworkConfig(hidden_size=args.hidden_size, hidden_layers=args.hidden_layers)
     floor = flop_floor_ms(network, args.batch_size, args.peak_gflops)
+    gemm = gemm_floor_ms(network, args.batch_size)
+    flops = sum(2 * m * k * n for m, k, n in gemm_shapes(network, args.batch_size))
     print(f"batch {args.batch_size}, {args.hidden_layers}x{args.hidden_size}, buffer {args.capacity:.0e}, "
-          f"{args.threads} torch threads; FLOP floor {floor:.2f} ms/update")  # fmt: skip
+          f"{args.threads} torch threads; FLOP floor {floor:.2f} ms/update at {args.peak_gflops:.0f} GFLOP/s; "
+          f"GEMM floor {gemm:.2f} ms ({flops / 1e9:.2f} GFLOP of products at {flops / gemm / 1e6:.0f} GFLOP/s)")  # fmt: skip
     header = (
-        f"{'mode':<14}{'updates/s':>10}{'update ms':>11}{'x floor':>9}{'sample ms':>11}{'ddpg ms':>9}"
+        f"{'mode':<14}{'updates/s':>10}{'update ms':>11}{'x floor':>9}{'x gemm':>8}{'sample ms':>11}{'ddpg ms':>9}"
         f"{'prio ms':>9}{'sample %':>10}{'prio %':>8}"
     )
     print(header)
@@ -130,6 +179,7 @@ def main() -> int:
         results[name] = r
         print(
             f"{name:<14}{r['updates_per_s']:>10.1f}{r['update_ms']:>11.2f}{r['update_ms'] / floor:>9.2f}"
+            f"{r['update_ms'] / gemm:>8.2f}"
             f"{r['sample_ms']:>11.2f}{r['ddpg_ms']:>9.2f}{r['priority_ms']:>9.3f}"
             f"{100 * r['sample_ms'] / r['update_ms']:>9.1f}%{100 * r['priority_ms'] / r['update_ms']:>7.1f}%"
         )

@@ -10,6 +10,10 @@ For each env id it starts a real ``pher_sim_node`` process (lockstep), then alte
 
 It prints the median steps/s of each and the ratios to raw. Timings are wall-clock on a shared machine.
 
+It also measures the floor that any lockstep over DDS has here: the median round trip of a step-record-sized
+raw message between this process and an echo process (the same direct reads, no env, no codec). One env step
+costs at least one raw step plus that round trip, so ``raw_ms / (raw_ms + rtt_ms)`` is the best ratio possible.
+
     python scripts/bench_sim.py [--env-ids FetchPush-v4 HandManipulateBlock-v1] [--steps 2000] [--rounds 3] [--cpu 1]
 """
 
@@ -34,6 +38,70 @@ def _isolate() -> None:
 
         os.environ["ROS_DOMAIN_ID"] = str(reserve_domain_id())
     os.environ["PYTHONPATH"] = os.pathsep.join(p for p in (str(ROOT), os.environ.get("PYTHONPATH", "")) if p)
+
+
+PING_TOPIC = "/pher_bench/ping"
+PONG_TOPIC = "/pher_bench/pong"
+
+
+def _direct_pair(node, inbound: str, outbound: str):  # type: ignore[no-untyped-def]
+    from std_msgs.msg import Float64MultiArray
+
+    from pher_msgs_py import topics
+    from pher_sim_node.direct import DirectReader
+
+    reader = DirectReader(node, Float64MultiArray, inbound, topics.STEP_QOS, raw=True)
+    publisher = node.create_publisher(Float64MultiArray, outbound, topics.STEP_QOS)
+    while publisher.get_subscription_count() == 0 or reader.subscription.get_publisher_count() == 0:
+        time.sleep(0.01)
+    return reader, publisher
+
+
+def _receive(reader, deadline: float) -> bytes:  # type: ignore[no-untyped-def]
+    while (message := reader.take()) is None:
+        if time.monotonic() > deadline:
+            raise TimeoutError("no reply from the echo process")
+        reader.wait(0.5)
+    return message  # type: ignore[no-any-return]
+
+
+def echo_main(count: int) -> int:
+    """The echo side of the round-trip measurement: send back ``count`` raw messages, then exit."""
+    import rclpy
+    from rclpy.node import Node
+
+    rclpy.init()
+    node = Node("bench_echo")
+    reader, publisher = _direct_pair(node, PING_TOPIC, PONG_TOPIC)
+    for _ in range(count):
+        publisher.publish(_receive(reader, time.monotonic() + 30.0))
+    node.destroy_node()
+    rclpy.try_shutdown()
+    return 0
+
+
+def round_trip_s(context, payload: bytes, count: int = 2000) -> float:  # type: ignore[no-untyped-def]
+    """Median round trip of ``payload`` (serialized bytes) to an echo process and back."""
+    from rclpy.node import Node
+
+    echo = subprocess.Popen([sys.executable, __file__, "--echo", str(count)])
+    node = Node("bench_ping", context=context)
+    try:
+        reader, publisher = _direct_pair(node, PONG_TOPIC, PING_TOPIC)
+        time.sleep(0.5)
+        times = []
+        for _ in range(count):
+            start = time.perf_counter()
+            publisher.publish(payload)
+            _receive(reader, time.monotonic() + 10.0)
+            times.append(time.perf_counter() - start)
+        return statistics.median(times[count // 10 :])
+    finally:
+        node.destroy_node()
+        try:
+            echo.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            echo.kill()
 
 
 def raw_loop(env_id: str, actions: list, seed: int) -> float:
@@ -143,7 +211,7 @@ def bench(env_id: str, steps: int, rounds: int, seed: int) -> dict[str, float]:
     )
     context = Context()
     rclpy.init(context=context)
-    results: dict[str, list[float]] = {"raw": [], "lean": [], "gym": []}
+    results: dict[str, list[float]] = {"raw": [], "lean": [], "gym": [], "rtt": []}
     try:
         # measure nothing while the node process is still importing and building its env
         from rclpy.node import Node
@@ -162,6 +230,15 @@ def bench(env_id: str, steps: int, rounds: int, seed: int) -> dict[str, float]:
             results["raw"].append(raw_loop(env_id, actions, seed))
             results["lean"].append(lean_loop(context, sim_id, sizes, actions))
             results["gym"].append(gym_loop(context, sim_id, actions, seed))
+        from pher_msgs_py import SegmentSizes, StepRecord
+        from pher_sim_node.codec import RawStepCodec
+
+        record = StepRecord(
+            episode=0, step=1, observation=np.zeros(sizes[0]), achieved_goal=np.zeros(sizes[1]),
+            desired_goal=np.zeros(sizes[1]), action=np.zeros(sizes[2]), reward=-1.0,
+            terminated=False, truncated=False, is_success=False,
+        )  # fmt: skip
+        results["rtt"].append(round_trip_s(context, RawStepCodec(SegmentSizes(*sizes)).encode(record)))
     finally:
         context.try_shutdown()
         node_process.send_signal(2)
@@ -178,6 +255,7 @@ def main() -> int:
     parser.add_argument("--steps", type=int, default=2000, help="env steps per measurement")
     parser.add_argument("--rounds", type=int, default=3, help="alternating measurements per loop (median)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--echo", type=int, default=0, help=argparse.SUPPRESS)  # internal: the echo process
     parser.add_argument(
         "--cpu",
         type=int,
@@ -186,18 +264,25 @@ def main() -> int:
         "on a machine shared with other load it also stops two processes from drawing two shares of CPU)",
     )
     args = parser.parse_args()
+    if args.echo:
+        return echo_main(args.echo)
     if args.cpu is not None:
         os.sched_setaffinity(0, {args.cpu})  # inherited by the node process
     _isolate()
-    print(f"{'env id':<26}{'raw steps/s':>12}{'lean ROS':>10}{'ratio':>7}{'RosGoalEnv':>12}{'ratio':>7}")
+    print(
+        f"{'env id':<26}{'raw steps/s':>12}{'lean ROS':>10}{'ratio':>7}{'RosGoalEnv':>12}{'ratio':>7}"
+        f"{'DDS RTT us':>12}{'best ratio':>12}"
+    )
     for env_id in args.env_ids:
         result = bench(env_id, args.steps, args.rounds, args.seed)
-        raw = result["raw"]
+        raw, rtt = result["raw"], result["rtt"]
+        best = (1.0 / raw) / (1.0 / raw + rtt)
         print(
             f"{env_id:<26}{raw:>12.0f}{result['lean']:>10.0f}{result['lean'] / raw:>7.2f}"
-            f"{result['gym']:>12.0f}{result['gym'] / raw:>7.2f}",
+            f"{result['gym']:>12.0f}{result['gym'] / raw:>7.2f}{rtt * 1e6:>12.0f}{best:>12.2f}",
             flush=True,
         )
+    print("best ratio = raw step / (raw step + DDS round trip): the ceiling of any lockstep over DDS here")
     return 0
 
 

@@ -3,6 +3,7 @@ life cycle, and the derived topics. The client is RosGoalEnv or a raw rclpy node
 
 from __future__ import annotations
 
+import itertools
 import os
 import signal
 import subprocess
@@ -267,7 +268,7 @@ def test_free_running_steps_at_its_rate_and_holds_the_last_accepted_command(
     assert all(r.action.tobytes() == np.zeros(4).tobytes() for r in listener.records[first:])
     # (the first records may repeat one: a new subscriber gets the current record re-sent)
     steps = [(r.episode, r.step) for r in listener.records[first:]]
-    assert all(b > a for a, b in zip(steps, steps[1:], strict=False)), f"records must advance: {steps}"
+    assert all(b > a for a, b in itertools.pairwise(steps)), f"records must advance: {steps}"
     # a command for the newest published step is accepted and held from the next tick on (until the
     # episode ends: a new episode starts from the zero action again); sent early in an episode
     assert until(lambda: 2 <= listener.records[-1].step <= 8, 10.0)
