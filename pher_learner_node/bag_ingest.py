@@ -72,7 +72,7 @@ class _BagStream:
     - A step record is decoded with its sim's spec sizes; a :class:`ContractError` is counted, not fed.
     - A record equal to the sim's previous one (a lockstep republish after a timeout) is counted and skipped,
       before the assembler, as the node does.
-    - A sim that re-announces a *different* spec (respawned) gets ``assembler.drop_sim``.
+    - A sim that re-announces a *different* spec (respawned or re-seeded) gets ``assembler.restart_sim``.
     """
 
     def __init__(self, result: IngestResult, first_specs: dict[str, EnvSpec], expected_steps: int | None) -> None:
@@ -92,7 +92,7 @@ class _BagStream:
             return
         previous = self.spec_json.get(spec.sim_id)
         if previous is not None and previous != text:
-            self.assembler.drop_sim(spec.sim_id)
+            self.assembler.restart_sim(spec.sim_id)
             self.last_record.pop(spec.sim_id, None)
             self.result.respawns += 1
         self.spec_json[spec.sim_id] = text

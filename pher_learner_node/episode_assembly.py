@@ -19,8 +19,10 @@ Rules, per sim (``last`` is the step of the last accepted record of the open epi
     vector sizes differ from the episode's    MALFORMED: the open episode is dropped
 
 Records of a dropped episode that arrive after the drop are ignored until the next step 0.
-:meth:`EpisodeAssembler.drop_sim` drops a sim's open episode as INCOMPLETE (its process crashed) and
-forgets its completed ids (a respawned sim may start its numbering again).
+:meth:`EpisodeAssembler.restart_sim` (the sim re-announced a changed spec: respawned or re-seeded) forgets
+its completed ids, since a respawned sim may number from 0 again, and keeps its open episode: if a crash
+cut that episode, the new process's first step 0 drops it (rule above), and if the records of a new
+episode overtook the spec message, dropping the open episode would lose a complete one.
 """
 
 from __future__ import annotations
@@ -151,10 +153,8 @@ class EpisodeAssembler:
         self.counters.stored += 1
         return AssembledEpisode(sim_id, current.episode_id, episode_from_records(current.records))
 
-    def drop_sim(self, sim_id: str) -> None:
-        """The sim's process went away: drop its open episode (INCOMPLETE) and forget its ids."""
-        if sim_id in self._open:
-            self._drop(sim_id, DropReason.INCOMPLETE)
+    def restart_sim(self, sim_id: str) -> None:
+        """The sim re-announced a changed spec: forget its completed ids, keep its open episode (see above)."""
         self._completed.pop(sim_id, None)
 
     def flush(self) -> None:

@@ -128,11 +128,11 @@ class LearnerNode(Node):
     def _on_spec(self, sim_id: str, message: String) -> None:
         if sim_id in self.specs:
             if message.data != self._spec_json.get(sim_id) and self.assembler is not None:
-                # A respawned sim (run_stack gives it a new seed): drop the episode its crash cut short
-                # (INCOMPLETE) and forget its completed ids, since its episode ids may start again at 0.
+                # Respawned (run_stack gives it a new seed) or re-seeded (RosGoalEnv.reset(seed=...)): its
+                # episode ids may start again, its open episode stays (EpisodeAssembler.restart_sim).
                 self._spec_json[sim_id] = message.data
-                self.assembler.drop_sim(sim_id)
-                self.log.warning(f"{sim_id} re-announced its spec (respawned?): open episode dropped")
+                self.assembler.restart_sim(sim_id)
+                self.log.info(f"{sim_id} re-announced its spec (respawned or re-seeded)")
             return
         try:
             spec = EnvSpec.from_msg(message)

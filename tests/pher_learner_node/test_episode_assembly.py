@@ -107,12 +107,23 @@ def test_interleaved_sims_are_independent() -> None:
     assert assembler.counters.stored == 2
 
 
-def test_drop_sim_counts_the_cut_episode_and_allows_restarted_ids() -> None:
+def test_restarted_sim_may_reuse_ids_and_its_cut_episode_is_dropped_by_the_next_start() -> None:
     assembler = EpisodeAssembler(expected_steps=T)
     feed(assembler, full(0) + full(1)[:2])
-    assembler.drop_sim("sim_0")
+    assembler.restart_sim("sim_0")  # respawned: episode 1 was cut by the crash
+    assert feed(assembler, full(0)) == [0]  # numbering from 0 again is no duplicate
     assert assembler.counters.dropped[DropReason.INCOMPLETE] == 1
-    assert feed(assembler, full(0)) == [0]  # a respawned sim numbering from 0 again
+
+
+def test_restart_keeps_an_episode_whose_records_overtook_the_spec() -> None:
+    """Regression: a changed spec (a re-seed by ``RosGoalEnv.reset(seed=...)``, announced after the new
+    episode's first records) dropped the open episode, so the episode that had just begun was lost."""
+    assembler = EpisodeAssembler(expected_steps=T)
+    records = full(3)
+    feed(assembler, records[:2])
+    assembler.restart_sim("sim_0")
+    assert feed(assembler, records[2:]) == [3]
+    assert sum(assembler.counters.dropped.values()) == 0
 
 
 def test_flush_drops_open_episodes() -> None:

@@ -12,6 +12,7 @@ import csv
 import math
 import signal
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -35,7 +36,7 @@ pytestmark = pytest.mark.dds
 TRAIN, EVAL = "reach_0", "reach_eval"
 PARAMS = ["network.hidden_size:=16", "network.hidden_layers:=2", "ddpg.batch_size:=32", "train.env_id:=FetchReach-v4",
           "train.cycles_per_epoch:=1", "train.episodes_per_cycle:=2", "train.num_envs:=1", "train.updates_per_cycle:=4",
-          "train.epochs:=2", "train.test_episodes:=2", "train.torch_threads:=1", "replay.capacity_transitions:=5000",
+          "train.epochs:=3", "train.test_episodes:=2", "train.torch_threads:=1", "replay.capacity_transitions:=5000",
           "stats_period_s:=0.2", "checkpoint_period_s:=0.0"]  # fmt: skip
 
 
@@ -62,8 +63,9 @@ def test_learner_stores_drops_trains_evaluates_checkpoints_and_resumes(ros_node,
     node = ros_node
     env = make_env("FetchReach-v4")
     rng = np.random.default_rng(0)
-    for sim in (TRAIN, EVAL):
-        node.create_publisher(String, spec_topic(sim), LATCHED_QOS).publish(make_spec(sim, env).to_msg())
+    spec_publishers = {sim: node.create_publisher(String, spec_topic(sim), LATCHED_QOS) for sim in (TRAIN, EVAL)}
+    for sim, publisher in spec_publishers.items():
+        publisher.publish(make_spec(sim, env).to_msg())
     steps = {sim: node.create_publisher(Float64MultiArray, step_topic(sim), STEP_QOS) for sim in (TRAIN, EVAL)}
     stats: list[LearnerStats] = []
     weights: list[WeightsPayload] = []
@@ -119,4 +121,21 @@ def test_learner_stores_drops_trains_evaluates_checkpoints_and_resumes(ros_node,
     send(TRAIN, episode_records(env, 10, rng))
     send(TRAIN, episode_records(env, 11, rng))
     assert spin_until(node, lambda: stats[-1].updates == 8 and stats[-1].episodes_stored == 4, 30.0), resumed.log()
+    dropped = stats[-1].dropped_incomplete
+    # regression: a re-seed (RosGoalEnv.reset(seed=...) makes the sim re-announce its spec with the new seed,
+    # after the new episode's first records) was taken for a respawn and dropped the open episode
+    reseeded = list(episode_records(env, 12, rng))
+    send(TRAIN, reseeded[:5])
+    spec_publishers[TRAIN].publish(replace(make_spec(TRAIN, env), seed=7).to_msg())
+    spin_until(node, lambda: False, 0.5)
+    send(TRAIN, reseeded[5:])
+    assert spin_until(node, lambda: stats[-1].episodes_stored == 5, 20.0), resumed.log()
+    assert stats[-1].dropped_incomplete == dropped
+    # a respawn: the crash cut episode 13; the new process (new spec) numbers from 0 again
+    send(TRAIN, episode_records(env, 13, rng)[:5])
+    spec_publishers[TRAIN].publish(replace(make_spec(TRAIN, env), seed=8).to_msg())
+    spin_until(node, lambda: False, 0.5)
+    send(TRAIN, episode_records(env, 0, rng))
+    assert spin_until(node, lambda: stats[-1].episodes_stored == 6, 20.0), resumed.log()
+    assert stats[-1].dropped_incomplete == dropped + 1  # the cut episode 13; episode id 0 is no duplicate
     assert resumed.stop(signal.SIGTERM, timeout=30.0) == 0, resumed.log()
