@@ -45,10 +45,10 @@ import numpy.typing as npt
 from std_msgs.msg import Float64MultiArray
 
 from pher_msgs_py import ContractError, EnvSpec, JointCommand, StepRecord, Violation
+from pher_msgs_py.fast_codec import CommandDecoder
 from pher_msgs_py.labelled import FloatArray
 from pher_msgs_py.topics import check_sim_id
 from pher_sim_node import envs
-from pher_sim_node.codec import CommandDecoder
 
 
 class Mode(Enum):
@@ -303,7 +303,7 @@ class SimCore:
     def handle_command(self, command: JointCommand | Float64MultiArray) -> Outcome:
         """Validate, classify and (if it is the awaited one) apply a command; never raises on bad input.
 
-        A canonical message takes the fast decoder (:mod:`pher_sim_node.codec`); anything else goes through
+        A canonical message takes the fast decoder (:mod:`pher_msgs_py.fast_codec`); anything else goes through
         ``JointCommand.from_msg``, whose typed error names the rejection.
         """
         try:

@@ -41,8 +41,8 @@ from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 
 from pher_msgs_py import ContractError, EnvSpec, StepRecord, topics
+from pher_msgs_py.fast_codec import DecodedStep, RawCommandCodec, RawStepCodec
 from pher_msgs_py.ros_env import ensure_ros_isolation
-from pher_sim_node.codec import DecodedStep, RawCommandCodec, RawStepCodec
 from pher_sim_node.direct import DirectReader
 
 Observation = dict[str, npt.NDArray[np.float64]]

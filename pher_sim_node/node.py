@@ -34,7 +34,7 @@ from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 
 from pher_msgs_py import StepRecord, topics
-from pher_sim_node.codec import RawCommandCodec, RawStepCodec
+from pher_msgs_py.fast_codec import RawCommandCodec, RawStepCodec
 from pher_sim_node.core import Mode, Outcome, OutcomeKind, SimConfig, SimCore, TimeoutPolicy
 from pher_sim_node.direct import DirectReader
 

@@ -127,7 +127,7 @@ def lean_loop(context, sim_id: str, sizes, actions: list, timeout_s: float = 10.
     from std_srvs.srv import Trigger
 
     from pher_msgs_py import SegmentSizes, StepRecord, topics
-    from pher_sim_node.codec import RawCommandCodec, RawStepCodec
+    from pher_msgs_py.fast_codec import RawCommandCodec, RawStepCodec
     from pher_sim_node.direct import DirectReader
 
     decoder = RawStepCodec(SegmentSizes(*sizes))
@@ -231,7 +231,7 @@ def bench(env_id: str, steps: int, rounds: int, seed: int) -> dict[str, float]:
             results["lean"].append(lean_loop(context, sim_id, sizes, actions))
             results["gym"].append(gym_loop(context, sim_id, actions, seed))
         from pher_msgs_py import SegmentSizes, StepRecord
-        from pher_sim_node.codec import RawStepCodec
+        from pher_msgs_py.fast_codec import RawStepCodec
 
         record = StepRecord(
             episode=0, step=1, observation=np.zeros(sizes[0]), achieved_goal=np.zeros(sizes[1]),

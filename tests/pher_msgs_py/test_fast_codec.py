@@ -10,7 +10,7 @@ from rclpy.serialization import deserialize_message, serialize_message
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from pher_msgs_py import ContractError, JointCommand, SegmentSizes, StepRecord
-from pher_sim_node.codec import CommandDecoder, DecodedStep, RawCommandCodec, RawStepCodec, StepDecoder
+from pher_msgs_py.fast_codec import CommandDecoder, DecodedStep, RawCommandCodec, RawStepCodec, StepDecoder
 
 SIZES = SegmentSizes(observation=5, goal=3, action=4)
 finite = st.floats(min_value=-1e300, max_value=1e300, allow_nan=False, allow_infinity=False)

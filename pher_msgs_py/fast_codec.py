@@ -1,4 +1,4 @@
-"""Fast paths of the contract codecs for the lockstep hot path (same wire format, same acceptance).
+"""Fast paths of the contract codecs for the per-step hot paths (same wire format, same acceptance).
 
 ``pher_msgs_py`` is the reference: a general labelled-segment codec that validates everything and builds
 validated dataclasses. Per env step that costs ~0.1-0.3 ms of Python on each side, a sizeable share of a
@@ -12,6 +12,9 @@ validated dataclasses. Per env step that costs ~0.1-0.3 ms of Python on each sid
   and returns ``None`` for anything else, so the caller falls back to the reference decoder, which raises the
   typed ``ContractError``. Every message a fast decoder accepts is accepted by the reference decoder with the
   same values (tested), so the fast paths change timings only.
+
+Users: the sim node and ``RosGoalEnv`` (raw bytes), the policy and learner nodes
+(``pher_learner_node.step_codec``, on deserialized messages).
 """
 
 from __future__ import annotations
