@@ -6,7 +6,8 @@ modes:
 seeds:
 - 0
 - 1
-epochs: 42
+- 2
+epochs: 60
 extra_args:
 - --torch-threads
 - '1'
