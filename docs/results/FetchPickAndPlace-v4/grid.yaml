@@ -1,0 +1,12 @@
+env_id: FetchPickAndPlace-v4
+modes:
+- uniform
+- pher
+- pher_weighted
+seeds:
+- 0
+- 1
+epochs: 4
+extra_args:
+- --torch-threads
+- '1'
