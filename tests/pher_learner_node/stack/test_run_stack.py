@@ -112,7 +112,9 @@ def test_killed_sim_is_respawned_and_its_cut_episode_dropped(ros_node, spawn, tm
     os.kill(policy_pid, signal.SIGKILL)
     assert spin_until(node, lambda: children(run_dir)["policy"]["respawns"] == 1, 30.0)
     stored = stats[-1].episodes_stored
-    assert spin_until(node, lambda: stats[-1].episodes_stored >= stored + 3, 60.0), stack.log()[-3000:]
+    # 120 s: under the parallel CI load, one run needed more than 60 s here (the respawned policy imports
+    # torch and waits for the latched weights while the sims republish after their step timeout)
+    assert spin_until(node, lambda: stats[-1].episodes_stored >= stored + 3, 120.0), stack.log()[-3000:]
     assert stats[-1].transitions_stored == 50 * stats[-1].episodes_stored
     # Ctrl-C: everything stops cleanly, the learner writes its checkpoint, exit code 0
     stack.send(signal.SIGINT)
