@@ -17,11 +17,11 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension, MultiArrayLayout
+from std_msgs.msg import Float64MultiArray, MultiArrayLayout
 
 from pher_msgs_py import ContractError, EnvSpec, StepRecord
 from pher_msgs_py.errors import Violation
-from pher_msgs_py.fast_codec import DecodedStep, StepDecoder
+from pher_msgs_py.fast_codec import DecodedStep, StepDecoder, command_dims
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -45,11 +45,7 @@ class StepCodec:
     def __init__(self, spec: EnvSpec) -> None:
         self.spec = spec
         self._decoder = StepDecoder(spec.sizes)
-        self._command_dims = [
-            MultiArrayDimension(label="episode", size=1, stride=0),
-            MultiArrayDimension(label="step", size=1, stride=1),
-            MultiArrayDimension(label="action", size=spec.action_size, stride=2),
-        ]
+        self._command_dims = command_dims(spec.action_size)
 
     def _decoded(self, message: Float64MultiArray) -> DecodedStep | StepRecord:
         """The fast decode, else the reference one (which raises the precise ContractError)."""

@@ -50,6 +50,16 @@ def step_segments(sizes: SegmentSizes) -> list[tuple[str, int]]:
     return [(name, vector.get(name, 1)) for name in SEGMENTS]
 
 
+def command_segments(action_size: int) -> list[tuple[str, int]]:
+    """The JointCommand layout: episode, step, action."""
+    return [("episode", 1), ("step", 1), ("action", action_size)]
+
+
+def command_dims(action_size: int) -> list[MultiArrayDimension]:
+    """The canonical JointCommand layout dimensions (fresh objects), as ``JointCommand.to_msg`` writes them."""
+    return _layout(command_segments(action_size))[0]
+
+
 def _matches(message: Float64MultiArray, expected: list[tuple[str, int, int]], total: int) -> FloatArray | None:
     layout = message.layout
     if layout.data_offset != 0:
@@ -61,9 +71,7 @@ def _matches(message: Float64MultiArray, expected: list[tuple[str, int, int]], t
         if dim.size != size or dim.stride != stride or dim.label != label:
             return None
     data = np.frombuffer(message.data, dtype=np.float64)
-    if data.size != total or not np.isfinite(data).all():
-        return None
-    return data
+    return data if data.size == total else None
 
 
 def _exact_id(value: float) -> bool:
@@ -74,11 +82,11 @@ class CommandDecoder:
     """Canonical ``JointCommand`` messages → ``(episode, step, action)``; None means "use the reference"."""
 
     def __init__(self, action_size: int) -> None:
-        _dims, self._expected, self._total = _layout([("episode", 1), ("step", 1), ("action", action_size)])
+        _dims, self._expected, self._total = _layout(command_segments(action_size))
 
     def decode(self, message: Float64MultiArray) -> tuple[int, int, FloatArray] | None:
         data = _matches(message, self._expected, self._total)
-        if data is None:
+        if data is None or not np.isfinite(data).all():
             return None
         episode, step = float(data[0]), float(data[1])
         if not (_exact_id(episode) and _exact_id(step)):
@@ -144,7 +152,7 @@ class StepDecoder:
         self._slices = {label: slice(stride, stride + size) for label, size, stride in self._expected}
 
     def decode(self, message: Float64MultiArray) -> DecodedStep | None:
-        data = _matches(message, self._expected, self._total)
+        data = _matches(message, self._expected, self._total)  # layout and length; values: decode_data
         return None if data is None else self.decode_data(data)
 
     def decode_data(self, data: FloatArray) -> DecodedStep | None:
@@ -260,7 +268,7 @@ class RawCommandCodec:
     """Joint commands ↔ serialized bytes (same contract as :class:`RawStepCodec`)."""
 
     def __init__(self, action_size: int) -> None:
-        dims, _expected, self._total = _layout([("episode", 1), ("step", 1), ("action", action_size)])
+        dims, _expected, self._total = _layout(command_segments(action_size))
         self._prefix = _Prefix(dims, self._total)
 
     def encode(self, episode: int, step: int, action: FloatArray) -> bytes:
