@@ -48,8 +48,9 @@ class IngestResult:
     """Step records that violate the contract (decoded with the spec's sizes): counted, never fed."""
     republished_ignored: int = 0
     """Records equal to their sim's previous one (lockstep republish), skipped before assembly as live."""
-    respawns: int = 0
-    """Sims that re-announced a different spec (respawned): their open episode was dropped as live."""
+    sim_restarts: int = 0
+    """Times a sim re-announced a different spec (a respawn, or a re-seed from ``RosGoalEnv.reset(seed=...)``):
+    each gets ``EpisodeAssembler.restart_sim`` as live."""
     step_records: int = 0
     problems: list[str] = field(default_factory=list)
     """One line per skipped split, e.g. ``split_0003: not closed (recorder killed?): ...``."""
@@ -94,7 +95,7 @@ class _BagStream:
         if previous is not None and previous != text:
             self.assembler.restart_sim(spec.sim_id)
             self.last_record.pop(spec.sim_id, None)
-            self.result.respawns += 1
+            self.result.sim_restarts += 1
         self.spec_json[spec.sim_id] = text
         self.result.specs[spec.sim_id] = spec
 

@@ -4,10 +4,10 @@ matplotlib with the Agg backend (no display)."""
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
-from pher_learner_node.experiments.aggregate import Band
+from pher_learner_node.experiments.aggregate import Band, RunCurve
 from pher_learner_node.plotting import save_figure
 
 MODE_COLOURS = {
@@ -45,4 +45,36 @@ def plot_bands(bands: Sequence[Band], out_png: str | Path, title: str) -> Path:
     by_epoch.xaxis.set_major_locator(MaxNLocator(integer=True))
     if bands:
         by_epoch.legend(loc="best", fontsize="small")
+    return save_figure(figure, out_png, title)
+
+
+def plot_search(curves: Mapping[str, Sequence[RunCurve]], out_png: str | Path, title: str, target: float) -> Path:
+    """Config search figure: test success of every run against env steps (left) and training
+    wall-clock minutes (right), one colour per config, one line per seed; the target as a dashed
+    line. Runs end where they first reached the target."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    figure, (by_steps, by_wall) = plt.subplots(1, 2, figsize=(12, 4.4), sharey=True)
+    colours = plt.get_cmap("tab10")
+    styles = ("-", "--", ":", "-.")
+    for index, (name, runs) in enumerate(curves.items()):
+        for number, run in enumerate(sorted(runs, key=lambda r: r.seed)):
+            label = name if number == 0 else None
+            style = dict(color=colours(index % 10), linestyle=styles[number % len(styles)], linewidth=1.6)
+            by_steps.plot(run.env_steps, run.test_success, label=label, **style)
+            if run.wall_s is not None:
+                by_wall.plot(run.wall_s / 60.0, run.test_success, **style)
+    for axis in (by_steps, by_wall):
+        axis.axhline(target, color="black", linewidth=0.8, linestyle="--")
+        axis.set_ylim(-0.02, 1.02)
+        axis.set_xlim(left=0)
+        axis.grid(alpha=0.3)
+    by_steps.set_xlabel("env steps")
+    by_wall.set_xlabel("training wall-clock (min)")
+    by_steps.set_ylabel("test success (line style: seed)")
+    by_steps.ticklabel_format(axis="x", style="sci", scilimits=(3, 3))
+    by_steps.legend(loc="best", fontsize="small")
     return save_figure(figure, out_png, title)

@@ -177,67 +177,114 @@ def epochs_for_budget(env_steps: int, per_epoch: int, warmup: int = 0) -> int:
 
 
 Reporter = Callable[[str], None]
+StopRule = Callable[[Path], bool]
+"""Given a run folder, True when the run may stop before its epoch budget (see :func:`run_jobs`)."""
+
+
+@dataclass(frozen=True)
+class Job:
+    """One train_local process to run to completion (or until a stop rule says it is done)."""
+
+    label: str
+    """How progress lines name it, e.g. ``"pher seed 0"``."""
+    folder: Path
+    """The run folder (``--out``); its ``train.log`` gets the process output."""
+    command: tuple[str, ...]
+    """The full argv."""
 
 
 def run_grid(spec: GridSpec, grid_dir: Path, jobs: int = 1, report: Reporter = print,
              environment: dict[str, str] | None = None) -> list[Cell]:  # fmt: skip
     """Bring every cell to ``spec.epochs`` epochs, ``jobs`` train_local processes at a time.
 
-    Each run's output is appended to ``<run>/train.log``. On KeyboardInterrupt the running
-    children are terminated (each keeps its last finished epoch) and the interrupt propagates.
-    Returns the cells that failed (non-zero exit); the others are done.
+    See :func:`run_jobs` for logs and interruption. Returns the cells that failed (non-zero exit);
+    the others are done.
     """
     if jobs < 1:
         raise GridError(f"jobs must be >= 1, got {jobs}")
     check_or_write_grid_file(spec, grid_dir)
-    env = dict(os.environ if environment is None else environment)
-    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(REPOSITORY), env.get("PYTHONPATH", "")]))
-    pending = []
+    pending: list[Job] = []
+    by_folder: dict[Path, Cell] = {}
     for cell in cells(spec, grid_dir):
         state = run_state(cell, spec.epochs)
         if state is RunState.DONE:
             report(f"[done]   {cell.mode} seed {cell.seed}: {finished_epochs(cell.folder)} epochs")
-        else:
-            pending.append((cell, state))
-    running: list[tuple[Cell, subprocess.Popen[Any], Any, float]] = []
-    failed: list[Cell] = []
+            continue
+        report(f"[{state.value:6}] {cell.mode} seed {cell.seed}: from epoch "
+               f"{finished_epochs(cell.folder)} to {spec.epochs}")  # fmt: skip
+        pending.append(Job(f"{cell.mode} seed {cell.seed}", cell.folder, tuple(train_command(spec, cell, state))))
+        by_folder[cell.folder] = cell
+    failed = run_jobs(pending, jobs, report, environment)
+    return [by_folder[job.folder] for job in failed]
+
+
+def run_jobs(jobs: Sequence[Job], parallel: int = 1, report: Reporter = print,
+             environment: dict[str, str] | None = None, stop: StopRule | None = None,
+             poll_s: float = 0.2) -> list[Job]:  # fmt: skip
+    """Run ``jobs`` in order, ``parallel`` processes at a time, from the repository root.
+
+    Each job's output is appended to ``<folder>/train.log``. With ``stop``, a running job whose
+    folder satisfies it (checked about once a second) is sent SIGTERM and counts as finished:
+    train_local writes its checkpoint atomically after every epoch, so the run keeps every finished
+    epoch and can be resumed. On KeyboardInterrupt the running children are terminated the same way
+    and the interrupt propagates. Returns the jobs that failed (non-zero exit, not stopped by us).
+    """
+    if parallel < 1:
+        raise GridError(f"parallel jobs must be >= 1, got {parallel}")
+    env = dict(os.environ if environment is None else environment)
+    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(REPOSITORY), env.get("PYTHONPATH", "")]))
+    pending = list(jobs)
+    running: list[tuple[Job, subprocess.Popen[Any], Any, float]] = []
+    stopped: set[Path] = set()
+    failed: list[Job] = []
+    checks = 0
     try:
         while pending or running:
-            while pending and len(running) < jobs:
-                cell, state = pending.pop(0)
-                cell.folder.mkdir(parents=True, exist_ok=True)
-                log = open(cell.folder / LOG_NAME, "a")  # noqa: SIM115 (closed when the child ends)
-                command = train_command(spec, cell, state)
-                log.write(f"\n$ {' '.join(command)}\n")
+            while pending and len(running) < parallel:
+                job = pending.pop(0)
+                job.folder.mkdir(parents=True, exist_ok=True)
+                log = open(job.folder / LOG_NAME, "a")  # noqa: SIM115 (closed when the child ends)
+                log.write(f"\n$ {' '.join(job.command)}\n")
                 log.flush()
-                report(f"[{state.value:6}] {cell.mode} seed {cell.seed}: from epoch "
-                       f"{finished_epochs(cell.folder)} to {spec.epochs}")  # fmt: skip
-                child = subprocess.Popen(command, cwd=REPOSITORY, env=env, stdout=log, stderr=subprocess.STDOUT)
-                running.append((cell, child, log, time.monotonic()))
-            time.sleep(0.2)
+                child = subprocess.Popen(job.command, cwd=REPOSITORY, env=env, stdout=log, stderr=subprocess.STDOUT)
+                running.append((job, child, log, time.monotonic()))
+            time.sleep(poll_s)
+            checks += 1
             still = []
-            for cell, child, log, started in running:
+            for job, child, log, started in running:
+                if stop is not None and checks % max(1, round(1.0 / poll_s)) == 0 and job.folder not in stopped \
+                        and child.poll() is None and stop(job.folder):  # fmt: skip
+                    stopped.add(job.folder)
+                    _terminate(child)
                 code = child.poll()
                 if code is None:
-                    still.append((cell, child, log, started))
+                    still.append((job, child, log, started))
                     continue
                 log.close()
                 elapsed = time.monotonic() - started
-                if code == 0:
-                    report(f"[ok]     {cell.mode} seed {cell.seed}: {finished_epochs(cell.folder)} epochs "
-                           f"({elapsed:.0f} s)")  # fmt: skip
+                epochs = finished_epochs(job.folder)
+                if job.folder in stopped:
+                    report(f"[stop]   {job.label}: stop rule met after {epochs} epochs ({elapsed:.0f} s)")
+                elif code == 0:
+                    report(f"[ok]     {job.label}: {epochs} epochs ({elapsed:.0f} s)")
                 else:
-                    failed.append(cell)
-                    report(f"[FAILED] {cell.mode} seed {cell.seed}: exit {code}, see {cell.folder / LOG_NAME}")
+                    failed.append(job)
+                    report(f"[FAILED] {job.label}: exit {code}, see {job.folder / LOG_NAME}")
             running = still
     finally:
-        for _cell, child, log, _started in running:
-            if child.poll() is None:
-                child.terminate()
-                try:
-                    child.wait(timeout=30)
-                except subprocess.TimeoutExpired:
-                    child.kill()
-                    child.wait()
+        for _job, child, log, _started in running:
+            _terminate(child)
             log.close()
     return failed
+
+
+def _terminate(child: subprocess.Popen[Any]) -> None:
+    """SIGTERM, then SIGKILL after 30 s."""
+    if child.poll() is not None:
+        return
+    child.terminate()
+    try:
+        child.wait(timeout=30)
+    except subprocess.TimeoutExpired:
+        child.kill()
+        child.wait()

@@ -166,7 +166,7 @@ def test_republish_and_respawn_are_handled_as_live(tmp_path: Path) -> None:
     core.close()
     result = episodes_from_bags([tmp_path / "bag"])
     assert [e.episode_id for e in result.episodes] == [0, 0]
-    assert (result.republished_ignored, result.respawns) == (1, 1)
+    assert (result.republished_ignored, result.sim_restarts) == (1, 1)
     assert result.counters.dropped[DropReason.INCOMPLETE] == 1
     assert result.counters.dropped[DropReason.DUPLICATE] == 0
     assert result.specs["sim_a"].seed == 4

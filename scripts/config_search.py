@@ -1,0 +1,174 @@
+#!/usr/bin/env python3
+"""Config search on one env: which train_local config reaches a test-success target in the fewest
+env steps, and which the fastest in wall-clock.
+
+    python scripts/config_search.py --env FetchPush-v4 --mode pher --seeds 0 --target 0.9 \\
+        --max-env-steps 200000 --jobs 2 -- --torch-threads 1
+
+Every candidate x seed is a train_local run, stopped at the first epoch whose test success reaches
+``--target`` (or at the cap). Candidates are ``NAME=ARGS`` (``--candidate 'batch512=--batch-size
+512'``), by default the built-in FetchPush set below. Everything after ``--`` goes to every run.
+The search is resumable like compare.py (``runs/search/<env>`` by default; rerun the same command).
+``--reuse NAME:SEED=RUN_FOLDER`` takes an existing run (e.g. the compare.py grid's
+``runs/compare/FetchPush-v4/pher/seed0``) as that candidate's seed after checking its config.
+Afterwards it writes to ``--results-dir`` (default ``docs/results/<env>-search``) the CSVs,
+``search.png`` (success against env steps and against wall-clock), ``table.md`` and ``command.txt``,
+and prints the table and the two winners. ``--plot-only`` redoes the figure and table from the
+committed CSVs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import signal
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from types import FrameType
+
+REPOSITORY = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPOSITORY))
+
+from pher_learner_node.experiments.aggregate import ResultsError  # noqa: E402
+from pher_learner_node.experiments.figures import plot_search  # noqa: E402
+from pher_learner_node.experiments.grid import GridError, epochs_for_budget, steps_per_epoch  # noqa: E402
+from pher_learner_node.experiments.search import (  # noqa: E402
+    SEARCH_FILE,
+    Candidate,
+    SearchSpec,
+    best,
+    check_or_write_search_file,
+    format_search_table,
+    load_search_curves,
+    reuse_run,
+    run_search,
+    summarize_candidate,
+)
+
+FETCH_PUSH_CANDIDATES = (
+    "default=",
+    "updates40=--updates-per-cycle 40",
+    "batch512-updates40=--batch-size 512 --updates-per-cycle 40",
+    "batch256=--batch-size 256",
+)
+"""The defaults (3x256, batch 1024, 4 envs, 20 updates per 200 env steps); twice the updates per env
+step; the same samples per env step in twice as many smaller updates; a quarter of the update cost."""
+
+
+def parse_candidate(text: str) -> Candidate:
+    name, separator, args = text.partition("=")
+    if not separator:
+        raise argparse.ArgumentTypeError(f"candidate {text!r} must be NAME=ARGS (ARGS may be empty)")
+    try:
+        return Candidate(name.strip(), tuple(shlex.split(args)))
+    except GridError as error:
+        raise argparse.ArgumentTypeError(str(error)) from error
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--env", required=True, help="gymnasium-robotics env id, e.g. FetchPush-v4")
+    parser.add_argument("--mode", default="pher", help="replay mode of every run (default pher)")
+    parser.add_argument("--seeds", nargs="+", type=int, default=[0], help="seeds (default 0)")
+    parser.add_argument("--target", type=float, default=0.9, help="test success that stops a run (default 0.9)")
+    parser.add_argument("--max-env-steps", type=int, default=200_000, help="cap per run (default 200000)")
+    parser.add_argument("--candidate", action="append", type=parse_candidate, dest="candidates",
+                        help="NAME=ARGS, repeatable (default: the built-in FetchPush set)")  # fmt: skip
+    parser.add_argument("--reuse", action="append", default=[], metavar="NAME:SEED=FOLDER",
+                        help="take an existing run folder as a candidate's seed")  # fmt: skip
+    parser.add_argument("--search-dir", type=Path, help="run folders (default runs/search/<env>)")
+    parser.add_argument("--results-dir", type=Path, help="CSVs, PNG, table (default docs/results/<env>-search)")
+    parser.add_argument("--jobs", type=int, default=1, help="train_local processes at a time (default 1)")
+    parser.add_argument("--plot-only", action="store_true", help="only redo PNG and table from --results-dir")
+    return parser
+
+
+def _interrupt(signum: int, frame: FrameType | None) -> None:
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    items = list(sys.argv[1:] if argv is None else argv)
+    own, extra = (items[: items.index("--")], items[items.index("--") + 1 :]) if "--" in items else (items, [])
+    args = build_parser().parse_args(own)
+    candidates: list[Candidate] = args.candidates or [parse_candidate(text) for text in FETCH_PUSH_CANDIDATES]
+    search_dir: Path = args.search_dir or REPOSITORY / "runs" / "search" / args.env
+    results_dir: Path = args.results_dir or REPOSITORY / "docs" / "results" / f"{args.env}-search"
+    try:
+        if not args.plot_only:
+            per_epoch, warmup = steps_per_epoch(args.env, extra)
+            epochs = epochs_for_budget(args.max_env_steps, per_epoch, warmup)
+            spec = SearchSpec(args.env, args.mode, tuple(args.seeds), args.target, epochs, tuple(candidates),
+                              tuple(extra))  # fmt: skip
+            check_or_write_search_file(spec, search_dir)
+            by_name = {candidate.name: candidate for candidate in candidates}
+            for text in args.reuse:
+                head, _, folder = text.partition("=")
+                name, _, seed = head.partition(":")
+                if name not in by_name or not seed.isdigit() or not folder:
+                    raise GridError(f"--reuse {text!r}: want NAME:SEED=FOLDER with NAME one of {sorted(by_name)}")
+                if not (search_dir / name / f"seed{seed}" / "progress.csv").exists():
+                    print(f"reusing {folder} as {name} seed {seed}")
+                    reuse_run(spec, by_name[name], int(seed), Path(folder), search_dir)
+            signal.signal(signal.SIGTERM, _interrupt)
+            failed = run_search(spec, search_dir, jobs=args.jobs)
+            if failed:
+                print(f"{len(failed)} run(s) failed: {[job.label for job in failed]}", file=sys.stderr)
+                return 1
+            _export(search_dir, results_dir, [c.name for c in candidates], items)
+        return _report(results_dir)
+    except (GridError, ResultsError) as error:
+        print(f"config_search.py: {error}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted; rerun the same command to continue the search", file=sys.stderr)
+        return 130
+
+
+def _export(search_dir: Path, results_dir: Path, names: Sequence[str], argv: Sequence[str]) -> None:
+    for name in names:
+        for run in sorted((search_dir / name).glob("seed*")):
+            for file in ("progress.csv", "config.yaml"):
+                if (run / file).is_file():
+                    target = results_dir / "runs" / name / run.name / file
+                    target.parent.mkdir(parents=True, exist_ok=True)
+                    target.write_text((run / file).read_text())
+    (results_dir / SEARCH_FILE).write_text((search_dir / SEARCH_FILE).read_text())
+    (results_dir / "command.txt").write_text("python scripts/config_search.py " + shlex.join(argv) + "\n")
+
+
+def _report(results_dir: Path) -> int:
+    import yaml
+
+    recorded = yaml.safe_load((results_dir / SEARCH_FILE).read_text())
+    arguments: dict[str, list[str]] = recorded["candidates"]
+    target = float(recorded["target"])
+    curves = load_search_curves(results_dir / "runs", list(arguments))
+    if not curves:
+        raise ResultsError(f"no finished epoch under {results_dir / 'runs'}")
+    results = [summarize_candidate(name, runs, target) for name, runs in curves.items()]
+    table = format_search_table(results, arguments, target)
+    by_steps, by_wall = best(results)
+    verdict = (f"fewest env steps to {target:g}: {by_steps.name}; fastest wall-clock: {by_wall.name}\n"
+               if by_steps is not None and by_wall is not None else f"no config reached {target:g}\n")  # fmt: skip
+    header = (f"# {recorded['env_id']} config search ({recorded['mode']}, target {target:g})\n\n"
+              f"Regenerate: `python scripts/config_search.py --env {recorded['env_id']} --results-dir "
+              f"{_relative(results_dir)} --plot-only`\n\n")  # fmt: skip
+    (results_dir / "table.md").write_text(header + table + "\n" + verdict)
+    png = plot_search(curves, results_dir / "search.png",
+                      f"{recorded['env_id']} config search: {recorded['mode']}, runs stop at {target:g}", target)  # fmt: skip
+    print(table + verdict, end="")
+    print(f"wrote {png} and {results_dir / 'table.md'}")
+    return 0
+
+
+def _relative(path: Path) -> str:
+    try:
+        return str(path.resolve().relative_to(REPOSITORY))
+    except ValueError:
+        return str(path)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
