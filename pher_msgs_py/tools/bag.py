@@ -124,7 +124,7 @@ def cmd_episodes(bag_set: BagSet, expected_steps: int | None) -> None:
     print(
         f"stored {counters.stored} episodes from {result.step_records} step records; dropped {dropped}; "
         f"republished records ignored {result.republished_ignored + counters.republished_ignored}; "
-        f"malformed records {result.malformed_records}; respawned sims {result.respawns}"
+        f"malformed records {result.malformed_records}; sim restarts (respawn or re-seed) {result.sim_restarts}"
     )
 
 
