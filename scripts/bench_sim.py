@@ -65,30 +65,48 @@ def _receive(reader, deadline: float) -> bytes:  # type: ignore[no-untyped-def]
     return message  # type: ignore[no-any-return]
 
 
-def echo_main(count: int) -> int:
-    """The echo side of the round-trip measurement: send back ``count`` raw messages, then exit."""
+def echo_main(idle_s: int) -> int:
+    """The echo side of the round-trip measurement: send every raw message back until none came for
+    ``idle_s`` seconds (or SIGTERM)."""
     import rclpy
     from rclpy.node import Node
 
     rclpy.init()
     node = Node("bench_echo")
     reader, publisher = _direct_pair(node, PING_TOPIC, PONG_TOPIC)
-    for _ in range(count):
-        publisher.publish(_receive(reader, time.monotonic() + 30.0))
-    node.destroy_node()
-    rclpy.try_shutdown()
+    try:
+        while True:
+            publisher.publish(_receive(reader, time.monotonic() + idle_s))
+    except (TimeoutError, KeyboardInterrupt):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
     return 0
 
 
 def round_trip_s(context, payload: bytes, count: int = 2000) -> float:  # type: ignore[no-untyped-def]
-    """Median round trip of ``payload`` (serialized bytes) to an echo process and back."""
+    """Median round trip of ``payload`` (serialized bytes) to an echo process and back.
+
+    Matched endpoint counts on one side do not mean the other side has matched too, so the first
+    pings may be lost: it pings every 0.1 s until a reply comes back, drains the extra replies, and
+    only then times ``count`` round trips."""
     from rclpy.node import Node
 
-    echo = subprocess.Popen([sys.executable, __file__, "--echo", str(count)])
+    echo = subprocess.Popen([sys.executable, __file__, "--echo", "30"])
     node = Node("bench_ping", context=context)
     try:
         reader, publisher = _direct_pair(node, PONG_TOPIC, PING_TOPIC)
-        time.sleep(0.5)
+        deadline = time.monotonic() + 30.0
+        while reader.take() is None:
+            if time.monotonic() > deadline or echo.poll() is not None:
+                raise TimeoutError("no reply from the echo process")
+            publisher.publish(payload)
+            reader.wait(0.1)
+        drain_until = time.monotonic() + 0.5
+        while time.monotonic() < drain_until:
+            reader.take()
+            reader.wait(0.05)
         times = []
         for _ in range(count):
             start = time.perf_counter()
@@ -98,10 +116,12 @@ def round_trip_s(context, payload: bytes, count: int = 2000) -> float:  # type: 
         return statistics.median(times[count // 10 :])
     finally:
         node.destroy_node()
+        echo.terminate()
         try:
             echo.wait(timeout=10)
         except subprocess.TimeoutExpired:
             echo.kill()
+            echo.wait()
 
 
 def raw_loop(env_id: str, actions: list, seed: int) -> float:
@@ -255,7 +275,7 @@ def main() -> int:
     parser.add_argument("--steps", type=int, default=2000, help="env steps per measurement")
     parser.add_argument("--rounds", type=int, default=3, help="alternating measurements per loop (median)")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--echo", type=int, default=0, help=argparse.SUPPRESS)  # internal: the echo process
+    parser.add_argument("--echo", type=int, default=0, help=argparse.SUPPRESS)  # internal: the echo process (idle s)
     parser.add_argument(
         "--cpu",
         type=int,

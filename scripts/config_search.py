@@ -51,9 +51,11 @@ FETCH_PUSH_CANDIDATES = (
     "updates40=--updates-per-cycle 40",
     "batch512-updates40=--batch-size 512 --updates-per-cycle 40",
     "batch256=--batch-size 256",
+    "updates10=--updates-per-cycle 10",
 )
 """The defaults (3x256, batch 1024, 4 envs, 20 updates per 200 env steps); twice the updates per env
-step; the same samples per env step in twice as many smaller updates; a quarter of the update cost."""
+step; the same samples per env step in twice as many smaller updates; a quarter of the update cost
+(batch 256); half the updates."""
 
 
 def parse_candidate(text: str) -> Candidate:

@@ -149,10 +149,22 @@ def candidate_config(spec: SearchSpec, candidate: Candidate, seed: int) -> dict[
     return dict(flatten(unflatten(LearnerConfig, overrides_from_args(args, LearnerConfig))))
 
 
+def _normalized(flat: dict[str, object]) -> dict[str, object]:
+    """A recorded flat config through the dataclasses: fields it predates get their defaults."""
+    from pher_learner_node.config import LearnerConfig
+    from pher_learner_node.params import ParameterError, flatten, unflatten
+
+    try:
+        return dict(flatten(unflatten(LearnerConfig, flat)))
+    except (ParameterError, ValueError) as error:
+        raise GridError(f"recorded config does not load: {error}") from error
+
+
 def reuse_run(spec: SearchSpec, candidate: Candidate, seed: int, source: Path, search_dir: Path) -> Path:
     """Take an existing run folder (e.g. a compare.py grid run) as this candidate's seed.
 
-    Its ``config.yaml`` must equal the candidate's config except for ``train.epochs``; its
+    Its ``config.yaml`` (read through the config dataclasses, so fields added since it was written
+    take their defaults) must equal the candidate's config except for ``train.epochs``; its
     ``progress.csv`` is copied up to the first epoch at the target (all of it if never), so every
     search run ends where the search would have stopped it. No checkpoint is copied: a reused run
     that never reached the target is not continued. Refuses to overwrite an existing run.
@@ -165,9 +177,8 @@ def reuse_run(spec: SearchSpec, candidate: Candidate, seed: int, source: Path, s
         lines = (source / PROGRESS_NAME).read_text().splitlines(keepends=True)
     except OSError as error:
         raise GridError(f"cannot reuse {source}: {error}") from error
-    recorded = {
-        f"{section}.{name}": value for section, fields in recorded_tree.items() for name, value in fields.items()
-    }
+    recorded = _normalized({f"{section}.{name}": value for section, fields in recorded_tree.items()
+                            for name, value in fields.items()})  # fmt: skip
     wanted = candidate_config(spec, candidate, seed)
     differing = sorted(key for key in set(recorded) | set(wanted)
                        if key != "train.epochs" and recorded.get(key) != wanted.get(key))  # fmt: skip

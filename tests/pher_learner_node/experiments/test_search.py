@@ -125,6 +125,7 @@ def test_reuse_run_checks_the_config_and_cuts_the_csv_at_the_target(tmp_path: Pa
     write_progress(source, [0.0, 0.6, 0.2, 1.0])
     flat = candidate_config(search, candidate, 0)
     flat["train.epochs"] = 60  # a longer grid run of the same config is fine
+    del flat["ddpg.clip_target"]  # so is a config.yaml written before a field existed (its default applies)
     (source / "config.yaml").write_text(yaml.safe_dump(nested(flat), sort_keys=False))
     search_dir = tmp_path / "search"
     destination = reuse_run(search, candidate, 0, source, search_dir)

@@ -1,0 +1,40 @@
+"""scripts/bench_sim.py's DDS round-trip floor against a real echo process."""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def load_bench_sim():  # type: ignore[no-untyped-def]
+    spec = importlib.util.spec_from_file_location("bench_sim", ROOT / "scripts" / "bench_sim.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.mark.dds
+@pytest.mark.timeout(120)
+def test_round_trips_back_to_back_each_get_replies() -> None:
+    """Regression: round_trip_s sent its first ping as soon as its own endpoint counts were non-zero
+    and waited 10 s for the reply. The echo side had not always matched yet, the ping was lost, and
+    ``bench_sim.py`` died with "no reply from the echo process" on its second env. It now pings
+    until a reply comes back and only then times."""
+    import rclpy
+    from rclpy.context import Context
+
+    bench_sim = load_bench_sim()
+    context = Context()
+    rclpy.init(context=context)
+    try:
+        for _ in range(2):
+            seconds = bench_sim.round_trip_s(context, b"\x00\x01\x00\x00" + bytes(600), count=50)
+            assert math.isfinite(seconds) and 0.0 < seconds < 0.05
+    finally:
+        context.try_shutdown()
