@@ -20,6 +20,10 @@ cores, so the default is the compromise:
 * 25 cycles per epoch = 100 episodes = 5000 env steps, the same epoch size as baselines'
   single worker, so "epoch" in our plots means the same amount of experience as in the paper's.
 
+``scripts/config_search.py`` checked them against four variants on FetchPush ``pher`` (twice or half
+the updates, batch 512 with twice the updates, batch 256): none reached test success 0.9 in fewer
+env steps or less wall-clock (docs/results/README.md, "config search").
+
 The in-process FetchReach CI test overrides these with a smaller network and batch.
 """
 
