@@ -6,7 +6,7 @@ modes:
 seeds:
 - 0
 - 1
-epochs: 4
+epochs: 24
 extra_args:
 - --torch-threads
 - '1'
