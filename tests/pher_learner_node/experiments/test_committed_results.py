@@ -1,0 +1,55 @@
+"""The committed results regenerate from the committed CSVs (what the issue's check does).
+
+Regression: the top-level ``.gitignore`` entry ``runs/`` also matched ``docs/results/<env>/runs/``, so
+no per-run CSV or config was ever committed: a clean clone had the figures and tables but could not
+regenerate any of them (``--plot-only`` said "nothing to plot"). This test runs on the checkout CI
+clones, so a result folder whose CSVs are not in git fails here.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import yaml
+
+from pher_learner_node.experiments.aggregate import DEFAULT_THRESHOLDS, format_table, group_by_mode, summaries_by_mode
+from pher_learner_node.experiments.report import load_runs
+from pher_learner_node.experiments.search import (
+    SEARCH_FILE,
+    format_search_table,
+    load_search_curves,
+    summarize_candidate,
+)
+
+RESULTS = Path(__file__).resolve().parents[3] / "docs" / "results"
+GRIDS = sorted(path.parent for path in RESULTS.glob("*/grid.yaml"))
+SEARCHES = sorted(path.parent for path in RESULTS.glob(f"*/{SEARCH_FILE}"))
+
+
+def test_the_results_folders_are_there() -> None:
+    names = {folder.name for folder in GRIDS}
+    assert {"FetchReach-v4", "FetchPush-v4", "FetchPickAndPlace-v4", "FetchSlide-v4", "HandManipulateBlock-v1"} <= names
+    assert [folder.name for folder in SEARCHES] == ["FetchPush-v4-search"]
+
+
+@pytest.mark.parametrize("folder", GRIDS, ids=lambda folder: folder.name)
+def test_grid_table_regenerates_from_the_committed_csvs(folder: Path) -> None:
+    grid = yaml.safe_load((folder / "grid.yaml").read_text())
+    curves = load_runs(folder, grid["modes"])
+    assert {(c.mode, c.seed) for c in curves} == {(m, s) for m in grid["modes"] for s in grid["seeds"]}
+    assert all(len(c) == grid["epochs"] for c in curves), "a committed run is shorter than the grid's budget"
+    for curve in curves:
+        assert (folder / "runs" / curve.mode / f"seed{curve.seed}" / "config.yaml").is_file()
+    table = format_table(summaries_by_mode(group_by_mode(curves), DEFAULT_THRESHOLDS))
+    assert (folder / "table.md").read_text().endswith(table)
+
+
+@pytest.mark.parametrize("folder", SEARCHES, ids=lambda folder: folder.name)
+def test_search_table_regenerates_from_the_committed_csvs(folder: Path) -> None:
+    recorded = yaml.safe_load((folder / SEARCH_FILE).read_text())
+    curves = load_search_curves(folder / "runs", list(recorded["candidates"]))
+    assert set(curves) == set(recorded["candidates"])
+    results = [summarize_candidate(name, runs, float(recorded["target"])) for name, runs in curves.items()]
+    table = format_search_table(results, recorded["candidates"], float(recorded["target"]))
+    assert table in (folder / "table.md").read_text()
