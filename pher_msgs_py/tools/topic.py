@@ -143,12 +143,25 @@ def cmd_hz(args: argparse.Namespace) -> int:
     return 0
 
 
+UNKNOWN_NODE_NAME = "_NODE_NAME_UNKNOWN_"
+"""What rmw reports for an endpoint whose node's discovery info has not arrived yet."""
+
+
 def cmd_info(args: argparse.Namespace) -> int:
     with tool_node("pher_topic_info") as (node, executor, stop):
         msgtype = wait_for_topic(node, executor, args.topic, args.wait, stop)
         spin_for(executor, 0.2, stop)  # let the endpoint QoS of every participant arrive
-        publishers = node.get_publishers_info_by_topic(args.topic)
-        subscribers = [s for s in node.get_subscriptions_info_by_topic(args.topic) if s.node_name != node.get_name()]
+        # node names travel on ros_discovery_info, which can lag the endpoints: wait (bounded) for them
+        deadline = time.monotonic() + max(0.5, min(args.wait, 3.0))
+        while True:
+            publishers = node.get_publishers_info_by_topic(args.topic)
+            subscribers = [
+                s for s in node.get_subscriptions_info_by_topic(args.topic) if s.node_name != node.get_name()
+            ]
+            named = all(e.node_name != UNKNOWN_NODE_NAME for e in (*publishers, *subscribers))
+            if named or stop.requested or time.monotonic() >= deadline:
+                break
+            spin_for(executor, 0.05, stop)
         print(f"Type: {msgtype}")
         print(f"Publisher count: {len(publishers)}")
         print(f"Subscription count: {len(subscribers)}")
