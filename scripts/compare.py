@@ -20,11 +20,9 @@ from __future__ import annotations
 
 import argparse
 import shlex
-import signal
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from types import FrameType
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -35,7 +33,10 @@ from pher_learner_node.experiments.grid import (
     GridError,
     GridSpec,
     epochs_for_budget,
+    interrupt_on_sigterm,
+    relative_to_repository,
     run_grid,
+    split_passthrough,
     steps_per_epoch,
 )
 from pher_learner_node.experiments.report import export_runs, load_runs, write_report
@@ -61,21 +62,8 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def split_argv(argv: Sequence[str]) -> tuple[list[str], list[str]]:
-    """``[compare args] -- [train_local args]``."""
-    items = list(argv)
-    if "--" in items:
-        cut = items.index("--")
-        return items[:cut], items[cut + 1 :]
-    return items, []
-
-
-def _interrupt(signum: int, frame: FrameType | None) -> None:
-    raise KeyboardInterrupt(f"signal {signum}")
-
-
 def main(argv: Sequence[str] | None = None) -> int:
-    own, extra = split_argv(sys.argv[1:] if argv is None else argv)
+    own, extra = split_passthrough(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(own)
     grid_dir: Path = args.grid_dir or REPOSITORY / "runs" / "compare" / args.env
     results_dir: Path = args.results_dir or REPOSITORY / "docs" / "results" / args.env
@@ -91,7 +79,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 epochs = epochs_for_budget(args.env_steps, per_epoch, warmup)
                 print(f"{args.env}: {per_epoch} env steps per epoch -> {epochs} epochs for {args.env_steps} steps")
             spec = GridSpec(args.env, tuple(args.modes), tuple(args.seeds), epochs, tuple(extra))
-            signal.signal(signal.SIGTERM, _interrupt)
+            interrupt_on_sigterm()
             failed = run_grid(spec, grid_dir, jobs=args.jobs)
             if failed:
                 print(f"{len(failed)} run(s) failed: {[(c.mode, c.seed) for c in failed]}", file=sys.stderr)
@@ -104,7 +92,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             (results_dir / "command.txt").write_text(command + "\n")
         curves = load_runs(results_dir, args.modes)
         header = (f"# {args.env}\n\nRegenerate: `python scripts/compare.py --env {args.env} --results-dir "
-                  f"{_relative(results_dir)} --plot-only`\n\n")  # fmt: skip
+                  f"{relative_to_repository(results_dir)} --plot-only`\n\n")  # fmt: skip
         title = f"{args.env}: median test success, band = interquartile range over seeds"
         png, table = write_report(curves, results_dir, title, f"{args.env}.png", args.thresholds, header)
     except (GridError, ResultsError) as error:
@@ -116,13 +104,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(table, end="")
     print(f"wrote {png} and {results_dir / 'table.md'}")
     return status
-
-
-def _relative(path: Path) -> str:
-    try:
-        return str(path.resolve().relative_to(REPOSITORY))
-    except ValueError:
-        return str(path)
 
 
 if __name__ == "__main__":

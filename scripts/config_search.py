@@ -21,18 +21,24 @@ from __future__ import annotations
 
 import argparse
 import shlex
-import signal
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from types import FrameType
 
 REPOSITORY = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPOSITORY))
 
-from pher_learner_node.experiments.aggregate import ResultsError  # noqa: E402
+from pher_learner_node.experiments.aggregate import ResultsError, group_by_mode  # noqa: E402
 from pher_learner_node.experiments.figures import plot_search  # noqa: E402
-from pher_learner_node.experiments.grid import GridError, epochs_for_budget, steps_per_epoch  # noqa: E402
+from pher_learner_node.experiments.grid import (  # noqa: E402
+    GridError,
+    epochs_for_budget,
+    interrupt_on_sigterm,
+    relative_to_repository,
+    split_passthrough,
+    steps_per_epoch,
+)
+from pher_learner_node.experiments.report import export_runs, load_runs  # noqa: E402
 from pher_learner_node.experiments.search import (  # noqa: E402
     SEARCH_FILE,
     Candidate,
@@ -40,7 +46,6 @@ from pher_learner_node.experiments.search import (  # noqa: E402
     best,
     check_or_write_search_file,
     format_search_table,
-    load_search_curves,
     reuse_run,
     run_search,
     summarize_candidate,
@@ -86,13 +91,9 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _interrupt(signum: int, frame: FrameType | None) -> None:
-    raise KeyboardInterrupt(f"signal {signum}")
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     items = list(sys.argv[1:] if argv is None else argv)
-    own, extra = (items[: items.index("--")], items[items.index("--") + 1 :]) if "--" in items else (items, [])
+    own, extra = split_passthrough(items)
     args = build_parser().parse_args(own)
     candidates: list[Candidate] = args.candidates or [parse_candidate(text) for text in FETCH_PUSH_CANDIDATES]
     search_dir: Path = args.search_dir or REPOSITORY / "runs" / "search" / args.env
@@ -113,7 +114,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 if not (search_dir / name / f"seed{seed}" / "progress.csv").exists():
                     print(f"reusing {folder} as {name} seed {seed}")
                     reuse_run(spec, by_name[name], int(seed), Path(folder), search_dir)
-            signal.signal(signal.SIGTERM, _interrupt)
+            interrupt_on_sigterm()
             failed = run_search(spec, search_dir, jobs=args.jobs)
             if failed:
                 print(f"{len(failed)} run(s) failed: {[job.label for job in failed]}", file=sys.stderr)
@@ -129,13 +130,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _export(search_dir: Path, results_dir: Path, names: Sequence[str], argv: Sequence[str]) -> None:
-    for name in names:
-        for run in sorted((search_dir / name).glob("seed*")):
-            for file in ("progress.csv", "config.yaml"):
-                if (run / file).is_file():
-                    target = results_dir / "runs" / name / run.name / file
-                    target.parent.mkdir(parents=True, exist_ok=True)
-                    target.write_text((run / file).read_text())
+    export_runs(search_dir, results_dir, names)
     (results_dir / SEARCH_FILE).write_text((search_dir / SEARCH_FILE).read_text())
     (results_dir / "command.txt").write_text("python scripts/config_search.py " + shlex.join(argv) + "\n")
 
@@ -146,7 +141,7 @@ def _report(results_dir: Path) -> int:
     recorded = yaml.safe_load((results_dir / SEARCH_FILE).read_text())
     arguments: dict[str, list[str]] = recorded["candidates"]
     target = float(recorded["target"])
-    curves = load_search_curves(results_dir / "runs", list(arguments))
+    curves = group_by_mode(load_runs(results_dir, list(arguments)))
     if not curves:
         raise ResultsError(f"no finished epoch under {results_dir / 'runs'}")
     results = [summarize_candidate(name, runs, target) for name, runs in curves.items()]
@@ -156,20 +151,13 @@ def _report(results_dir: Path) -> int:
                if by_steps is not None and by_wall is not None else f"no config reached {target:g}\n")  # fmt: skip
     header = (f"# {recorded['env_id']} config search ({recorded['mode']}, target {target:g})\n\n"
               f"Regenerate: `python scripts/config_search.py --env {recorded['env_id']} --results-dir "
-              f"{_relative(results_dir)} --plot-only`\n\n")  # fmt: skip
+              f"{relative_to_repository(results_dir)} --plot-only`\n\n")  # fmt: skip
     (results_dir / "table.md").write_text(header + table + "\n" + verdict)
     png = plot_search(curves, results_dir / "search.png",
                       f"{recorded['env_id']} config search: {recorded['mode']}, runs stop at {target:g}", target)  # fmt: skip
     print(table + verdict, end="")
     print(f"wrote {png} and {results_dir / 'table.md'}")
     return 0
-
-
-def _relative(path: Path) -> str:
-    try:
-        return str(path.resolve().relative_to(REPOSITORY))
-    except ValueError:
-        return str(path)
 
 
 if __name__ == "__main__":

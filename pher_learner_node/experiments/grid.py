@@ -23,6 +23,7 @@ from __future__ import annotations
 import csv
 import math
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -30,9 +31,13 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from enum import Enum
 from pathlib import Path
-from typing import Any
+from types import FrameType
+from typing import TYPE_CHECKING, Any
 
 import yaml
+
+if TYPE_CHECKING:
+    from pher_learner_node.config import LearnerConfig
 
 REPOSITORY = Path(__file__).resolve().parents[2]
 GRID_FILE = "grid.yaml"
@@ -74,11 +79,16 @@ class GridSpec:
             raise GridError(f"seeds must be non-empty, distinct and >= 0, got {self.seeds}")
         if self.epochs < 1:
             raise GridError(f"epochs must be >= 1, got {self.epochs}")
-        forbidden = {"--env", "--replay", "--seed", "--epochs", "--out", "--resume",
-                     "train.env_id", "replay.mode", "train.seed", "train.epochs"}  # fmt: skip
-        clash = sorted({arg.split("=")[0].lstrip("-") for arg in self.extra_args} & {f.lstrip("-") for f in forbidden})
-        if clash:
-            raise GridError(f"extra train_local arguments may not set {clash}: the grid sets them")
+        check_extra_args(self.extra_args)
+
+
+def check_extra_args(extra_args: Sequence[str]) -> None:
+    """Refuse train_local arguments that a grid (or search) sets itself for every run."""
+    forbidden = {"--env", "--replay", "--seed", "--epochs", "--out", "--resume",
+                 "train.env_id", "replay.mode", "train.seed", "train.epochs"}  # fmt: skip
+    clash = sorted({arg.split("=")[0].lstrip("-") for arg in extra_args} & {f.lstrip("-") for f in forbidden})
+    if clash:
+        raise GridError(f"extra train_local arguments may not set {clash}: the grid sets them")
 
 
 @dataclass(frozen=True)
@@ -149,15 +159,21 @@ def check_or_write_grid_file(spec: GridSpec, grid_dir: Path) -> None:
     temporary.replace(path)
 
 
-def steps_per_epoch(env_id: str, extra_args: Sequence[str]) -> tuple[int, int]:
-    """``(env steps per epoch, warm-up env steps)`` of the config that train_local would build."""
+def train_local_config(arguments: Sequence[str]) -> LearnerConfig:
+    """The config that ``train_local`` builds from these arguments (``--out`` not needed)."""
     from pher_learner_node.config import LearnerConfig
     from pher_learner_node.params import overrides_from_args, unflatten
-    from pher_learner_node.rollout import make_env
     from pher_learner_node.train_local import build_parser
 
-    args = build_parser().parse_args(["--out", os.devnull, "--env", env_id, *extra_args])
-    config = unflatten(LearnerConfig, overrides_from_args(args, LearnerConfig))
+    args = build_parser().parse_args(["--out", os.devnull, *arguments])
+    return unflatten(LearnerConfig, overrides_from_args(args, LearnerConfig))
+
+
+def steps_per_epoch(env_id: str, extra_args: Sequence[str]) -> tuple[int, int]:
+    """``(env steps per epoch, warm-up env steps)`` of the config that train_local would build."""
+    from pher_learner_node.rollout import make_env
+
+    config = train_local_config(["--env", env_id, *extra_args])
     env = make_env(env_id)
     try:
         horizon = env.spec.max_episode_steps if env.spec is not None else None
@@ -276,6 +292,32 @@ def run_jobs(jobs: Sequence[Job], parallel: int = 1, report: Reporter = print,
             _terminate(child)
             log.close()
     return failed
+
+
+def split_passthrough(argv: Sequence[str]) -> tuple[list[str], list[str]]:
+    """``[script args] -- [train_local args]`` (the scripts' command-line convention)."""
+    items = list(argv)
+    if "--" in items:
+        cut = items.index("--")
+        return items[:cut], items[cut + 1 :]
+    return items, []
+
+
+def interrupt_on_sigterm() -> None:
+    """Make SIGTERM raise KeyboardInterrupt, so a script stops its runs as on Ctrl-C."""
+
+    def _interrupt(signum: int, frame: FrameType | None) -> None:
+        raise KeyboardInterrupt(f"signal {signum}")
+
+    signal.signal(signal.SIGTERM, _interrupt)
+
+
+def relative_to_repository(path: Path) -> str:
+    """``path`` relative to the checkout when it is inside it (for printed commands), else as given."""
+    try:
+        return str(path.resolve().relative_to(REPOSITORY))
+    except ValueError:
+        return str(path)
 
 
 def _terminate(child: subprocess.Popen[Any]) -> None:

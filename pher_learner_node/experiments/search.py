@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import math
 import re
-import sys
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -36,13 +35,18 @@ from pher_learner_node.experiments.aggregate import RunCurve, first_crossing, re
 from pher_learner_node.experiments.grid import (
     CHECKPOINT_NAME,
     PROGRESS_NAME,
+    Cell,
     GridError,
     GridSpec,
     Job,
     Reporter,
+    RunState,
+    check_extra_args,
     finished_epochs,
     run_jobs,
+    train_local_config,
 )
+from pher_learner_node.experiments.grid import train_command as grid_train_command
 
 SEARCH_FILE = "search.yaml"
 _NAME = re.compile(r"^[a-z0-9][a-z0-9_.-]*$")
@@ -60,7 +64,7 @@ class Candidate:
     def __post_init__(self) -> None:
         if not _NAME.match(self.name):
             raise GridError(f"candidate name {self.name!r} must match {_NAME.pattern}")
-        GridSpec("FetchReach-v4", ("pher",), (0,), 1, self.args)  # refuses --env/--seed/... in args
+        check_extra_args(self.args)
 
 
 @dataclass(frozen=True)
@@ -84,7 +88,13 @@ class SearchSpec:
         names = [candidate.name for candidate in self.candidates]
         if not names or len(set(names)) != len(names):
             raise GridError(f"candidates must be non-empty with distinct names, got {names}")
-        GridSpec(self.env_id, (self.mode,), self.seeds, self.max_epochs, self.common_args)
+        for candidate in self.candidates:
+            self.grid_spec(candidate)  # validates seeds, the cap and the common arguments
+
+    def grid_spec(self, candidate: Candidate) -> GridSpec:
+        """The one-mode grid that a candidate's runs are cells of (train_local gets the common
+        arguments, then the candidate's)."""
+        return GridSpec(self.env_id, (self.mode,), self.seeds, self.max_epochs, (*self.common_args, *candidate.args))
 
 
 def run_folder(search_dir: Path, candidate: Candidate, seed: int) -> Path:
@@ -100,13 +110,9 @@ def reached(folder: Path, target: float) -> bool:
 
 
 def train_command(spec: SearchSpec, candidate: Candidate, seed: int, folder: Path) -> tuple[str, ...]:
-    """The train_local argv; ``--resume`` when the folder has a checkpoint."""
-    command = [sys.executable, "-m", "pher_learner_node.train_local",
-               "--env", spec.env_id, "--replay", spec.mode, "--seed", str(seed),
-               "--epochs", str(spec.max_epochs), "--out", str(folder), "--no-progress", "--no-plot"]  # fmt: skip
-    if (folder / CHECKPOINT_NAME).is_file():
-        command.append("--resume")
-    return (*command, *spec.common_args, *candidate.args)
+    """The train_local argv (:func:`grid.train_command`); ``--resume`` when the folder has a checkpoint."""
+    state = RunState.RESUME if (folder / CHECKPOINT_NAME).is_file() else RunState.NEW
+    return tuple(grid_train_command(spec.grid_spec(candidate), Cell(spec.mode, seed, folder), state))
 
 
 def check_or_write_search_file(spec: SearchSpec, search_dir: Path) -> None:
@@ -139,14 +145,11 @@ def check_or_write_search_file(spec: SearchSpec, search_dir: Path) -> None:
 
 def candidate_config(spec: SearchSpec, candidate: Candidate, seed: int) -> dict[str, object]:
     """The flat config (``{"replay.alpha": 0.6, ...}``) that train_local builds for this run."""
-    from pher_learner_node.config import LearnerConfig
-    from pher_learner_node.params import flatten, overrides_from_args, unflatten
-    from pher_learner_node.train_local import build_parser
+    from pher_learner_node.params import flatten
 
-    argv = ["--out", "unused", "--env", spec.env_id, "--replay", spec.mode, "--seed", str(seed),
-            "--epochs", str(spec.max_epochs), *spec.common_args, *candidate.args]  # fmt: skip
-    args = build_parser().parse_args(argv)
-    return dict(flatten(unflatten(LearnerConfig, overrides_from_args(args, LearnerConfig))))
+    arguments = ["--env", spec.env_id, "--replay", spec.mode, "--seed", str(seed),
+                 "--epochs", str(spec.max_epochs), *spec.common_args, *candidate.args]  # fmt: skip
+    return dict(flatten(train_local_config(arguments)))
 
 
 def _normalized(flat: dict[str, object]) -> dict[str, object]:
@@ -173,11 +176,11 @@ def reuse_run(spec: SearchSpec, candidate: Candidate, seed: int, source: Path, s
     if (destination / PROGRESS_NAME).exists():
         raise GridError(f"{destination} already has a run; not overwriting it with {source}")
     try:
-        recorded_tree = yaml.safe_load((source / "config.yaml").read_text())
+        config_text = (source / "config.yaml").read_text()
         lines = (source / PROGRESS_NAME).read_text().splitlines(keepends=True)
     except OSError as error:
         raise GridError(f"cannot reuse {source}: {error}") from error
-    recorded = _normalized({f"{section}.{name}": value for section, fields in recorded_tree.items()
+    recorded = _normalized({f"{section}.{name}": value for section, fields in yaml.safe_load(config_text).items()
                             for name, value in fields.items()})  # fmt: skip
     wanted = candidate_config(spec, candidate, seed)
     differing = sorted(key for key in set(recorded) | set(wanted)
@@ -189,7 +192,7 @@ def reuse_run(spec: SearchSpec, candidate: Candidate, seed: int, source: Path, s
     hits = np.flatnonzero(curve.test_success >= spec.target)
     keep = int(hits[0]) + 1 if hits.size else len(curve)
     destination.mkdir(parents=True, exist_ok=True)
-    (destination / "config.yaml").write_text((source / "config.yaml").read_text())
+    (destination / "config.yaml").write_text(config_text)
     (destination / PROGRESS_NAME).write_text("".join(lines[: keep + 1]))
     return destination
 
@@ -256,20 +259,6 @@ def summarize_candidate(name: str, curves: Sequence[RunCurve], target: float) ->
     return CandidateResult(name, len(curves), sum(math.isfinite(s) for s in steps), steps, walls,
                            float(np.median(per_epoch)) if per_epoch else math.nan,
                            max(len(c) for c in curves))  # fmt: skip
-
-
-def load_search_curves(root: Path, names: Sequence[str]) -> dict[str, list[RunCurve]]:
-    """``root/<name>/seed<k>/progress.csv`` per candidate name (missing or empty runs skipped)."""
-    curves: dict[str, list[RunCurve]] = {}
-    for name in names:
-        for progress in sorted((root / name).glob("seed*/progress.csv")):
-            match = re.fullmatch(r"seed(\d+)", progress.parent.name)
-            if match is None:
-                continue
-            curve = read_run_csv(progress, name, int(match.group(1)))
-            if len(curve):
-                curves.setdefault(name, []).append(curve)
-    return curves
 
 
 def _format(value: float, scale: float = 1.0, digits: int = 0) -> str:

@@ -18,7 +18,6 @@ from pher_learner_node.experiments.report import load_runs
 from pher_learner_node.experiments.search import (
     SEARCH_FILE,
     format_search_table,
-    load_search_curves,
     summarize_candidate,
 )
 
@@ -48,7 +47,7 @@ def test_grid_table_regenerates_from_the_committed_csvs(folder: Path) -> None:
 @pytest.mark.parametrize("folder", SEARCHES, ids=lambda folder: folder.name)
 def test_search_table_regenerates_from_the_committed_csvs(folder: Path) -> None:
     recorded = yaml.safe_load((folder / SEARCH_FILE).read_text())
-    curves = load_search_curves(folder / "runs", list(recorded["candidates"]))
+    curves = group_by_mode(load_runs(folder, list(recorded["candidates"])))
     assert set(curves) == set(recorded["candidates"])
     results = [summarize_candidate(name, runs, float(recorded["target"])) for name, runs in curves.items()]
     table = format_search_table(results, recorded["candidates"], float(recorded["target"]))
