@@ -47,6 +47,7 @@ from pher_learner_node.rollout import make_env, task_info
 from pher_learner_node.step_codec import StepCodec
 from pher_msgs_py import ContractError, EnvSpec, StepRecord, WeightsPayload
 from pher_msgs_py.ros_env import ensure_ros_isolation
+from pher_msgs_py.teardown import arm_teardown_watchdog
 from pher_msgs_py.topics import (
     LATCHED_QOS,
     LEARNER_STATS_TOPIC,
@@ -249,20 +250,24 @@ def main(argv: Sequence[str] | None = None) -> int:
     stop = stop_on_signals()
     rclpy.init(args=list(argv) if argv is not None else sys.argv, signal_handler_options=SignalHandlerOptions.NO)
     node = None
+    code = 1  # the interpreter's status for an exception escaping from here
     try:
         node = LearnerNode()
         executor = make_executor()
         executor.add_node(node)
         while ok() and not stop.is_set():
             executor.spin_once(timeout_sec=0.2)
+        code = 0
     except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        code = 0
     finally:
         if node is not None:
-            node.shutdown()
+            node.shutdown()  # the training thread writes the final checkpoint
+        arm_teardown_watchdog(code)  # only the ROS teardown is left, and it must not hang the stop
+        if node is not None:
             node.destroy_node()  # type: ignore[no-untyped-call]
         try_shutdown()
-    return 0
+    return code
 
 
 if __name__ == "__main__":

@@ -44,6 +44,7 @@ from pher_learner_node.params import flatten, unflatten
 from pher_learner_node.policy_core import PolicyCore, PolicyMode
 from pher_msgs_py import ContractError, EnvSpec
 from pher_msgs_py.ros_env import ensure_ros_isolation
+from pher_msgs_py.teardown import arm_teardown_watchdog
 from pher_msgs_py.topics import (
     COMMAND_QOS,
     LATCHED_QOS,
@@ -216,18 +217,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     stop = stop_on_signals()
     rclpy.init(args=list(argv) if argv is not None else sys.argv, signal_handler_options=SignalHandlerOptions.NO)
     node = None
+    code = 1  # the interpreter's status for an exception escaping from here
     try:
         node = PolicyNode()
         executor = make_executor()
         executor.add_node(node)
         node.spin(executor, stop)
+        code = 0
     except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        code = 0
     finally:
+        arm_teardown_watchdog(code)  # nothing to save: only the ROS teardown is left, and it must not hang
         if node is not None:
             node.destroy_node()  # type: ignore[no-untyped-call]
         try_shutdown()
-    return 0
+    return code
 
 
 if __name__ == "__main__":

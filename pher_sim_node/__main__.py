@@ -1,7 +1,9 @@
 """Entry point: ``python -m pher_sim_node --ros-args -p env_id:=FetchPush-v4 ...`` (console script ``pher-sim-node``).
 
 Exit codes: 0 after SIGINT/SIGTERM (within 2 s, no traceback); 2 for a bad parameter or an unsupported env id
-(one line on stderr naming the problem and, for env ids, listing the supported ones).
+(one line on stderr naming the problem and, for env ids, listing the supported ones). The ROS teardown runs
+under :func:`pher_msgs_py.teardown.arm_teardown_watchdog`: should it hang in the middleware, the process
+still ends with its exit code after 5 s, its log ending with every thread's stack.
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def _run(argv: list[str], stop: threading.Event) -> int:
     from pher_msgs_py.ros_env import ensure_ros_isolation
+    from pher_msgs_py.teardown import arm_teardown_watchdog
 
     ensure_ros_isolation()
     # Offscreen camera rendering: EGL (headless GPU or Mesa) unless the user chose a backend.
@@ -49,17 +52,21 @@ def _run(argv: list[str], stop: threading.Event) -> int:
     sim: SimNode | None = None
     executor: SingleThreadedExecutor | None = None
     threads: list[threading.Thread] = []
+    code = 1  # the interpreter's status for an exception escaping from here
     try:
         try:
             sim = SimNode(context=context)
         except (UnsupportedEnvError, ValueError, TypeError) as error:
             print(f"pher_sim_node: error: {error}", file=sys.stderr)
-            return EXIT_BAD_PARAMETER
+            code = EXIT_BAD_PARAMETER
+            return code
         except rclpy.exceptions.ParameterException as error:
             print(f"pher_sim_node: error: bad parameter: {error}", file=sys.stderr)
-            return EXIT_BAD_PARAMETER
+            code = EXIT_BAD_PARAMETER
+            return code
         if stop.is_set():
-            return EXIT_OK
+            code = EXIT_OK
+            return code
         executor = SingleThreadedExecutor(context=context)
         executor.add_node(sim.node)
         threads = [
@@ -71,9 +78,13 @@ def _run(argv: list[str], stop: threading.Event) -> int:
         while not stop.wait(0.5):
             if not all(thread.is_alive() for thread in threads):
                 print("pher_sim_node: error: a worker thread died", file=sys.stderr)
-                return 1
-        return EXIT_OK
+                code = 1
+                return code
+        code = EXIT_OK
+        return code
     finally:
+        # A sim keeps no state: once stopped, only the ROS teardown is left, and it must not hang the stop.
+        arm_teardown_watchdog(code)
         if sim is not None:
             sim.stop()
         if executor is not None:

@@ -6,8 +6,13 @@ terminal's Ctrl-C reaches only run_stack, which then stops the children in order
 after an unexpected exit, at most ``max_respawns`` times; its argv is rebuilt with the respawn count,
 so a respawned sim gets fresh episode ids and seeds and a respawned learner resumes from its checkpoint.
 Any other unexpected exit is a failure of the run. Each child also asks the kernel for SIGTERM when the
-supervisor dies (``PR_SET_PDEATHSIG``), so even a SIGKILLed run_stack leaves no orphans. :meth:`Supervisor.stop` sends SIGINT (the nodes' clean shutdown) to every child, waits, then
-SIGKILLs each child's whole process group, so no orphans remain.
+supervisor dies (``PR_SET_PDEATHSIG``), so even a SIGKILLed run_stack leaves no orphans.
+
+:meth:`Supervisor.stop` sends SIGINT (the nodes' clean shutdown) to every child and waits up to each
+child's ``stop_timeout_s``. A child still running then gets SIGABRT: the children run with
+``PYTHONFAULTHANDLER=1`` (unless the user set it), so Python writes the stack of every thread into the
+child's log before it dies, and the stop exit code is ``-SIGABRT`` (-6), which says "did not stop in time"
+as distinct from a crash. Last, each child's whole process group is SIGKILLed, so no orphans remain.
 """
 
 from __future__ import annotations
@@ -93,6 +98,7 @@ class Supervisor:
         self.children = {s.name: ChildState(s) for s in specs}
         self.log_dir = log_dir
         self.env = dict(env)
+        self.env.setdefault("PYTHONFAULTHANDLER", "1")  # a stop-timeout SIGABRT dumps every thread's stack
         self.max_respawns = max_respawns
         self.status_path = status_path
         self.stopping = False
@@ -165,8 +171,7 @@ class Supervisor:
             try:
                 codes[state.spec.name] = process.wait(timeout=state.spec.stop_timeout_s)
             except subprocess.TimeoutExpired:
-                _kill_group(process.pid)
-                codes[state.spec.name] = process.wait(timeout=10.0)
+                codes[state.spec.name] = _abort(process)
             _kill_group(process.pid)
             state.exit_codes.append(int(process.returncode))
         self.write_status(final=codes)
@@ -216,6 +221,19 @@ PR_SET_PDEATHSIG = 1
 def _signal(pid: int, sig: int) -> None:
     with contextlib.suppress(ProcessLookupError):
         os.kill(pid, sig)
+
+
+ABORT_GRACE_S = 5.0
+
+
+def _abort(process: subprocess.Popen[bytes]) -> int:
+    """SIGABRT a child that ignored SIGINT (its fault handler logs every thread's stack), then SIGKILL it."""
+    _signal(process.pid, signal.SIGABRT)
+    try:
+        return process.wait(timeout=ABORT_GRACE_S)
+    except subprocess.TimeoutExpired:
+        _kill_group(process.pid)
+        return process.wait(timeout=10.0)
 
 
 def _kill_group(pid: int) -> None:

@@ -29,6 +29,7 @@ from rclpy.node import Node
 from pher_msgs_py.bag import BagError, BagRecorderCore, SplitPolicy
 from pher_msgs_py.bag.cdr import import_message_class
 from pher_msgs_py.bag.recorder import SplitState
+from pher_msgs_py.teardown import arm_teardown_watchdog
 from pher_msgs_py.tools.graph import matching_qos, to_rosbags_qos, tool_node
 from pher_msgs_py.topics import LEARNER_STATS_TOPIC, NAMESPACE, POLICY_STATS_TOPIC
 
@@ -154,14 +155,16 @@ def main(argv: list[str] | None = None) -> int:
             while not stop.requested and (deadline is None or time.monotonic() < deadline):
                 executor.spin_once(timeout_sec=0.1)
             _drain(executor, core)
+            core.close()
+            counters = core.counters
+            _log(
+                f"stopped: {sum(counters.messages.values())} messages in {counters.splits_closed} split(s) under "
+                f"{args.directory}; per topic {counters.messages}; episodes {counters.episodes}"
+                + (f"; re-encoded for rosbags {counters.reencoded}" if counters.reencoded else "")
+            )
+            arm_teardown_watchdog(0)  # the bag is closed: only the ROS teardown is left, and it must not hang
     finally:
         core.close()
-    counters = core.counters
-    _log(
-        f"stopped: {sum(counters.messages.values())} messages in {counters.splits_closed} split(s) under "
-        f"{args.directory}; per topic {counters.messages}; episodes {counters.episodes}"
-        + (f"; re-encoded for rosbags {counters.reencoded}" if counters.reencoded else "")
-    )
     return 0
 
 

@@ -446,3 +446,35 @@ def test_camera_images(spawn: Callable[..., NodeProcess], ros_node: Any, until: 
     assert (image.width, image.height, image.encoding, image.step) == (64, 48, "rgb8", 192)
     assert len(image.data) == 64 * 48 * 3 and max(image.data) > 0
     remote.close()
+
+
+# The sim's real entry point, with Node.destroy_node replaced by a native wait that keeps the GIL: the
+# shape of the Fast DDS deadlock seen in rcl_node_fini (rclpy holds the GIL there).
+DEADLOCKED_TEARDOWN = (
+    "import ctypes, sys\n"
+    "import rclpy.node\n"
+    "def destroy_node_deadlocked(self):\n"
+    "    while True:\n"
+    "        ctypes.PyDLL(None).sleep(60)\n"
+    "rclpy.node.Node.destroy_node = destroy_node_deadlocked\n"
+    "from pher_sim_node.__main__ import main\n"
+    "sys.exit(main(sys.argv))\n"
+)
+
+
+def test_a_deadlocked_ros_teardown_still_ends_the_sim_with_exit_0(
+    spawn: Callable[..., NodeProcess], ros_node: Any
+) -> None:
+    """Regression: in a CI run of the quick demo (and in 1 of ~70 stack stops here) a sim never came back from
+    ``Node.destroy_node`` after SIGINT, until run_stack's stop timeout killed it (stop exit code -9, the run
+    reported unclean). The teardown watchdog must end the sim with its exit code, inside run_stack's 10 s,
+    and its log must say where it was stuck."""
+    sim_id = "deadlocked_teardown"
+    process = spawn([sys.executable, "-c", DEADLOCKED_TEARDOWN, "--ros-args", "-p", "env_id:=FetchReach-v4",
+                     "-p", f"sim_id:={sim_id}"], "sim")  # fmt: skip
+    wait_for_publishers(ros_node, [topics.step_topic(sim_id)], 30.0, [process])
+    sent = time.monotonic()
+    process.send(signal.SIGINT)
+    assert process.wait(timeout=15.0) == 0, process.log()[-3000:]
+    assert 4.5 < time.monotonic() - sent < 9.0, "exited before the watchdog's 5 s: was the teardown patched?"
+    assert "in destroy_node_deadlocked" in process.log()

@@ -43,6 +43,13 @@ def children(run_dir: Path) -> dict:
     return json.loads((run_dir / "supervisor.json").read_text())["children"]
 
 
+def assert_clean_stop(codes: dict[str, int | None], run_dir: Path) -> None:
+    """Every node exited 0 on SIGINT; else name it and show the end of its log (a -6 log holds the stacks)."""
+    unclean = {name: code for name, code in codes.items() if code != 0}
+    logs = {name: (run_dir / "logs" / f"{name}.log").read_text()[-4000:] for name in unclean}
+    assert not unclean, (unclean, logs)
+
+
 def assert_no_orphans(run_dir: Path) -> None:
     pids = [pid for child in children(run_dir).values() for pid in child["pids"]]
     deadline = time.monotonic() + 10
@@ -63,7 +70,8 @@ def test_quick_demo_reaches_test_success_0_9(spawn, tmp_path: Path) -> None:
     assert float(rows[-1]["test_success"]) >= 0.9, rows
     assert int(rows[-1]["env_steps"]) == 10_000 and int(rows[-1]["test_episodes"]) == 10
     summary = json.loads((run_dir / "summary.json").read_text())
-    assert summary["reason"] == "finished" and set(summary["stop_exit_codes"].values()) == {0}
+    assert summary["reason"] == "finished"
+    assert_clean_stop(summary["stop_exit_codes"], run_dir)
     assert summary["wall_s"] < 180, f"the quick demo took {summary['wall_s']:.0f} s, promised < 3 min"
     for name in ("checkpoint.pt", "success.png", "params.yaml", "run_config.json", "logs/learner.log",
                  "logs/policy.log", "logs/fetch_reach_0.log", "logs/fetch_reach_eval.log"):  # fmt: skip
@@ -119,8 +127,7 @@ def test_killed_sim_is_respawned_and_its_cut_episode_dropped(ros_node, spawn, tm
     # Ctrl-C: everything stops cleanly, the learner writes its checkpoint, exit code 0
     stack.send(signal.SIGINT)
     assert stack.wait(timeout=90) == 0, stack.log()[-3000:]
-    status = json.loads((run_dir / "supervisor.json").read_text())
-    assert set(status["stop_exit_codes"].values()) == {0}, status
+    assert_clean_stop(json.loads((run_dir / "supervisor.json").read_text())["stop_exit_codes"], run_dir)
     assert (run_dir / "checkpoint.pt").is_file()
     assert json.loads((run_dir / "summary.json").read_text())["reason"] == "interrupted"
     assert_no_orphans(run_dir)

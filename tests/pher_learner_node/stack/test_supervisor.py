@@ -99,9 +99,33 @@ def test_stop_sends_sigint_then_kills_every_process_group(tmp_path: Path) -> Non
     assert json.loads((tmp_path / "supervisor.json").read_text())["stop_exit_codes"] == {"sim": 0, "learner": 0}
 
 
-def test_a_child_that_ignores_sigint_is_killed_after_its_timeout(tmp_path: Path) -> None:
+def test_a_child_that_ignores_sigint_is_aborted_with_its_stacks_in_the_log(tmp_path: Path) -> None:
+    """A child still running after its stop timeout gets SIGABRT, and PYTHONFAULTHANDLER (set by the
+    supervisor) writes where each of its threads was stuck into its log: the diagnosis of a CI run whose
+    stop exit codes held a bare -9 and no clue which node hung, or where."""
     stubborn = (
-        "import signal, time; signal.signal(signal.SIGINT, signal.SIG_IGN); print('up', flush=True); time.sleep(60)"
+        "import signal, time\n"
+        "def stuck_in_shutdown():\n"
+        "    time.sleep(60)\n"
+        "signal.signal(signal.SIGINT, signal.SIG_IGN); print('up', flush=True); stuck_in_shutdown()"
+    )
+    environment = {k: v for k, v in os.environ.items() if k != "PYTHONFAULTHANDLER"}
+    supervisor = Supervisor([ChildSpec("policy", ChildRole.POLICY, python(stubborn), stop_timeout_s=0.5)],
+                            tmp_path, environment)  # fmt: skip
+    supervisor.start()
+    assert wait_for(lambda: "up" in (tmp_path / "policy.log").read_text())
+    start = time.monotonic()
+    assert supervisor.stop() == {"policy": -signal.SIGABRT}
+    assert time.monotonic() - start < 5.0
+    log = (tmp_path / "policy.log").read_text()
+    assert "Fatal Python error: Aborted" in log and "in stuck_in_shutdown" in log, log
+
+
+def test_a_child_that_ignores_sigint_and_sigabrt_is_killed(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr("pher_learner_node.stack.supervisor.ABORT_GRACE_S", 0.5)
+    stubborn = (
+        "import signal, time; signal.signal(signal.SIGINT, signal.SIG_IGN); "
+        "signal.signal(signal.SIGABRT, signal.SIG_IGN); print('up', flush=True); time.sleep(60)"
     )
     supervisor = Supervisor([ChildSpec("policy", ChildRole.POLICY, python(stubborn), stop_timeout_s=0.5)],
                             tmp_path, dict(os.environ))  # fmt: skip
