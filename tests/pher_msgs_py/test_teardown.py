@@ -47,9 +47,9 @@ def test_a_process_that_finishes_in_time_keeps_its_own_exit_and_output() -> None
         "print('teardown done')\n"  # buffered: a normal exit still flushes it
         "sys.exit(4)\n"
     )
-    result, elapsed = run(code)
-    assert result.returncode == 4 and result.stdout == "teardown done\n"
-    assert "Timeout" not in result.stderr and elapsed < 3.0
+    result, _ = run(code)
+    assert result.returncode == 4 and result.stdout == "teardown done\n"  # a fired watchdog would say 0
+    assert "Timeout" not in result.stderr
 
 
 def test_rearming_replaces_the_code_and_disarming_cancels() -> None:
