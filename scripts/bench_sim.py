@@ -14,7 +14,12 @@ It also measures the floor that any lockstep over DDS has here: the median round
 raw message between this process and an echo process (the same direct reads, no env, no codec). One env step
 costs at least one raw step plus that round trip, so ``raw_ms / (raw_ms + rtt_ms)`` is the best ratio possible.
 
+``--wakeup`` measures only that round trip, with the echo busy for 0 or 1 ms before it replies (as a sim is
+while MuJoCo steps), and with this side blocking at once or polling for a while first. It tells how much of
+the lockstep's loss is the waiting side's wake-up after a ~1 ms block.
+
     python scripts/bench_sim.py [--env-ids FetchPush-v4 HandManipulateBlock-v1] [--steps 2000] [--rounds 3] [--cpu 1]
+    python scripts/bench_sim.py --wakeup
 """
 
 from __future__ import annotations
@@ -57,17 +62,21 @@ def _direct_pair(node, inbound: str, outbound: str):  # type: ignore[no-untyped-
     return reader, publisher
 
 
-def _receive(reader, deadline: float) -> bytes:  # type: ignore[no-untyped-def]
+def _receive(reader, deadline: float, spin_s: float = 0.0) -> bytes:  # type: ignore[no-untyped-def]
+    """The next message; polls ``take`` for ``spin_s`` before it blocks in the wait set."""
+    spin_until = time.perf_counter() + spin_s
     while (message := reader.take()) is None:
+        if time.perf_counter() < spin_until:
+            continue
         if time.monotonic() > deadline:
             raise TimeoutError("no reply from the echo process")
         reader.wait(0.5)
     return message  # type: ignore[no-any-return]
 
 
-def echo_main(idle_s: int) -> int:
-    """The echo side of the round-trip measurement: send every raw message back until none came for
-    ``idle_s`` seconds (or SIGTERM)."""
+def echo_main(idle_s: int, work_ms: float) -> int:
+    """The echo side of the round-trip measurement: send every raw message back, after ``work_ms`` of
+    busy work, until none came for ``idle_s`` seconds (or SIGTERM)."""
     import rclpy
     from rclpy.node import Node
 
@@ -76,7 +85,11 @@ def echo_main(idle_s: int) -> int:
     reader, publisher = _direct_pair(node, PING_TOPIC, PONG_TOPIC)
     try:
         while True:
-            publisher.publish(_receive(reader, time.monotonic() + idle_s))
+            message = _receive(reader, time.monotonic() + idle_s)
+            busy_until = time.perf_counter() + work_ms / 1000.0
+            while time.perf_counter() < busy_until:
+                pass
+            publisher.publish(message)
     except (TimeoutError, KeyboardInterrupt):
         pass
     finally:
@@ -85,15 +98,18 @@ def echo_main(idle_s: int) -> int:
     return 0
 
 
-def round_trip_s(context, payload: bytes, count: int = 2000) -> float:  # type: ignore[no-untyped-def]
-    """Median round trip of ``payload`` (serialized bytes) to an echo process and back.
+def round_trip_s(  # type: ignore[no-untyped-def]
+    context, payload: bytes, count: int = 2000, work_ms: float = 0.0, spin_s: float = 0.0
+) -> float:
+    """Median round trip of ``payload`` (serialized bytes) to an echo process and back; the echo works
+    ``work_ms`` before each reply, and this side polls ``spin_s`` before blocking.
 
     Matched endpoint counts on one side do not mean the other side has matched too, so the first
     pings may be lost: it pings every 0.1 s until a reply comes back, drains the extra replies, and
     only then times ``count`` round trips."""
     from rclpy.node import Node
 
-    echo = subprocess.Popen([sys.executable, __file__, "--echo", "30"])
+    echo = subprocess.Popen([sys.executable, __file__, "--echo", "30", "--echo-work-ms", str(work_ms)])
     node = Node("bench_ping", context=context)
     try:
         reader, publisher = _direct_pair(node, PONG_TOPIC, PING_TOPIC)
@@ -111,7 +127,7 @@ def round_trip_s(context, payload: bytes, count: int = 2000) -> float:  # type: 
         for _ in range(count):
             start = time.perf_counter()
             publisher.publish(payload)
-            _receive(reader, time.monotonic() + 10.0)
+            _receive(reader, time.monotonic() + 10.0, spin_s)
             times.append(time.perf_counter() - start)
         return statistics.median(times[count // 10 :])
     finally:
@@ -269,13 +285,40 @@ def bench(env_id: str, steps: int, rounds: int, seed: int) -> dict[str, float]:
     return {name: statistics.median(values) for name, values in results.items()}
 
 
+def wakeup_table() -> int:
+    """Round trip with the echo busy 0 or 1 ms before replying, blocking at once or polling first."""
+    import rclpy
+    from rclpy.context import Context
+
+    payload = b"\x00\x01\x00\x00" + bytes(600)  # about a FetchPush step record
+    context = Context()
+    rclpy.init(context=context)
+    print(f"{'echo work ms':>13}{'spin ms':>9}{'RTT us':>9}{'RTT - work us':>15}")
+    try:
+        for work_ms in (0.0, 1.0):
+            for spin_s in (0.0, 0.0003, 0.0015):
+                rtt = round_trip_s(context, payload, count=1500, work_ms=work_ms, spin_s=spin_s)
+                print(
+                    f"{work_ms:>13.1f}{spin_s * 1e3:>9.1f}{rtt * 1e6:>9.0f}{rtt * 1e6 - work_ms * 1e3:>15.0f}",
+                    flush=True,
+                )
+    finally:
+        context.try_shutdown()
+    print("RTT - work: what the round trip costs beyond the echo's work; spin: this side polls before it blocks")
+    return 0
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--env-ids", nargs="+", default=["FetchPush-v4", "HandManipulateBlock-v1"])
     parser.add_argument("--steps", type=int, default=2000, help="env steps per measurement")
     parser.add_argument("--rounds", type=int, default=3, help="alternating measurements per loop (median)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--wakeup", action="store_true", help="only the round trip: echo work 0/1 ms x spin 0/0.3/1.5 ms"
+    )
     parser.add_argument("--echo", type=int, default=0, help=argparse.SUPPRESS)  # internal: the echo process (idle s)
+    parser.add_argument("--echo-work-ms", type=float, default=0.0, help=argparse.SUPPRESS)  # internal: its busy work
     parser.add_argument(
         "--cpu",
         type=int,
@@ -285,10 +328,12 @@ def main() -> int:
     )
     args = parser.parse_args()
     if args.echo:
-        return echo_main(args.echo)
+        return echo_main(args.echo, args.echo_work_ms)
     if args.cpu is not None:
         os.sched_setaffinity(0, {args.cpu})  # inherited by the node process
     _isolate()
+    if args.wakeup:
+        return wakeup_table()
     print(
         f"{'env id':<26}{'raw steps/s':>12}{'lean ROS':>10}{'ratio':>7}{'RosGoalEnv':>12}{'ratio':>7}"
         f"{'DDS RTT us':>12}{'best ratio':>12}"

@@ -38,3 +38,23 @@ def test_round_trips_back_to_back_each_get_replies() -> None:
             assert math.isfinite(seconds) and 0.0 < seconds < 0.05
     finally:
         context.try_shutdown()
+
+
+@pytest.mark.dds
+@pytest.mark.timeout(120)
+def test_the_echo_works_before_replying_and_the_spinning_receive_still_gets_replies() -> None:
+    """``--wakeup``'s parts: a round trip includes the echo's busy work, and polling before blocking loses
+    no reply."""
+    import rclpy
+    from rclpy.context import Context
+
+    bench_sim = load_bench_sim()
+    context = Context()
+    rclpy.init(context=context)
+    try:
+        seconds = bench_sim.round_trip_s(
+            context, b"\x00\x01\x00\x00" + bytes(600), count=50, work_ms=2.0, spin_s=0.0005
+        )
+        assert 0.002 <= seconds < 0.05
+    finally:
+        context.try_shutdown()
