@@ -2,9 +2,9 @@
 
 Why it exists. The sim, policy, learner and recorder processes finish their own work on SIGINT (the
 learner writes its checkpoint, the recorder closes its bag) and then tear down their ROS entities:
-``destroy_node`` and the context shutdown, then the Fast DDS participant at interpreter exit. In 1 of
-about 70 stack stops on this machine a sim never came back from ``Node.destroy_node`` (Fast DDS 2.14.5,
-the Jazzy wheels), until run_stack's stop timeout killed it (a CI failure: stop exit code -9). rclpy holds
+``destroy_node`` and the context shutdown, then the Fast DDS participant at interpreter exit. Once in CI,
+and in 1 of about 200 stack stops on this machine, a sim never came back from ``Node.destroy_node`` (Fast
+DDS 2.14.5, the Jazzy wheels) until run_stack's stop timeout killed it (stop exit code -9). rclpy holds
 the GIL inside that native call, so no Python timer or thread can rescue the process: the rescue has to
 be native too.
 

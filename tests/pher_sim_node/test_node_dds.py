@@ -465,7 +465,7 @@ DEADLOCKED_TEARDOWN = (
 def test_a_deadlocked_ros_teardown_still_ends_the_sim_with_exit_0(
     spawn: Callable[..., NodeProcess], ros_node: Any
 ) -> None:
-    """Regression: in a CI run of the quick demo (and in 1 of ~70 stack stops here) a sim never came back from
+    """Regression: in a CI run of the quick demo (and in 1 of ~200 stack stops here) a sim never came back from
     ``Node.destroy_node`` after SIGINT, until run_stack's stop timeout killed it (stop exit code -9, the run
     reported unclean). The teardown watchdog must end the sim with its exit code, inside run_stack's 10 s,
     and its log must say where it was stuck."""
