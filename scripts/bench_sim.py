@@ -47,6 +47,8 @@ def _isolate() -> None:
 
 PING_TOPIC = "/pher_bench/ping"
 PONG_TOPIC = "/pher_bench/pong"
+STEP_SIZED_PAYLOAD = b"\x00\x01\x00\x00" + bytes(600)
+"""A CDR header and about a FetchPush step record's bytes (``--wakeup`` sends it; so do the tests)."""
 
 
 def _direct_pair(node, inbound: str, outbound: str):  # type: ignore[no-untyped-def]
@@ -290,14 +292,13 @@ def wakeup_table() -> int:
     import rclpy
     from rclpy.context import Context
 
-    payload = b"\x00\x01\x00\x00" + bytes(600)  # about a FetchPush step record
     context = Context()
     rclpy.init(context=context)
     print(f"{'echo work ms':>13}{'spin ms':>9}{'RTT us':>9}{'RTT - work us':>15}")
     try:
         for work_ms in (0.0, 1.0):
             for spin_s in (0.0, 0.0003, 0.0015):
-                rtt = round_trip_s(context, payload, count=1500, work_ms=work_ms, spin_s=spin_s)
+                rtt = round_trip_s(context, STEP_SIZED_PAYLOAD, count=1500, work_ms=work_ms, spin_s=spin_s)
                 print(
                     f"{work_ms:>13.1f}{spin_s * 1e3:>9.1f}{rtt * 1e6:>9.0f}{rtt * 1e6 - work_ms * 1e3:>15.0f}",
                     flush=True,

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import importlib.util
 import math
+from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -19,42 +21,35 @@ def load_bench_sim():  # type: ignore[no-untyped-def]
     return module
 
 
+@pytest.fixture
+def context() -> Iterator[Any]:
+    import rclpy
+    from rclpy.context import Context
+
+    context = Context()
+    rclpy.init(context=context)
+    yield context
+    context.try_shutdown()
+
+
 @pytest.mark.dds
 @pytest.mark.timeout(120)
-def test_round_trips_back_to_back_each_get_replies() -> None:
+def test_round_trips_back_to_back_each_get_replies(context: Any) -> None:
     """Regression: round_trip_s sent its first ping as soon as its own endpoint counts were non-zero
     and waited 10 s for the reply. The echo side had not always matched yet, the ping was lost, and
     ``bench_sim.py`` died with "no reply from the echo process" on its second env. It now pings
     until a reply comes back and only then times."""
-    import rclpy
-    from rclpy.context import Context
-
     bench_sim = load_bench_sim()
-    context = Context()
-    rclpy.init(context=context)
-    try:
-        for _ in range(2):
-            seconds = bench_sim.round_trip_s(context, b"\x00\x01\x00\x00" + bytes(600), count=50)
-            assert math.isfinite(seconds) and 0.0 < seconds < 0.05
-    finally:
-        context.try_shutdown()
+    for _ in range(2):
+        seconds = bench_sim.round_trip_s(context, bench_sim.STEP_SIZED_PAYLOAD, count=50)
+        assert math.isfinite(seconds) and 0.0 < seconds < 0.05
 
 
 @pytest.mark.dds
 @pytest.mark.timeout(120)
-def test_the_echo_works_before_replying_and_the_spinning_receive_still_gets_replies() -> None:
+def test_the_echo_works_before_replying_and_the_spinning_receive_still_gets_replies(context: Any) -> None:
     """``--wakeup``'s parts: a round trip includes the echo's busy work, and polling before blocking loses
     no reply."""
-    import rclpy
-    from rclpy.context import Context
-
     bench_sim = load_bench_sim()
-    context = Context()
-    rclpy.init(context=context)
-    try:
-        seconds = bench_sim.round_trip_s(
-            context, b"\x00\x01\x00\x00" + bytes(600), count=50, work_ms=2.0, spin_s=0.0005
-        )
-        assert 0.002 <= seconds < 0.05
-    finally:
-        context.try_shutdown()
+    seconds = bench_sim.round_trip_s(context, bench_sim.STEP_SIZED_PAYLOAD, count=50, work_ms=2.0, spin_s=0.0005)
+    assert 0.002 <= seconds < 0.05
