@@ -99,6 +99,18 @@ def test_stop_sends_sigint_then_kills_every_process_group(tmp_path: Path) -> Non
     assert json.loads((tmp_path / "supervisor.json").read_text())["stop_exit_codes"] == {"sim": 0, "learner": 0}
 
 
+def stop_a_stubborn_policy(code: str, tmp_path: Path, environment: dict[str, str]) -> dict[str, int | None]:
+    """Start ``code`` as a policy with a 0.5 s stop timeout, once it printed "up" stop it (in < 5 s)."""
+    supervisor = Supervisor([ChildSpec("policy", ChildRole.POLICY, python(code), stop_timeout_s=0.5)],
+                            tmp_path, environment)  # fmt: skip
+    supervisor.start()
+    assert wait_for(lambda: "up" in (tmp_path / "policy.log").read_text())
+    start = time.monotonic()
+    codes = supervisor.stop()
+    assert time.monotonic() - start < 5.0
+    return codes
+
+
 def test_a_child_that_ignores_sigint_is_aborted_with_its_stacks_in_the_log(tmp_path: Path) -> None:
     """A child still running after its stop timeout gets SIGABRT, and PYTHONFAULTHANDLER (set by the
     supervisor) writes where each of its threads was stuck into its log: the diagnosis of a CI run whose
@@ -110,13 +122,7 @@ def test_a_child_that_ignores_sigint_is_aborted_with_its_stacks_in_the_log(tmp_p
         "signal.signal(signal.SIGINT, signal.SIG_IGN); print('up', flush=True); stuck_in_shutdown()"
     )
     environment = {k: v for k, v in os.environ.items() if k != "PYTHONFAULTHANDLER"}
-    supervisor = Supervisor([ChildSpec("policy", ChildRole.POLICY, python(stubborn), stop_timeout_s=0.5)],
-                            tmp_path, environment)  # fmt: skip
-    supervisor.start()
-    assert wait_for(lambda: "up" in (tmp_path / "policy.log").read_text())
-    start = time.monotonic()
-    assert supervisor.stop() == {"policy": -signal.SIGABRT}
-    assert time.monotonic() - start < 5.0
+    assert stop_a_stubborn_policy(stubborn, tmp_path, environment) == {"policy": -signal.SIGABRT}
     log = (tmp_path / "policy.log").read_text()
     assert "Fatal Python error: Aborted" in log and "in stuck_in_shutdown" in log, log
 
@@ -127,13 +133,7 @@ def test_a_child_that_ignores_sigint_and_sigabrt_is_killed(tmp_path: Path, monke
         "import signal, time; signal.signal(signal.SIGINT, signal.SIG_IGN); "
         "signal.signal(signal.SIGABRT, signal.SIG_IGN); print('up', flush=True); time.sleep(60)"
     )
-    supervisor = Supervisor([ChildSpec("policy", ChildRole.POLICY, python(stubborn), stop_timeout_s=0.5)],
-                            tmp_path, dict(os.environ))  # fmt: skip
-    supervisor.start()
-    assert wait_for(lambda: "up" in (tmp_path / "policy.log").read_text())
-    start = time.monotonic()
-    assert supervisor.stop() == {"policy": -signal.SIGKILL}
-    assert time.monotonic() - start < 5.0
+    assert stop_a_stubborn_policy(stubborn, tmp_path, dict(os.environ)) == {"policy": -signal.SIGKILL}
 
 
 def test_names_must_be_unique(tmp_path: Path) -> None:
