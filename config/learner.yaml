@@ -25,6 +25,7 @@
       batch_size: 1024
       target_update_interval: 20
       clip_target: true
+      matmul_precision: bf16
     exploration:
       random_eps: 0.3
       noise_eps: 0.2

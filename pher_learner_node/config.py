@@ -86,6 +86,32 @@ class ReplayMode(Enum):
         return self in (ReplayMode.PER, ReplayMode.PHER, ReplayMode.PHER_WEIGHTED)
 
 
+class MatmulPrecision(Enum):
+    """Arithmetic of the learner update's matrix products (``ddpg.matmul_precision``).
+
+    Whatever the setting, master weights, Adam moments, target networks, the polyak update, the
+    losses and the TD errors stay float32: low-precision RL is known to fail through lost small
+    updates (a polyak step of ``(1-polyak) (θ - θ')`` vanishes in bf16's 8-bit mantissa).
+    Measured per-update costs are in docs/performance.md (``scripts/bench_replay.py``).
+    """
+
+    FP32 = "fp32"
+    """float32 everywhere (MKL / oneDNN fp32 GEMMs); the reference, and every run before the
+    field existed."""
+
+    BF32 = "bf32"
+    """float32 tensors, GEMMs through oneDNN with bf16 operands and float32 accumulation on AMX
+    (``torch.backends.mkldnn.matmul.fp32_precision = "bf16"``, set for the update only and
+    restored after it; a process-wide switch, so other threads' fp32 matmuls during an update
+    take it too)."""
+
+    BF16 = "bf16"
+    """Per-layer mixed precision: the hidden layers run under CPU autocast (bf16 operands and
+    activations, float32 accumulation in the AMX GEMMs), the output layers (N = 1 for the critic,
+    N = action for the actor: 3x slower in bf16 and where Q and π are formed) run in float32 on
+    float32 inputs. Gradients reach the float32 parameters as float32."""
+
+
 def _require(condition: bool, where: str, message: str) -> None:
     if not condition:
         raise ConfigError(f"{where}: {message}")
@@ -186,6 +212,9 @@ class DDPGConfig:
     """Polyak-update the target networks every this many updates (baselines: once per cycle)."""
     clip_target: bool = True
     """Clip the TD target to ``[-1/(1-γ), 0]``."""
+    matmul_precision: MatmulPrecision = MatmulPrecision.BF16
+    """Arithmetic of the update's matrix products: fp32, bf32 or bf16 (see :class:`MatmulPrecision`;
+    bf16 is the fastest and reproduced the fp32 FetchPush curves, docs/performance.md)."""
 
     def __post_init__(self) -> None:
         _check_float("ddpg.gamma", self.gamma, 0.0, 1.0)
@@ -199,6 +228,11 @@ class DDPGConfig:
         _check_int("ddpg.batch_size", self.batch_size, 1)
         _check_int("ddpg.target_update_interval", self.target_update_interval, 1)
         _require(isinstance(self.clip_target, bool), "ddpg.clip_target", f"must be a bool, got {self.clip_target!r}")
+        _require(
+            isinstance(self.matmul_precision, MatmulPrecision),
+            "ddpg.matmul_precision",
+            f"must be a MatmulPrecision, got {self.matmul_precision!r}",
+        )
 
     @property
     def target_range(self) -> tuple[float, float]:
@@ -290,3 +324,9 @@ class LearnerConfig:
             ("train", TrainConfig),
         ):
             _require(isinstance(getattr(self, name), cls), name, f"must be a {cls.__name__}")
+
+
+RECORDED_BEFORE_FIELD: dict[str, str] = {"ddpg.matmul_precision": MatmulPrecision.FP32.value}
+"""Flat values of fields whose default is not what older records ran with: a recorded config
+(a checkpoint, a run's config.yaml, a stack's settings) that predates the field ran with this value,
+not with today's default. :func:`pher_learner_node.params.unflatten_recorded` applies it."""

@@ -41,7 +41,7 @@ from pher_learner_node.checkpoint import load_checkpoint
 from pher_learner_node.episode_assembly import EpisodeAssembler
 from pher_learner_node.learner_core import LearnerCore
 from pher_learner_node.learner_loop import CHECKPOINT_NAME, LearnerLoop, LoopSettings
-from pher_learner_node.params import unflatten
+from pher_learner_node.params import unflatten, unflatten_recorded
 from pher_learner_node.policy_node import declare_learner_config, make_executor, stop_on_signals, string_list
 from pher_learner_node.rollout import make_env, task_info
 from pher_learner_node.step_codec import StepCodec
@@ -88,7 +88,7 @@ class LearnerNode(Node):
             if self.out_dir is None:
                 raise ValueError("resume:=true needs out_dir")
             self.resume_state = load_checkpoint(self.out_dir / CHECKPOINT_NAME)
-            saved = unflatten(type(self.config), self.resume_state["config"])
+            saved = unflatten_recorded(type(self.config), self.resume_state["config"])
             # the run's own config wins, except that train.epochs may be raised
             self.config = unflatten(type(self.config), {"train.epochs": self.config.train.epochs}, base=saved)
         torch.set_num_threads(self.config.train.torch_threads)

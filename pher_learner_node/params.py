@@ -23,6 +23,8 @@ import typing
 from collections.abc import Mapping
 from typing import Any, TypeVar
 
+from pher_learner_node.config import RECORDED_BEFORE_FIELD
+
 Scalar = bool | int | float | str
 T = TypeVar("T")
 
@@ -99,6 +101,18 @@ def unflatten(cls: type[T], flat: Mapping[str, object], base: T | None = None) -
     if unknown:
         raise ParameterError(f"unknown parameter(s) {unknown}; known: {sorted(known)}")
     return _rebuild(cls, start, flat, prefix="")
+
+
+def unflatten_recorded(cls: type[T], flat: Mapping[str, object]) -> T:
+    """:func:`unflatten` for a *recorded* flat config (checkpoint, config.yaml, stack settings).
+
+    A field the record predates takes the value those runs had (``RECORDED_BEFORE_FIELD`` of the
+    config module, e.g. ``ddpg.matmul_precision = fp32``), not today's default, so a resumed or
+    reused run keeps the arithmetic it was trained with.
+    """
+    known = flatten(cls())
+    history = {name: value for name, value in RECORDED_BEFORE_FIELD.items() if name in known and name not in flat}
+    return unflatten(cls, {**history, **flat})
 
 
 def _rebuild(cls: type[T], current: T, flat: Mapping[str, object], prefix: str) -> T:

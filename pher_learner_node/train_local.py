@@ -28,7 +28,7 @@ from pher_learner_node.bag_ingest import BagIngestError, episodes_from_bags
 from pher_learner_node.checkpoint import load_checkpoint, save_checkpoint
 from pher_learner_node.config import LearnerConfig
 from pher_learner_node.learner_core import LearnerCore
-from pher_learner_node.params import add_arguments, flatten, overrides_from_args, unflatten
+from pher_learner_node.params import add_arguments, flatten, overrides_from_args, unflatten, unflatten_recorded
 from pher_learner_node.rollout import LockstepEnvs
 from pher_learner_node.run_csv import write_csv
 
@@ -275,7 +275,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     state: dict[str, Any] | None = None
     if args.resume:
         state = load_checkpoint(out / CHECKPOINT_NAME)
-        config = unflatten(LearnerConfig, state["config"])
+        config = unflatten_recorded(LearnerConfig, state["config"])
         changed = {k: v for k, v in overrides.items() if k != "train.epochs" and flatten(config)[k] != v}
         if changed:
             print(f"--resume keeps the run's config; ignoring {changed}", file=sys.stderr)

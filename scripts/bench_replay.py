@@ -9,12 +9,21 @@ matmuls of one update, 2 B (4 M_actor + 7 M_critic) with M = multiply-adds per s
 forward pass (target actor + target critic + critic fwd/bwd + actor fwd/bwd through the critic),
 at ``--peak-gflops`` (facts.md: 330 GFLOP/s fp32 on 2 AVX-512 cores → ≈2.4 ms for 3x256, B=256).
 
-It also measures a *GEMM floor*: the matrix products one update needs (forward, input-gradient and
-weight-gradient products of every layer pass, with the update's shapes), run back to back as bare
-``torch.mm`` calls into preallocated outputs at the same thread count. No implementation of the update
-built on this BLAS can be faster; ``x gemm`` is the update time over it.
+It also measures a *GEMM floor* per ``ddpg.matmul_precision``: the matrix products one update needs
+(forward, input-gradient and weight-gradient products of every layer pass, with the update's shapes),
+run back to back as bare ``torch.mm`` calls into preallocated outputs at the same thread count, in
+fp32, in bf32 (fp32 tensors, oneDNN bf16 GEMMs) and on bf16 tensors (AMX). No implementation of the
+update in that arithmetic can be faster; ``x gemm`` is the update time over its own precision's floor
+and ``x amx`` over the bf16 floor (what this CPU can do). ``--shapes`` prints GFLOP/s of the update's
+main shapes per precision. Every (mode, precision) pair is timed in the same process, interleaved in
+rounds, so old (fp32) and new (bf16) paths see the same machine load.
 
-    python scripts/bench_replay.py --updates 200 --threads 2
+``--profile`` runs torch.profiler over the updates of the first mode and precision given and prints
+where an update's time goes: sampling + relabelling, the normalizer, GEMMs, elementwise, optimizer,
+the rest, and the priority update (docs/performance.md).
+
+    python scripts/bench_replay.py --updates 100 --threads 2 --batch-size 1024 --modes uniform pher
+    python scripts/bench_replay.py --profile --modes pher --precisions fp32 --batch-size 1024 --threads 2
 """
 
 from __future__ import annotations
@@ -30,7 +39,15 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import numpy as np
 import torch
 
-from pher_learner_node.config import DDPGConfig, LearnerConfig, NetworkConfig, ReplayConfig, ReplayMode
+from pher_learner_node.agent.precision import update_precision
+from pher_learner_node.config import (
+    DDPGConfig,
+    LearnerConfig,
+    MatmulPrecision,
+    NetworkConfig,
+    ReplayConfig,
+    ReplayMode,
+)
 from pher_learner_node.episode import Episode, EpisodeDims
 from pher_learner_node.learner_core import LearnerCore
 from pher_learner_node.rollout import make_env
@@ -80,17 +97,45 @@ def gemm_shapes(network: NetworkConfig, batch: int) -> list[tuple[int, int, int]
     )  # fmt: skip
 
 
-def gemm_floor_ms(network: NetworkConfig, batch: int, repeats: int = 200) -> float:
-    """Median time of one update's matrix products as bare ``torch.mm`` calls."""
-    operands = [(torch.randn(m, k), torch.randn(k, n), torch.empty(m, n)) for m, k, n in gemm_shapes(network, batch)]
+PRECISIONS = [p.value for p in MatmulPrecision]
+
+
+def _operands(m: int, k: int, n: int, precision: MatmulPrecision) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    dtype = torch.bfloat16 if precision is MatmulPrecision.BF16 else torch.float32
+    return torch.randn(m, k, dtype=dtype), torch.randn(k, n, dtype=dtype), torch.empty(m, n, dtype=dtype)
+
+
+def gemm_ms(shapes: list[tuple[int, int, int]], precision: MatmulPrecision, repeats: int = 200) -> float:
+    """Median time of these products as bare ``torch.mm`` calls in ``precision`` (BF16: bf16 tensors;
+    BF32: fp32 tensors under the oneDNN bf16 switch)."""
+    operands = [_operands(m, k, n, precision) for m, k, n in shapes]
     times = []
-    for i in range(repeats + 20):
-        start = time.perf_counter()
-        for a, b, out in operands:
-            torch.mm(a, b, out=out)
-        if i >= 20:
-            times.append(time.perf_counter() - start)
+    context = update_precision(MatmulPrecision.BF32 if precision is MatmulPrecision.BF32 else MatmulPrecision.FP32)
+    with context:
+        for i in range(repeats + 20):
+            start = time.perf_counter()
+            for a, b, out in operands:
+                torch.mm(a, b, out=out)
+            if i >= 20:
+                times.append(time.perf_counter() - start)
     return 1e3 * float(np.median(times))
+
+
+def gemm_floor_ms(network: NetworkConfig, batch: int, precision: MatmulPrecision = MatmulPrecision.FP32) -> float:
+    """Median time of one update's matrix products as bare ``torch.mm`` calls."""
+    return gemm_ms(gemm_shapes(network, batch), precision)
+
+
+def print_shapes(network: NetworkConfig, batch: int) -> None:
+    """GFLOP/s of the update's main products per precision (hidden 1024x256x256, first layers, outputs)."""
+    first_actor, first_critic = DIMS.observation + DIMS.goal, DIMS.observation + DIMS.goal + DIMS.action
+    shapes = [(batch, network.hidden_size, network.hidden_size), (batch, first_actor, network.hidden_size),
+              (batch, first_critic, network.hidden_size), (batch, network.hidden_size, DIMS.action),
+              (batch, network.hidden_size, 1)]  # fmt: skip
+    print(f"{'GEMM m x k x n':<20}" + "".join(f"{p + ' GFLOP/s':>15}" for p in PRECISIONS))
+    for m, k, n in shapes:
+        rates = [2 * m * k * n / gemm_ms([(m, k, n)], MatmulPrecision(p), repeats=300) / 1e6 for p in PRECISIONS]
+        print(f"{f'{m} x {k} x {n}':<20}" + "".join(f"{rate:>15.0f}" for rate in rates))
 
 
 def fill(core: LearnerCore, rng: np.random.Generator, episodes: int) -> None:
@@ -106,37 +151,59 @@ def fill(core: LearnerCore, rng: np.random.Generator, episodes: int) -> None:
             is_success=np.zeros(STEPS),
         )
         core.replay.add_episode(episode)  # normalizer updates are not what we time
+        core.agent.observation_normalizer.update(episode.observation)
+        core.agent.goal_normalizer.update(desired)
 
 
-def bench(mode: ReplayMode, args: argparse.Namespace, compute_reward: object) -> dict[str, float]:
-    network = NetworkConfig(hidden_size=args.hidden_size, hidden_layers=args.hidden_layers)
-    config = LearnerConfig(
-        replay=ReplayConfig(mode=mode, capacity_transitions=args.capacity),
-        network=network,
-        ddpg=DDPGConfig(batch_size=args.batch_size),
-    )
-    core = LearnerCore(config, DIMS, STEPS, compute_reward, seed=0)  # type: ignore[arg-type]
-    fill(core, np.random.default_rng(0), args.capacity // STEPS)
-    replay, agent = core.replay, core.agent
-    sample_s: list[float] = []
-    ddpg_s: list[float] = []
-    priority_s: list[float] = []
-    for i in range(args.warmup + args.updates):
-        t0 = time.perf_counter()
-        batch = replay.sample(args.batch_size, beta=0.5)
-        t1 = time.perf_counter()
-        _, td = agent.update(batch)
-        t2 = time.perf_counter()
-        replay.update_priorities(batch, td)
-        t3 = time.perf_counter()
-        if (i + 1) % config.ddpg.target_update_interval == 0:
-            agent.update_targets()
-        if i >= args.warmup:
-            sample_s.append(t1 - t0)
-            ddpg_s.append(t2 - t1)
-            priority_s.append(t3 - t2)
+class Case:
+    """One (mode, precision) learner over a full buffer, timed in slices of updates."""
+
+    def __init__(self, mode: ReplayMode, precision: MatmulPrecision, args: argparse.Namespace, compute_reward: object):
+        network = NetworkConfig(hidden_size=args.hidden_size, hidden_layers=args.hidden_layers)
+        self.config = LearnerConfig(
+            replay=ReplayConfig(mode=mode, capacity_transitions=args.capacity),
+            network=network,
+            ddpg=DDPGConfig(batch_size=args.batch_size, matmul_precision=precision),
+        )
+        self.core = LearnerCore(self.config, DIMS, STEPS, compute_reward, seed=0)  # type: ignore[arg-type]
+        fill(self.core, np.random.default_rng(0), args.capacity // STEPS)
+        self.batch_size = args.batch_size
+        self.times: dict[str, list[float]] = {"sample": [], "ddpg": [], "priority": []}
+        self.done = 0
+
+    def run(self, updates: int, record: bool = True) -> None:
+        replay, agent = self.core.replay, self.core.agent
+        for _ in range(updates):
+            t0 = time.perf_counter()
+            batch = replay.sample(self.batch_size, beta=0.5)
+            t1 = time.perf_counter()
+            _, td = agent.update(batch)
+            t2 = time.perf_counter()
+            replay.update_priorities(batch, td)
+            t3 = time.perf_counter()
+            self.done += 1
+            if self.done % self.config.ddpg.target_update_interval == 0:
+                agent.update_targets()
+            if record:
+                self.times["sample"].append(t1 - t0)
+                self.times["ddpg"].append(t2 - t1)
+                self.times["priority"].append(t3 - t2)
+
+
+def bench_all(cases: dict[tuple[str, str], Case], args: argparse.Namespace) -> dict[tuple[str, str], dict[str, float]]:
+    """Warm every case up, then time ``args.updates`` updates each in ``args.rounds`` interleaved rounds."""
+    for case in cases.values():
+        case.run(args.warmup, record=False)
+    per_round = max(1, args.updates // args.rounds)
+    for _ in range(args.rounds):
+        for case in cases.values():
+            case.run(per_round)
+    return {key: summary(case) for key, case in cases.items()}
+
+
+def summary(case: Case) -> dict[str, float]:
     # medians: robust to the preemption spikes of a shared machine
-    sample, ddpg, priority = (1e3 * float(np.median(x)) for x in (sample_s, ddpg_s, priority_s))
+    sample, ddpg, priority = (1e3 * float(np.median(case.times[k])) for k in ("sample", "ddpg", "priority"))
     total = sample + ddpg + priority
     return {
         "update_ms": total,
@@ -147,50 +214,126 @@ def bench(mode: ReplayMode, args: argparse.Namespace, compute_reward: object) ->
     }
 
 
+def profile(case: Case, updates: int) -> None:
+    """Where one update's time goes (torch.profiler over ``updates`` updates; op self-times per update)."""
+    from torch.profiler import ProfilerActivity, record_function
+    from torch.profiler import profile as torch_profile
+
+    replay, agent = case.core.replay, case.core.agent
+    case.run(20, record=False)
+    with torch_profile(activities=[ProfilerActivity.CPU]) as prof:
+        for _ in range(updates):
+            with record_function("pher::sample_relabel"):
+                batch = replay.sample(case.batch_size, beta=0.5)
+            with record_function("pher::normalize"):
+                agent.network_input(batch.observation, batch.desired_goal)
+                agent.network_input(batch.next_observation, batch.desired_goal)
+            with record_function("pher::ddpg"):
+                _, td = agent.update(batch)
+            with record_function("pher::priorities"):
+                replay.update_priorities(batch, td)
+    gemm = {"aten::mm", "aten::addmm", "aten::bmm", "aten::matmul", "mkldnn::_linear_pointwise"}
+    optimizer = {"aten::_fused_adam_", "aten::_foreach_lerp_", "aten::zero_"}
+    elementwise = {"aten::clamp_min", "aten::threshold_backward", "aten::relu", "aten::tanh", "aten::tanh_backward",
+                   "aten::copy_", "aten::mul", "aten::add", "aten::add_", "aten::sub", "aten::rsub", "aten::pow",
+                   "aten::clamp", "aten::sum", "aten::mean", "aten::cat", "aten::neg", "aten::fill_", "aten::square",
+                   "aten::div", "aten::mul_", "aten::where", "aten::masked_fill"}  # fmt: skip
+    stages: dict[str, float] = {}
+    ops = {"GEMMs (mm/addmm)": 0.0, "elementwise (relu, casts, losses)": 0.0, "optimizer (fused Adam)": 0.0}
+    other = 0.0
+    for event in prof.key_averages():
+        if event.key.startswith("pher::"):
+            stages[event.key] = event.cpu_time_total / 1e3 / updates
+            continue
+        self_ms = event.self_cpu_time_total / 1e3 / updates
+        if event.key in gemm:
+            ops["GEMMs (mm/addmm)"] += self_ms
+        elif event.key in optimizer:
+            ops["optimizer (fused Adam)"] += self_ms
+        elif event.key in elementwise:
+            ops["elementwise (relu, casts, losses)"] += self_ms
+        else:
+            other += self_ms
+    ddpg = stages["pher::ddpg"]
+    normalize = stages["pher::normalize"]
+    ops["normalizer + batch to tensors"] = normalize
+    ops["autograd, dispatch, Python (rest)"] = max(0.0, ddpg - sum(ops.values()))
+    total = stages["pher::sample_relabel"] + ddpg + stages["pher::priorities"]
+    print(f"profile: {case.config.replay.mode.value}, {case.config.ddpg.matmul_precision.value}, "
+          f"batch {case.batch_size}, {updates} updates, {torch.get_num_threads()} threads "
+          f"(torch.profiler; times per update, profiler overhead included)")  # fmt: skip
+    print("| part | ms per update | share |\n|---|---|---|")
+    rows = {"sampling + relabelling + rewards": stages["pher::sample_relabel"], **ops,
+            "priority update": stages["pher::priorities"]}  # fmt: skip
+    for name, value in rows.items():
+        print(f"| {name} | {value:.2f} | {100 * value / total:.0f} % |")
+    print(f"| **total** | **{total:.2f}** | |")
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--modes", nargs="+", default=[m.value for m in ReplayMode])
-    parser.add_argument("--batch-size", type=int, default=256)
+    parser.add_argument("--precisions", nargs="+", default=PRECISIONS, choices=PRECISIONS,
+                        help="ddpg.matmul_precision values to time side by side (default: all)")  # fmt: skip
+    parser.add_argument("--batch-size", type=int, default=1024)
     parser.add_argument("--hidden-size", type=int, default=256)
     parser.add_argument("--hidden-layers", type=int, default=3)
     parser.add_argument("--capacity", type=int, default=1_000_000)
     parser.add_argument("--updates", type=int, default=200)
+    parser.add_argument("--rounds", type=int, default=5, help="interleaved timing rounds per case")
     parser.add_argument("--warmup", type=int, default=20)
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--peak-gflops", type=float, default=330.0)
+    parser.add_argument("--shapes", action="store_true", help="also print GFLOP/s of the main shapes per precision")
+    parser.add_argument("--profile", action="store_true", help="profile the first mode x precision and exit")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     compute_reward = make_env("FetchPush-v4").unwrapped.compute_reward  # type: ignore[attr-defined]
     network = NetworkConfig(hidden_size=args.hidden_size, hidden_layers=args.hidden_layers)
+    if args.profile:
+        profile(
+            Case(ReplayMode(args.modes[0]), MatmulPrecision(args.precisions[0]), args, compute_reward), args.updates
+        )
+        return 0
     floor = flop_floor_ms(network, args.batch_size, args.peak_gflops)
-    gemm = gemm_floor_ms(network, args.batch_size)
     flops = sum(2 * m * k * n for m, k, n in gemm_shapes(network, args.batch_size))
+    gemm = {p: gemm_floor_ms(network, args.batch_size, MatmulPrecision(p)) for p in PRECISIONS}
     print(f"batch {args.batch_size}, {args.hidden_layers}x{args.hidden_size}, buffer {args.capacity:.0e}, "
           f"{args.threads} torch threads; FLOP floor {floor:.2f} ms/update at {args.peak_gflops:.0f} GFLOP/s; "
-          f"GEMM floor {gemm:.2f} ms ({flops / 1e9:.2f} GFLOP of products at {flops / gemm / 1e6:.0f} GFLOP/s)")  # fmt: skip
+          f"{flops / 1e9:.2f} GFLOP of products per update")  # fmt: skip
+    for p, ms in gemm.items():
+        print(f"  GEMM floor {p:<5} {ms:6.2f} ms ({flops / ms / 1e6:4.0f} GFLOP/s)")
+    if args.shapes:
+        print_shapes(network, args.batch_size)
+    cases = {(m, p): Case(ReplayMode(m), MatmulPrecision(p), args, compute_reward)
+             for m in args.modes for p in args.precisions}  # fmt: skip
+    results = bench_all(cases, args)
     header = (
-        f"{'mode':<14}{'updates/s':>10}{'update ms':>11}{'x floor':>9}{'x gemm':>8}{'sample ms':>11}{'ddpg ms':>9}"
-        f"{'prio ms':>9}{'sample %':>10}{'prio %':>8}"
+        f"{'mode':<14}{'precision':>10}{'updates/s':>10}{'update ms':>11}{'x floor':>9}{'x gemm':>8}{'x amx':>7}"
+        f"{'sample ms':>11}{'ddpg ms':>9}{'prio ms':>9}{'sample %':>10}{'prio %':>8}"
     )
     print(header)
-    results = {}
-    for name in args.modes:
-        r = bench(ReplayMode(name), args, compute_reward)
-        results[name] = r
+    for (name, precision), r in results.items():
         print(
-            f"{name:<14}{r['updates_per_s']:>10.1f}{r['update_ms']:>11.2f}{r['update_ms'] / floor:>9.2f}"
-            f"{r['update_ms'] / gemm:>8.2f}"
+            f"{name:<14}{precision:>10}{r['updates_per_s']:>10.1f}{r['update_ms']:>11.2f}{r['update_ms'] / floor:>9.2f}"
+            f"{r['update_ms'] / gemm[precision]:>8.2f}{r['update_ms'] / gemm['bf16']:>7.2f}"
             f"{r['sample_ms']:>11.2f}{r['ddpg_ms']:>9.2f}{r['priority_ms']:>9.3f}"
             f"{100 * r['sample_ms'] / r['update_ms']:>9.1f}%{100 * r['priority_ms'] / r['update_ms']:>7.1f}%"
         )
-    for name in ("pher", "pher_weighted"):
-        if name in results and "uniform" in results:
-            r, u = results[name], results["uniform"]
-            extra = r["sample_ms"] + r["priority_ms"] - u["sample_ms"]
-            print(
-                f"{name}: prioritized sampling + priority updates cost {extra:.2f} ms/update beyond uniform "
-                f"sampling = {100 * extra / r['update_ms']:.1f}% of its update"
-            )
+    for precision in args.precisions:
+        for name in ("pher", "pher_weighted"):
+            if (name, precision) in results and ("uniform", precision) in results:
+                r, u = results[name, precision], results["uniform", precision]
+                extra = r["sample_ms"] + r["priority_ms"] - u["sample_ms"]
+                print(
+                    f"{name} ({precision}): prioritized sampling + priority updates cost {extra:.2f} ms/update "
+                    f"beyond uniform sampling = {100 * extra / r['update_ms']:.1f}% of its update"
+                )
+        if precision != "fp32":
+            for name in args.modes:
+                if (name, "fp32") in results and (name, precision) in results:
+                    ratio = results[name, "fp32"]["update_ms"] / results[name, precision]["update_ms"]
+                    print(f"{name}: {precision} update {ratio:.2f}x faster than fp32 (same run)")
     return 0
 
 

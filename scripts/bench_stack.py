@@ -3,12 +3,17 @@
 
     python scripts/bench_stack.py                              # FetchReach-v4, 5 epochs (10k env steps)
     python scripts/bench_stack.py --env FetchPush-v4 --epochs 2
+    python scripts/bench_stack.py --env FetchPush-v4 --epochs 4 --precisions fp32 bf16   # old vs new update
 
 Both runs get exactly the resolved run_stack config (config/*.yaml + overrides), the in-process one with
 ``train.num_envs = num_sims`` lockstep envs. Printed per run: the process wall time (start-up included),
 the training wall time from the run's CSV (``wall_s`` of the last epoch), env steps, updates and the last
 test success; then the ratio stack / in-process of both times (target <= 1.0: the stack overlaps
 rollouts and updates in separate processes, the in-process loop alternates them).
+
+``--precisions fp32 bf16`` runs both of them once per ``ddpg.matmul_precision`` (the old fp32 update
+and the new bf16 one) in the same invocation, and prints env steps/s of each run and the speed-ups
+new / old, in process and through the stack.
 """
 
 from __future__ import annotations
@@ -25,6 +30,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from pher_learner_node.config import MatmulPrecision  # noqa: E402
 from pher_learner_node.params import flatten  # noqa: E402
 from pher_learner_node.stack.settings import resolve  # noqa: E402
 
@@ -49,6 +55,46 @@ def timed(argv: list[str], log: Path) -> float:
     return elapsed
 
 
+def bench_pair(args: argparse.Namespace, precision: str | None, out: Path) -> dict[str, float]:
+    """The in-process and the stack run of one config; returns env steps per training second of each."""
+    overrides: dict[str, object] = {"train.epochs": args.epochs, "replay.mode": args.replay, "train.seed": args.seed}
+    if precision is not None:
+        overrides["ddpg.matmul_precision"] = precision
+    if args.torch_threads is not None:
+        overrides["train.torch_threads"] = args.torch_threads
+    settings = resolve(args.env, overrides, {"num_sims": args.num_sims})
+    flat = flatten(settings.learner_config)
+    flat["train.num_envs"] = settings.num_sims
+    out.mkdir(parents=True, exist_ok=True)
+    local_argv = [sys.executable, "-m", "pher_learner_node.train_local", "--out", str(out / "in_process"),
+                  "--no-progress", "--no-plot"]  # fmt: skip
+    for name, value in flat.items():
+        local_argv += [f"--{name}", str(value).lower() if isinstance(value, bool) else str(value)]
+    stack_argv = [sys.executable, str(ROOT / "scripts" / "run_stack.py"), "--env", args.env, "--epochs",
+                  str(args.epochs), "--replay", args.replay, "--seed", str(args.seed), "--num-sims",
+                  str(settings.num_sims), "--out", str(out / "stack"), "--no-progress", "--no-plot",
+                  "--ddpg.matmul_precision", settings.learner_config.ddpg.matmul_precision.value,
+                  "--train.torch_threads", str(settings.learner_config.train.torch_threads)]  # fmt: skip
+    label = settings.learner_config.ddpg.matmul_precision.value
+    print(f"bench_stack: {args.env} {args.replay} {label}, {args.epochs} epochs, {settings.num_sims} sims/envs; "
+          f"runs in {out}")  # fmt: skip
+    results = {}
+    rates = {}
+    for name, argv in (("in-process", local_argv), ("stack", stack_argv)):
+        process_s = timed(argv, out / f"{name}.log")
+        folder = out / ("in_process" if name == "in-process" else "stack")
+        row = last_row(folder / "progress.csv")
+        results[name] = (process_s, float(row["wall_s"]))
+        rates[name] = float(row["env_steps"]) / float(row["wall_s"])
+        print(f"  {name:10s}  process {process_s:7.1f} s   training {float(row['wall_s']):7.1f} s   "
+              f"env_steps {row['env_steps']} ({rates[name]:.0f}/s)  updates {row['updates']}  "
+              f"test_success {float(row['test_success']):.2f}")  # fmt: skip
+    (stack_process, stack_training), (local_process, local_training) = results["stack"], results["in-process"]
+    print(f"  ratio stack / in-process: process {stack_process / local_process:.2f}, "
+          f"training {stack_training / local_training:.2f} (target <= 1.0)")  # fmt: skip
+    return rates
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--env", default="FetchReach-v4")
@@ -57,32 +103,24 @@ def main() -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--num-sims", type=int, default=None)
     parser.add_argument("--out", type=Path, default=None, help="folder for both runs (default: a temp folder)")
+    parser.add_argument("--precisions", nargs="+", default=None, choices=[p.value for p in MatmulPrecision],
+                        help="run both once per ddpg.matmul_precision (default: the config's own)")  # fmt: skip
+    parser.add_argument("--torch-threads", type=int, default=None, help="train.torch_threads of both runs")
     args = parser.parse_args()
-    overrides = {"train.epochs": args.epochs, "replay.mode": args.replay, "train.seed": args.seed}
-    settings = resolve(args.env, overrides, {"num_sims": args.num_sims})
-    flat = flatten(settings.learner_config)
-    flat["train.num_envs"] = settings.num_sims
     out = args.out or Path(tempfile.mkdtemp(prefix="bench_stack_"))
     out.mkdir(parents=True, exist_ok=True)
-    local_argv = [sys.executable, "-m", "pher_learner_node.train_local", "--out", str(out / "in_process"),
-                  "--no-progress", "--no-plot"]  # fmt: skip
-    for name, value in flat.items():
-        local_argv += [f"--{name}", str(value).lower() if isinstance(value, bool) else str(value)]
-    stack_argv = [sys.executable, str(ROOT / "scripts" / "run_stack.py"), "--env", args.env, "--epochs",
-                  str(args.epochs), "--replay", args.replay, "--seed", str(args.seed), "--num-sims",
-                  str(settings.num_sims), "--out", str(out / "stack"), "--no-progress", "--no-plot"]  # fmt: skip
-    print(f"bench_stack: {args.env} {args.replay}, {args.epochs} epochs, {settings.num_sims} sims/envs; runs in {out}")
-    results = {}
-    for name, argv in (("in-process", local_argv), ("stack", stack_argv)):
-        process_s = timed(argv, out / f"{name}.log")
-        folder = out / ("in_process" if name == "in-process" else "stack")
-        row = last_row(folder / "progress.csv")
-        results[name] = (process_s, float(row["wall_s"]))
-        print(f"  {name:10s}  process {process_s:7.1f} s   training {float(row['wall_s']):7.1f} s   "
-              f"env_steps {row['env_steps']}  updates {row['updates']}  test_success {float(row['test_success']):.2f}")  # fmt: skip
-    (stack_process, stack_training), (local_process, local_training) = results["stack"], results["in-process"]
-    print(f"  ratio stack / in-process: process {stack_process / local_process:.2f}, "
-          f"training {stack_training / local_training:.2f} (target <= 1.0)")  # fmt: skip
+    precisions: list[str | None] = list(args.precisions) if args.precisions else [None]
+    rates: dict[tuple[str | None, str], float] = {}
+    for precision in precisions:
+        folder = out / precision if precision else out
+        for name, rate in bench_pair(args, precision, folder).items():
+            rates[precision, name] = rate
+    if len(precisions) > 1:
+        old = precisions[0]
+        for new in precisions[1:]:
+            for name in ("in-process", "stack"):
+                print(f"  {name:10s} env steps/s: {new} {rates[new, name]:.0f} vs {old} {rates[old, name]:.0f} "
+                      f"= {rates[new, name] / rates[old, name]:.2f}x")  # fmt: skip
     return 0
 
 

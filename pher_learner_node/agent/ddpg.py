@@ -8,7 +8,9 @@ One update on a batch (ô, ĝ normalized and clipped; w the IS weights):
     L_π    = -mean(Q(x, π(x))) + λ mean(π(x)²)          λ = action_l2
     θ'     ← polyak θ' + (1 - polyak) θ                  every target_update_interval updates
 
-δ is returned for the priority update.
+δ is returned for the priority update. The forward and backward passes run in the arithmetic of
+``ddpg.matmul_precision`` (:mod:`pher_learner_node.agent.precision`); the optimizer steps, the
+losses, δ and the polyak update are float32 in every setting.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ import torch
 
 from pher_learner_node.agent.networks import Actor, Critic
 from pher_learner_node.agent.normalizer import Normalizer
+from pher_learner_node.agent.precision import update_precision
 from pher_learner_node.config import DDPGConfig, NetworkConfig
 from pher_learner_node.episode import EpisodeDims
 from pher_learner_node.replay.her import TransitionBatch
@@ -61,7 +64,29 @@ class DDPG:
         reward = torch.from_numpy(np.asarray(batch.reward, dtype=np.float32))
         weight = torch.from_numpy(np.asarray(batch.weight, dtype=np.float32))
 
-        # critic
+        with update_precision(cfg.matmul_precision):
+            critic_loss, td_error, q = self._critic_step(inputs, next_inputs, action, reward, weight)
+            actor_loss = self._actor_step(inputs)
+
+        td = td_error.detach().numpy().astype(np.float64)
+        metrics = {
+            "critic_loss": float(critic_loss.detach()),
+            "actor_loss": float(actor_loss.detach()),
+            "mean_q": float(q.detach().mean()),
+            "mean_abs_td": float(np.abs(td).mean()),
+        }
+        return metrics, td
+
+    def _critic_step(
+        self,
+        inputs: torch.Tensor,
+        next_inputs: torch.Tensor,
+        action: torch.Tensor,
+        reward: torch.Tensor,
+        weight: torch.Tensor,
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """One Adam step on ``L_Q = mean(w δ²)``; returns (L_Q, δ, Q)."""
+        cfg = self.config
         with torch.no_grad():
             target = reward + cfg.gamma * self.critic_target(next_inputs, self.actor_target(next_inputs))
             if cfg.clip_target:
@@ -73,24 +98,22 @@ class DDPG:
         self.critic_optimizer.zero_grad(set_to_none=True)
         critic_loss.backward()
         self.critic_optimizer.step()
+        return critic_loss, td_error, q
 
-        # actor (critic frozen so its weights get no gradient)
+    def _actor_step(self, inputs: torch.Tensor) -> torch.Tensor:
+        """One Adam step on ``L_π = -mean(Q(x, π(x))) + λ mean(π²)`` with the critic frozen (its
+        weights get no gradient); returns L_π."""
         self.critic.requires_grad_(False)
-        pi = self.actor(inputs)
-        actor_loss = -self.critic(inputs, pi).mean() + cfg.action_l2 * pi.square().mean()
-        self.actor_optimizer.zero_grad(set_to_none=True)
-        actor_loss.backward()
-        self.actor_optimizer.step()
-        self.critic.requires_grad_(True)
-
-        td = td_error.detach().numpy().astype(np.float64)
-        metrics = {
-            "critic_loss": float(critic_loss.detach()),
-            "actor_loss": float(actor_loss.detach()),
-            "mean_q": float(q.detach().mean()),
-            "mean_abs_td": float(np.abs(td).mean()),
-        }
-        return metrics, td
+        try:
+            pi = self.actor(inputs)
+            actor_loss = -self.critic(inputs, pi).mean() + self.config.action_l2 * pi.square().mean()
+            self.actor_optimizer.zero_grad(set_to_none=True)
+            actor_loss.backward()
+            self.actor_optimizer.step()
+        finally:
+            self.critic.requires_grad_(True)
+        loss: torch.Tensor = actor_loss
+        return loss
 
     def update_targets(self) -> None:
         """``θ' ← polyak θ' + (1 - polyak) θ`` for both target networks."""

@@ -2,6 +2,9 @@
 
 actor:  π(x) = tanh(MLP([ô, ĝ]))              x = normalized observation ô and goal ĝ
 critic: Q(x, a) = MLP([ô, ĝ, a])               (ReLU hidden layers, linear output)
+
+The last layer of each MLP is an :class:`OutputLayer`: float32 even inside a bf16 autocast region
+(``ddpg.matmul_precision = bf16``), so Q and π are formed and accumulated in float32.
 """
 
 from __future__ import annotations
@@ -13,14 +16,28 @@ from pher_learner_node.config import NetworkConfig
 from pher_learner_node.episode import EpisodeDims
 
 
+class OutputLayer(nn.Linear):
+    """``y = x Wᵀ + b`` in float32 whatever the autocast state: ``x`` is cast up (a no-op for
+    float32 input) and autocast is off inside. Same parameters and state-dict keys as nn.Linear.
+
+    Why: the output layers are N = 1 (critic) and N = action (actor) GEMMs, which run ~3x slower
+    in bf16 than in fp32 on this CPU (facts.md), and they form Q ∈ [-1/(1-γ), 0] and π, where bf16's
+    8-bit mantissa would quantize Q to steps of ~0.1-0.25.
+    """
+
+    def forward(self, inputs: torch.Tensor) -> torch.Tensor:
+        with torch.autocast("cpu", enabled=False):
+            return super().forward(inputs.float())
+
+
 def mlp(inputs: int, network: NetworkConfig, outputs: int) -> nn.Sequential:
-    """``hidden_layers`` ReLU layers of ``hidden_size`` units, then a linear layer."""
+    """``hidden_layers`` ReLU layers of ``hidden_size`` units, then a float32 :class:`OutputLayer`."""
     layers: list[nn.Module] = []
     width = inputs
     for _ in range(network.hidden_layers):
         layers += [nn.Linear(width, network.hidden_size), nn.ReLU()]
         width = network.hidden_size
-    layers.append(nn.Linear(width, outputs))
+    layers.append(OutputLayer(width, outputs))
     return nn.Sequential(*layers)
 
 

@@ -22,7 +22,7 @@ import torch
 from pher_learner_node.agent.policy import ActorPolicy
 from pher_learner_node.checkpoint import CheckpointError, load_checkpoint
 from pher_learner_node.config import LearnerConfig
-from pher_learner_node.params import unflatten
+from pher_learner_node.params import unflatten_recorded
 from pher_learner_node.rollout import make_env, task_info
 
 Frame = npt.NDArray[np.uint8]
@@ -63,7 +63,7 @@ def load_policy(checkpoint: str | Path) -> LoadedPolicy:
     payload = load_checkpoint(checkpoint)
     if "config" not in payload:
         raise CheckpointError(f"checkpoint {checkpoint} has no config")
-    config = unflatten(LearnerConfig, payload["config"])
+    config = unflatten_recorded(LearnerConfig, payload["config"])
     env = make_env(config.train.env_id)
     try:
         dims = task_info(env).dims

@@ -155,10 +155,10 @@ def candidate_config(spec: SearchSpec, candidate: Candidate, seed: int) -> dict[
 def _normalized(flat: dict[str, object]) -> dict[str, object]:
     """A recorded flat config through the dataclasses: fields it predates get their defaults."""
     from pher_learner_node.config import LearnerConfig
-    from pher_learner_node.params import ParameterError, flatten, unflatten
+    from pher_learner_node.params import ParameterError, flatten, unflatten_recorded
 
     try:
-        return dict(flatten(unflatten(LearnerConfig, flat)))
+        return dict(flatten(unflatten_recorded(LearnerConfig, flat)))
     except (ParameterError, ValueError) as error:
         raise GridError(f"recorded config does not load: {error}") from error
 

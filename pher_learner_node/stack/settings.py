@@ -26,7 +26,7 @@ from typing import Any
 import yaml
 
 from pher_learner_node.config import LearnerConfig
-from pher_learner_node.params import flatten, unflatten
+from pher_learner_node.params import flatten, unflatten, unflatten_recorded
 
 WILDCARD = "/**"
 LEARNER_NODE = "pher_learner"
@@ -115,7 +115,7 @@ class StackSettings:
     @classmethod
     def from_json(cls, document: Mapping[str, Any]) -> StackSettings:
         return cls(
-            unflatten(LearnerConfig, document["learner_config"]),
+            unflatten_recorded(LearnerConfig, document["learner_config"]),
             dict(document["learner_params"]),
             dict(document["policy_params"]),
             dict(document["stack_params"]),

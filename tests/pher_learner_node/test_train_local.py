@@ -5,9 +5,11 @@ from __future__ import annotations
 import csv
 from pathlib import Path
 
+import pytest
 import torch
 
 from pher_learner_node.checkpoint import load_checkpoint
+from pher_learner_node.config import MatmulPrecision
 from pher_learner_node.train_local import CSV_COLUMNS, main
 
 TINY = [
@@ -23,12 +25,16 @@ def rows(run: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(handle))
 
 
-def test_resume_continues_bit_for_bit(tmp_path: Path) -> None:
+@pytest.mark.parametrize("precision", list(MatmulPrecision))
+def test_resume_continues_bit_for_bit(tmp_path: Path, precision: MatmulPrecision) -> None:
+    """Within one ``ddpg.matmul_precision`` a resumed run equals the straight one bit for bit."""
     straight, resumed = tmp_path / "straight", tmp_path / "resumed"
-    assert main([*TINY, "--epochs", "2", "--out", str(straight)]) == 0
-    assert main([*TINY, "--epochs", "1", "--out", str(resumed), "--no-plot"]) == 0
+    tiny = [*TINY, "--ddpg.matmul_precision", precision.value]
+    assert main([*tiny, "--epochs", "2", "--out", str(straight)]) == 0
+    assert main([*tiny, "--epochs", "1", "--out", str(resumed), "--no-plot"]) == 0
     assert len(rows(resumed)) == 1
     assert main([*TINY, "--epochs", "2", "--out", str(resumed), "--resume"]) == 0
+    assert load_checkpoint(resumed / "checkpoint.pt")["config"]["ddpg.matmul_precision"] == precision.value
     a, b = rows(straight), rows(resumed)
     assert len(a) == len(b) == 2
     for row_a, row_b in zip(a, b, strict=True):

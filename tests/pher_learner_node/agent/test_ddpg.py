@@ -7,7 +7,8 @@ import pytest
 import torch
 
 from pher_learner_node.agent.ddpg import DDPG
-from pher_learner_node.config import DDPGConfig, NetworkConfig
+from pher_learner_node.agent.precision import update_precision
+from pher_learner_node.config import DDPGConfig, MatmulPrecision, NetworkConfig
 from pher_learner_node.episode import EpisodeDims
 from pher_learner_node.replay.her import TransitionBatch
 
@@ -33,13 +34,17 @@ def make_agent(**overrides: object) -> DDPG:
 
 
 def q_before(agent: DDPG, b: TransitionBatch) -> np.ndarray:
-    with torch.no_grad():
+    """Q(x, a) as the update computes it (same arithmetic, so equal to the update's Q bit for bit)."""
+    with torch.no_grad(), update_precision(agent.config.matmul_precision):
         return agent.critic(agent.network_input(b.observation, b.desired_goal), torch.from_numpy(b.action)).numpy()
 
 
+@pytest.mark.parametrize("precision", list(MatmulPrecision))
 @pytest.mark.parametrize(("bias", "reward", "expected_target"), [(100.0, 0.0, 0.0), (-1000.0, -1.0, -50.0)])
-def test_target_is_clipped_to_return_range(bias: float, reward: float, expected_target: float) -> None:
-    agent = make_agent()
+def test_target_is_clipped_to_return_range(
+    bias: float, reward: float, expected_target: float, precision: MatmulPrecision
+) -> None:
+    agent = make_agent(matmul_precision=precision)
     with torch.no_grad():
         last = agent.critic_target.net[-1]
         assert isinstance(last, torch.nn.Linear)
@@ -52,8 +57,9 @@ def test_target_is_clipped_to_return_range(bias: float, reward: float, expected_
     assert agent.config.target_range == pytest.approx((-50.0, 0.0))
 
 
-def test_unclipped_target_when_disabled() -> None:
-    agent = make_agent(clip_target=False)
+@pytest.mark.parametrize("precision", list(MatmulPrecision))
+def test_unclipped_target_when_disabled(precision: MatmulPrecision) -> None:
+    agent = make_agent(clip_target=False, matmul_precision=precision)
     with torch.no_grad():
         agent.critic_target.net[-1].bias.fill_(100.0)  # type: ignore[union-attr]
         agent.critic_target.net[-1].weight.zero_()  # type: ignore[union-attr]
@@ -78,11 +84,12 @@ def test_weights_scale_the_critic_loss() -> None:
     assert m2["critic_loss"] == pytest.approx(0.5 * m1["critic_loss"], rel=1e-5)
 
 
-def test_actor_loss_includes_action_penalty() -> None:
+@pytest.mark.parametrize("precision", list(MatmulPrecision))
+def test_actor_loss_includes_action_penalty(precision: MatmulPrecision) -> None:
     b = batch(np.random.default_rng(4))
-    m_no, _ = make_agent(action_l2=0.0).update(b)
-    agent = make_agent(action_l2=1.0)
-    with torch.no_grad():
+    m_no, _ = make_agent(action_l2=0.0, matmul_precision=precision).update(b)
+    agent = make_agent(action_l2=1.0, matmul_precision=precision)
+    with torch.no_grad(), update_precision(precision):
         pi = agent.actor(agent.network_input(b.observation, b.desired_goal))
     m_l2, _ = agent.update(b)
     assert m_l2["actor_loss"] - m_no["actor_loss"] == pytest.approx(float(pi.square().mean()), rel=1e-4)

@@ -1,0 +1,57 @@
+"""The arithmetic of the learner update's matrix products (``ddpg.matmul_precision``).
+
+    with update_precision(MatmulPrecision.BF16):
+        ...forward passes and backward...
+
+* ``FP32``: nothing changes (the reference).
+* ``BF32``: ``torch.backends.mkldnn.matmul.fp32_precision = "bf16"`` for the block, restored after
+  it: float32 tensors, oneDNN GEMMs with bf16 operands and float32 accumulation (AMX where the CPU
+  has it). The switch is process-wide while the block runs.
+* ``BF16``: CPU autocast to bfloat16 for the block. :class:`~pher_learner_node.agent.networks.OutputLayer`
+  leaves autocast for the last layer of each network, so the hidden layers run in bf16 and the
+  output layers in float32 (per-layer precision). Parameters, gradients, Adam state and targets
+  stay float32.
+
+bf16 operands carry 8 significant bits (relative rounding ≤ 2^-9 ≈ 0.2 %); every product is
+accumulated in float32, so a layer's error is ≈ 2^-9 √(fan-in)-scaled noise, not a lost update.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import functools
+from collections.abc import Iterator
+from typing import Any
+
+import torch
+
+from pher_learner_node.config import MatmulPrecision
+
+
+@functools.cache
+def bf16_supported() -> bool:
+    """True where oneDNN has native bf16 kernels on this CPU (AVX512-BF16 or AMX); elsewhere bf16
+    GEMMs are emulated and slower than fp32."""
+    return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
+
+
+@contextlib.contextmanager
+def _bf32() -> Iterator[None]:
+    matmul: Any = torch.backends.mkldnn.matmul  # type: ignore[attr-defined]  # torch >= 2.9, untyped
+    previous = matmul.fp32_precision
+    matmul.fp32_precision = "bf16"
+    try:
+        yield
+    finally:
+        matmul.fp32_precision = previous
+
+
+def update_precision(precision: MatmulPrecision) -> contextlib.AbstractContextManager[None]:
+    """The context in which an update's forward and backward passes run."""
+    if precision is MatmulPrecision.FP32:
+        return contextlib.nullcontext()
+    if precision is MatmulPrecision.BF32:
+        return _bf32()
+    if precision is MatmulPrecision.BF16:
+        return torch.autocast("cpu", dtype=torch.bfloat16)
+    raise ValueError(f"unknown matmul precision {precision!r}")

@@ -1,0 +1,156 @@
+"""``ddpg.matmul_precision``: the bf16/bf32 update against the fp32 reference, the setting's mirroring
+(config ↔ flat params ↔ CLI ↔ ROS parameters), and records that predate the field."""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+import pytest
+import torch
+
+from pher_learner_node.agent.ddpg import DDPG
+from pher_learner_node.agent.precision import bf16_supported, update_precision
+from pher_learner_node.config import DDPGConfig, LearnerConfig, MatmulPrecision, NetworkConfig
+from pher_learner_node.episode import EpisodeDims
+from pher_learner_node.params import add_arguments, flatten, overrides_from_args, unflatten, unflatten_recorded
+from pher_learner_node.replay.her import TransitionBatch
+
+DIMS = EpisodeDims(observation=25, goal=3, action=4)  # FetchPush's sizes
+BATCH = 1024
+
+
+def fixed_batch() -> TransitionBatch:
+    rng = np.random.default_rng(0)
+    return TransitionBatch(
+        observation=rng.standard_normal((BATCH, DIMS.observation)),
+        desired_goal=rng.standard_normal((BATCH, DIMS.goal)),
+        action=rng.uniform(-1, 1, (BATCH, DIMS.action)),
+        reward=-rng.integers(0, 2, BATCH).astype(np.float64),
+        next_observation=rng.standard_normal((BATCH, DIMS.observation)),
+        weight=rng.uniform(0.2, 1.0, BATCH),
+        transition_id=np.arange(BATCH),
+        relabelled=np.zeros(BATCH, bool),
+    )
+
+
+def one_update(precision: MatmulPrecision) -> tuple[dict[str, float], np.ndarray, torch.Tensor, DDPG]:
+    """The defaults' 3x256 networks, Q' moved to -5 so the TD targets are not all clipped to 0."""
+    torch.manual_seed(0)
+    agent = DDPG(DDPGConfig(matmul_precision=precision), NetworkConfig(), DIMS)
+    with torch.no_grad():
+        for critic in (agent.critic, agent.critic_target):
+            critic.net[-1].bias.fill_(-5.0)  # type: ignore[union-attr]
+    parameters = [*agent.critic.parameters(), *agent.actor.parameters()]
+    before = torch.cat([p.detach().flatten().clone() for p in parameters])
+    metrics, td = agent.update(fixed_batch())
+    step = torch.cat([p.detach().flatten() for p in parameters]) - before
+    return metrics, td, step, agent
+
+
+@pytest.mark.parametrize("precision", [MatmulPrecision.BF32, MatmulPrecision.BF16])
+def test_fast_update_matches_the_fp32_reference_on_a_fixed_batch(precision: MatmulPrecision) -> None:
+    """Tolerances (measured 3-4e-4 relative TD error, 1e-5 on the losses, step cosine 0.995):
+    ‖δ - δ_fp32‖ / ‖δ_fp32‖ ≤ 5e-3, |δ - δ_fp32| ≤ 1e-2, each loss within 1e-3 relative, and the
+    parameter step of one critic + actor Adam update at cosine ≥ 0.98 to the fp32 step."""
+    reference_metrics, reference_td, reference_step, _ = one_update(MatmulPrecision.FP32)
+    metrics, td, step, agent = one_update(precision)
+    assert not np.array_equal(td, reference_td), "the setting changed nothing: the GEMMs ran in fp32"
+    assert np.linalg.norm(td - reference_td) / np.linalg.norm(reference_td) <= 5e-3
+    assert np.abs(td - reference_td).max() <= 1e-2
+    for name, value in reference_metrics.items():
+        assert metrics[name] == pytest.approx(value, rel=1e-3), name
+    cosine = torch.nn.functional.cosine_similarity(step, reference_step, dim=0)
+    assert float(cosine) >= 0.98
+    # master weights, their gradients and the Adam moments stay float32
+    for network in (agent.actor, agent.critic, agent.actor_target, agent.critic_target):
+        assert {p.dtype for p in network.parameters()} == {torch.float32}
+    assert {p.grad.dtype for p in agent.critic.parameters() if p.grad is not None} == {torch.float32}
+    moments = [v for state in agent.critic_optimizer.state.values() for v in state.values() if v.dim() > 0]
+    assert moments and {m.dtype for m in moments} == {torch.float32}
+
+
+def test_fp32_is_deterministic_and_unchanged_by_the_output_layer() -> None:
+    """FP32 runs no autocast: two fp32 updates from the same seed agree bit for bit."""
+    _, td_a, step_a, _ = one_update(MatmulPrecision.FP32)
+    _, td_b, step_b, _ = one_update(MatmulPrecision.FP32)
+    assert np.array_equal(td_a, td_b) and torch.equal(step_a, step_b)
+
+
+def test_bf16_runs_hidden_layers_in_bf16_and_output_layers_in_fp32() -> None:
+    torch.manual_seed(0)
+    agent = DDPG(DDPGConfig(matmul_precision=MatmulPrecision.BF16), NetworkConfig(hidden_size=8), DIMS)
+    seen: dict[str, torch.dtype] = {}
+    for index, layer in enumerate(agent.critic.net):
+        if isinstance(layer, torch.nn.Linear):
+            layer.register_forward_hook(lambda _m, _i, out, index=index: seen.__setitem__(f"{index}", out.dtype))
+    inputs = torch.zeros(4, DIMS.observation + DIMS.goal)
+    with update_precision(MatmulPrecision.BF16):
+        q = agent.critic(inputs, torch.zeros(4, DIMS.action))
+    last = str(len(agent.critic.net) - 1)
+    assert seen.pop(last) == torch.float32 and q.dtype == torch.float32
+    assert set(seen.values()) == {torch.bfloat16}
+
+
+def test_bf32_switch_is_restored_after_the_update_even_on_error() -> None:
+    matmul = torch.backends.mkldnn.matmul
+    before = matmul.fp32_precision
+    with update_precision(MatmulPrecision.BF32):
+        assert matmul.fp32_precision == "bf16"
+    assert matmul.fp32_precision == before
+    with pytest.raises(RuntimeError, match="boom"), update_precision(MatmulPrecision.BF32):
+        raise RuntimeError("boom")
+    assert matmul.fp32_precision == before
+
+
+def test_this_cpu_runs_bf16_natively() -> None:
+    """The default is bf16 because this machine has AMX / AVX512-BF16 (facts.md); on a CPU without
+    native bf16 the default would be the slow choice, so say so loudly here."""
+    assert bf16_supported()
+
+
+@pytest.mark.parametrize("precision", list(MatmulPrecision))
+def test_precision_round_trips_through_flat_params_and_the_cli(precision: MatmulPrecision) -> None:
+    config = LearnerConfig(ddpg=DDPGConfig(matmul_precision=precision))
+    flat = flatten(config)
+    assert flat["ddpg.matmul_precision"] == precision.value
+    assert unflatten(LearnerConfig, flat) == config
+    parser = argparse.ArgumentParser(allow_abbrev=False)
+    add_arguments(parser, LearnerConfig, {})
+    overrides = overrides_from_args(parser.parse_args(["--ddpg.matmul_precision", precision.value]), LearnerConfig)
+    assert overrides == {"ddpg.matmul_precision": precision.value}
+    assert unflatten(LearnerConfig, overrides).ddpg.matmul_precision is precision
+
+
+def test_precision_is_a_ros_parameter(ros_node: object) -> None:
+    """``-p ddpg.matmul_precision:=fp32`` reaches the learner node's config (declare_learner_config)."""
+    import rclpy
+    from rclpy.parameter import Parameter
+
+    from pher_learner_node.policy_node import declare_learner_config
+
+    context = ros_node.context  # type: ignore[attr-defined]
+    for value in ("fp32", "bf32"):
+        node = rclpy.create_node(
+            f"precision_{value}", context=context,
+            parameter_overrides=[Parameter("ddpg.matmul_precision", value=value)],
+        )  # fmt: skip
+        try:
+            assert declare_learner_config(node).ddpg.matmul_precision is MatmulPrecision(value)
+        finally:
+            node.destroy_node()
+
+
+def test_a_bad_precision_names_the_field_and_the_choices() -> None:
+    with pytest.raises(ValueError, match=r"ddpg.matmul_precision: 'fp16' is not one of fp32, bf32, bf16"):
+        unflatten(LearnerConfig, {"ddpg.matmul_precision": "fp16"})
+
+
+def test_a_record_that_predates_the_field_loads_as_fp32() -> None:
+    """Regression: a checkpoint or config.yaml written before ``ddpg.matmul_precision`` existed was
+    trained in fp32; read with today's default it would resume (or be reused by config_search) as bf16."""
+    recorded = flatten(LearnerConfig())
+    del recorded["ddpg.matmul_precision"]
+    assert unflatten_recorded(LearnerConfig, recorded).ddpg.matmul_precision is MatmulPrecision.FP32
+    recorded["ddpg.matmul_precision"] = "bf32"
+    assert unflatten_recorded(LearnerConfig, recorded).ddpg.matmul_precision is MatmulPrecision.BF32
