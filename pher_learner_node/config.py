@@ -45,8 +45,13 @@ class ReplayMode(Enum):
     of transition i (``δ_i`` its last TD error); ``P(i) = p_i^α / Σ_j p_j^α``; ``k`` = ``replay_k``,
     ``future_p = 1 - 1/(1+k)``; "relabel" = HER *future*: replace the goal g of transition
     (e, t) by the achieved goal ``ag_{e,t'}`` with ``t' ~ U{t+1..T}`` and recompute
-    ``r = compute_reward(ag_{e,t+1}, g')``. Importance weights ``w_i = (N P(i))^-β / max_batch w``
-    with β annealed linearly from β0 to 1.
+    ``r = compute_reward(ag_{e,t+1}, g')``. Importance weights ``w_i = (N P(i))^-β / max w``
+    with β annealed linearly from β0 to 1 (β0 = 0 is the PHER paper's schedule); which rows the
+    max runs over is stated per mode.
+
+    The ``pher_weighted*`` modes are the hindsight-weighting variants (issue 13's ablation): all
+    draw ``n_her ~ Binomial(B, future_p)`` hindsight rows from a second priority tree and differ
+    only in how those rows are weighted or what the second tree's priorities are attached to.
     """
 
     UNIFORM = "uniform"
@@ -54,13 +59,15 @@ class ReplayMode(Enum):
     (OpenAI baselines' behaviour)."""
 
     PER = "per"
-    """Prioritized replay without relabelling: ``i ~ P(i)``, weight ``w_i``, after the update
-    ``p_i ← |δ_i| + ε``. New transitions get the maximum priority seen so far."""
+    """Prioritized replay without relabelling: ``i ~ P(i)``, weight ``w_i`` normalized by the
+    batch max, after the update ``p_i ← |δ_i| + ε``. New transitions get the maximum priority
+    seen so far."""
 
     PHER = "pher"
     """The paper: ``i ~ P(i)`` over real transitions; a future_p fraction (Bernoulli per sample)
-    is then relabelled. Real samples get ``w_i``, relabelled samples get w = 1. Only the real
-    samples' TD errors update priorities: ``p_i ← |δ_i| + ε``."""
+    is then relabelled. Real samples get ``w_i`` normalized by the max over the real rows,
+    relabelled samples get w = 1. Only the real samples' TD errors update priorities:
+    ``p_i ← |δ_i| + ε``."""
 
     PHER_WEIGHTED = "pher_weighted"
     """The proposed fix: relabelled transitions are weighted and prioritized too. Two priority
@@ -69,8 +76,27 @@ class ReplayMode(Enum):
     ``n_her ~ Binomial(B, future_p)`` samples drawn from ``P^her(i) = (p^her_i)^α / Σ (p^her)^α``
     and relabelled, and ``B - n_her`` real samples drawn from ``P^real``. Each sample gets the IS
     weight of the distribution it was drawn from, ``w_i = (N P^src(i))^-β``, normalized by the
-    batch maximum, and its |δ| updates the priority in its own tree. New transitions get the
-    running max priority in both trees."""
+    max over the whole batch, and its |δ| updates the priority in its own tree. New transitions
+    get the running max priority in both trees."""
+
+    PHER_WEIGHTED_PER_TREE = "pher_weighted_per_tree"
+    """pher_weighted with the IS weights normalized per tree: real rows by the max over the real
+    rows, hindsight rows by the max over the hindsight rows, so neither kind's weights are scaled
+    down by the other tree's spread."""
+
+    PHER_WEIGHTED_HINDSIGHT_BETA0 = "pher_weighted_hindsight_beta0"
+    """pher_weighted with β fixed at 0 for the hindsight rows: their priorities shape sampling
+    only (w = 1, as in pher); real rows get ``(N P^real)^-β`` normalized by the max over the real
+    rows. Both trees are updated as in pher_weighted."""
+
+    PHER_WEIGHTED_PAIRS = "pher_weighted_pairs"
+    """pher_weighted with the hindsight priority attached to a (transition, relabelled goal) pair
+    instead of a transition: the hindsight tree has one leaf per ``(e, t, t')``, ``t < t' <= T``
+    (``T(T+1)/2`` per episode), a hindsight row is drawn as a pair with probability ``P^her(e,t,t')``
+    and gets the goal ``ag_{e,t'}``, and its |δ| updates that pair's leaf. Its IS weight corrects
+    towards HER future's own distribution ``q(e,t,t') = 1 / (N (T - t))``:
+    ``w = (P^her / q)^-β = (N (T - t) P^her)^-β``; real rows as in pher_weighted; normalized by
+    the max over the whole batch. Costs a tree of ``T(T+1)/2`` leaves per stored episode."""
 
     NONE = "none"
     """No relabelling, uniform sampling, w = 1 (plain DDPG on sparse rewards; a control)."""
@@ -78,12 +104,22 @@ class ReplayMode(Enum):
     @property
     def relabels(self) -> bool:
         """True where hindsight relabelling is used."""
-        return self in (ReplayMode.UNIFORM, ReplayMode.PHER, ReplayMode.PHER_WEIGHTED)
+        return self not in (ReplayMode.PER, ReplayMode.NONE)
 
     @property
     def prioritized(self) -> bool:
         """True where transitions are drawn from a sum tree and priorities are updated."""
-        return self in (ReplayMode.PER, ReplayMode.PHER, ReplayMode.PHER_WEIGHTED)
+        return self not in (ReplayMode.UNIFORM, ReplayMode.NONE)
+
+    @property
+    def hindsight_tree(self) -> bool:
+        """True where relabelled rows are drawn from their own priority tree (the pher_weighted* modes)."""
+        return self in (
+            ReplayMode.PHER_WEIGHTED,
+            ReplayMode.PHER_WEIGHTED_PER_TREE,
+            ReplayMode.PHER_WEIGHTED_HINDSIGHT_BETA0,
+            ReplayMode.PHER_WEIGHTED_PAIRS,
+        )
 
 
 def _require(condition: bool, where: str, message: str) -> None:
@@ -121,7 +157,8 @@ class ReplayConfig:
     alpha: float = 0.6
     """Priority exponent α in ``P(i) = p_i^α / Σ p^α`` (Schaul et al.: 0.6)."""
     beta0: float = 0.4
-    """Initial IS exponent β, annealed linearly to 1 (Schaul et al.: 0.4)."""
+    """Initial IS exponent β, annealed linearly to 1 (Schaul et al.: 0.4; the PHER paper: 0, so
+    ``--replay.beta0 0`` gives its schedule, w = 1 at the first update)."""
     beta_annealing_updates: int = 25_000
     """Updates over which β goes linearly from beta0 to 1; 25k = a 50-epoch default run
     (50 epochs x 25 cycles x 20 updates)."""

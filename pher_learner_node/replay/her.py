@@ -8,7 +8,8 @@ achieved at a later step of the same episode,
 
 and every reward (relabelled or not) is recomputed by the environment's own vectorized
 ``r = compute_reward(achieved_goal[e, t+1], g, info)`` — never reimplemented here. The fraction of
-relabelled samples is ``future_p = 1 - 1/(1+k)``; the caller draws the mask.
+relabelled samples is ``future_p = 1 - 1/(1+k)``; the caller draws the mask, and may give t'
+itself (``goal_time``: pher_weighted_pairs draws (t, t') pairs from a priority tree).
 """
 
 from __future__ import annotations
@@ -43,6 +44,9 @@ class TransitionBatch:
     """Flat buffer id ``episode T + time`` of each sample (for priority updates)."""
     relabelled: BoolArray
     """True where the goal was replaced by a future achieved goal."""
+    goal_time: IntArray | None = None
+    """Step t' of the achieved goal ``achieved_goal[e, t']`` that replaced the goal of each
+    relabelled row (-1 on the other rows); None where the batch was not built by :func:`make_batch`."""
 
     @property
     def size(self) -> int:
@@ -68,11 +72,29 @@ def relabel_goals(
     ``achieved_goal`` is ``[E, T+1, g]`` and ``desired_goal`` ``[E, T, g]`` (the buffer's arrays).
     Draws from ``rng`` only for the relabelled rows.
     """
-    steps = desired_goal.shape[1]
-    goals = np.array(desired_goal[episode, time], copy=True)
+    goal_time = draw_goal_time(time, relabel, desired_goal.shape[1], rng)
+    return goals_at(achieved_goal, desired_goal, episode, time, goal_time)
+
+
+def draw_goal_time(time: IntArray, relabel: BoolArray, steps: int, rng: np.random.Generator) -> IntArray:
+    """``t' ~ U{t+1..T}`` on the relabelled rows, -1 on the others (draws only for the former)."""
+    goal_time = np.full(time.shape, -1, dtype=np.int64)
     rows = np.flatnonzero(relabel)
     if rows.size:
-        later = future_time(time[rows], steps, rng)
+        goal_time[rows] = future_time(time[rows], steps, rng)
+    return goal_time
+
+
+def goals_at(
+    achieved_goal: FloatArray, desired_goal: FloatArray, episode: IntArray, time: IntArray, goal_time: IntArray
+) -> FloatArray:
+    """``achieved_goal[e, t']`` where ``goal_time = t' >= 0``, else ``desired_goal[e, t]``."""
+    goals = np.array(desired_goal[episode, time], copy=True)
+    rows = np.flatnonzero(goal_time >= 0)
+    if rows.size:
+        later = goal_time[rows]
+        if np.any(later <= time[rows]) or later.max() > desired_goal.shape[1]:
+            raise IndexError(f"goal_time must lie in t+1..{desired_goal.shape[1]}")
         goals[rows] = achieved_goal[episode[rows], later]
     return goals
 
@@ -88,14 +110,23 @@ def make_batch(
     weight: FloatArray,
     rng: np.random.Generator,
     compute_reward: ComputeReward,
+    goal_time: IntArray | None = None,
 ) -> TransitionBatch:
-    """Gather transitions ``(episode, time)`` from episode arrays, relabel, recompute rewards."""
+    """Gather transitions ``(episode, time)`` from episode arrays, relabel, recompute rewards.
+
+    The relabelled rows' goal steps t' are drawn (``t' ~ U{t+1..T}``) unless ``goal_time`` gives
+    them (then ``relabel`` must be exactly ``goal_time >= 0``).
+    """
     steps = action.shape[1]
     if episode.shape != time.shape or relabel.shape != time.shape or weight.shape != time.shape:
         raise ValueError("episode, time, relabel and weight must have the same shape")
     if time.size and (time.min() < 0 or time.max() >= steps):
         raise IndexError(f"time index out of [0, {steps})")
-    goals = relabel_goals(achieved_goal, desired_goal, episode, time, relabel, rng)
+    if goal_time is None:
+        goal_time = draw_goal_time(time, relabel, steps, rng)
+    elif goal_time.shape != time.shape or not np.array_equal(goal_time >= 0, relabel):
+        raise ValueError("goal_time must have the batch's shape and be >= 0 exactly on the relabelled rows")
+    goals = goals_at(achieved_goal, desired_goal, episode, time, goal_time)
     next_achieved = achieved_goal[episode, time + 1]
     reward = np.asarray(compute_reward(next_achieved, goals, {}), dtype=np.float32).reshape(-1)
     if reward.shape != time.shape:
@@ -109,4 +140,5 @@ def make_batch(
         weight=weight,
         transition_id=episode * steps + time,
         relabelled=relabel,
+        goal_time=goal_time,
     )

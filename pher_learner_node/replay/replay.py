@@ -12,6 +12,11 @@
 * pher_weighted: n_her ~ Binomial(B, future_p) ids from the hindsight tree (then relabelled),
   B - n_her ids from the real tree; w = (N P_src)^-β / max over the whole batch; each row's |δ|
   updates its own tree.
+* pher_weighted_per_tree: as pher_weighted, but each tree's rows are normalized by their own max.
+* pher_weighted_hindsight_beta0: as pher_weighted_per_tree with β = 0 for the hindsight rows (w = 1).
+* pher_weighted_pairs: the hindsight tree has a leaf per (transition, goal step) pair
+  (:mod:`~pher_learner_node.replay.goal_pairs`); hindsight rows are drawn as pairs, their goal is
+  the pair's, w = (N (T - t) P_her)^-β; real rows as in pher_weighted; max over the whole batch.
 """
 
 from __future__ import annotations
@@ -24,6 +29,7 @@ import numpy.typing as npt
 from pher_learner_node.config import ReplayConfig, ReplayMode
 from pher_learner_node.episode import Episode, EpisodeDims
 from pher_learner_node.replay.episode_buffer import EpisodeBuffer
+from pher_learner_node.replay.goal_pairs import GoalPairs
 from pher_learner_node.replay.her import ComputeReward, TransitionBatch, make_batch
 from pher_learner_node.replay.prioritized import PrioritizedSampler, UniformSampler
 
@@ -31,6 +37,9 @@ IntArray = npt.NDArray[np.int64]
 FloatArray = npt.NDArray[np.float64]
 
 STATE_VERSION = 1
+
+_PER_TREE_NORMALIZATION = (ReplayMode.PHER_WEIGHTED_PER_TREE, ReplayMode.PHER_WEIGHTED_HINDSIGHT_BETA0)
+"""Two-tree modes whose rows are normalized by their own tree's max (else by the batch max)."""
 
 
 class Replay:
@@ -53,11 +62,17 @@ class Replay:
         self.uniform: UniformSampler | None = None
         self.real: PrioritizedSampler | None = None
         self.hindsight: PrioritizedSampler | None = None
+        self.pairs: GoalPairs | None = None
+        """The pair numbering of the hindsight tree (pher_weighted_pairs only)."""
         if self.mode.prioritized:
             self.real = PrioritizedSampler(capacity, config.alpha, config.priority_epsilon, rng)
         else:
             self.uniform = UniformSampler(capacity, rng)
-        if self.mode is ReplayMode.PHER_WEIGHTED:
+        if self.mode is ReplayMode.PHER_WEIGHTED_PAIRS:
+            self.pairs = GoalPairs(steps)
+            pair_capacity = self.buffer.capacity_episodes * self.pairs.pairs_per_episode
+            self.hindsight = PrioritizedSampler(pair_capacity, config.alpha, config.priority_epsilon, rng)
+        elif self.mode.hindsight_tree:
             self.hindsight = PrioritizedSampler(capacity, config.alpha, config.priority_epsilon, rng)
 
     @property
@@ -68,13 +83,15 @@ class Replay:
         """Store an episode (new transitions get the max priority); returns its slot."""
         slot = self.buffer.add(episode)
         ids = self.buffer.transition_ids(slot)
-        for sampler in (self.uniform, self.real, self.hindsight):
+        for sampler in (self.uniform, self.real):
             if sampler is not None:
                 sampler.mark_new(ids)
+        if self.hindsight is not None:
+            self.hindsight.mark_new(self.pairs.slot_pair_ids(slot) if self.pairs is not None else ids)
         return slot
 
     def _draw(self, batch_size: int, beta: float) -> tuple[IntArray, FloatArray, npt.NDArray[np.bool_]]:
-        """(transition ids, IS weights, relabel mask) for the configured mode."""
+        """(transition ids, IS weights, relabel mask) for the one-tree modes."""
         rng, future_p = self._rng, self.config.future_p
         if self.uniform is not None:
             ids, weight = self.uniform.sample(batch_size)
@@ -84,36 +101,58 @@ class Replay:
         if self.mode is ReplayMode.PER:
             ids, weight = self.real.sample(batch_size, beta)
             return ids, weight, np.zeros(batch_size, bool)
-        if self.mode is ReplayMode.PHER:
-            ids, weight = self.real.sample(batch_size, beta)
-            relabel = rng.random(batch_size) < future_p
-            real = ~relabel
-            if real.any():
-                weight = weight / weight[real].max()
-            return ids, np.where(relabel, 1.0, weight), relabel
-        assert self.hindsight is not None
-        n_her = int(rng.binomial(batch_size, future_p))
-        parts: list[tuple[IntArray, FloatArray]] = []
-        for sampler, count in ((self.real, batch_size - n_her), (self.hindsight, n_her)):
-            if count > 0:
-                part_ids = sampler.tree.sample_stratified(count, rng)
-                raw = np.power(sampler.population * sampler.probability(part_ids), -beta)
-                parts.append((part_ids, raw))
-        ids = np.concatenate([p[0] for p in parts])
-        raw_weight = np.concatenate([p[1] for p in parts])
-        relabel = np.arange(batch_size) >= batch_size - n_her
-        return ids, raw_weight / raw_weight.max(), relabel
+        ids, weight = self.real.sample(batch_size, beta)
+        relabel = rng.random(batch_size) < future_p
+        real = ~relabel
+        if real.any():
+            weight = weight / weight[real].max()
+        return ids, np.where(relabel, 1.0, weight), relabel
+
+    def _draw_two_trees(
+        self, batch_size: int, beta: float
+    ) -> tuple[IntArray, FloatArray, npt.NDArray[np.bool_], IntArray | None]:
+        """(transition ids, IS weights, relabel mask, goal steps t' (-1 on real rows) or None to draw
+        them) for the pher_weighted* modes: the ``B - n_her`` real rows first, then the ``n_her``
+        hindsight rows (module docstring)."""
+        assert self.real is not None and self.hindsight is not None
+        rng = self._rng
+        n_her = int(rng.binomial(batch_size, self.config.future_p))
+        n_real = batch_size - n_her
+        real_ids = self.real.tree.sample_stratified(n_real, rng) if n_real > 0 else np.zeros(0, np.int64)
+        real_raw = np.power(self.real.population * self.real.probability(real_ids), -beta)
+        her_draw = self.hindsight.tree.sample_stratified(n_her, rng) if n_her > 0 else np.zeros(0, np.int64)
+        her_probability = self.hindsight.probability(her_draw)
+        goal_time = np.full(batch_size, -1, dtype=np.int64)
+        if self.pairs is not None:
+            episode, time, goal_time[n_real:] = self.pairs.split(her_draw)
+            her_ids = episode * self.buffer.steps + time
+            target = self.real.population * (self.buffer.steps - time)
+            her_raw = np.power(target * her_probability, -beta)
+        else:
+            her_ids = her_draw
+            her_beta = 0.0 if self.mode is ReplayMode.PHER_WEIGHTED_HINDSIGHT_BETA0 else beta
+            her_raw = np.power(self.hindsight.population * her_probability, -her_beta)
+        if self.mode in _PER_TREE_NORMALIZATION:
+            weight = np.concatenate([_normalized(real_raw), _normalized(her_raw)])
+        else:
+            weight = _normalized(np.concatenate([real_raw, her_raw]))
+        relabel = np.arange(batch_size) >= n_real
+        return np.concatenate([real_ids, her_ids]), weight, relabel, goal_time if self.pairs is not None else None
 
     def sample(self, batch_size: int, beta: float) -> TransitionBatch:
         """A relabelled, weighted batch of ``batch_size`` transitions."""
         if self.buffer.size == 0:
             raise ValueError("cannot sample: the replay buffer is empty")
-        ids, weight, relabel = self._draw(batch_size, beta)
+        goal_time: IntArray | None = None
+        if self.hindsight is not None:
+            ids, weight, relabel, goal_time = self._draw_two_trees(batch_size, beta)
+        else:
+            ids, weight, relabel = self._draw(batch_size, beta)
         episode, time = self.buffer.split(ids)
         b = self.buffer
         return make_batch(
             b.observation, b.achieved_goal, b.desired_goal, b.action,
-            episode, time, relabel, weight, self._rng, self.compute_reward,
+            episode, time, relabel, weight, self._rng, self.compute_reward, goal_time,
         )  # fmt: skip
 
     def update_priorities(self, batch: TransitionBatch, td_error: npt.ArrayLike) -> None:
@@ -128,8 +167,15 @@ class Replay:
             return
         real = ~batch.relabelled
         self.real.update_priority(batch.transition_id[real], error[real])
-        if self.hindsight is not None:
-            self.hindsight.update_priority(batch.transition_id[~real], error[~real])
+        if self.hindsight is None:
+            return
+        her_ids = batch.transition_id[~real]
+        if self.pairs is not None:
+            if batch.goal_time is None:
+                raise ValueError("pher_weighted_pairs needs the batch's goal_time to update pair priorities")
+            episode, time = self.buffer.split(her_ids)
+            her_ids = self.pairs.pair_id(episode, time, batch.goal_time[~real])
+        self.hindsight.update_priority(her_ids, error[~real])
 
     def state_dict(self) -> dict[str, object]:
         state: dict[str, object] = {"version": STATE_VERSION, "mode": self.mode.value}
@@ -150,3 +196,8 @@ class Replay:
             sampler = getattr(self, name)
             if sampler is not None:
                 sampler.load_state_dict(state[name])
+
+
+def _normalized(raw: FloatArray) -> FloatArray:
+    """``raw / max raw`` (unchanged when empty)."""
+    return raw / raw.max() if raw.size else raw
