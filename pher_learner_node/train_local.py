@@ -6,7 +6,9 @@ lockstep envs and the exploring policy, then ``updates_per_cycle`` updates), the
 is_success). The run folder ``--out`` holds ``config.yaml``, ``progress.csv`` (one row per epoch),
 ``checkpoint.pt`` (after every epoch) and ``success.png``. ``--resume`` reloads the checkpoint
 (config, learner, envs, RNGs, CSV rows) and continues bit-for-bit; ``--epochs`` may then raise the
-total. CLI: every config field as ``--<section>.<field>`` plus the short aliases below.
+total. CLI: every config field as ``--<section>.<field>`` plus the short aliases below;
+``--params-file config/env/<env>.yaml`` starts from a task overlay's ``/**`` parameters (the file
+run_stack applies for that env), the command line overriding it.
 """
 
 from __future__ import annotations
@@ -26,11 +28,12 @@ import yaml
 from pher_learner_node.agent.policy import ActorPolicy
 from pher_learner_node.bag_ingest import BagIngestError, episodes_from_bags
 from pher_learner_node.checkpoint import load_checkpoint, save_checkpoint
-from pher_learner_node.config import LearnerConfig
+from pher_learner_node.config import ConfigError, LearnerConfig
 from pher_learner_node.learner_core import LearnerCore
-from pher_learner_node.params import add_arguments, flatten, overrides_from_args, unflatten
+from pher_learner_node.params import ParameterError, add_arguments, flatten, overrides_from_args, unflatten
 from pher_learner_node.rollout import LockstepEnvs
 from pher_learner_node.run_csv import write_csv
+from pher_learner_node.stack.settings import WILDCARD, SettingsError, read_params_file
 
 ALIASES = {
     "--env": "train.env_id",
@@ -264,13 +267,32 @@ def build_parser() -> argparse.ArgumentParser:
         help="with --from-bag: N updates on the bag data alone (no env interaction) instead of online epochs; "
         "then one evaluation row is written",
     )  # fmt: skip
+    parser.add_argument(
+        "--params-file", type=Path, default=None, metavar="YAML",
+        help="a ROS params file, e.g. a task overlay config/env/<env>.yaml: its /** (LearnerConfig) parameters "
+        "replace the defaults, the options on this command line replace those; other node entries are ignored",
+    )  # fmt: skip
     add_arguments(parser, LearnerConfig, ALIASES)
     return parser
 
 
+def config_overrides(args: argparse.Namespace) -> dict[str, object]:
+    """Flat config values: the ``--params-file``'s ``/**`` entries, then the command line's on top."""
+    overrides: dict[str, object] = {}
+    if args.params_file is not None:
+        overrides.update(read_params_file(args.params_file).get(WILDCARD, {}))
+    overrides.update(overrides_from_args(args, LearnerConfig))
+    return overrides
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    overrides = overrides_from_args(args, LearnerConfig)
+    try:
+        overrides = config_overrides(args)
+        unflatten(LearnerConfig, overrides)
+    except (SettingsError, ParameterError, ConfigError) as error:
+        print(f"train_local: {error}", file=sys.stderr)
+        return 2
     out: Path = args.out
     state: dict[str, Any] | None = None
     if args.resume:

@@ -26,6 +26,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from pher_learner_node.config import ReplayMode
 from pher_learner_node.experiments.aggregate import ResultsError
 from pher_learner_node.experiments.grid import (
     GRID_FILE,
@@ -41,13 +42,16 @@ from pher_learner_node.experiments.grid import (
 )
 from pher_learner_node.experiments.report import export_runs, load_runs, write_report
 
-ALL_MODES = ("uniform", "per", "pher", "pher_weighted", "none")
+ALL_MODES = tuple(mode.value for mode in ReplayMode)
+DEFAULT_MODES = ("uniform", "per", "pher", "pher_weighted", "none")
+"""The default grid: every mode but the hindsight-weighting ablation variants (pher_weighted_*)."""
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--env", required=True, help="gymnasium-robotics env id, e.g. FetchPush-v4")
-    parser.add_argument("--modes", nargs="+", default=list(ALL_MODES), choices=ALL_MODES, help="replay modes")
+    parser.add_argument("--modes", nargs="+", default=list(DEFAULT_MODES), choices=ALL_MODES,
+                        help="replay modes (default: %(default)s)")  # fmt: skip
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2], help="seeds (default 0 1 2)")
     budget = parser.add_mutually_exclusive_group()
     budget.add_argument("--env-steps", type=int, help="env-step budget per run (converted to whole epochs)")

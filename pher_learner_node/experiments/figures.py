@@ -15,6 +15,9 @@ MODE_COLOURS = {
     "per": "tab:purple",
     "pher": "tab:red",
     "pher_weighted": "tab:green",
+    "pher_weighted_per_tree": "tab:olive",
+    "pher_weighted_hindsight_beta0": "tab:cyan",
+    "pher_weighted_pairs": "tab:brown",
     "none": "tab:gray",
 }
 

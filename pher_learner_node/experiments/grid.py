@@ -162,11 +162,14 @@ def check_or_write_grid_file(spec: GridSpec, grid_dir: Path) -> None:
 def train_local_config(arguments: Sequence[str]) -> LearnerConfig:
     """The config that ``train_local`` builds from these arguments (``--out`` not needed)."""
     from pher_learner_node.config import LearnerConfig
-    from pher_learner_node.params import overrides_from_args, unflatten
-    from pher_learner_node.train_local import build_parser
+    from pher_learner_node.params import unflatten
+    from pher_learner_node.train_local import build_parser, config_overrides
 
     args = build_parser().parse_args(["--out", os.devnull, *arguments])
-    return unflatten(LearnerConfig, overrides_from_args(args, LearnerConfig))
+    try:
+        return unflatten(LearnerConfig, config_overrides(args))
+    except ValueError as error:
+        raise GridError(f"train_local arguments {list(arguments)}: {error}") from None
 
 
 def steps_per_epoch(env_id: str, extra_args: Sequence[str]) -> tuple[int, int]:

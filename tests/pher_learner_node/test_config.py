@@ -45,3 +45,19 @@ def test_derived_values() -> None:
     assert DDPGConfig(gamma=0.98).target_range == pytest.approx((-50.0, 0.0))
     assert ReplayMode.PHER.relabels and ReplayMode.PHER.prioritized
     assert not ReplayMode.PER.relabels and not ReplayMode.UNIFORM.prioritized
+
+
+def test_the_pher_papers_beta_schedule_from_the_command_line() -> None:
+    """β0 = 0 annealed to 1 (the PHER paper) is ``--replay.beta0 0``: an int 0 becomes the float 0.0,
+    β(0) = 0 (unweighted first update), linear to 1 at beta_annealing_updates, 1 afterwards."""
+    import argparse
+
+    from pher_learner_node.config import LearnerConfig
+    from pher_learner_node.params import add_arguments, overrides_from_args, unflatten
+
+    parser = argparse.ArgumentParser()
+    add_arguments(parser, LearnerConfig)
+    args = parser.parse_args(["--replay.beta0", "0", "--replay.beta_annealing_updates", "100"])
+    replay = unflatten(LearnerConfig, overrides_from_args(args, LearnerConfig)).replay
+    assert replay.beta0 == 0.0 and isinstance(replay.beta0, float)
+    assert [replay.beta(u) for u in (0, 25, 50, 100, 10_000)] == pytest.approx([0.0, 0.25, 0.5, 1.0, 1.0])
