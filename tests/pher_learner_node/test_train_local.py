@@ -42,3 +42,36 @@ def test_resume_continues_bit_for_bit(tmp_path: Path) -> None:
     assert (straight / "config.yaml").is_file()
     png = (straight / "success.png").read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 5000
+
+
+def test_pairs_mode_resumes_bit_for_bit(tmp_path: Path) -> None:
+    """pher_weighted_pairs' pair tree (T(T+1)/2 leaves per episode) survives the checkpoint: a run
+    stopped after one epoch and resumed writes the same CSV rows as an uninterrupted one."""
+    pairs = [arg if arg != "pher_weighted" else "pher_weighted_pairs" for arg in TINY]
+    straight, resumed = tmp_path / "straight", tmp_path / "resumed"
+    assert main([*pairs, "--epochs", "2", "--out", str(straight), "--no-plot"]) == 0
+    assert main([*pairs, "--epochs", "1", "--out", str(resumed), "--no-plot"]) == 0
+    assert main([*pairs, "--epochs", "2", "--out", str(resumed), "--resume", "--no-plot"]) == 0
+    for row_a, row_b in zip(rows(straight), rows(resumed), strict=True):
+        assert {k: v for k, v in row_a.items() if k != "wall_s"} == {k: v for k, v in row_b.items() if k != "wall_s"}
+    hindsight = load_checkpoint(resumed / "checkpoint.pt")["core"]["replay"]["hindsight"]
+    assert hindsight["population"] == 8 * 50 * 51 // 2  # 2 epochs x 2 cycles x 2 episodes, T = 50
+
+
+def test_params_file_under_the_command_line(tmp_path: Path) -> None:
+    """--params-file: its /** values replace the defaults, the CLI replaces those, other nodes' entries
+    are ignored; an unreadable file or a bad value is one line on stderr and exit 2."""
+    from pher_learner_node.experiments.grid import train_local_config
+
+    overlay = tmp_path / "overlay.yaml"
+    overlay.write_text(
+        "/**:\n  ros__parameters:\n    ddpg: {action_l2: 0.01, batch_size: 64}\n    train: {warmup_episodes: 4}\n"
+        "pher_learner:\n  ros__parameters:\n    publish_period_s: 2.0\n"
+    )
+    config = train_local_config(["--params-file", str(overlay), "--batch-size", "32"])
+    assert (config.ddpg.action_l2, config.ddpg.batch_size, config.train.warmup_episodes) == (0.01, 32, 4)
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("/**:\n  ros__parameters:\n    ddpg: {gamma: 1.5}\n")
+    for path in (bad, tmp_path / "missing.yaml"):
+        assert main(["--params-file", str(path), "--out", str(tmp_path / "run")]) == 2
+    assert not (tmp_path / "run").exists()

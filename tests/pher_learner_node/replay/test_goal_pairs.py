@@ -28,7 +28,7 @@ def test_hand_computed_ids_for_two_steps() -> None:
     np.testing.assert_array_equal(ids, [0, 1, 2, 3, 4, 5])
 
 
-def test_goal_steps_outside_t_plus_1_to_T_are_refused() -> None:
+def test_goal_steps_outside_t_plus_1_to_the_end_are_refused() -> None:
     pairs = GoalPairs(5)
     for time, goal in ((2, 2), (2, 1), (4, 6), (-1, 3)):
         with pytest.raises(IndexError):

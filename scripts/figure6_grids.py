@@ -1,0 +1,127 @@
+#!/usr/bin/env python3
+"""Issue 13's Figure 6 grids (the paper's four tasks and the hindsight-weighting ablation), resumable.
+
+    python scripts/figure6_grids.py --print                 # the exact compare.py commands
+    python scripts/figure6_grids.py pickandplace            # run one grid (2 runs at a time)
+    python scripts/figure6_grids.py slide-best --best pher_weighted_per_tree
+
+Each grid is one ``scripts/compare.py`` command: 2 train_local runs at a time, ``--torch-threads 1``,
+the task's overlay ``config/env/<env>.yaml`` for every mode (``--params-file``), run folders under
+``runs/figure6/<env>`` (not committed), results (CSVs, configs, figure, table, grid.yaml,
+command.txt) under ``docs/results/``. Rerunning a grid's command skips its finished runs and resumes
+the others from their last epoch checkpoint, so a grid survives any number of interruptions
+(Ctrl-C or SIGTERM lose at most the running epoch of each running run). The Slide grids share one
+run folder: the 1M-step grid continues the ablation's 500k-step runs of the same modes and seeds.
+Order (cheapest first, as the issue asks): pickandplace, slide-ablation, (slide-pairs), slide,
+slide-best, hand. See docs/results/README.md, "Figure 6 grids: how to run", for the budget.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import subprocess
+import sys
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+REPOSITORY = Path(__file__).resolve().parents[1]
+
+REFERENCE_MODES = ("uniform", "pher", "pher_weighted")
+VARIANTS = ("pher_weighted_per_tree", "pher_weighted_hindsight_beta0")
+PAIRS = "pher_weighted_pairs"
+
+
+@dataclass(frozen=True)
+class Grid:
+    """One compare.py grid."""
+
+    env_id: str
+    modes: tuple[str, ...]
+    seeds: tuple[int, ...]
+    env_steps: int
+    results_name: str
+    """Folder under docs/results/."""
+    purpose: str
+
+    def compare_args(self, jobs: int = 2) -> list[str]:
+        """The compare.py arguments (after ``python scripts/compare.py``)."""
+        return [
+            "--env", self.env_id, "--modes", *self.modes, "--seeds", *map(str, self.seeds),
+            "--env-steps", str(self.env_steps), "--jobs", str(jobs),
+            "--grid-dir", f"runs/figure6/{self.env_id}", "--results-dir", f"docs/results/{self.results_name}",
+            "--", "--params-file", f"config/env/{self.env_id}.yaml", "--torch-threads", "1",
+        ]  # fmt: skip
+
+
+def grids(best: str | None = None) -> dict[str, Grid]:
+    """The grids by name; ``slide-best`` needs the ablation's ``best`` variant."""
+    table = {
+        "pickandplace": Grid("FetchPickAndPlace-v4", REFERENCE_MODES, (0, 1, 2), 500_000, "FetchPickAndPlace-v4",
+                             "PHER solves it faster and ends higher than HER"),
+        "slide-ablation": Grid("FetchSlide-v4", (*REFERENCE_MODES, *VARIANTS), (0, 1, 2), 500_000,
+                               "FetchSlide-v4-ablation", "which hindsight weighting removes PHER's deficit"),
+        "slide-pairs": Grid("FetchSlide-v4", (*REFERENCE_MODES, *VARIANTS, PAIRS), (0, 1, 2), 500_000,
+                            "FetchSlide-v4-ablation", "only if the first variants do not separate"),
+        "slide": Grid("FetchSlide-v4", REFERENCE_MODES, (0, 1, 2), 1_000_000, "FetchSlide-v4",
+                      "PHER is worse than HER; continues the ablation's runs"),
+        "hand": Grid("HandManipulateBlock-v1", REFERENCE_MODES, (0, 1), 1_000_000, "HandManipulateBlock-v1",
+                     "PHER is worse than HER (1M of the published ~40M env steps)"),
+    }  # fmt: skip
+    if best is not None:
+        table["slide-best"] = Grid("FetchSlide-v4", (*REFERENCE_MODES, best), (0, 1, 2), 1_000_000, "FetchSlide-v4",
+                                   f"the best ablation variant ({best}) at the full budget")  # fmt: skip
+    return table
+
+
+ORDER = ("pickandplace", "slide-ablation", "slide-pairs", "slide", "slide-best", "hand")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument(
+        "grids", nargs="*", metavar="GRID", help=f"any of {', '.join(ORDER)} (default with --print: all)"
+    )
+    parser.add_argument("--best", choices=[*VARIANTS, PAIRS], help="the ablation's best variant (for slide-best)")
+    parser.add_argument("--jobs", type=int, default=2, help="train_local runs at a time (default 2)")
+    parser.add_argument("--print", action="store_true", help="print the commands instead of running them")
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    table = grids(args.best)
+    unknown = [name for name in args.grids if name not in ORDER]
+    if unknown:
+        print(f"unknown grid(s) {unknown}; choose from {', '.join(ORDER)}", file=sys.stderr)
+        return 2
+    names = list(args.grids) or ([name for name in ORDER if name in table] if args.print else [])
+    if not names:
+        print("name the grid(s) to run, or --print", file=sys.stderr)
+        return 2
+    if "slide-best" in names and args.best is None:
+        print("slide-best needs --best VARIANT (the ablation's best, see docs/results/FetchSlide-v4-ablation)",
+              file=sys.stderr)  # fmt: skip
+        return 2
+    for name in names:
+        grid = table[name]
+        command = ["python", "scripts/compare.py", *grid.compare_args(args.jobs)]
+        if args.print:
+            print(f"# {name}: {grid.env_id}, {grid.env_steps:,} env steps x {len(grid.modes)} modes x "
+                  f"{len(grid.seeds)} seeds ({grid.purpose})\n{shlex.join(command)}")  # fmt: skip
+            continue
+        print(f"== {name}: {shlex.join(command)}", flush=True)
+        try:
+            code = subprocess.call([sys.executable, *command[1:]], cwd=REPOSITORY)
+        except KeyboardInterrupt:
+            print(f"interrupted; rerun `python scripts/figure6_grids.py {name}` to continue", file=sys.stderr)
+            return 130
+        if code != 0:
+            print(f"{name}: compare.py exited {code}; rerun the same command to continue", file=sys.stderr)
+            return code
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

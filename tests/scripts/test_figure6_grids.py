@@ -1,0 +1,74 @@
+"""scripts/figure6_grids.py: every grid is a valid compare.py command whose train_local config (the
+task overlay under config/env/) resolves, whose budget is the issue's, and the Slide grids continue
+each other's runs (same grid folder and train_local arguments)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT / "scripts"))
+
+import compare  # noqa: E402
+import figure6_grids  # noqa: E402
+
+from pher_learner_node.experiments.grid import (  # noqa: E402
+    epochs_for_budget,
+    split_passthrough,
+    steps_per_epoch,
+    train_local_config,
+)
+from pher_learner_node.stack.settings import resolve  # noqa: E402
+
+GRIDS = figure6_grids.grids(best="pher_weighted_pairs")
+EPOCHS = {"pickandplace": 100, "slide-ablation": 98, "slide-pairs": 98, "slide": 198, "slide-best": 198, "hand": 100}
+"""Epochs each budget comes to: 5000 env steps per Fetch epoch (Slide after its 10k warm-up steps),
+10000 per Hand epoch."""
+
+
+@pytest.mark.parametrize("name", list(GRIDS))
+def test_each_grid_is_a_compare_command_with_the_issues_budget(name: str) -> None:
+    grid = GRIDS[name]
+    own, extra = split_passthrough(grid.compare_args())
+    args = compare.build_parser().parse_args(own)
+    assert args.jobs == 2 and extra[-2:] == ["--torch-threads", "1"]
+    config = train_local_config(["--env", grid.env_id, *extra])
+    assert config.train.torch_threads == 1
+    per_epoch, warmup = steps_per_epoch(grid.env_id, extra)
+    epochs = epochs_for_budget(args.env_steps, per_epoch, warmup)
+    assert epochs == EPOCHS[name]
+    assert warmup + epochs * per_epoch >= args.env_steps
+    assert set(grid.modes) >= {"uniform", "pher", "pher_weighted"}
+    # the β schedule reaches 1 within the grid's budget
+    assert (
+        epochs * config.train.cycles_per_epoch * config.train.updates_per_cycle >= config.replay.beta_annealing_updates
+    )
+
+
+def test_the_overlays_budget_is_the_full_grid_and_run_stack_applies_it() -> None:
+    for name in ("pickandplace", "slide", "hand"):
+        grid = GRIDS[name]
+        stack = resolve(grid.env_id, {}, {}).learner_config
+        local = train_local_config(["--env", grid.env_id, *split_passthrough(grid.compare_args())[1]])
+        assert stack.train.epochs == local.train.epochs == EPOCHS[name]
+        assert stack.replay == local.replay and stack.ddpg == local.ddpg
+
+
+def test_slide_grids_share_runs() -> None:
+    """The 1M Slide grid resumes the ablation's 500k runs: same grid folder, same train_local args."""
+    slide = [GRIDS[name] for name in ("slide-ablation", "slide-pairs", "slide", "slide-best")]
+    assert len({tuple(split_passthrough(g.compare_args())[1]) for g in slide}) == 1
+    assert len({g.compare_args()[g.compare_args().index("--grid-dir") + 1] for g in slide}) == 1
+
+
+def test_cli_prints_and_refuses_bad_requests() -> None:
+    script = ROOT / "scripts" / "figure6_grids.py"
+    printed = subprocess.run([sys.executable, str(script), "--print"], capture_output=True, text=True, check=True)
+    assert printed.stdout.count("python scripts/compare.py") == 5  # slide-best needs --best
+    for bad in (["slide-best"], ["nosuchgrid"], []):
+        result = subprocess.run([sys.executable, str(script), *bad], capture_output=True, text=True)
+        assert result.returncode == 2 and result.stderr.strip()
