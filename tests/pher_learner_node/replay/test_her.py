@@ -76,3 +76,24 @@ def test_relabel_goals_draws_nothing_without_relabelling() -> None:
     state = rng.bit_generator.state
     relabel_goals(achieved, desired, np.zeros(2, np.int64), np.arange(2), np.zeros(2, bool), rng)
     assert rng.bit_generator.state == state
+
+
+def test_given_goal_steps_are_used_and_checked(fetch_reach: tuple[dict[str, np.ndarray], object]) -> None:
+    """make_batch(goal_time=...) (pher_weighted_pairs): the relabelled rows take achieved_goal[e, t'] for
+    the given t', the env recomputes their rewards, and t' outside t+1..T or off the mask is refused."""
+    arrays, compute_reward = fetch_reach
+    episode, time = np.array([0, 1, 2, 2]), np.array([0, 10, 49, 3])
+    relabel = np.array([True, False, True, True])
+    goal_time = np.array([50, -1, 50, 4])
+    args = (arrays["observation"], arrays["achieved_goal"], arrays["desired_goal"], arrays["action"], episode, time)
+    batch = make_batch(*args, relabel, np.ones(4), np.random.default_rng(0), compute_reward, goal_time)  # type: ignore[arg-type]
+    achieved = arrays["achieved_goal"]
+    np.testing.assert_array_equal(batch.desired_goal[[0, 2, 3]], achieved[[0, 2, 2], [50, 50, 4]])
+    np.testing.assert_array_equal(batch.desired_goal[1], arrays["desired_goal"][1, 10])
+    np.testing.assert_array_equal(batch.goal_time, goal_time)
+    np.testing.assert_array_equal(batch.reward[3], 0.0)  # the goal achieved at t+1 is reached by construction
+    with pytest.raises(ValueError, match="goal_time"):
+        make_batch(*args, ~relabel, np.ones(4), np.random.default_rng(0), compute_reward, goal_time)  # type: ignore[arg-type]
+    with pytest.raises(IndexError, match="goal_time"):
+        make_batch(*args, relabel, np.ones(4), np.random.default_rng(0), compute_reward,  # type: ignore[arg-type]
+                   np.array([0, -1, 50, 4]))  # fmt: skip
