@@ -22,14 +22,17 @@ SIGINT/SIGTERM: the training thread stops after its current update, writes the c
 from __future__ import annotations
 
 import functools
+import os
 import sys
 import threading
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import rclpy
 import torch
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
@@ -46,9 +49,11 @@ from pher_learner_node.policy_node import declare_learner_config, make_executor,
 from pher_learner_node.rollout import make_env, task_info
 from pher_learner_node.step_codec import StepCodec
 from pher_msgs_py import ContractError, EnvSpec, StepRecord, WeightsPayload
+from pher_msgs_py.drops import DropCounters
 from pher_msgs_py.ros_env import ensure_ros_isolation
 from pher_msgs_py.teardown import arm_teardown_watchdog
 from pher_msgs_py.topics import (
+    DIAGNOSTICS_TOPIC,
     LATCHED_QOS,
     LEARNER_STATS_TOPIC,
     POLICY_WEIGHTS_TOPIC,
@@ -112,6 +117,9 @@ class LearnerNode(Node):
             self.create_timer(1.0, self._discover)
         self.create_timer(stats_period, self._publish_stats)
         self.create_timer(10.0, self._log_progress)
+        self.drops = DropCounters()  # step records never received, per sim topic (pher_msgs_py.drops)
+        self.diagnostics_publisher = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
+        self.create_timer(1.0, self._publish_diagnostics)
 
     # -- sims ------------------------------------------------------------------------------------
     def _discover(self) -> None:
@@ -154,8 +162,20 @@ class LearnerNode(Node):
         self._spec_json[sim_id] = message.data
         if self.loop is None:
             self._start_training(spec)
+        topic = step_topic(sim_id)
+
+        def on_step(message: Float64MultiArray, info: Any) -> None:
+            self.drops.observe(topic, info)  # a gap in the sequence numbers: records never received
+            self._on_step(sim_id, message)
+
         self.create_subscription(
-            Float64MultiArray, step_topic(sim_id), functools.partial(self._on_step, sim_id), LEARNER_STEP_QOS
+            Float64MultiArray,
+            topic,
+            cast(Any, on_step),  # rclpy passes the message info to a two-argument callback
+            LEARNER_STEP_QOS,
+            event_callbacks=SubscriptionEventCallbacks(
+                message_lost=lambda event: self.drops.on_message_lost(topic, event.total_count_change)  # type: ignore[attr-defined]
+            ),
         )
         self.log.info(f"listening to {sim_id} ({'eval' if sim_id in self.eval_sim_ids else 'training'})")
 
@@ -215,6 +235,11 @@ class LearnerNode(Node):
     def _publish_stats(self) -> None:
         if self.loop is not None:
             self.stats_publisher.publish(self.loop.stats(self.dropped()).to_msg())
+
+    def _publish_diagnostics(self) -> None:
+        array = DiagnosticArray(status=[self.drops.status("pher_learner", str(os.getpid()))])
+        array.header.stamp = self.get_clock().now().to_msg()
+        self.diagnostics_publisher.publish(array)
 
     def _log_progress(self) -> None:
         if self.loop is None or self.assembler is None:

@@ -19,6 +19,8 @@ from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 
+from pher_msgs_py.drops import DropCounters
+
 MessageT = TypeVar("MessageT")
 
 
@@ -54,6 +56,11 @@ class DirectReader(Generic[MessageT]):
         self._guard = node.create_guard_condition(lambda: None, callback_group=self._group)
         self._wait_set = _rclpy.WaitSet(1, 1, 0, 0, 0, 0, node.context.handle)
         self._message_type = message_type
+        self.topic = topic
+        self.drops = DropCounters()
+        """Messages never taken, from the publication sequence numbers (:mod:`pher_msgs_py.drops`). The rmw's
+        message_lost event is not read here (no executor serves this subscription; rmw_fastrtps does not
+        report keep_last overwrites through it anyway)."""
 
     def wait(self, timeout_s: float | None) -> bool:
         """Block until a message may be ready, ``wake()`` is called, or ``timeout_s`` passes (None: forever)."""
@@ -67,7 +74,10 @@ class DirectReader(Generic[MessageT]):
     def take(self) -> Any:
         """The next queued message (bytes if ``raw``), or None."""
         taken = self.subscription.handle.take_message(self._message_type, self.raw)
-        return None if taken is None else taken[0]
+        if taken is None:
+            return None
+        self.drops.observe(self.topic, taken[1])
+        return taken[0]
 
     def wake(self) -> None:
         """Make a concurrent ``wait`` return now (callable from any thread)."""

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import os
 import queue
 import threading
 import time
@@ -208,7 +209,8 @@ class SimNode:
         values = dict(core.counters.as_dict())
         values.update(episode=core.current.episode, step=core.current.step)
         status.values = [KeyValue(key=key, value=str(value)) for key, value in values.items()]
-        array = DiagnosticArray(status=[status])
+        drops = self.reader.drops.status(f"sim_{self.config.sim_id}", str(os.getpid()))  # command messages never taken
+        array = DiagnosticArray(status=[status, drops])
         array.header.stamp = self.node.get_clock().now().to_msg()
         self.diagnostics_pub.publish(array)
 

@@ -8,9 +8,11 @@ Every LearnerConfig field is also an option (``--replay.alpha 0.5``, ``--ddpg.ba
 The run folder (``--out``, default ``runs/<time>_<env>_<replay>``) gets ``params.yaml`` and
 ``run_config.json`` (the resolved config), ``logs/<node>.log``, ``progress.csv`` (one row per epoch,
 written by the learner), ``checkpoint.pt``, ``supervisor.json`` (pids, respawns, exit codes),
-``summary.json`` and, at the end, ``success.png``. Ctrl-C (SIGINT) or SIGTERM stops every node cleanly:
+``summary.json`` and, at the end, ``success.png``. At the end it also removes the Fast DDS files its run
+left in /dev/shm whose owner is dead (a SIGKILLed child's; :mod:`pher_msgs_py.shm`). Ctrl-C (SIGINT) or SIGTERM stops every node cleanly:
 the learner writes its checkpoint; exit code 0. A crashed sim, policy or learner is respawned
-(``--max-respawns``; the learner resumes from its checkpoint).
+(``--max-respawns``; the learner resumes from its checkpoint; the recorder of ``--record`` appends a new
+split, and the messages it missed meanwhile are counted in summary.json's ``dropped_messages``).
 """
 
 from __future__ import annotations
@@ -141,7 +143,8 @@ class Stack:
         if self.record is not None:
             record = self.record
             specs.append(ChildSpec("recorder", ChildRole.RECORDER,
-                                   lambda r: [sys.executable, "-m", "pher_msgs_py.tools.record", str(record)],
+                                   lambda r: [sys.executable, "-m", "pher_msgs_py.tools.record", str(record)]
+                                   + (["--append"] if r else []),
                                    stop_timeout_s=30.0))  # fmt: skip
         return specs
 
@@ -211,8 +214,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         f"run folder {run_dir}",
         file=sys.stderr,
     )
+    from pher_msgs_py.shm import clean_zombies, snapshot
+
+    shm_before = snapshot()
     outcome = run_monitor(supervisor, settings, discovery, show_progress=not args.no_progress)
+    shm = clean_zombies(keep=shm_before, min_age_s=0.0)  # every child has exited: what is unlocked is theirs
     summary = {**outcome, "run_dir": str(run_dir), "respawns": {n: s.respawns for n, s in supervisor.children.items()}}
+    summary["shm_cleaned"] = {"segments": shm.zombie_segments, "ports": shm.zombie_ports, "files": len(shm.removed)}
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=str))
     if not args.no_plot and (run_dir / "progress.csv").is_file():
         try:

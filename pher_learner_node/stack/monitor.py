@@ -4,6 +4,10 @@ The loop: spin the stats subscriptions, let the supervisor respawn crashed child
 the learner reports ``epoch >= train.epochs`` (finished), on SIGINT/SIGTERM (interrupted), or when a
 child that may not be respawned exits (failed). Stopping = :meth:`Supervisor.stop` (SIGINT to every
 child, the learner writes its checkpoint, process groups are killed).
+
+It also reads /diagnostics: every node's "dropped messages" status (:mod:`pher_msgs_py.drops`), the last
+one of each process, summed per node over its respawns, is the outcome's ``dropped_messages``
+(node → topic → messages never received; the recorder's include what it missed while it was down).
 """
 
 from __future__ import annotations
@@ -15,6 +19,7 @@ import time
 from typing import Any
 
 import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
@@ -24,8 +29,19 @@ from pher_learner_node.stack.progress import Progress
 from pher_learner_node.stack.settings import StackSettings
 from pher_learner_node.stack.supervisor import EventKind, Supervisor
 from pher_msgs_py import ContractError, LearnerStats, PolicyStats
+from pher_msgs_py.drops import drops_from_status
 from pher_msgs_py.ros_env import DISCOVERY_VARIABLE, Discovery
-from pher_msgs_py.topics import LEARNER_STATS_TOPIC, POLICY_STATS_TOPIC, STATS_QOS
+from pher_msgs_py.topics import DIAGNOSTICS_TOPIC, LEARNER_STATS_TOPIC, POLICY_STATS_TOPIC, STATS_QOS
+
+
+def sum_drops(latest: dict[tuple[str, str], dict[str, int]]) -> dict[str, dict[str, int]]:
+    """``{(node, process): {topic: n}}`` (each process's last report) → ``{node: {topic: n summed over processes}}``."""
+    total: dict[str, dict[str, int]] = {}
+    for (node, _process), counts in sorted(latest.items()):
+        node_total = total.setdefault(node, {})
+        for topic, n in counts.items():
+            node_total[topic] = node_total.get(topic, 0) + n
+    return total
 
 
 def run_monitor(
@@ -54,6 +70,15 @@ def run_monitor(
         with contextlib.suppress(ContractError):
             progress.policy = PolicyStats.from_msg(message)
 
+    drops: dict[tuple[str, str], dict[str, int]] = {}
+
+    def on_diagnostics(message: DiagnosticArray) -> None:
+        for status in message.status:
+            parsed = drops_from_status(status)
+            if parsed is not None:
+                drops[(parsed[0], status.hardware_id)] = parsed[1]
+
+    node.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, on_diagnostics, 100)
     node.create_subscription(Float64MultiArray, LEARNER_STATS_TOPIC, on_learner, STATS_QOS)
     node.create_subscription(Float64MultiArray, POLICY_STATS_TOPIC, on_policy, STATS_QOS)
     start = time.monotonic()
@@ -87,6 +112,10 @@ def run_monitor(
     finally:
         progress.write("run_stack: stopping the nodes (the learner writes its checkpoint)...")
         codes = supervisor.stop()
+        with contextlib.suppress(Exception):  # the children's last reports, sent while stopping
+            end = time.monotonic() + 0.3
+            while time.monotonic() < end:
+                executor.spin_once(timeout_sec=0.05)
         progress.close()
         executor.shutdown()
         node.destroy_node()
@@ -106,6 +135,7 @@ def run_monitor(
         "policy_latency_mean_ms": progress.policy.latency_mean_ms if progress.policy else math.nan,
         "policy_latency_p99_ms": progress.policy.latency_p99_ms if progress.policy else math.nan,
         "policy_weights_rejected": progress.policy.weights_rejected if progress.policy else 0,
+        "dropped_messages": sum_drops(drops),
     }
     if failed:
         outcome["failed"] = failed

@@ -42,8 +42,8 @@ class ChildRole(Enum):
 
     @property
     def respawnable(self) -> bool:
-        """Sims and the policy are stateless; the learner resumes from its last checkpoint."""
-        return self in (ChildRole.SIM, ChildRole.EVAL_SIM, ChildRole.POLICY, ChildRole.LEARNER)
+        """Sims and the policy are stateless; the learner resumes from its last checkpoint; the recorder appends a split."""
+        return self in (ChildRole.SIM, ChildRole.EVAL_SIM, ChildRole.POLICY, ChildRole.LEARNER, ChildRole.RECORDER)
 
 
 @dataclass(frozen=True)

@@ -14,7 +14,10 @@ class SplitNotClosedError(BagError):
 
     def __init__(self, split: Path) -> None:
         self.split = split
-        super().__init__(f"{split.name}: not closed (recorder killed?): {split / 'metadata.yaml'} is missing")
+        super().__init__(
+            f"{split.name}: not closed (recorder killed?): {split / 'metadata.yaml'} is missing; "
+            f"`pher-bag reindex {split.parent}` recovers what it holds"
+        )
 
 
 class CorruptSplitError(BagError):
@@ -23,7 +26,9 @@ class CorruptSplitError(BagError):
     def __init__(self, split: Path, detail: str) -> None:
         self.split = split
         self.detail = detail
-        super().__init__(f"{split.name}: corrupt or truncated: {detail}")
+        super().__init__(
+            f"{split.name}: corrupt or truncated: {detail}; `pher-bag reindex {split.parent}` recovers the intact part"
+        )
 
 
 class NotABagError(BagError):

@@ -7,6 +7,8 @@ Every split is checked on its own:
 - no ``metadata.yaml`` → :class:`SplitNotClosedError` ("split_0003: not closed (recorder killed?)")
 - unreadable metadata or storage, or an error while reading its messages → :class:`CorruptSplitError`
 
+Both messages say that ``pher-bag reindex DIR`` recovers the intact part (:mod:`pher_msgs_py.bag.reindex`).
+
 A bad split is reported in :attr:`BagSet.problems` and skipped; the other splits still load.
 Messages are read one split at a time, fully, before any is yielded, so a split that breaks halfway
 contributes nothing rather than half an episode stream.
@@ -82,7 +84,7 @@ class BagSet:
             yield from batch
 
 
-def _candidate_splits(path: Path) -> list[Path]:
+def candidate_splits(path: Path) -> list[Path]:
     if not path.exists():
         raise NotABagError(path, "does not exist")
     if not path.is_dir():
@@ -172,7 +174,7 @@ def _read_split(split: Path, topics: set[str] | None) -> Iterator[BagMessage]:
 def open_bag_set(path: Path | str) -> BagSet:
     """Summarize every split of ``path``; bad splits go to ``problems`` (raises only if ``path`` is no bag)."""
     bag_set = BagSet(Path(path))
-    for split in _candidate_splits(bag_set.path):
+    for split in candidate_splits(bag_set.path):
         try:
             bag_set.splits.append(summarize_split(split))
         except BagError as error:

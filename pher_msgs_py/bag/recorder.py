@@ -15,7 +15,10 @@ split where they arrived (readers of a directory see all splits; see :mod:`pher_
 Timestamps are the receive times the caller passes, made strictly increasing (``t = max(t, last + 1)``)
 so that the time-ordered read-back of a bag reproduces the order of arrival exactly.
 
-If the process dies without :meth:`BagRecorderCore.close`, only the open split lacks its metadata.
+Each split is written by :class:`~pher_msgs_py.bag.split_writer.SplitWriter` (the ``mcap`` library, a
+CRC per chunk), which writes a chunk every ``chunk_period_s`` and every ``chunk_bytes``. If the process
+dies without :meth:`BagRecorderCore.close`, only the open split lacks its metadata, and what it wrote
+up to its last chunk is recovered by ``pher-bag reindex`` (:mod:`pher_msgs_py.bag.reindex`).
 """
 
 from __future__ import annotations
@@ -24,22 +27,23 @@ import zlib
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import yaml
-from rosbags.interfaces import Connection, Qos
-from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.interfaces import Qos
 
-from pher_msgs_py.bag.cdr import make_rosbags_readable, typestore
+from pher_msgs_py.bag.cdr import make_rosbags_readable
 from pher_msgs_py.bag.errors import BagError
+from pher_msgs_py.bag.metadata import BAG_VERSION
+from pher_msgs_py.bag.split_writer import DEFAULT_CHUNK_BYTES, DEFAULT_CHUNK_PERIOD_S, SplitWriter
 from pher_msgs_py.topics import sim_id_from_topic
 
-BAG_VERSION: Literal[9] = 9
+__all__ = ["BAG_VERSION", "BagRecorderCore", "RecorderCounters", "SplitPolicy", "SplitState"]
 CHECKSUM_FILE = "pher_checksums.yaml"
 """Written beside ``metadata.yaml`` after a split is closed: size and CRC32 of each storage file.
 
-rosbags writes MCAP chunks without a CRC, so this is what lets a reader tell a corrupted split from a
-good one. Other rosbag2 readers ignore the file."""
+It covers the whole file (the summary too, where the chunk CRCs do not reach). Other rosbag2 readers
+ignore the file."""
 STEP_TYPE = "std_msgs/msg/Float64MultiArray"
 SPLIT_PREFIX = "split_"
 
@@ -108,8 +112,13 @@ class BagRecorderCore:
         policy: SplitPolicy | None = None,
         on_split_closed: Callable[[SplitState], None] | None = None,
         append: bool = False,
+        chunk_bytes: int = DEFAULT_CHUNK_BYTES,
+        chunk_period_s: float = DEFAULT_CHUNK_PERIOD_S,
     ) -> None:
-        """``append``: continue after the highest ``split_NNNN`` already in ``directory`` (a respawned recorder)."""
+        """``append``: continue after the highest ``split_NNNN`` already in ``directory`` (a respawned recorder).
+
+        ``chunk_bytes``/``chunk_period_s``: write a chunk to disk at least this often (the loss bound of a kill).
+        """
         self.directory = Path(directory)
         self.policy = policy or SplitPolicy()
         self.on_split_closed = on_split_closed
@@ -122,9 +131,10 @@ class BagRecorderCore:
         self.directory.mkdir(parents=True, exist_ok=True)
         self.counters = RecorderCounters()
         self._next_index = max((_split_index(p.name) or 0 for p in existing), default=-1) + 1
-        self._writer: Writer | None = None
+        self.chunk_bytes = chunk_bytes
+        self.chunk_period_s = chunk_period_s
+        self._writer: SplitWriter | None = None
         self._split: SplitState | None = None
-        self._connections: dict[str, Connection] = {}
         self._last_t_ns = 0
         self._closed = False
 
@@ -132,39 +142,51 @@ class BagRecorderCore:
     def open_split(self) -> SplitState | None:
         return self._split
 
-    def _open_split(self) -> tuple[Writer, SplitState]:
+    def _open_split(self) -> tuple[SplitWriter, SplitState]:
         index = self._next_index
         self._next_index += 1
         path = self.directory / split_name(index)
-        writer = Writer(path, version=BAG_VERSION, storage_plugin=StoragePlugin.MCAP)
-        writer.open()
-        self._writer, self._split, self._connections = writer, SplitState(index, path), {}
+        if path.exists():
+            raise BagError(f"{path}: exists, not overwriting")
+        writer = SplitWriter(path, self.chunk_bytes, self.chunk_period_s)
+        self._writer, self._split = writer, SplitState(index, path)
         return writer, self._split
 
+    def tick(self, now: float | None = None) -> None:
+        """Write the pending chunk if it is older than ``chunk_period_s`` (call it from a timer)."""
+        if self._writer is not None:
+            self._writer.flush_if_due(now)
+
     def write(
-        self, topic: str, msgtype: str, cdr: bytes | memoryview, t_ns: int, offered_qos: Sequence[Qos] = ()
+        self,
+        topic: str,
+        msgtype: str,
+        cdr: bytes | memoryview,
+        t_ns: int,
+        offered_qos: Sequence[Qos] = (),
+        sequence: int = 0,
     ) -> None:
-        """Append one message (its CDR bytes as received) at receive time ``t_ns``."""
+        """Append one message (its CDR bytes as received) at receive time ``t_ns``.
+
+        ``sequence``: its publication sequence number (0: unknown), stored as MCAP's Message.sequence.
+        """
         if self._closed:
             raise BagError(f"{self.directory}: recorder is closed")
         if self._writer is None or self._split is None:
             writer, split = self._open_split()
         else:
             writer, split = self._writer, self._split
-        connection = self._connections.get(topic)
-        if connection is None:
-            connection = writer.add_connection(
-                topic, msgtype, typestore=typestore(), offered_qos_profiles=list(offered_qos)
-            )
-            self._connections[topic] = connection
-        elif connection.msgtype != msgtype:
-            raise BagError(f"{topic}: type changed from {connection.msgtype} to {msgtype} while recording")
+        known = writer.msgtype(topic)
+        if known is None:
+            writer.add_connection(topic, msgtype, offered_qos)
+        elif known != msgtype:
+            raise BagError(f"{topic}: type changed from {known} to {msgtype} while recording")
         data, decoded, reencoded = make_rosbags_readable(cdr, msgtype, topic)
         if reencoded:
             self.counters.reencoded[topic] = self.counters.reencoded.get(topic, 0) + 1
         t_ns = max(int(t_ns), self._last_t_ns + 1)
         self._last_t_ns = t_ns
-        writer.write(connection, t_ns, data)
+        writer.write(topic, t_ns, data, sequence)
         split.messages[topic] = split.messages.get(topic, 0) + 1
         self.counters.messages[topic] = self.counters.messages.get(topic, 0) + 1
         split.payload_bytes += len(data)
@@ -174,6 +196,10 @@ class BagRecorderCore:
             self.counters.episodes[sim_id] = self.counters.episodes.get(sim_id, 0) + 1
         if self._split_is_full(split):
             self._close_split()
+        elif known is None:
+            writer.flush()  # the chunk holding a channel definition stays small: a damaged one loses little
+        else:
+            writer.flush_if_due()
 
     def _split_is_full(self, split: SplitState) -> bool:
         policy = self.policy
@@ -183,12 +209,15 @@ class BagRecorderCore:
 
     def _close_split(self) -> None:
         writer, split = self._writer, self._split
-        self._writer, self._split, self._connections = None, None, {}
+        self._writer, self._split = None, None
         if writer is None or split is None:
             return
-        writer.set_custom_data("pher.split_index", str(split.index))
-        writer.set_custom_data("pher.episodes", ",".join(f"{k}={v}" for k, v in sorted(split.episodes.items())))
-        writer.close()
+        writer.close(
+            {
+                "pher.split_index": str(split.index),
+                "pher.episodes": ",".join(f"{k}={v}" for k, v in sorted(split.episodes.items())),
+            }
+        )
         write_checksums(split.path)
         self.counters.splits_closed += 1
         if self.on_split_closed is not None:

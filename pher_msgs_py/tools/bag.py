@@ -1,4 +1,4 @@
-"""``pher-bag``: ``info`` and ``episodes`` of a recorded directory (or of one rosbag2 bag).
+"""``pher-bag``: ``info``, ``episodes`` and ``reindex`` of a recorded directory (or of one rosbag2 bag).
 
 ``info DIR`` prints, like ``ros2 bag info``, the duration, start and end, message count, each topic
 with its type and count, and the episodes per sim, summed over all splits, then one line per split
@@ -8,8 +8,13 @@ with its type and count, and the episodes per sim, summed over all splits, then 
 :class:`~pher_learner_node.episode_assembly.EpisodeAssembler` (exactly as training from the bag does)
 and lists every stored episode per sim with its length, return and final success, then the drop counts.
 
-Exit status: 0 when every split is readable, 1 when some split is not (the others are still reported),
-2 when DIR is not a bag at all.
+``reindex DIR`` (like ``ros2 bag reindex``) recovers every split that is unclosed (recorder killed),
+truncated or damaged: it keeps the intact chunks, writes the split's ``metadata.yaml`` and checksums, keeps
+the original files as ``*.orig``, and reports the bytes, messages and episodes lost. Intact splits are not
+touched (see :mod:`pher_msgs_py.bag.reindex`). Afterwards ``info``, ``episodes`` and ``--from-bag`` use them.
+
+Exit status: 0 when every split is readable (``reindex``: is, or was recovered), 1 when some split is not
+(the others are still reported), 2 when DIR is not a bag at all.
 """
 
 from __future__ import annotations
@@ -128,6 +133,25 @@ def cmd_episodes(bag_set: BagSet, expected_steps: int | None) -> None:
     )
 
 
+def cmd_reindex(directory: Path) -> int:
+    from pher_msgs_py.bag.reindex import RecoveryStatus, reindex
+
+    report = reindex(directory)
+    for split in report.splits:
+        print(split.describe())
+    recovered = report.recovered
+    unrecoverable = [s for s in report.splits if s.status is RecoveryStatus.UNRECOVERABLE]
+    print(
+        f"reindex: {len(recovered)} split(s) recovered, {len(report.splits) - len(recovered) - len(unrecoverable)} "
+        f"intact, {len(unrecoverable)} not recoverable; lost {sum(s.bytes_lost for s in recovered)} bytes, "
+        f"{sum(s.messages_lost for s in recovered)} messages"
+    )
+    print(f"episodes incomplete in the bag: {len(report.incomplete_episodes)}")
+    for episode in report.incomplete_episodes:
+        print(f"  {episode.describe()}")
+    return EXIT_PROBLEMS if unrecoverable else 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="pher-bag", description=__doc__.split("\n")[0])
     verbs = parser.add_subparsers(dest="verb", required=True)
@@ -138,11 +162,21 @@ def build_parser() -> argparse.ArgumentParser:
     episodes.add_argument(
         "--expected-steps", type=int, default=None, help="episode length to require (default: the spec's, as live)"
     )
+    reindex = verbs.add_parser(
+        "reindex", help="recover unclosed, truncated or damaged splits (never touches intact ones)"
+    )
+    reindex.add_argument("directory", type=Path)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if args.verb == "reindex":
+        try:
+            return cmd_reindex(args.directory)
+        except BagError as error:
+            print(f"pher-bag: error: {error}", file=sys.stderr)
+            return EXIT_NOT_A_BAG
     try:
         bag_set = open_bag_set(args.directory)
     except BagError as error:

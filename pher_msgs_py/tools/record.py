@@ -8,7 +8,13 @@ Default topics (discovered as they appear, every ``--discovery-period`` seconds)
 Positional ``TOPIC`` patterns replace that list (``*`` matches within one name segment). Each topic is
 subscribed with ``raw=True`` and a QoS matching its publishers (transient_local for latched specs and
 goals, best effort for sensor data), and every message is written with its receive time into
-``DIR/split_NNNN/`` (see :mod:`pher_msgs_py.bag.recorder` for splitting). SIGINT or SIGTERM first writes what
+``DIR/split_NNNN/`` (see :mod:`pher_msgs_py.bag.recorder` for splitting) with its publication sequence
+number. A chunk goes to disk every ``--chunk-period`` seconds (default 1) and every ``--chunk-mb`` MB (default
+1), so a SIGKILL loses at most the last ``--chunk-period`` seconds (+ 0.1 s of timer slack) of messages,
+and ``pher-bag reindex DIR`` recovers the rest of the killed split. Every message it never received (by
+sequence gaps, :mod:`pher_msgs_py.drops`) is counted and published on /diagnostics every second; with
+``--append`` (a respawned recorder) the gaps from the last message in DIR's last split count too, which
+are the messages missed while no recorder ran. SIGINT or SIGTERM first writes what
 DDS has already delivered (until 0.3 s pass without a message, 5 s at most), then closes the open split
 and exits 0. To drive it from another program, run it as a process
 (``python -m pher_msgs_py.tools.record DIR ...``, stop it with SIGINT) or use :class:`Recorder` on your node.
@@ -17,21 +23,26 @@ and exits 0. To drive it from another program, run it as a process
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from fnmatch import fnmatchcase
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 
 from pher_msgs_py.bag import BagError, BagRecorderCore, SplitPolicy
 from pher_msgs_py.bag.cdr import import_message_class
 from pher_msgs_py.bag.recorder import SplitState
+from pher_msgs_py.bag.reindex import last_sequences
+from pher_msgs_py.drops import DropCounters, SequenceGaps
 from pher_msgs_py.teardown import arm_teardown_watchdog
 from pher_msgs_py.tools.graph import matching_qos, to_rosbags_qos, tool_node
-from pher_msgs_py.topics import LEARNER_STATS_TOPIC, NAMESPACE, POLICY_STATS_TOPIC
+from pher_msgs_py.topics import DIAGNOSTICS_TOPIC, LEARNER_STATS_TOPIC, NAMESPACE, POLICY_STATS_TOPIC
 
 DEFAULT_TOPICS = (
     f"{NAMESPACE}/*/step",
@@ -43,6 +54,8 @@ DEFAULT_TOPICS = (
     POLICY_STATS_TOPIC,
 )
 SUBSCRIPTION_DEPTH = 1000
+NODE_NAME = "pher_recorder"
+TICK_PERIOD_S = 0.1
 
 
 def topic_matches(topic: str, patterns: Sequence[str]) -> bool:
@@ -62,16 +75,51 @@ def _log(text: str) -> None:
 class Recorder:
     """Discovers matching topics on ``node`` and feeds their raw messages into ``core``."""
 
-    def __init__(self, node: Node, core: BagRecorderCore, patterns: Sequence[str], discovery_period: float) -> None:
+    def __init__(
+        self,
+        node: Node,
+        core: BagRecorderCore,
+        patterns: Sequence[str],
+        discovery_period: float,
+        previous_sequences: dict[str, int] | None = None,
+    ) -> None:
+        """``previous_sequences``: the last sequence number per topic already in the bag (a respawned recorder)."""
         self.node = node
         self.core = core
         self.patterns = list(patterns)
+        self.drops = DropCounters()
+        for topic, sequence in (previous_sequences or {}).items():
+            self.drops.gaps[topic] = SequenceGaps(last=sequence)
         self._subscribed: set[str] = set()
         self._skipped: set[str] = set()
         self._receiving: set[str] = set()
         self._subscriptions: list[Any] = []
         self.discover()
         self._timer = node.create_timer(discovery_period, self.discover)
+        self._tick_timer = node.create_timer(TICK_PERIOD_S, core.tick)
+        self._diagnostics = node.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
+        self._diagnostics_timer = node.create_timer(1.0, self.publish_diagnostics)
+
+    def publish_diagnostics(self) -> None:
+        array = DiagnosticArray(status=[self.drops.status(NODE_NAME, str(os.getpid()))])
+        array.header.stamp = self.node.get_clock().now().to_msg()
+        self._diagnostics.publish(array)
+
+    def _callback(self, topic: str, msgtype: str, offered: list[Any]) -> Callable[[bytes, Any], None]:
+        """A two-argument callback: rclpy then passes the message info (its publication sequence number)."""
+
+        def callback(raw: bytes, info: Any) -> None:
+            self.drops.observe(topic, info)
+            sequence = info.get("publication_sequence_number") if isinstance(info, dict) else None
+            self.core.write(topic, msgtype, raw, time.time_ns(), offered, sequence or 0)
+            if topic not in self._receiving:
+                self._receiving.add(topic)
+                _log(f"first message on {topic}")
+
+        return callback
+
+    def _lost_callback(self, topic: str) -> Callable[[Any], None]:
+        return lambda event: self.drops.on_message_lost(topic, int(event.total_count_change))
 
     def discover(self) -> None:
         for topic, types in self.node.get_topic_names_and_types():
@@ -94,13 +142,12 @@ class Recorder:
             qos = matching_qos(publishers, depth=SUBSCRIPTION_DEPTH)
             offered = [to_rosbags_qos(publishers[0].qos_profile)]
 
-            def callback(raw: bytes, topic: str = topic, msgtype: str = msgtype, offered: Any = offered) -> None:
-                self.core.write(topic, msgtype, raw, time.time_ns(), offered)
-                if topic not in self._receiving:
-                    self._receiving.add(topic)
-                    _log(f"first message on {topic}")
-
-            self._subscriptions.append(self.node.create_subscription(message_class, topic, callback, qos, raw=True))
+            events = SubscriptionEventCallbacks(message_lost=self._lost_callback(topic))
+            subscription = self.node.create_subscription(
+                message_class, topic, cast(Any, self._callback(topic, msgtype, offered)), qos, raw=True,
+                event_callbacks=events,
+            )  # fmt: skip
+            self._subscriptions.append(subscription)
             self._subscribed.add(topic)
             _log(f"recording {topic} [{msgtype}] ({qos.reliability.name}, {qos.durability.name})")
 
@@ -128,6 +175,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--split-episodes", type=int, default=None, help="close a split every N episodes")
     parser.add_argument("--split-mb", type=float, default=None, help="close a split once it holds M MB of messages")
+    parser.add_argument(
+        "--chunk-period",
+        type=float,
+        default=1.0,
+        help="write a chunk to disk at least every S seconds (the loss bound of a kill; default 1)",
+    )
+    parser.add_argument("--chunk-mb", type=float, default=1.0, help="and every M MB of messages (default 1)")
     parser.add_argument("--discovery-period", type=float, default=0.5, help="seconds between topic discoveries")
     parser.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
     return parser
@@ -144,13 +198,19 @@ def main(argv: list[str] | None = None) -> int:
         def closed(split: SplitState) -> None:
             _log(f"closed {split.path.name}: {sum(split.messages.values())} messages, {split.episode_count} episodes")
 
-        core = BagRecorderCore(args.directory, policy, on_split_closed=closed, append=args.append)
+        if not args.chunk_period > 0 or not args.chunk_mb > 0:
+            raise ValueError(f"--chunk-period and --chunk-mb must be > 0, got {args.chunk_period}, {args.chunk_mb}")
+        previous = last_sequences(args.directory) if args.append and args.directory.is_dir() else {}
+        core = BagRecorderCore(
+            args.directory, policy, on_split_closed=closed, append=args.append,
+            chunk_bytes=max(1, int(args.chunk_mb * 1_000_000)), chunk_period_s=args.chunk_period,
+        )  # fmt: skip
     except (BagError, ValueError) as error:
         print(f"pher-record: error: {error}", file=sys.stderr)
         return 1
     try:
-        with tool_node("pher_recorder") as (node, executor, stop):
-            Recorder(node, core, args.topics or DEFAULT_TOPICS, args.discovery_period)
+        with tool_node(NODE_NAME) as (node, executor, stop):
+            recorder = Recorder(node, core, args.topics or DEFAULT_TOPICS, args.discovery_period, previous)
             deadline = None if args.duration is None else time.monotonic() + args.duration
             while not stop.requested and (deadline is None or time.monotonic() < deadline):
                 executor.spin_once(timeout_sec=0.1)
@@ -161,7 +221,9 @@ def main(argv: list[str] | None = None) -> int:
                 f"stopped: {sum(counters.messages.values())} messages in {counters.splits_closed} split(s) under "
                 f"{args.directory}; per topic {counters.messages}; episodes {counters.episodes}"
                 + (f"; re-encoded for rosbags {counters.reencoded}" if counters.reencoded else "")
+                + f"; never received {recorder.drops.dropped()}"
             )
+            recorder.publish_diagnostics()
             arm_teardown_watchdog(0)  # the bag is closed: only the ROS teardown is left, and it must not hang
     finally:
         core.close()

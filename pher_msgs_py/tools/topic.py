@@ -1,4 +1,4 @@
-"""``pher-topic``: ``list``, ``echo``, ``hz`` and ``info`` on rclpy, in the manner of ``ros2 topic``.
+"""``pher-topic``: ``list``, ``echo``, ``hz`` and ``info`` on rclpy, in the manner of ``ros2 topic``; ``shm-clean``.
 
 Examples::
 
@@ -8,6 +8,7 @@ Examples::
     pher-topic echo /pher/fetch_reach_0/joint_states --no-arr
     pher-topic hz /pher/fetch_reach_0/step --timeout 5
     pher-topic info /pher/fetch_reach_0/spec
+    pher-topic shm-clean --dry-run        # Fast DDS files in /dev/shm whose owner is dead (fastdds shm clean)
 
 Echo subscribes with a QoS that matches the discovered publishers (reliable only if all are,
 transient_local only if all are, so latched specs and goals are received by a late echo).
@@ -23,6 +24,7 @@ import statistics
 import sys
 import time
 from collections import deque
+from pathlib import Path
 from typing import Any
 
 from rclpy.node import Node
@@ -177,6 +179,21 @@ def cmd_info(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_shm_clean(args: argparse.Namespace) -> int:
+    from pher_msgs_py.shm import clean_zombies
+
+    report = clean_zombies(args.directory, min_age_s=args.min_age, dry_run=args.dry_run)
+    verb = "would remove" if args.dry_run else "removed"
+    for name in report.removed:
+        print(f"{verb} {args.directory / name}")
+    print(
+        f"shm-clean: {report.zombie_segments} zombie segment(s) and {report.zombie_ports} zombie port(s), "
+        f"{len(report.removed)} file(s) {verb}; {report.segments_in_use} segment(s) and {report.ports_in_use} "
+        "port(s) in use"
+    )
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="pher-topic", description=__doc__.split("\n")[0])
     verbs = parser.add_subparsers(dest="verb", required=True)
@@ -214,6 +231,14 @@ def build_parser() -> argparse.ArgumentParser:
     info.add_argument("topic")
     info.add_argument("--wait", type=float, default=5.0, help="seconds to wait for the topic to appear (default 5)")
     info.set_defaults(func=cmd_info)
+
+    from pher_msgs_py.shm import SHM_DIRECTORY
+
+    shm = verbs.add_parser("shm-clean", help="remove Fast DDS shared-memory files whose owner process is dead")
+    shm.add_argument("--dry-run", action="store_true", help="only list what would be removed")
+    shm.add_argument("--directory", type=Path, default=SHM_DIRECTORY, help=argparse.SUPPRESS)
+    shm.add_argument("--min-age", type=float, default=1.0, help="leave lock files younger than S seconds (default 1)")
+    shm.set_defaults(func=cmd_shm_clean)
     return parser
 
 

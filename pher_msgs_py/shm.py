@@ -1,0 +1,108 @@
+"""Fast DDS shared-memory leftovers in /dev/shm: find them and remove those whose owner is dead.
+
+Fast DDS' shared-memory transport creates, per participant, a *segment* (``fastrtps_<16 hex>`` plus its
+lock file ``fastrtps_<16 hex>_el``) and, per listening *port*, ``fastrtps_port<N>`` with ``_el`` (or
+``_sl``) and the semaphore ``sem.fastrtps_port<N>_mutex``. A live owner holds an exclusive ``flock`` on
+the lock file; the kernel drops it when the process dies, however it dies. A process that is SIGKILLed
+never unlinks its files, so they pile up (hundreds after many runs).
+
+:func:`clean_zombies` applies the rule of ``fastdds shm clean`` (the Fast DDS CLI, whose wheel binary
+needs ``LD_LIBRARY_PATH`` here, see facts.md): a segment or port whose lock file can be locked is
+unused and is removed, with its companions. It can be limited to entries that were not there before
+(``keep``, a :func:`snapshot` taken earlier: ``run_stack`` removes only what its own run left), and it
+leaves lock files younger than ``min_age_s`` alone (a participant that is just starting creates the
+file a moment before it locks it).
+"""
+
+from __future__ import annotations
+
+import fcntl
+import os
+import re
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+SHM_DIRECTORY = Path("/dev/shm")
+SEGMENT_LOCK = re.compile(r"^fastrtps_[0-9a-z]{16}_(el|sl)$")
+PORT_LOCK = re.compile(r"^fastrtps_port\d{1,5}_(el|sl)$")
+FASTDDS_FILE = re.compile(r"^(sem\.)?fastrtps_")
+
+
+@dataclass
+class CleanReport:
+    removed: list[str] = field(default_factory=list)
+    segments_in_use: int = 0
+    ports_in_use: int = 0
+    zombie_segments: int = 0
+    zombie_ports: int = 0
+
+
+def fastdds_files(directory: Path = SHM_DIRECTORY) -> set[str]:
+    """Names of every Fast DDS file in ``directory`` (segments, ports, their locks and semaphores)."""
+    try:
+        return {name for name in os.listdir(directory) if FASTDDS_FILE.match(name)}
+    except FileNotFoundError:
+        return set()
+
+
+snapshot = fastdds_files
+
+
+def lock_is_held(path: Path) -> bool:
+    """Whether a live process holds the lock file (True also when it cannot be opened: leave it alone)."""
+    try:
+        with path.open("ab") as handle:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            fcntl.flock(handle, fcntl.LOCK_UN)
+    except OSError:
+        return True
+    return False
+
+
+def _companions(lock_name: str, port: bool) -> list[str]:
+    base = lock_name[:-3]
+    return [lock_name, base, f"sem.{base}_mutex"] if port else [lock_name, base]
+
+
+def clean_zombies(
+    directory: Path = SHM_DIRECTORY, keep: set[str] | None = None, min_age_s: float = 1.0, dry_run: bool = False
+) -> CleanReport:
+    """Remove unused Fast DDS segments and ports (see the module docstring); ``keep``: names never touched."""
+    report = CleanReport()
+    now = time.time()
+    for name in sorted(fastdds_files(directory)):
+        port = bool(PORT_LOCK.match(name))
+        if not port and not SEGMENT_LOCK.match(name):
+            continue
+        lock = directory / name
+        try:
+            young = now - lock.stat().st_mtime < min_age_s
+        except FileNotFoundError:
+            continue
+        if (keep is not None and name in keep) or young or lock_is_held(lock):
+            if port:
+                report.ports_in_use += 1
+            else:
+                report.segments_in_use += 1
+            continue
+        if port:
+            report.zombie_ports += 1
+        else:
+            report.zombie_segments += 1
+        for companion in _companions(name, port):
+            if keep is not None and companion in keep:
+                continue
+            path = directory / companion
+            if dry_run:
+                if path.exists():
+                    report.removed.append(companion)
+                continue
+            try:
+                path.unlink()
+                report.removed.append(companion)
+            except FileNotFoundError:
+                pass
+            except OSError:
+                continue
+    return report
