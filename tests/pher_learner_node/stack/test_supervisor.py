@@ -66,14 +66,15 @@ def test_crashing_sim_is_respawned_with_new_argv_until_the_limit(tmp_path: Path)
     supervisor.stop()
 
 
-def test_a_recorder_is_never_respawned(tmp_path: Path) -> None:
+def test_a_crashed_recorder_is_respawned_within_max_respawns(tmp_path: Path) -> None:
+    """Issue 16: a recorder crash no longer ends the run; it is respawned like a sim, --max-respawns applies."""
     supervisor = Supervisor(
-        [ChildSpec("recorder", ChildRole.RECORDER, python(CRASHER, "x"))], tmp_path, dict(os.environ)
+        [ChildSpec("recorder", ChildRole.RECORDER, python(CRASHER, "x"))], tmp_path, dict(os.environ), max_respawns=1
     )
     supervisor.start()
     events = []
-    assert wait_for(lambda: bool(events.extend(supervisor.poll())) or bool(events))
-    assert [e.kind for e in events] == [EventKind.FAILED]
+    assert wait_for(lambda: bool(events.extend(supervisor.poll())) or any(e.kind is EventKind.FAILED for e in events))
+    assert [(e.kind, e.respawns) for e in events] == [(EventKind.RESPAWNED, 1), (EventKind.FAILED, 1)]
     supervisor.stop()
 
 
