@@ -83,6 +83,7 @@ class DropCounters:
     def status(self, node_name: str, instance: str) -> DiagnosticStatus:
         """The /diagnostics status: name ``<node>: dropped messages``, ``hardware_id`` the instance (e.g. pid)."""
         values = [KeyValue(key=topic, value=str(n)) for topic, n in self.dropped().items()]
+        values += [KeyValue(key=f"{t} (received)", value=str(g.received)) for t, g in self.gaps.items()]
         values += [KeyValue(key=f"{t} (rmw message_lost events)", value=str(n)) for t, n in self.lost_events.items()]
         total = self.total
         return DiagnosticStatus(
