@@ -27,7 +27,7 @@ import sys
 import threading
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, cast
+from typing import Any
 
 import rclpy
 import torch
@@ -163,15 +163,10 @@ class LearnerNode(Node):
         if self.loop is None:
             self._start_training(spec)
         topic = step_topic(sim_id)
-
-        def on_step(message: Float64MultiArray, info: Any) -> None:
-            self.drops.observe(topic, info)  # a gap in the sequence numbers: records never received
-            self._on_step(sim_id, message)
-
         self.create_subscription(
             Float64MultiArray,
             topic,
-            cast(Any, on_step),  # rclpy passes the message info to a two-argument callback
+            functools.partial(self._on_step, sim_id),
             LEARNER_STEP_QOS,
             event_callbacks=SubscriptionEventCallbacks(
                 message_lost=lambda event: self.drops.on_message_lost(topic, event.total_count_change)  # type: ignore[attr-defined]
@@ -211,6 +206,10 @@ class LearnerNode(Node):
         except ContractError:
             self.malformed_records += 1
             return
+        # records never received, by their (episode, step) ids: the EventsExecutor gives no sequence numbers
+        self.drops.observe_step(
+            step_topic(sim_id), self.specs[sim_id].max_episode_steps, record.episode, record.step, record.done
+        )
         last = self._last_record.get(sim_id)
         if last is not None and (last.episode, last.step) == (record.episode, record.step) and last.equals(record):
             self.republished_ignored += 1  # a lockstep republish (timeout): the same record again

@@ -15,6 +15,15 @@ run (a new publisher: a respawned node; or a latched sample delivered again): no
 Messages published before the first one received are not counted (a volatile reader never gets them). The
 count is exact for a topic with one publisher at a time, which is every topic of this stack; with several
 concurrent publishers the numbers interleave and the counter shows many ``publisher_runs``.
+
+**Step id gaps** (:class:`StepIdGaps`), where no message info is available: rclpy's C++ ``EventsExecutor``
+(the learner's) calls a subscription's callback with the message only (a two-argument callback fails with
+"SystemError: null argument to internal routine"). Step records carry ``(episode, step)``, so the learner
+counts the records missing between two it received: within an episode ``k - j - 1``; across episodes the
+rest of the earlier one (to ``episode_steps``, unless its closing record arrived), the whole episodes in
+between, and the start of the later one. A lost lockstep *republish* (a duplicate record) is not counted:
+it carried nothing new. Going back, or jumping ahead more than :data:`MAX_EPISODE_JUMP` episodes, is a new
+run of the sim (respawned or re-seeded): no gap is counted across it.
 """
 
 from __future__ import annotations
@@ -53,11 +62,47 @@ class SequenceGaps:
         return gap
 
 
+MAX_EPISODE_JUMP = 10_000
+"""A sim whose episode ids jump further ahead than this restarted (run_stack's respawn stride is 1,000,000)."""
+
+
+@dataclass
+class StepIdGaps:
+    """See the module docstring; ``observe`` every step record received from one sim, in arrival order."""
+
+    episode_steps: int
+    """T: an episode's records are steps 0..T (the spec's ``max_episode_steps``)."""
+    lost: int = 0
+    received: int = 0
+    runs: int = 0
+    last: tuple[int, int, bool] | None = None
+
+    def observe(self, episode: int, step: int, done: bool) -> int:
+        self.received += 1
+        last, self.last = self.last, (episode, step, done)
+        if last is None:
+            self.runs += 1
+            return 0
+        last_episode, last_step, last_done = last
+        if (episode, step) <= (last_episode, last_step) or episode - last_episode > MAX_EPISODE_JUMP:
+            if (episode, step) != (last_episode, last_step):
+                self.runs += 1  # a new run of the sim (a republish of the same record is no gap either)
+            return 0
+        if episode == last_episode:
+            gap = step - last_step - 1
+        else:
+            rest = 0 if last_done else max(0, self.episode_steps - last_step)
+            gap = rest + (episode - last_episode - 1) * (self.episode_steps + 1) + step
+        self.lost += gap
+        return gap
+
+
 @dataclass
 class DropCounters:
     """Per topic: sequence gaps, and the rmw's ``message_lost`` event counts."""
 
     gaps: dict[str, SequenceGaps] = field(default_factory=dict)
+    step_gaps: dict[str, StepIdGaps] = field(default_factory=dict)
     lost_events: dict[str, int] = field(default_factory=dict)
 
     def observe(self, topic: str, info: object) -> int:
@@ -68,13 +113,27 @@ class DropCounters:
             counter = self.gaps[topic] = SequenceGaps()
         return counter.observe(int(sequence) if sequence is not None else None)
 
+    def observe_step(self, topic: str, episode_steps: int, episode: int, step: int, done: bool) -> int:
+        """Count a step record by its ids (:class:`StepIdGaps`); returns the gap it shows."""
+        counter = self.step_gaps.get(topic)
+        if counter is None:
+            counter = self.step_gaps[topic] = StepIdGaps(episode_steps)
+        return counter.observe(episode, step, done)
+
     def on_message_lost(self, topic: str, total_count_change: int) -> None:
         self.lost_events[topic] = self.lost_events.get(topic, 0) + int(total_count_change)
 
     def dropped(self) -> dict[str, int]:
-        """Messages never received per topic: the larger of the two counts (they see the same losses)."""
-        topics = sorted(set(self.gaps) | set(self.lost_events))
-        return {t: max(self.gaps[t].lost if t in self.gaps else 0, self.lost_events.get(t, 0)) for t in topics}
+        """Messages never received per topic: the largest of the counts (they see the same losses)."""
+        topics = sorted(set(self.gaps) | set(self.step_gaps) | set(self.lost_events))
+        return {
+            t: max(
+                self.gaps[t].lost if t in self.gaps else 0,
+                self.step_gaps[t].lost if t in self.step_gaps else 0,
+                self.lost_events.get(t, 0),
+            )
+            for t in topics
+        }
 
     @property
     def total(self) -> int:
@@ -83,7 +142,8 @@ class DropCounters:
     def status(self, node_name: str, instance: str) -> DiagnosticStatus:
         """The /diagnostics status: name ``<node>: dropped messages``, ``hardware_id`` the instance (e.g. pid)."""
         values = [KeyValue(key=topic, value=str(n)) for topic, n in self.dropped().items()]
-        values += [KeyValue(key=f"{t} (received)", value=str(g.received)) for t, g in self.gaps.items()]
+        received = {t: g.received for t, g in self.step_gaps.items()} | {t: g.received for t, g in self.gaps.items()}
+        values += [KeyValue(key=f"{t} (received)", value=str(n)) for t, n in received.items()]
         values += [KeyValue(key=f"{t} (rmw message_lost events)", value=str(n)) for t, n in self.lost_events.items()]
         total = self.total
         return DiagnosticStatus(

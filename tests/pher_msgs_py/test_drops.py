@@ -14,7 +14,7 @@ import pytest
 from rclpy.event_handler import SubscriptionEventCallbacks
 from std_msgs.msg import Float64MultiArray
 
-from pher_msgs_py.drops import DropCounters, SequenceGaps, drops_from_status
+from pher_msgs_py.drops import DropCounters, SequenceGaps, StepIdGaps, drops_from_status
 from pher_msgs_py.topics import COMMAND_QOS
 from tests.harness.processes import spin_until
 
@@ -68,3 +68,14 @@ def test_a_slow_reader_loses_messages_and_the_count_is_exact(ros_node: Any, spaw
     assert counters.dropped() == {topic: len(missing)}
     # what rmw_fastrtps reports through the QoS event (0 here: keep_last overwrites are not "lost" for it)
     assert counters.lost_events.get(topic, 0) <= len(missing)
+
+
+def test_step_id_gaps_count_the_missing_records_of_a_sim() -> None:
+    """The learner's count (its EventsExecutor gives no sequence numbers): records 0..T per episode, T = 5."""
+    gaps = StepIdGaps(episode_steps=5)
+    stream = [(0, 0, False), (0, 1, False), (0, 4, False), (0, 4, False), (1, 2, False), (3, 0, False), (3, 5, True)]
+    assert [gaps.observe(*record) for record in stream] == [0, 0, 2, 0, 1 + 2, 3 + 6 + 0, 4]
+    assert gaps.observe(4, 1, False) == 1  # after a closing record only the new episode's start is missing
+    assert gaps.observe(0, 0, False) == 0 and gaps.runs == 2  # a respawned sim starts again
+    assert gaps.observe(2_000_000, 0, False) == 0 and gaps.runs == 3  # run_stack's respawn stride: a new run
+    assert gaps.lost == 2 + 3 + 9 + 4 + 1
