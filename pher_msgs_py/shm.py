@@ -12,10 +12,19 @@ unused and is removed, with its companions. It can be limited to entries that we
 (``keep``, a :func:`snapshot` taken earlier: ``run_stack`` removes only what its own run left), and it
 leaves lock files younger than ``min_age_s`` alone (a participant that is just starting creates the
 file a moment before it locks it).
+
+A port can also be left *without* a lock file (a sender creates the port it writes to; a listener that
+closes removes only its lock): ``fastdds shm clean`` never removes those. :func:`clean_zombies` removes
+such a port and its semaphore when no process maps or holds open either file, read from every
+``/proc/<pid>/maps`` and ``/proc/<pid>/fd`` (every user of a segment maps it). A process that cannot be
+inspected is assumed not to use them: without root that is another user's process, and /dev/shm's sticky
+bit keeps us from removing another user's files anyway; here, as root, it is only pid 1 (the container's
+init, which runs no DDS).
 """
 
 from __future__ import annotations
 
+import contextlib
 import fcntl
 import os
 import re
@@ -26,6 +35,7 @@ from pathlib import Path
 SHM_DIRECTORY = Path("/dev/shm")
 SEGMENT_LOCK = re.compile(r"^fastrtps_[0-9a-z]{16}_(el|sl)$")
 PORT_LOCK = re.compile(r"^fastrtps_port\d{1,5}_(el|sl)$")
+PORT = re.compile(r"^fastrtps_port\d{1,5}$")
 FASTDDS_FILE = re.compile(r"^(sem\.)?fastrtps_")
 
 
@@ -58,6 +68,27 @@ def lock_is_held(path: Path) -> bool:
     except OSError:
         return True
     return False
+
+
+def files_in_use(directory: Path = SHM_DIRECTORY) -> set[str]:
+    """Names of the files of ``directory`` that any process we may inspect maps or holds open."""
+    prefix = str(directory.resolve()) + "/"
+    used: set[str] = set()
+    for pid in (p for p in os.listdir("/proc") if p.isdigit()):
+        try:
+            with open(f"/proc/{pid}/maps") as maps:
+                for line in maps:
+                    path = line.rstrip("\n").split(maxsplit=5)[-1]
+                    if path.startswith(prefix):
+                        used.add(path[len(prefix) :].removesuffix(" (deleted)"))
+            for fd in os.listdir(f"/proc/{pid}/fd"):
+                with contextlib.suppress(OSError):
+                    target = os.readlink(f"/proc/{pid}/fd/{fd}")
+                    if target.startswith(prefix):
+                        used.add(target[len(prefix) :])
+        except (FileNotFoundError, PermissionError, ProcessLookupError):
+            continue  # exited meanwhile, or not ours to inspect (see the module docstring)
+    return used
 
 
 def _companions(lock_name: str, port: bool) -> list[str]:
@@ -105,4 +136,36 @@ def clean_zombies(
                 pass
             except OSError:
                 continue
+    _clean_lockless_ports(directory, keep, now, min_age_s, dry_run, report)
     return report
+
+
+def _clean_lockless_ports(
+    directory: Path, keep: set[str] | None, now: float, min_age_s: float, dry_run: bool, report: CleanReport
+) -> None:
+    names = fastdds_files(directory)
+    candidates = [
+        n for n in sorted(names)
+        if PORT.match(n) and f"{n}_el" not in names and f"{n}_sl" not in names and (keep is None or n not in keep)
+    ]  # fmt: skip
+    if not candidates:
+        return
+    used = files_in_use(directory)
+    for name in candidates:
+        files = [name, f"sem.{name}_mutex"]
+        try:
+            young = now - (directory / name).stat().st_mtime < min_age_s
+        except FileNotFoundError:
+            continue
+        if young or any(f in used for f in files):
+            report.ports_in_use += 1
+            continue
+        report.zombie_ports += 1
+        for file in files:
+            path = directory / file
+            if (keep is not None and file in keep) or not path.exists():
+                continue
+            if not dry_run:
+                with contextlib.suppress(FileNotFoundError):
+                    path.unlink()
+            report.removed.append(file)

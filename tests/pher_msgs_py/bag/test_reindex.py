@@ -71,7 +71,9 @@ def _chunk_offsets(mcap: Path) -> list[tuple[int, int]]:
     scan = McapScan()
     with mcap.open("rb") as handle:
         handle.seek(8)
-        return [(o, RECORD_FRAME + len(b)) for o, op, b in _records(handle, mcap.stat().st_size, scan) if op == OPCODE_CHUNK]
+        return [
+            (o, RECORD_FRAME + len(b)) for o, op, b in _records(handle, mcap.stat().st_size, scan) if op == OPCODE_CHUNK
+        ]
 
 
 def _chunks_with_counts(mcap: Path, size: int) -> list[tuple[int, int, int]]:
@@ -179,15 +181,21 @@ def test_cli_reindex_reports_the_loss_then_info_and_episodes_use_the_split(tmp_p
     mcap = bag / "split_0001" / "split_0001.mcap"
     offset, length = _chunk_offsets(mcap)[-1]
     mcap.write_bytes(mcap.read_bytes()[: offset + length // 2])  # the killed split's last chunk is cut in half
-    info = subprocess.run([sys.executable, "-m", "pher_msgs_py.tools.bag", "info", str(bag)], capture_output=True, text=True)
+    info = subprocess.run(
+        [sys.executable, "-m", "pher_msgs_py.tools.bag", "info", str(bag)], capture_output=True, text=True
+    )
     assert info.returncode == 1 and "split_0001: not closed" in info.stdout and "reindex" in info.stdout
-    result = subprocess.run([sys.executable, "-m", "pher_msgs_py.tools.bag", "reindex", str(bag)], capture_output=True, text=True)
+    result = subprocess.run(
+        [sys.executable, "-m", "pher_msgs_py.tools.bag", "reindex", str(bag)], capture_output=True, text=True
+    )
     assert result.returncode == 0, result.stderr
     assert "split_0000: intact, not touched" in result.stdout
     assert "split_0001: recovered" in result.stdout
     assert f"lost {length // 2} bytes" in result.stdout  # the half chunk, its messages counted
     assert "episodes incomplete in the bag: 1" in result.stdout and "sim_a episode 5" in result.stdout
-    info = subprocess.run([sys.executable, "-m", "pher_msgs_py.tools.bag", "info", str(bag)], capture_output=True, text=True)
+    info = subprocess.run(
+        [sys.executable, "-m", "pher_msgs_py.tools.bag", "info", str(bag)], capture_output=True, text=True
+    )
     assert info.returncode == 0, info.stderr
     episodes = subprocess.run(
         [sys.executable, "-m", "pher_msgs_py.tools.bag", "episodes", str(bag)], capture_output=True, text=True
