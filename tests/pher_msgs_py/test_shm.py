@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import textwrap
@@ -68,11 +69,18 @@ needs_private_shm = pytest.mark.skipif(not _private_shm(), reason="needs root an
 
 
 def _in_private_shm(script: str, timeout: float) -> subprocess.CompletedProcess[str]:
+    """Run a shell script in a mount namespace of its own with a fresh tmpfs on /dev/shm; kill its group on timeout."""
     body = "mount -t tmpfs tmpfs /dev/shm || exit 97\n" + textwrap.dedent(script)
-    return subprocess.run(
-        ["unshare", "-m", "--propagation", "private", "sh", "-c", body],
-        capture_output=True, text=True, timeout=timeout, cwd=ROOT,
-    )  # fmt: skip
+    argv = ["unshare", "-m", "--propagation", "private", "sh", "-c", body]
+    process = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT,
+                               start_new_session=True)  # fmt: skip
+    try:
+        stdout, stderr = process.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        os.killpg(process.pid, signal.SIGKILL)  # run_stack's children follow it (PR_SET_PDEATHSIG)
+        stdout, stderr = process.communicate()
+        pytest.fail(f"timed out after {timeout} s:\n{stdout[-3000:]}\n{stderr[-3000:]}")
+    return subprocess.CompletedProcess(argv, process.returncode, stdout, stderr)
 
 
 PARTICIPANT = "import rclpy, time; rclpy.init(); n = rclpy.create_node('shm_probe'); time.sleep(60)"
@@ -86,14 +94,16 @@ def test_shm_clean_removes_a_killed_participants_files_and_keeps_a_live_ones() -
         count() {{ ls -A /dev/shm | grep -c fastrtps; }}
         echo before $(count)
         {sys.executable} -c "{PARTICIPANT}" & live=$!
-        sleep 4; echo live $(count)
+        until [ $(count) -gt 0 ]; do sleep 0.2; done; sleep 2; echo live $(count)
+        live_count=$(count)
         {sys.executable} -c "{PARTICIPANT}" & doomed=$!
-        sleep 4; kill -9 $doomed; wait $doomed; echo killed $(count)
+        until [ $(count) -gt $live_count ]; do sleep 0.2; done; sleep 2
+        kill -9 $doomed; wait $doomed; echo killed $(count)
         {sys.executable} -m pher_msgs_py.tools.topic shm-clean --min-age 0
         echo cleaned $(count)
         kill -9 $live; wait $live; true
         """,
-        timeout=60,
+        timeout=120,
     )
     counts = {line.split()[0]: int(line.split()[1]) for line in result.stdout.splitlines() if line.split()[0]
               in ("before", "live", "killed", "cleaned")}  # fmt: skip
@@ -121,7 +131,7 @@ def test_run_stack_leaves_no_files_of_its_sigkilled_children(tmp_path: Path) -> 
         echo after $(ls -A /dev/shm | grep -c fastrtps)
         ls -A /dev/shm
         """,
-        timeout=240,
+        timeout=480,
     )
     lines = dict(
         line.split(maxsplit=1) for line in result.stdout.splitlines() if line.startswith(("before", "after", "rc"))

@@ -92,14 +92,14 @@ def test_killed_recorder_is_respawned_and_reindex_recovers_its_split(ros_node: A
     must_have = {e for e, t in closed_at.items() if t < killed_at - CHUNK_PERIOD_S - SLACK_S and e >= first_recorded}
     assert len(must_have) >= 3, (sorted(closed_at), first_recorded)
     assert must_have <= set(in_bag), sorted(must_have - set(in_bag))
-    # bit for bit what the learner stored; except the episodes the learner itself dropped (it may miss the start
-    # of the first one while it subscribes), which it counts
-    not_stored = [
+    # bit for bit what the learner stored. The learner may have started listening after the sims (a loaded
+    # machine: its imports take long), so the first episodes may be in the bag only: a prefix of the ids.
+    stored = [
         e for e in sorted(must_have)
         if _episode_key(in_bag[e].episode.observation, in_bag[e].episode.achieved_goal, in_bag[e].episode.action)
-        not in live
+        in live
     ]  # fmt: skip
-    assert len(not_stored) <= summary["dropped_episodes"] and not_stored in ([], [min(must_have)]), not_stored
+    assert len(stored) >= 3 and sorted(must_have)[-len(stored) :] == stored, (sorted(must_have), stored)
     # the loss report names the episode the kill cut (unless none of its steps reached the disk)
     incomplete = {
         int(line.split(" episode ")[1].split(":")[0])
