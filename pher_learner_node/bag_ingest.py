@@ -7,7 +7,7 @@ the same handling as ``learner_node`` (see :class:`_BagStream`) into the same
 flushes it. A bag of ``/pher/*/step`` alone also works (unsized decoding, any episode length). Episodes of
 *every* sim are returned with their ``sim_id``; a trainer that keeps eval sims apart filters on it.
 
-Splits that are not closed (recorder killed) or are corrupt are skipped and listed in
+Splits that are not closed (recorder killed) or are corrupt are skipped (`pher-bag reindex` recovers them) and listed in
 ``IngestResult.problems``; ``strict=True`` turns any such problem into a :class:`BagIngestError`.
 With several paths, each bag is assembled on its own (episodes never join across bags).
 """

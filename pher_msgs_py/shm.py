@@ -70,11 +70,11 @@ def lock_is_held(path: Path) -> bool:
     return False
 
 
-def files_in_use(directory: Path = SHM_DIRECTORY) -> set[str]:
-    """Names of the files of ``directory`` that any process we may inspect maps or holds open."""
+def files_in_use(directory: Path = SHM_DIRECTORY, ignore_pids: frozenset[int] = frozenset()) -> set[str]:
+    """Names of the files of ``directory`` that any process we may inspect (but ``ignore_pids``) maps or holds open."""
     prefix = str(directory.resolve()) + "/"
     used: set[str] = set()
-    for pid in (p for p in os.listdir("/proc") if p.isdigit()):
+    for pid in (p for p in os.listdir("/proc") if p.isdigit() and int(p) not in ignore_pids):
         try:
             with open(f"/proc/{pid}/maps") as maps:
                 for line in maps:
@@ -97,9 +97,17 @@ def _companions(lock_name: str, port: bool) -> list[str]:
 
 
 def clean_zombies(
-    directory: Path = SHM_DIRECTORY, keep: set[str] | None = None, min_age_s: float = 1.0, dry_run: bool = False
+    directory: Path = SHM_DIRECTORY,
+    keep: set[str] | None = None,
+    min_age_s: float = 1.0,
+    dry_run: bool = False,
+    ignore_own_process: bool = False,
 ) -> CleanReport:
-    """Remove unused Fast DDS segments and ports (see the module docstring); ``keep``: names never touched."""
+    """Remove unused Fast DDS segments and ports (see the module docstring); ``keep``: names never touched.
+
+    ``ignore_own_process``: this process's own mappings do not count as use (a caller whose ROS contexts are
+    all shut down: Fast DDS keeps the port segments it used mapped until the process exits).
+    """
     report = CleanReport()
     now = time.time()
     for name in sorted(fastdds_files(directory)):
@@ -136,12 +144,19 @@ def clean_zombies(
                 pass
             except OSError:
                 continue
-    _clean_lockless_ports(directory, keep, now, min_age_s, dry_run, report)
+    ignore = frozenset({os.getpid()}) if ignore_own_process else frozenset()
+    _clean_lockless_ports(directory, keep, now, min_age_s, dry_run, report, ignore)
     return report
 
 
 def _clean_lockless_ports(
-    directory: Path, keep: set[str] | None, now: float, min_age_s: float, dry_run: bool, report: CleanReport
+    directory: Path,
+    keep: set[str] | None,
+    now: float,
+    min_age_s: float,
+    dry_run: bool,
+    report: CleanReport,
+    ignore_pids: frozenset[int],
 ) -> None:
     names = fastdds_files(directory)
     candidates = [
@@ -150,7 +165,7 @@ def _clean_lockless_ports(
     ]  # fmt: skip
     if not candidates:
         return
-    used = files_in_use(directory)
+    used = files_in_use(directory, ignore_pids)
     for name in candidates:
         files = [name, f"sem.{name}_mutex"]
         try:

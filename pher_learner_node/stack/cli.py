@@ -218,7 +218,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     shm_before = snapshot()
     outcome = run_monitor(supervisor, settings, discovery, show_progress=not args.no_progress)
-    shm = clean_zombies(keep=shm_before, min_age_s=0.0)  # every child has exited: what is unlocked is theirs
+    # every child has exited and our own ROS context is shut down: what no one holds or maps is a leftover
+    shm = clean_zombies(keep=shm_before, min_age_s=0.0, ignore_own_process=True)
     summary = {**outcome, "run_dir": str(run_dir), "respawns": {n: s.respawns for n, s in supervisor.children.items()}}
     summary["shm_cleaned"] = {"segments": shm.zombie_segments, "ports": shm.zombie_ports, "files": len(shm.removed)}
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=str))
