@@ -70,25 +70,35 @@ def lock_is_held(path: Path) -> bool:
     return False
 
 
-def files_in_use(directory: Path = SHM_DIRECTORY, ignore_pids: frozenset[int] = frozenset()) -> set[str]:
-    """Names of the files of ``directory`` that any process we may inspect (but ``ignore_pids``) maps or holds open."""
+def files_in_use(directory: Path = SHM_DIRECTORY, ignore_pids: frozenset[int] = frozenset()) -> set[tuple[int, int]]:
+    """``(device, inode)`` of every file under ``directory`` that a process we may inspect (but ``ignore_pids``)
+    maps or holds open. By identity, not name: another mount namespace's /dev/shm has files of the same names."""
     prefix = str(directory.resolve()) + "/"
-    used: set[str] = set()
+    used: set[tuple[int, int]] = set()
     for pid in (p for p in os.listdir("/proc") if p.isdigit() and int(p) not in ignore_pids):
         try:
             with open(f"/proc/{pid}/maps") as maps:
                 for line in maps:
-                    path = line.rstrip("\n").split(maxsplit=5)[-1]
-                    if path.startswith(prefix):
-                        used.add(path[len(prefix) :].removesuffix(" (deleted)"))
+                    fields = line.split(maxsplit=5)
+                    if len(fields) == 6 and fields[5].startswith(prefix):
+                        major, minor = (int(x, 16) for x in fields[3].split(":"))
+                        used.add((os.makedev(major, minor), int(fields[4])))
             for fd in os.listdir(f"/proc/{pid}/fd"):
                 with contextlib.suppress(OSError):
-                    target = os.readlink(f"/proc/{pid}/fd/{fd}")
-                    if target.startswith(prefix):
-                        used.add(target[len(prefix) :])
+                    if os.readlink(f"/proc/{pid}/fd/{fd}").startswith(prefix):
+                        status = os.stat(f"/proc/{pid}/fd/{fd}")
+                        used.add((status.st_dev, status.st_ino))
         except (FileNotFoundError, PermissionError, ProcessLookupError):
             continue  # exited meanwhile, or not ours to inspect (see the module docstring)
     return used
+
+
+def _identity(path: Path) -> tuple[int, int] | None:
+    try:
+        status = path.stat()
+    except FileNotFoundError:
+        return None
+    return status.st_dev, status.st_ino
 
 
 def _companions(lock_name: str, port: bool) -> list[str]:
@@ -172,7 +182,7 @@ def _clean_lockless_ports(
             young = now - (directory / name).stat().st_mtime < min_age_s
         except FileNotFoundError:
             continue
-        if young or any(f in used for f in files):
+        if young or any(_identity(directory / f) in used for f in files):
             report.ports_in_use += 1
             continue
         report.zombie_ports += 1
