@@ -30,6 +30,7 @@ from io import BytesIO
 from pathlib import Path
 from typing import BinaryIO
 
+import yaml
 from mcap.data_stream import ReadDataStream
 from mcap.records import Channel, Chunk, Message, MessageIndex, Schema
 from mcap.stream_reader import breakup_chunk
@@ -85,7 +86,8 @@ class McapScan:
     """Offset where the scan stopped before a DataEnd record (truncated, unclosed or garbled), else None."""
     unreadable_reason: str = ""
     tail_messages: int = 0
-    """Complete Message records in a chunk cut off by the end of the file (lost: their CRC cannot be checked)."""
+    """Messages lost at the end: the whole Message records of a chunk cut off by the end of the file (their CRC
+    cannot be checked), or, for a split that was closed, all that its metadata.yaml counts beyond the rest."""
 
     @property
     def bytes_lost(self) -> int:
@@ -273,6 +275,15 @@ def _storage_file(split: Path) -> Path | None:
     return preferred if preferred in files else (files[0] if files else None)
 
 
+def _metadata_message_count(split: Path) -> int | None:
+    """The message count a closed split's ``metadata.yaml`` states, if it is readable."""
+    try:
+        info = yaml.safe_load((split / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+        return int(info["message_count"])
+    except (OSError, yaml.YAMLError, KeyError, TypeError, ValueError):
+        return None
+
+
 def recover_split(split: Path, reason: str) -> SplitRecovery:
     """Rewrite one split from its intact records (see the module docstring); the original is kept as ``*.orig``."""
     source = _storage_file(split)
@@ -284,14 +295,23 @@ def recover_split(split: Path, reason: str) -> SplitRecovery:
     scan = McapScan()
     episodes: dict[str, int] = {}
     registered: set[int] = set()
+    unusable: set[int] = set()
     try:
         for channel, message in scan_mcap(source, scan):
             if channel.id not in registered:
                 schema = scan.schemas.get(channel.schema_id)
-                writer.add_connection(
-                    channel.topic, schema.name if schema else "?", channel.metadata.get("offered_qos_profiles", "")
-                )
+                try:
+                    if schema is None:
+                        raise KeyError(channel.schema_id)
+                    qos = channel.metadata.get("offered_qos_profiles", "")
+                    writer.add_connection(channel.topic, schema.name, qos)
+                except KeyError:  # its schema was in a damaged chunk, or is no Jazzy type: its messages are lost
+                    unusable.add(channel.id)
                 registered.add(channel.id)
+            if channel.id in unusable:
+                scan.orphan_messages += 1
+                scan.messages -= 1
+                continue
             writer.write(channel.topic, message.log_time, message.data, message.sequence)
             if is_step_topic(channel.topic) and writer.msgtype(channel.topic) == STEP_TYPE:
                 try:
@@ -306,6 +326,9 @@ def recover_split(split: Path, reason: str) -> SplitRecovery:
         (split / temporary_name).unlink(missing_ok=True)
         return SplitRecovery(split, RecoveryStatus.UNRECOVERABLE, f"{reason}; {error}")
     entries = writer.finish()
+    written = _metadata_message_count(split)
+    if written is not None:  # a closed split's metadata says how many there were: the exact loss
+        scan.tail_messages += max(0, written - scan.messages - scan.messages_lost)
     recovery = SplitRecovery(
         split, RecoveryStatus.RECOVERED, reason,
         messages_recovered=scan.messages,

@@ -133,8 +133,8 @@ def test_split_truncated_at_a_random_byte_recovers_its_intact_prefix(tmp_path: P
     whole = [n for o, length, n in _chunks_with_counts(original, len(data)) if o + length <= cut]
     assert split.messages_recovered == len(tail) == sum(whole)
     assert split.bytes_lost == (cut - split.unreadable_from if split.unreadable_from is not None else 0)
-    # the loss report counts the messages of the chunk the cut went through, when it cut one
-    assert len(tail) + split.messages_lost <= len(second)
+    # the split was closed: its metadata.yaml says how many messages it held, so the loss count is exact
+    assert len(tail) + split.messages_lost == len(second)
     episodes = episodes_from_bags([bag], strict=True)  # what train_local --from-bag reads
     stored = {e.episode_id for e in episodes.episodes}
     assert set(range(4)) <= stored
