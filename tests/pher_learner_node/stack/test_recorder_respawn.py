@@ -24,6 +24,7 @@ from std_msgs.msg import Float64MultiArray
 from pher_learner_node.bag_ingest import episodes_from_bags
 from pher_learner_node.checkpoint import load_checkpoint
 from pher_msgs_py import LearnerStats, StepRecord
+from pher_msgs_py.bag import open_bag_set
 from pher_msgs_py.shm import clean_zombies, fastdds_files
 from pher_msgs_py.topics import LEARNER_STATS_TOPIC, STATS_QOS, STEP_QOS, step_topic
 from tests.harness.processes import spin_until
@@ -80,6 +81,9 @@ def test_killed_recorder_is_respawned_and_reindex_recovers_its_split(ros_node: A
     )
     assert result.returncode == 0 and "split_0000: recovered" in result.stdout, result.stdout + result.stderr
     print(result.stdout)
+    last_on_disk = max(m.t_ns for m in open_bag_set(bag / "split_0000").messages()) / 1e9
+    print(f"loss window at SIGKILL: {killed_at - last_on_disk:.3f} s (chunk period {CHUNK_PERIOD_S} s)")
+    assert killed_at - last_on_disk <= CHUNK_PERIOD_S + SLACK_S
 
     recorded = episodes_from_bags([bag], strict=True)  # what train_local --from-bag reads
     in_bag = {e.episode_id: e for e in recorded.episodes if e.sim_id == "fetch_reach_0"}
@@ -110,7 +114,7 @@ def test_killed_recorder_is_respawned_and_reindex_recovers_its_split(ros_node: A
     assert not (incomplete & set(in_bag))
     # the SIGKILLed recorder's shared-memory files are gone: nothing new in /dev/shm is unowned (other
     # processes on the machine may add live ones meanwhile; test_shm_cleanup counts exactly, in a private one)
-    assert summary["shm_cleaned"]["segments"] >= 1, summary["shm_cleaned"]
+    assert summary["shm_cleaned"]["files"] >= 1, summary["shm_cleaned"]
     leftovers = clean_zombies(keep=shm_before, min_age_s=0.0, dry_run=True)
     assert leftovers.removed == [], leftovers
     assert_no_orphans(run_dir)
