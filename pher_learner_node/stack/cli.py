@@ -9,8 +9,8 @@ The run folder (``--out``, default ``runs/<time>_<env>_<replay>``) gets ``params
 ``run_config.json`` (the resolved config), ``logs/<node>.log``, ``progress.csv`` (one row per epoch,
 written by the learner), ``checkpoint.pt``, ``supervisor.json`` (pids, respawns, exit codes),
 ``summary.json`` and, at the end, ``success.png``. At the end it also removes the Fast DDS files its run
-left in /dev/shm whose owner is dead (a SIGKILLed child's; :mod:`pher_msgs_py.shm`). Ctrl-C (SIGINT) or SIGTERM stops every node cleanly:
-the learner writes its checkpoint; exit code 0. A crashed sim, policy or learner is respawned
+left in /dev/shm whose owner is dead (a SIGKILLed child's; :mod:`pher_msgs_py.shm`). Ctrl-C (SIGINT) or
+SIGTERM stops every node cleanly: the learner writes its checkpoint; exit code 0. A crashed sim, policy or learner is respawned
 (``--max-respawns``; the learner resumes from its checkpoint; the recorder of ``--record`` appends a new
 split, and the messages it missed meanwhile are counted in summary.json's ``dropped_messages``).
 """
