@@ -142,6 +142,8 @@ def test_killed_recorder_is_respawned_and_reindex_recovers_its_split(ros_node: A
     # the SIGKILLed recorder's shared-memory files are gone: nothing new in /dev/shm is unowned (other
     # processes on the machine may add live ones meanwhile; test_shm_cleanup counts exactly, in a private one)
     assert summary["shm_cleaned"]["files"] >= 1, summary["shm_cleaned"]
+    # (A lock-less port may still be mapped by this test's own participant when run_stack cleans, and be let go
+    # later: only the zombies of dead owners, whose lock files are free, are run_stack's to remove here.)
     leftovers = clean_zombies(keep=shm_before, min_age_s=0.0, dry_run=True)
-    assert leftovers.removed == [], leftovers
+    assert [name for name in leftovers.removed if name.endswith(("_el", "_sl"))] == [], leftovers
     assert_no_orphans(run_dir)
