@@ -46,6 +46,7 @@ from pher_learner_node.episode import Episode
 from pher_learner_node.learner_core import LearnerCore
 from pher_learner_node.params import flatten
 from pher_learner_node.run_csv import write_csv
+from pher_learner_node.tensorboard_log import TensorBoardLog
 from pher_msgs_py import LearnerStats, WeightsPayload
 
 CSV_COLUMNS = (
@@ -143,6 +144,8 @@ class LearnerLoop:
         self.test_episodes = 0
         self.episodes_ignored = 0
         self.rows: list[dict[str, float]] = []
+        self.tensorboard = (TensorBoardLog(out_dir, config.replay.capacity_transitions)
+                            if out_dir is not None else None)  # fmt: skip
         self.last_metrics: dict[str, float] = {}
         self.dropped_episodes: Callable[[], int] = lambda: 0
         self._epoch_sums: dict[str, float] = {}
@@ -327,6 +330,8 @@ class LearnerLoop:
         self.epoch = done.epoch
         if self.out_dir is not None:
             write_csv(self.out_dir / CSV_NAME, self.rows, CSV_COLUMNS)
+        if self.tensorboard is not None:
+            self.tensorboard.log_rows(self.rows)
         if self._rounds and self.config.train.test_episodes:
             self._request_round()
 
@@ -399,6 +404,8 @@ class LearnerLoop:
         self.test_success = float(loop["test_success"])
         self.test_episodes = int(loop["test_episodes"])
         self.rows = [dict(row) for row in loop["rows"]]
+        if self.tensorboard is not None:
+            self.tensorboard.logged = len(self.rows)  # the resumed rows are in the earlier event files
         self._wall_offset = float(loop["wall_s"])
         self._started = self.clock()
         self._epoch_sums = dict(loop["epoch_sums"])

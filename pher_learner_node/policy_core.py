@@ -22,6 +22,10 @@ first carries a new ``r`` becomes the eval snapshot. The core admits the next ``
 (counted at their step 0) and holds every other eval step 0 unanswered (the lockstep sim waits), so
 each round's episodes are driven by one fixed set of weights while training goes on.
 
+Standalone (:meth:`PolicyCore.serve_fixed`, the policy node's ``policy_file`` mode): one fixed actor
+(an exported ONNX file or a checkpoint, :mod:`pher_learner_node.policy_file`) serves every sim in EVAL
+mode; every episode is admitted (no rounds, no learner, no weights topic).
+
 End of training: a payload with metadata ``training_done = 1`` holds every new training episode.
 
 Throttle (``max_backlog_episodes`` > 0): the learner's weights metadata carries ``backlog_episodes``
@@ -48,6 +52,7 @@ from std_msgs.msg import Float64MultiArray, UInt8MultiArray
 from pher_learner_node.agent.policy import ActorPolicy
 from pher_learner_node.config import LearnerConfig
 from pher_learner_node.episode import EpisodeDims
+from pher_learner_node.policy_file import ActorFunction
 from pher_learner_node.step_codec import StepCodec, StepView
 from pher_msgs_py import ContractError, EnvSpec, PolicyStats, WeightsPayload
 
@@ -149,8 +154,10 @@ class PolicyCore:
         self.modes: dict[str, PolicyMode] = {}
         self.dims: EpisodeDims | None = None
         self.policy: ActorPolicy | None = None
-        self.train_actor: NumpyActor | None = None
-        self.eval_actor: NumpyActor | None = None
+        self.train_actor: ActorFunction | None = None
+        self.eval_actor: ActorFunction | None = None
+        self.fixed_actor: ActorFunction | None = None
+        """Set by :meth:`serve_fixed`: the standalone policy, every eval episode admitted."""
         self.counters = PolicyCounters()
         self.latency = LatencyWindow()
         self.pending: dict[str, StepView] = {}
@@ -179,6 +186,12 @@ class PolicyCore:
             raise ValueError(f"sim {spec.sim_id}: the actor outputs [-1, 1], the spec bounds differ")
         self.codecs[spec.sim_id] = StepCodec(spec)
         self.modes[spec.sim_id] = mode
+
+    def serve_fixed(self, actor: ActorFunction) -> None:
+        """Standalone mode: ``actor`` answers every (EVAL) sim, every episode; weights payloads are ignored."""
+        self.fixed_actor = actor
+        self.train_actor = actor
+        self.eval_actor = actor
 
     # -- steps -----------------------------------------------------------------------------------
     def on_step(self, sim_id: str, message: Float64MultiArray, received_s: float) -> None:
@@ -215,6 +228,10 @@ class PolicyCore:
         if self.modes[view.sim_id] is PolicyMode.EVAL:
             if self._eval_admitted.get(view.sim_id) == view.episode:
                 return True  # a republished step 0 of an admitted episode
+            if self.fixed_actor is not None:
+                self.counters.eval_episodes_admitted += 1
+                self._eval_admitted[view.sim_id] = view.episode
+                return True
             if self.eval_remaining <= 0 or self.eval_actor is None:
                 return False
             self.eval_remaining -= 1
@@ -279,6 +296,8 @@ class PolicyCore:
     # -- weights ---------------------------------------------------------------------------------
     def on_weights(self, message: UInt8MultiArray, now_s: float | None = None) -> bool:
         """Decode, check against the network and load; False (counted) on any problem."""
+        if self.fixed_actor is not None:
+            return False  # standalone: the policy file is the policy
         if self.policy is None:
             return False  # no spec yet: the latched payload is re-read when the first sim is added
         try:

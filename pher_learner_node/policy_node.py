@@ -12,6 +12,15 @@ used; the others are accepted so one params file serves learner and policy), plu
 - ``max_backlog_episodes`` (int, 0 = off): see :mod:`pher_learner_node.policy_core`.
 - ``stats_period_s`` (float): period of ``/pher/policy/stats``.
 
+Standalone mode (no learner): ``-p policy_file:=policy.onnx`` (an export of ``pher-export``) or
+``-p policy_file:=runs/x/checkpoint.pt`` serves every listed (``sim_ids`` and ``eval_sim_ids``) or
+discovered sim in EVAL mode (deterministic, every episode) with that fixed policy; the weights topic
+is not subscribed. A sim whose spec does not match the file (env id, contract version, sizes, action
+bounds) is never sent a command: a listed sim ends the node with exit code 2 and one error line naming
+the mismatch; a discovered one is logged and skipped. A missing or bad policy file: exit code 2.
+
+    pher-policy-node --ros-args -p policy_file:=policy.onnx -p sim_ids:="[fetch_reach_0]"
+
 Topics: subscribes ``/pher/<sim>/spec`` and ``/pher/<sim>/step`` per sim and the latched
 ``/pher/policy/weights``; publishes ``/pher/<sim>/joint_command`` and ``/pher/policy/stats``.
 
@@ -31,6 +40,7 @@ from collections.abc import Sequence
 from typing import Any
 
 import rclpy
+from rclpy.exceptions import ParameterUninitializedException
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -39,9 +49,10 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import ok, try_shutdown
 from std_msgs.msg import Float64MultiArray, String, UInt8MultiArray
 
-from pher_learner_node.config import LearnerConfig
+from pher_learner_node.config import ConfigError, LearnerConfig
 from pher_learner_node.params import flatten, unflatten
 from pher_learner_node.policy_core import PolicyCore, PolicyMode
+from pher_learner_node.policy_file import LoadedPolicy, PolicyFileError, load_policy_file
 from pher_msgs_py import ContractError, EnvSpec
 from pher_msgs_py.ros_env import ensure_ros_isolation
 from pher_msgs_py.teardown import arm_teardown_watchdog
@@ -69,7 +80,10 @@ def declare_learner_config(node: Node) -> LearnerConfig:
 
 def string_list(node: Node, name: str) -> list[str]:
     node.declare_parameter(name, Parameter.Type.STRING_ARRAY)
-    value = node.get_parameter(name).value
+    try:
+        value = node.get_parameter(name).value
+    except ParameterUninitializedException:  # declared by type only and not given: an empty list
+        return []
     if value is None:
         return []
     if isinstance(value, str):  # -p name:=a,b
@@ -88,13 +102,21 @@ class PolicyNode(Node):
         seed = int(self.declare_parameter("seed", 0).value)
         backlog = int(self.declare_parameter("max_backlog_episodes", 0).value)
         stats_period = float(self.declare_parameter("stats_period_s", 1.0).value)
+        policy_file = str(self.declare_parameter("policy_file", "").value)
         self.core = PolicyCore(self.config, seed, backlog)
+        self.standalone: LoadedPolicy | None = None
+        self.fatal_error: str | None = None
+        """A config error found while running (a listed sim that does not match the policy file)."""
+        if policy_file:
+            self.standalone = load_policy_file(policy_file)
+            self.core.serve_fixed(self.standalone.actor)
         self.command_publishers: dict[str, Publisher] = {}
         self._spec_subscriptions: dict[str, object] = {}
         self._step_subscriptions: dict[str, Any] = {}
         self._last_weights: UInt8MultiArray | None = None
         self.stats_publisher = self.create_publisher(Float64MultiArray, POLICY_STATS_TOPIC, STATS_QOS)
-        self.create_subscription(UInt8MultiArray, POLICY_WEIGHTS_TOPIC, self._on_weights, LATCHED_QOS)
+        if self.standalone is None:
+            self.create_subscription(UInt8MultiArray, POLICY_WEIGHTS_TOPIC, self._on_weights, LATCHED_QOS)
         self.create_timer(stats_period, self._publish_stats)
         self.discover = not self.sim_ids
         for sim_id in [*self.sim_ids, *self.eval_sim_ids]:
@@ -102,7 +124,14 @@ class PolicyNode(Node):
         if self.discover:
             self.create_timer(1.0, self._discover)
             self._discover()
-        self.log.info(f"serving {self.sim_ids or 'discovered sims'} (train) and {self.eval_sim_ids} (eval)")
+        if self.standalone is not None:
+            info = self.standalone.info
+            self.log.info(
+                f"standalone: {self.standalone.kind} policy {policy_file} ({info.env_id}, sha256 "
+                f"{self.standalone.sha256[:12]}) serving {[*self.sim_ids, *self.eval_sim_ids] or 'discovered sims'} (eval)"
+            )
+        else:
+            self.log.info(f"serving {self.sim_ids or 'discovered sims'} (train) and {self.eval_sim_ids} (eval)")
 
     # -- sims ------------------------------------------------------------------------------------
     def _discover(self) -> None:
@@ -123,10 +152,15 @@ class PolicyNode(Node):
             return  # a respawned sim re-announces the same spec
         try:
             spec = EnvSpec.from_msg(message)
-            mode = PolicyMode.EVAL if sim_id in self.eval_sim_ids else PolicyMode.TRAIN
+            standalone = self.standalone is not None
+            mode = PolicyMode.EVAL if standalone or sim_id in self.eval_sim_ids else PolicyMode.TRAIN
+            if self.standalone is not None:
+                self.standalone.info.check_spec(spec)
             self.core.add_sim(spec, mode)
         except (ContractError, ValueError) as error:
             self.log.error(f"not serving {sim_id}: {error}")
+            if self.standalone is not None and sim_id in (*self.sim_ids, *self.eval_sim_ids):
+                self.fatal_error = f"sim {sim_id} does not match the policy file {self.standalone.path}: {error}"
             return
         self.command_publishers[sim_id] = self.create_publisher(Float64MultiArray, command_topic(sim_id), COMMAND_QOS)
         self._step_subscriptions[sim_id] = self.create_subscription(
@@ -184,13 +218,17 @@ class PolicyNode(Node):
 
     def spin(self, executor: Executor, stop: threading.Event) -> None:
         """Take one callback; if it left a record pending, batch it with any other waiting ones."""
-        while ok(context=self.context) and not stop.is_set():
+        while ok(context=self.context) and not stop.is_set() and self.fatal_error is None:
             executor.spin_once(timeout_sec=0.2)
             if not self.core.pending:
                 continue
             if len(self._step_subscriptions) > 1:
                 self._take_waiting_steps()
             self.answer_pending()
+
+
+EXIT_CONFIG_ERROR = 2
+"""A bad parameter or policy file: the supervisor never respawns a child that exits with it."""
 
 
 def make_executor() -> Executor:
@@ -219,11 +257,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     node = None
     code = 1  # the interpreter's status for an exception escaping from here
     try:
-        node = PolicyNode()
+        try:
+            node = PolicyNode()
+        except (PolicyFileError, ConfigError) as error:
+            print(f"pher_policy_node: error: {error}", file=sys.stderr)
+            code = EXIT_CONFIG_ERROR
+            return code
         executor = make_executor()
         executor.add_node(node)
         node.spin(executor, stop)
         code = 0
+        if node.fatal_error is not None:
+            print(f"pher_policy_node: error: {node.fatal_error}", file=sys.stderr)
+            code = EXIT_CONFIG_ERROR
     except (KeyboardInterrupt, ExternalShutdownException):
         code = 0
     finally:

@@ -4,7 +4,8 @@ Each epoch: ``cycles_per_epoch`` x (collect ``episodes_per_cycle`` episodes with
 lockstep envs and the exploring policy, then ``updates_per_cycle`` updates), then
 ``test_episodes`` deterministic episodes on separate test envs → test success (mean final
 is_success). The run folder ``--out`` holds ``config.yaml``, ``progress.csv`` (one row per epoch),
-``checkpoint.pt`` (after every epoch) and ``success.png``. ``--resume`` reloads the checkpoint
+``checkpoint.pt`` (after every epoch), ``tensorboard/`` (event files, :mod:`pher_learner_node.tensorboard_log`)
+and ``success.png``. ``--resume`` reloads the checkpoint
 (config, learner, envs, RNGs, CSV rows) and continues bit-for-bit; ``--epochs`` may then raise the
 total. CLI: every config field as ``--<section>.<field>`` plus the short aliases below.
 """
@@ -31,6 +32,7 @@ from pher_learner_node.learner_core import LearnerCore
 from pher_learner_node.params import add_arguments, flatten, overrides_from_args, unflatten
 from pher_learner_node.rollout import LockstepEnvs
 from pher_learner_node.run_csv import write_csv
+from pher_learner_node.tensorboard_log import TensorBoardLog
 
 ALIASES = {
     "--env": "train.env_id",
@@ -74,6 +76,7 @@ class LocalTrainer:
         self.env_steps = 0
         self.wall_s = 0.0
         self.rows: list[dict[str, float]] = []
+        self.tensorboard = TensorBoardLog(self.out_dir, config.replay.capacity_transitions)
         self.progress: Any = None
         """The tqdm bar while :meth:`train` runs (advanced once per cycle)."""
 
@@ -203,6 +206,7 @@ class LocalTrainer:
         self.env_steps = int(trainer["env_steps"])
         self.wall_s = float(trainer["wall_s"])
         self.rows = [dict(row) for row in trainer["rows"]]
+        self.tensorboard.logged = len(self.rows)  # the resumed rows are in the earlier event files
         self.rollout_rng.bit_generator.state = trainer["rollout_rng"]
         random.setstate(trainer["python_rng"])
         self.envs.load_state(trainer["envs"])
@@ -212,6 +216,7 @@ class LocalTrainer:
     def save(self) -> None:
         save_checkpoint(self.out_dir / CHECKPOINT_NAME, self.state_dict())
         write_csv(self.out_dir / "progress.csv", self.rows, CSV_COLUMNS)
+        self.tensorboard.log_rows(self.rows)
 
     def train(self, show_progress: bool = True) -> list[dict[str, float]]:
         """Run until ``train.epochs`` epochs are done, checkpointing after each."""
@@ -230,6 +235,7 @@ class LocalTrainer:
         return self.rows
 
     def close(self) -> None:
+        self.tensorboard.close()
         self.envs.close()
         if self.test_envs is not None:
             self.test_envs.close()

@@ -98,6 +98,7 @@ class RosGoalEnv(gym.Env[Observation, npt.NDArray[np.float32]]):
         )
         self._reset_client = self.node.create_client(Trigger, topics.reset_service(sim_id))
         self._parameter_client: Any = None
+        self._reward_env: gym.Env[Any, Any] | None = None
         self.sim_spec = self._wait_for_spec(spec_timeout_s)
         self.sizes = self.sim_spec.sizes
         goal_box = gym.spaces.Box(-np.inf, np.inf, (self.sim_spec.goal_size,), np.float64)
@@ -161,10 +162,17 @@ class RosGoalEnv(gym.Env[Observation, npt.NDArray[np.float32]]):
         return self._observation(record), record.reward, record.terminated, record.truncated, self._info(record)
 
     def compute_reward(self, achieved_goal: Any, desired_goal: Any, info: Any) -> Any:
-        """Not available remotely: use ``gym.make(spec.env_id).unwrapped.compute_reward`` (vectorized, pure)."""
-        raise NotImplementedError(
-            "RosGoalEnv.compute_reward: use gym.make(env.sim_spec.env_id).unwrapped.compute_reward"
-        )
+        """The env's own ``compute_reward``, evaluated locally (pure and vectorized: no round trip).
+
+        Built once from ``gym.make(sim_spec.env_id).unwrapped`` (the same task the sim runs), so HER
+        learners (e.g. Stable-Baselines3's ``HerReplayBuffer``) can relabel goals: for Fetch
+        ``r = -(‖ag - g‖ > 0.05)`` per row, for Hand the position/rotation thresholds of the env.
+        """
+        if self._reward_env is None:
+            import pher_sim_node.envs  # noqa: F401 - registers the gymnasium-robotics envs
+
+            self._reward_env = gym.make(self.sim_spec.env_id)
+        return self._reward_env.unwrapped.compute_reward(achieved_goal, desired_goal, info)  # type: ignore[attr-defined]
 
     def close(self) -> None:
         if getattr(self, "node", None) is None:
@@ -174,6 +182,9 @@ class RosGoalEnv(gym.Env[Observation, npt.NDArray[np.float32]]):
         self.node = None  # type: ignore[assignment]
         if self._own_context:
             self._context.try_shutdown()
+        if self._reward_env is not None:
+            self._reward_env.close()
+            self._reward_env = None
         super().close()
 
     # ---- helpers ------------------------------------------------------------------------------------

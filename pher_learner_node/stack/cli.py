@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Any
 
 from pher_learner_node.config import LearnerConfig
+from pher_learner_node.front_door import check_env_id, check_new_or_empty_dir, check_output_dir
 from pher_learner_node.params import add_arguments, overrides_from_args
 from pher_learner_node.stack.settings import CONFIG_DIR, SettingsError, StackSettings, resolve
 from pher_learner_node.stack.supervisor import ChildRole, ChildSpec, Supervisor
@@ -181,7 +182,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         settings, run_dir = prepare(args)
-    except (SettingsError, ValueError) as error:
+        check_env_id(settings.learner_config.train.env_id)  # before any child starts (they would exit 2)
+        check_output_dir(run_dir)
+        if args.record is not None:
+            check_new_or_empty_dir(args.record, "--record")
+    except (SettingsError, ValueError) as error:  # FrontDoorError is a ValueError
         print(f"run_stack: {error}", file=sys.stderr)
         return 2
     if args.record is not None and not RECORDER_MODULE.is_file():
@@ -223,8 +228,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         except (ValueError, OSError) as error:
             print(f"run_stack: no plot: {error}", file=sys.stderr)
     success = outcome.get("test_success")
+    failed = outcome.get("failed")
+    reason = f"{outcome['reason']} ({failed['child']}: {failed['error']})" if failed else outcome["reason"]
     print(
-        f"run_stack: {outcome['reason']}: epoch {outcome.get('epoch')} env_steps {outcome.get('env_steps')} "
+        f"run_stack: {reason}: epoch {outcome.get('epoch')} env_steps {outcome.get('env_steps')} "
         f"test_success {success if success is None or math.isnan(success) else round(success, 3)} "
         f"wall_s {outcome.get('wall_s', 0):.1f}; see {run_dir}",
         file=sys.stderr,

@@ -22,7 +22,7 @@ from std_msgs.msg import Float64MultiArray
 
 from pher_learner_node.stack.progress import Progress
 from pher_learner_node.stack.settings import StackSettings
-from pher_learner_node.stack.supervisor import EventKind, Supervisor
+from pher_learner_node.stack.supervisor import EXIT_CONFIG_ERROR, EventKind, Supervisor
 from pher_msgs_py import ContractError, LearnerStats, PolicyStats
 from pher_msgs_py.ros_env import DISCOVERY_VARIABLE, Discovery
 from pher_msgs_py.topics import LEARNER_STATS_TOPIC, POLICY_STATS_TOPIC, STATS_QOS
@@ -74,12 +74,15 @@ def run_monitor(
                         f"{supervisor.max_respawns}), log in logs/{event.name}.log"
                     )
                 else:
-                    failed = {"child": event.name, "exit_code": event.exit_code, "respawns": event.respawns}
+                    failed = {"child": event.name, "exit_code": event.exit_code, "respawns": event.respawns,
+                              "error": event.error_line}  # fmt: skip
             if failed:
                 reason = "failed"
+                why = ("a config error, never respawned" if failed["exit_code"] == EXIT_CONFIG_ERROR
+                       else f"may not be respawned (respawns {failed['respawns']}/{supervisor.max_respawns})")  # fmt: skip
                 progress.write(
-                    f"run_stack: {failed['child']} exited with {failed['exit_code']} and may not be respawned "
-                    f"(respawns {failed['respawns']}/{supervisor.max_respawns}); stopping. See its log."
+                    f"run_stack: {failed['child']} exited with {failed['exit_code']} ({why}); stopping. "
+                    f"Its last error: {failed['error'] or '(empty log)'} (logs/{failed['child']}.log)"
                 )
                 break
             if progress.last is not None and progress.last.epoch >= config.train.epochs:

@@ -5,7 +5,9 @@ terminal's Ctrl-C reaches only run_stack, which then stops the children in order
 ``<log_dir>/<name>.log`` (appended to across respawns). A child whose spec allows it is respawned
 after an unexpected exit, at most ``max_respawns`` times; its argv is rebuilt with the respawn count,
 so a respawned sim gets fresh episode ids and seeds and a respawned learner resumes from its checkpoint.
-Any other unexpected exit is a failure of the run. Each child also asks the kernel for SIGTERM when the
+Any other unexpected exit is a failure of the run, and so is an exit with :data:`EXIT_CONFIG_ERROR`
+(2, a bad parameter or input: a respawn would fail the same way), whatever the role; its event carries
+the child's last error line from its log. Each child also asks the kernel for SIGTERM when the
 supervisor dies (``PR_SET_PDEATHSIG``), so even a SIGKILLed run_stack leaves no orphans.
 
 :meth:`Supervisor.stop` sends SIGINT (the nodes' clean shutdown) to every child and waits up to each
@@ -29,6 +31,8 @@ from enum import Enum
 from pathlib import Path
 
 ArgvFactory = Callable[[int], Sequence[str]]
+EXIT_CONFIG_ERROR = 2
+"""A child's exit code for a config error (bad parameter, unsupported env id, bad file): never respawned."""
 
 
 class ChildRole(Enum):
@@ -77,6 +81,8 @@ class ChildEvent:
     name: str
     exit_code: int
     respawns: int
+    error_line: str = ""
+    """For a FAILED event: the last line of the child's log that reads like an error (else its last line)."""
 
 
 class Supervisor:
@@ -144,13 +150,15 @@ class Supervisor:
                 continue
             state.exit_codes.append(code)
             _kill_group(process.pid)
-            if state.spec.role.respawnable and state.respawns < self.max_respawns:
+            config_error = code == EXIT_CONFIG_ERROR
+            if state.spec.role.respawnable and state.respawns < self.max_respawns and not config_error:
                 state.respawns += 1
                 self._start(state)
                 events.append(ChildEvent(EventKind.RESPAWNED, state.spec.name, code, state.respawns))
             else:
                 state.process = None
-                events.append(ChildEvent(EventKind.FAILED, state.spec.name, code, state.respawns))
+                line = last_error_line(self.log_dir / f"{state.spec.name}.log")
+                events.append(ChildEvent(EventKind.FAILED, state.spec.name, code, state.respawns, line))
         if events:
             self.write_status()
         return events
@@ -202,6 +210,18 @@ class Supervisor:
     @property
     def respawns(self) -> int:
         return sum(state.respawns for state in self.children.values())
+
+
+def last_error_line(log: Path, tail_bytes: int = 16384) -> str:
+    """The last line of ``log`` containing "error" (any case), else its last non-empty line; "" if none."""
+    try:
+        with open(log, "rb") as handle:
+            handle.seek(max(0, handle.seek(0, os.SEEK_END) - tail_bytes))
+            lines = [line.strip() for line in handle.read().decode(errors="replace").splitlines() if line.strip()]
+    except OSError:
+        return ""
+    errors = [line for line in lines if "error" in line.lower()]
+    return (errors or lines or [""])[-1]
 
 
 def _die_with_parent() -> None:

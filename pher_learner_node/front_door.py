@@ -1,0 +1,74 @@
+"""Up-front checks of what a user typed, shared by every entry point (run_stack, evaluate, export,
+train_local, compare, config_search).
+
+Each check raises :class:`FrontDoorError` with one line naming the option and the problem; the entry
+point prints it and exits with :data:`EXIT_CONFIG_ERROR` (2) before it starts any process or
+writes anything else. The supervisor treats a child's exit code 2 the same way: a config error,
+never respawned (:mod:`pher_learner_node.stack.supervisor`).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+EXIT_CONFIG_ERROR = 2
+
+
+class FrontDoorError(ValueError):
+    """Bad user input (env id, path, file); the message is the one line to print."""
+
+
+def check_env_id(env_id: str, what: str = "--env") -> str:
+    """``env_id`` if this stack serves it, else FrontDoorError listing the supported ids."""
+    from pher_sim_node.envs import UnsupportedEnvError
+    from pher_sim_node.envs import check_env_id as check_served
+
+    try:
+        check_served(env_id)
+    except UnsupportedEnvError as error:
+        raise FrontDoorError(f"{what}: {error}") from None
+    return env_id
+
+
+def check_output_dir(path: Path, what: str = "--out") -> Path:
+    """Create ``path`` (and its parents) and prove it writable with a probe file; FrontDoorError if not."""
+    if path.exists() and not path.is_dir():
+        raise FrontDoorError(f"{what} {path}: exists and is not a folder")
+    probe = path / f".pher-write-probe-{os.getpid()}"
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as error:
+        raise FrontDoorError(f"{what} {path}: cannot create or write there ({error.strerror or error})") from None
+    return path
+
+
+def check_output_file(path: Path, what: str = "--out") -> Path:
+    """``path``'s folder is writable (created if needed) and ``path`` is not a folder."""
+    if path.is_dir():
+        raise FrontDoorError(f"{what} {path}: is a folder, expected a file name")
+    check_output_dir(path.parent if str(path.parent) else Path("."), what)
+    return path
+
+
+def check_input_file(path: Path, what: str) -> Path:
+    """``path`` is an existing, readable file."""
+    if not path.exists():
+        raise FrontDoorError(f"{what} {path}: no such file")
+    if not path.is_file():
+        raise FrontDoorError(f"{what} {path}: is not a file")
+    if not os.access(path, os.R_OK):
+        raise FrontDoorError(f"{what} {path}: not readable")
+    return path
+
+
+def check_new_or_empty_dir(path: Path, what: str) -> Path:
+    """``path`` does not exist yet (its parent is writable; nothing is created) or is an empty folder."""
+    if path.exists():
+        if not path.is_dir() or any(path.iterdir()):
+            raise FrontDoorError(f"{what} {path}: must be a new or empty folder")
+        return check_output_dir(path, what)
+    check_output_dir(path.parent, what)
+    return path
