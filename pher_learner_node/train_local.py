@@ -28,6 +28,7 @@ from pher_learner_node.agent.policy import ActorPolicy
 from pher_learner_node.bag_ingest import BagIngestError, episodes_from_bags
 from pher_learner_node.checkpoint import load_checkpoint, save_checkpoint
 from pher_learner_node.config import LearnerConfig
+from pher_learner_node.front_door import FrontDoorError, check_env_id, check_input_file, check_output_dir
 from pher_learner_node.learner_core import LearnerCore
 from pher_learner_node.params import add_arguments, flatten, overrides_from_args, unflatten
 from pher_learner_node.rollout import LockstepEnvs
@@ -278,6 +279,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     overrides = overrides_from_args(args, LearnerConfig)
     out: Path = args.out
+    try:  # before anything is built or written: one line, exit 2
+        if args.resume:
+            check_input_file(out / CHECKPOINT_NAME, "--resume")
+        else:
+            check_env_id(str(overrides.get("train.env_id", LearnerConfig().train.env_id)))
+        check_output_dir(out)
+        for bag in args.from_bag or []:
+            if not bag.is_dir():
+                raise FrontDoorError(f"--from-bag {bag}: no such folder")
+    except FrontDoorError as error:
+        print(f"train_local: error: {error}", file=sys.stderr)
+        return 2
     state: dict[str, Any] | None = None
     if args.resume:
         state = load_checkpoint(out / CHECKPOINT_NAME)

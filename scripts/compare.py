@@ -40,6 +40,7 @@ from pher_learner_node.experiments.grid import (
     steps_per_epoch,
 )
 from pher_learner_node.experiments.report import export_runs, load_runs, write_report
+from pher_learner_node.front_door import FrontDoorError, check_env_id, check_output_dir
 
 ALL_MODES = ("uniform", "per", "pher", "pher_weighted", "none")
 
@@ -68,6 +69,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     grid_dir: Path = args.grid_dir or REPOSITORY / "runs" / "compare" / args.env
     results_dir: Path = args.results_dir or REPOSITORY / "docs" / "results" / args.env
     status = 0
+    try:
+        check_env_id(args.env)
+        if not args.plot_only:
+            check_output_dir(grid_dir, "--grid-dir")
+    except FrontDoorError as error:
+        print(f"compare.py: error: {error}", file=sys.stderr)
+        return 2
     try:
         if not args.plot_only:
             if args.epochs is None and args.env_steps is None:

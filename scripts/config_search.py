@@ -50,6 +50,7 @@ from pher_learner_node.experiments.search import (  # noqa: E402
     run_search,
     summarize_candidate,
 )
+from pher_learner_node.front_door import FrontDoorError, check_env_id, check_output_dir  # noqa: E402
 
 FETCH_PUSH_CANDIDATES = (
     "default=",
@@ -98,6 +99,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     candidates: list[Candidate] = args.candidates or [parse_candidate(text) for text in FETCH_PUSH_CANDIDATES]
     search_dir: Path = args.search_dir or REPOSITORY / "runs" / "search" / args.env
     results_dir: Path = args.results_dir or REPOSITORY / "docs" / "results" / f"{args.env}-search"
+    try:
+        check_env_id(args.env)
+        if not args.plot_only:
+            check_output_dir(search_dir, "--search-dir")
+    except FrontDoorError as error:
+        print(f"config_search.py: error: {error}", file=sys.stderr)
+        return 2
     try:
         if not args.plot_only:
             per_epoch, warmup = steps_per_epoch(args.env, extra)
