@@ -11,13 +11,18 @@ least every epoch); the CSV stays the source of truth. Tags:
     throughput/env_steps_per_s                                         Δenv_steps / Δwall_s between rows
     progress/epoch, progress/updates, progress/episodes, stack/*       counters
 
-Without tensorboardX installed the log is off (one notice on stderr); training is unaffected.
+Events are written synchronously (tensorboardX's ``EventsWriter``, its record writer, not the
+queued ``SummaryWriter`` whose ``flush`` does not wait for its queue), so a row is on disk when
+:meth:`TensorBoardLog.log_rows` returns. Without tensorboardX installed the log is off (one notice on stderr); training is unaffected.
 """
 
 from __future__ import annotations
 
+import itertools
 import math
+import os
 import sys
+import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -39,6 +44,7 @@ TAGS = {
     "dropped_episodes": "stack/dropped_episodes",
     "weights_version": "stack/weights_version",
 }
+_OPENED = itertools.count()
 SKIPPED = ("env_steps", "wall_s")
 """The x axis and the clock (the clock becomes ``throughput/env_steps_per_s``)."""
 
@@ -57,13 +63,21 @@ class TensorBoardLog:
     def _open(self) -> Any:
         if self._writer is None and self._available:
             try:
-                from tensorboardX import SummaryWriter
+                from tensorboardX.event_file_writer import EventsWriter
             except ImportError:
                 self._available = False
                 print("tensorboard log off: tensorboardX is not installed (pip install tensorboardX)", file=sys.stderr)
                 return None
-            self._writer = SummaryWriter(logdir=str(self.folder), flush_secs=30)
+            self.folder.mkdir(parents=True, exist_ok=True)
+            # a unique name even for two writers opened in the same second (a resume right after a run)
+            self._writer = EventsWriter(str(self.folder / "events"), filename_suffix=f".{os.getpid()}.{next(_OPENED)}")
         return self._writer
+
+    def _add_scalar(self, tag: str, value: float, step: int) -> None:
+        from tensorboardX.proto.event_pb2 import Event
+        from tensorboardX.summary import scalar
+
+        self._writer.write_event(Event(wall_time=time.time(), step=step, summary=scalar(tag, value)))
 
     def log_rows(self, rows: Sequence[Mapping[str, float]]) -> int:
         """Write ``rows[self.logged:]`` and flush; returns how many were written."""
@@ -84,16 +98,16 @@ class TensorBoardLog:
             if name in SKIPPED or not isinstance(value, int | float) or isinstance(value, bool):
                 continue
             if math.isfinite(value):
-                self._writer.add_scalar(TAGS.get(name, f"other/{name}"), float(value), step)
+                self._add_scalar(TAGS.get(name, f"other/{name}"), float(value), step)
         if self.capacity and "buffer_transitions" in row:
-            self._writer.add_scalar("replay/buffer_fill", min(1.0, row["buffer_transitions"] / self.capacity), step)
+            self._add_scalar("replay/buffer_fill", min(1.0, row["buffer_transitions"] / self.capacity), step)
         if previous is not None:
             steps = row.get("env_steps", 0) - previous.get("env_steps", 0)
             seconds = row.get("wall_s", 0) - previous.get("wall_s", 0)
         else:
             steps, seconds = row.get("env_steps", 0), row.get("wall_s", 0)
         if seconds > 0:
-            self._writer.add_scalar("throughput/env_steps_per_s", steps / seconds, step)
+            self._add_scalar("throughput/env_steps_per_s", steps / seconds, step)
 
     def close(self) -> None:
         if self._writer is not None:
