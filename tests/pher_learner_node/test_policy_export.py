@@ -1,0 +1,171 @@
+"""Policy files: pher-export writes an ONNX graph + sidecar that onnxruntime runs exactly like the numpy policy;
+files that do not match a sim, are tampered with, or are not ours are refused without unpickling anything."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import pickle
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from pher_learner_node.policy_core import NumpyActor
+from pher_learner_node.policy_export import export_checkpoint, main, policy_from_checkpoint
+from pher_learner_node.policy_file import PolicyFileError, PolicyInfo, load_policy_file, sha256_of, sidecar_path
+from pher_learner_node.rollout import LockstepEnvs
+from pher_msgs_py import EnvSpec
+from pher_msgs_py.topics import CONTRACT_VERSION
+
+REPOSITORY = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture(scope="module")
+def exported(short_checkpoint: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("export") / "policy.onnx"
+    export_checkpoint(short_checkpoint, out)
+    return out
+
+
+def recorded_inputs(actor: NumpyActor, episodes: int = 4) -> tuple[np.ndarray, np.ndarray]:
+    """Observations and goals of real FetchReach episodes driven by the policy itself."""
+    envs = LockstepEnvs("FetchReach-v4", list(range(100, 100 + episodes)))
+    try:
+        batch, _ = envs.run(lambda o, g: actor(o, g))
+    finally:
+        envs.close()
+    observation = np.concatenate([e.observation for e in batch])
+    goal = np.concatenate([np.concatenate([e.desired_goal, e.desired_goal[-1:]]) for e in batch])
+    return observation, goal
+
+
+def test_onnxruntime_equals_the_numpy_and_torch_policy_on_recorded_observations(
+    short_checkpoint: Path, exported: Path
+) -> None:
+    policy, _ = policy_from_checkpoint(short_checkpoint)
+    numpy_actor = NumpyActor(policy)
+    observation, goal = recorded_inputs(numpy_actor)
+    assert observation.shape == (4 * 51, 10) and goal.shape == (4 * 51, 3)
+    onnx_actor = load_policy_file(exported).actor
+    expected = numpy_actor(observation, goal)
+    actions = onnx_actor(observation, goal)
+    assert actions.dtype == np.float32 and actions.shape == (4 * 51, 4)
+    np.testing.assert_allclose(actions, expected, rtol=0, atol=2e-6)  # float32 rounding
+    np.testing.assert_allclose(actions, policy.act(observation, goal, explore=False), rtol=0, atol=2e-6)
+    np.testing.assert_allclose(onnx_actor(observation[:1], goal[:1]), expected[:1], rtol=0, atol=2e-6)  # batch 1
+    # far outside the normalizer's range: the clip is folded into the graph too
+    np.testing.assert_allclose(onnx_actor(observation * 100, goal * 100), numpy_actor(observation * 100, goal * 100),
+                               rtol=0, atol=2e-6)  # fmt: skip
+
+
+def test_sidecar_describes_the_file_and_the_run_it_came_from(short_checkpoint: Path, exported: Path) -> None:
+    document = json.loads(sidecar_path(exported).read_text())
+    assert document["format"] == "pher_policy" and document["format_version"] == 1
+    assert document["env_id"] == "FetchReach-v4" and document["contract_version"] == CONTRACT_VERSION
+    assert (document["observation_size"], document["goal_size"], document["action_size"]) == (10, 3, 4)
+    assert document["action_low"] == [-1.0] * 4 and document["action_high"] == [1.0] * 4
+    assert document["observation_clip"] == 5.0 and document["hidden_size"] == 64
+    assert document["onnx_sha256"] == sha256_of(exported)
+    source = document["source"]
+    assert source["checkpoint_sha256"] == sha256_of(short_checkpoint) and source["epoch"] == 1
+    assert source["env_steps"] == 400 and source["replay_mode"] == "pher" and source["seed"] == 1
+
+
+def spec(**changes: object) -> EnvSpec:
+    base = {"sim_id": "reach", "env_id": "FetchReach-v4", "seed": 0, "observation_size": 10, "goal_size": 3,
+            "action_size": 4, "action_names": ("dx", "dy", "dz", "gripper"), "action_low": (-1.0,) * 4,
+            "action_high": (1.0,) * 4, "max_episode_steps": 50, "dt": 0.04}  # fmt: skip
+    return EnvSpec(**{**base, **changes})  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize(
+    ("field", "change"),
+    [
+        ("env_id", {"env_id": "FetchPush-v4"}),
+        ("observation_size", {"observation_size": 25}),
+        ("goal_size", {"goal_size": 7}),
+        ("action_size", {"action_size": 20, "action_names": tuple(f"a{i}" for i in range(20)),
+                         "action_low": (-1.0,) * 20, "action_high": (1.0,) * 20}),  # fmt: skip
+        ("action_high", {"action_high": (1.0, 1.0, 1.0, 0.5)}),
+    ],
+)
+def test_a_spec_mismatch_is_refused_naming_the_field(exported: Path, field: str, change: dict) -> None:
+    info = load_policy_file(exported).info
+    info.check_spec(spec())  # the matching sim passes
+    with pytest.raises(PolicyFileError, match=rf"policy {field} is .* but sim reach has"):
+        info.check_spec(spec(**change))
+
+
+def test_another_contract_version_is_refused(exported: Path) -> None:
+    info = dataclasses.replace(load_policy_file(exported).info, contract_version=CONTRACT_VERSION + 1)
+    with pytest.raises(PolicyFileError, match="policy contract_version is"):
+        info.check_spec(spec())
+
+
+def test_tampered_onnx_missing_sidecar_and_foreign_sidecar_are_refused(exported: Path, tmp_path: Path) -> None:
+    tampered = tmp_path / "tampered.onnx"
+    tampered.write_bytes(exported.read_bytes() + b"\0")
+    sidecar_path(tampered).write_text(sidecar_path(exported).read_text())
+    with pytest.raises(PolicyFileError, match="SHA-256"):
+        load_policy_file(tampered)
+    lonely = tmp_path / "lonely.onnx"
+    lonely.write_bytes(exported.read_bytes())
+    with pytest.raises(PolicyFileError, match="sidecar .* is missing"):
+        load_policy_file(lonely)
+    sidecar_path(lonely).write_text(json.dumps({"format": "pher_policy", "format_version": 99}))
+    with pytest.raises(PolicyFileError, match="format_version 99"):
+        load_policy_file(lonely)
+    with pytest.raises(PolicyFileError, match="no policy file"):
+        load_policy_file(tmp_path / "absent.onnx")
+
+
+class _Marker:
+    """Unpickling this would create a file: proof that a policy file is never unpickled."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+
+    def __reduce__(self) -> tuple[object, tuple[str]]:
+        return (Path.touch, (str(self.path),))  # type: ignore[return-value]
+
+
+def test_a_pickled_checkpoint_is_never_unpickled(tmp_path: Path) -> None:
+    marker = tmp_path / "unpickled"
+    evil = tmp_path / "checkpoint.pt"
+    torch.save({"schema": "pher_learner_checkpoint", "version": 1, "payload": {"x": _Marker(marker)}}, evil)
+    with pytest.raises(PolicyFileError):
+        load_policy_file(evil)
+    plain = tmp_path / "plain.pt"
+    plain.write_bytes(pickle.dumps(_Marker(marker)))
+    with pytest.raises(PolicyFileError):
+        load_policy_file(plain)
+    assert not marker.exists()
+
+
+def test_a_checkpoint_is_a_policy_file_too(short_checkpoint: Path) -> None:
+    loaded = load_policy_file(short_checkpoint)
+    assert loaded.kind == "checkpoint" and loaded.info.env_id == "FetchReach-v4"
+    assert loaded.sha256 == sha256_of(short_checkpoint)
+
+
+def test_pher_export_cli_writes_both_files_and_refuses_bad_input(short_checkpoint: Path, tmp_path: Path) -> None:
+    out = tmp_path / "cli" / "policy.onnx"
+    assert main([str(short_checkpoint), "--out", str(out)]) == 0
+    assert out.is_file() and sidecar_path(out).is_file()
+    assert PolicyInfo.from_json(sidecar_path(out).read_text(), "sidecar").onnx_sha256 == sha256_of(out)
+    script = [sys.executable, str(REPOSITORY / "scripts" / "export_policy.py")]
+    for args, message in (
+        ([str(tmp_path / "absent.pt"), "--out", str(out)], "checkpoint .*absent.pt: no such file"),
+        ([str(short_checkpoint), "--out", str(tmp_path / "policy.txt")], "must end in .onnx"),
+        ([str(short_checkpoint), "--out", "/proc/x/policy.onnx"], "cannot create or write"),
+        ([str(sidecar_path(out)), "--out", str(tmp_path / "p.onnx")], "corrupted or not a torch file: it holds objects other than tensors|not a torch file"),
+    ):
+        result = subprocess.run([*script, *args], capture_output=True, text=True, timeout=60)
+        assert result.returncode == 2, result.stderr
+        lines = result.stderr.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("pher-export: error: "), result.stderr
+        assert __import__("re").search(message, lines[0]), lines[0]
