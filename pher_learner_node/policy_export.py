@@ -68,7 +68,9 @@ def policy_from_checkpoint(path: Path) -> tuple[ActorPolicy, PolicyInfo]:
     except CheckpointError as error:
         text = str(error).splitlines()[0]
         if "Weights only load failed" in text:  # torch's multi-line explanation: it holds more than tensors
-            text = text[: text.index("Weights only load failed")] + "it holds objects other than tensors (never unpickled)"
+            text = (
+                text[: text.index("Weights only load failed")] + "it holds objects other than tensors (never unpickled)"
+            )
         raise PolicyFileError(text) from None
     except (KeyError, TypeError, ConfigError) as error:
         raise PolicyFileError(f"{path}: not a training checkpoint of this stack ({error!r})") from None

@@ -183,9 +183,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         settings, run_dir = prepare(args)
         check_env_id(settings.learner_config.train.env_id)  # before any child starts (they would exit 2)
-        check_output_dir(run_dir)
         if args.record is not None:
             check_new_or_empty_dir(args.record, "--record")
+        check_output_dir(run_dir)  # last: it creates the run folder
     except (SettingsError, ValueError) as error:  # FrontDoorError is a ValueError
         print(f"run_stack: {error}", file=sys.stderr)
         return 2

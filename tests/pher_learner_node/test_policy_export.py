@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import pickle
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -88,8 +89,15 @@ def spec(**changes: object) -> EnvSpec:
         ("env_id", {"env_id": "FetchPush-v4"}),
         ("observation_size", {"observation_size": 25}),
         ("goal_size", {"goal_size": 7}),
-        ("action_size", {"action_size": 20, "action_names": tuple(f"a{i}" for i in range(20)),
-                         "action_low": (-1.0,) * 20, "action_high": (1.0,) * 20}),  # fmt: skip
+        (
+            "action_size",
+            {
+                "action_size": 20,
+                "action_names": tuple(f"a{i}" for i in range(20)),
+                "action_low": (-1.0,) * 20,
+                "action_high": (1.0,) * 20,
+            },
+        ),
         ("action_high", {"action_high": (1.0, 1.0, 1.0, 0.5)}),
     ],
 )
@@ -114,7 +122,7 @@ def test_tampered_onnx_missing_sidecar_and_foreign_sidecar_are_refused(exported:
         load_policy_file(tampered)
     lonely = tmp_path / "lonely.onnx"
     lonely.write_bytes(exported.read_bytes())
-    with pytest.raises(PolicyFileError, match="sidecar .* is missing"):
+    with pytest.raises(PolicyFileError, match=r"sidecar .* is missing"):
         load_policy_file(lonely)
     sidecar_path(lonely).write_text(json.dumps({"format": "pher_policy", "format_version": 99}))
     with pytest.raises(PolicyFileError, match="format_version 99"):
@@ -162,10 +170,13 @@ def test_pher_export_cli_writes_both_files_and_refuses_bad_input(short_checkpoin
         ([str(tmp_path / "absent.pt"), "--out", str(out)], "checkpoint .*absent.pt: no such file"),
         ([str(short_checkpoint), "--out", str(tmp_path / "policy.txt")], "must end in .onnx"),
         ([str(short_checkpoint), "--out", "/proc/x/policy.onnx"], "cannot create or write"),
-        ([str(sidecar_path(out)), "--out", str(tmp_path / "p.onnx")], "corrupted or not a torch file: it holds objects other than tensors|not a torch file"),
+        (
+            [str(sidecar_path(out)), "--out", str(tmp_path / "p.onnx")],
+            "corrupted or not a torch file: it holds objects other than tensors|not a torch file",
+        ),
     ):
         result = subprocess.run([*script, *args], capture_output=True, text=True, timeout=60)
         assert result.returncode == 2, result.stderr
         lines = result.stderr.strip().splitlines()
         assert len(lines) == 1 and lines[0].startswith("pher-export: error: "), result.stderr
-        assert __import__("re").search(message, lines[0]), lines[0]
+        assert re.search(message, lines[0]), lines[0]

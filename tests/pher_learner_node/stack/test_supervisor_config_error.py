@@ -1,0 +1,88 @@
+"""A child that exits with the config-error code 2 is never respawned, and its error line is reported; and
+run_stack refuses bad input up front (one line, exit 2, no child started).
+
+Regressions: ``run_stack.py --env FetchPush-v9`` started three sims, respawned each three times (they
+exit 2) and ended "failed" with no reason; ``run_stack.py --out /proc/x`` ended in a traceback."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from pher_learner_node.stack.supervisor import EXIT_CONFIG_ERROR, ChildRole, ChildSpec, EventKind, Supervisor
+
+REPOSITORY = Path(__file__).resolve().parents[3]
+BAD_PARAMETER = (
+    "import sys; print('[INFO] starting', flush=True); "
+    "print('pher_sim_node: error: env_id is not supported', file=sys.stderr, flush=True); "
+    "print('shutting down', flush=True); sys.exit(2)"
+)
+
+
+@pytest.mark.parametrize("role", [ChildRole.SIM, ChildRole.POLICY, ChildRole.LEARNER])
+def test_a_config_error_exit_is_never_respawned_and_its_error_line_is_reported(role: ChildRole, tmp_path: Path) -> None:
+    supervisor = Supervisor([ChildSpec("child", role, lambda r: [sys.executable, "-c", BAD_PARAMETER])],
+                            tmp_path / "logs", dict(os.environ), max_respawns=3)  # fmt: skip
+    supervisor.start()
+    events = []
+    deadline = time.monotonic() + 20
+    while not events and time.monotonic() < deadline:
+        events = supervisor.poll()
+        time.sleep(0.05)
+    assert [(e.kind, e.exit_code, e.respawns) for e in events] == [(EventKind.FAILED, EXIT_CONFIG_ERROR, 0)]
+    assert events[0].error_line == "pher_sim_node: error: env_id is not supported"
+    assert supervisor.children["child"].pids and len(supervisor.children["child"].pids) == 1
+    supervisor.stop()
+
+
+def run_stack(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, str(REPOSITORY / "scripts" / "run_stack.py"), *args, "--no-progress"],
+                          capture_output=True, text=True, timeout=60, cwd=cwd)  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--env", "FetchPush-v9"], "run_stack: --env: env_id 'FetchPush-v9' is not a supported goal environment; "
+                                    "supported ids: FetchPickAndPlace-v4, "),
+        (["--env", "FetchReach-v4", "--out", "/proc/x"], "run_stack: --out /proc/x: cannot create or write there"),
+        (["--env", "FetchReach-v4", "--record", "/proc/bag"], "run_stack: --record /proc: cannot create or write"),
+    ],
+)  # fmt: skip
+def test_run_stack_refuses_bad_input_before_starting_anything(args: list[str], message: str, tmp_path: Path) -> None:
+    result = run_stack(*args, cwd=tmp_path)
+    assert result.returncode == 2, result.stderr[-2000:]
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(message), result.stderr[-2000:]
+    assert "Traceback" not in result.stderr
+    assert not (tmp_path / "runs").exists()  # no run folder, so no child was started
+
+
+@pytest.mark.dds
+@pytest.mark.timeout(90)
+def test_run_stack_stops_at_a_childs_config_error_and_shows_its_line(tmp_path: Path) -> None:
+    """A sim that exits 2 (here: a bad ``sim.timeout_policy`` in the config dir) stops the run at once, without
+    respawns, and run_stack's last line names the child and its error."""
+    import shutil
+
+    config_dir = tmp_path / "config"
+    shutil.copytree(REPOSITORY / "config", config_dir)
+    stack_yaml = config_dir / "stack.yaml"
+    stack_yaml.write_text(stack_yaml.read_text() + "    sim:\n      timeout_policy: sometimes\n")
+    run_dir = tmp_path / "run"
+    result = run_stack("--env", "FetchReach-v4", "--num-sims", "1", "--out", str(run_dir), "--config-dir",
+                       str(config_dir), "--no-plot", cwd=tmp_path)  # fmt: skip
+    assert result.returncode == 1, result.stderr[-3000:]
+    assert "respawned" not in result.stderr
+    last = result.stderr.strip().splitlines()[-1]
+    assert last.startswith("run_stack: failed (fetch_reach_") and "timeout_policy must be one of" in last, last
+    import json
+
+    children = json.loads((run_dir / "supervisor.json").read_text())["children"]
+    failed = [name for name, child in children.items() if child["exit_codes"][:1] == [EXIT_CONFIG_ERROR]]
+    assert failed and all(children[name]["respawns"] == 0 for name in children)
