@@ -284,10 +284,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             check_input_file(out / CHECKPOINT_NAME, "--resume")
         else:
             check_env_id(str(overrides.get("train.env_id", LearnerConfig().train.env_id)))
-        check_output_dir(out)
         for bag in args.from_bag or []:
             if not bag.is_dir():
                 raise FrontDoorError(f"--from-bag {bag}: no such folder")
+        check_output_dir(out)  # last: it creates the run folder
     except FrontDoorError as error:
         print(f"train_local: error: {error}", file=sys.stderr)
         return 2

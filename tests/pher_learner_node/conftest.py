@@ -23,11 +23,11 @@ def short_checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 @pytest.fixture(scope="session")
 def reach_checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """FetchReach-v4 trained to test success >= 0.9 (the quick-demo config, 4 epochs of 2000 steps, ~30 s)."""
+    """FetchReach-v4 trained to test success >= 0.9 (the quick-demo config, 3 epochs of 2000 steps, ~20 s on an idle machine)."""
     import csv
 
     out = tmp_path_factory.mktemp("reach_run")
-    assert train_local_main([*SMALL, "--epochs", "4", "--cycles", "10", "--episodes-per-cycle", "4",
+    assert train_local_main([*SMALL, "--epochs", "3", "--cycles", "10", "--episodes-per-cycle", "4",
                              "--updates-per-cycle", "20", "--batch-size", "256", "--out", str(out)]) == 0  # fmt: skip
     rows = list(csv.DictReader((out / "progress.csv").read_text().splitlines()))
     assert float(rows[-1]["test_success"]) >= 0.9, [r["test_success"] for r in rows]

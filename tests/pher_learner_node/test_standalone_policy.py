@@ -123,7 +123,7 @@ def test_evaluate_refuses_bad_input_with_one_line(short_onnx: Path, tmp_path: Pa
 
 @pytest.mark.slow
 @pytest.mark.dds
-@pytest.mark.timeout(400)
+@pytest.mark.timeout(600)  # ~70 s idle, including the training fixture; far longer on a loaded machine
 def test_evaluate_a_trained_fetch_reach_policy_over_ros(reach_checkpoint: Path, tmp_path: Path) -> None:
     """Train (fixture) → export → evaluate the ONNX file and the checkpoint over ROS, with a recording and a GIF."""
     onnx = tmp_path / "reach.onnx"
