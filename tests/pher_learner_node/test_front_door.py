@@ -41,7 +41,7 @@ def test_paths(tmp_path: Path) -> None:
     with pytest.raises(FrontDoorError, match="is a folder"):
         check_output_file(tmp_path)
     assert check_input_file(a_file, "POLICY") == a_file
-    with pytest.raises(FrontDoorError, match="POLICY .*absent: no such file"):
+    with pytest.raises(FrontDoorError, match=r"POLICY .*absent: no such file"):
         check_input_file(tmp_path / "absent", "POLICY")
     with pytest.raises(FrontDoorError, match="is not a file"):
         check_input_file(tmp_path, "POLICY")
