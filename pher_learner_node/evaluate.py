@@ -6,9 +6,11 @@
 POLICY is an ONNX file written by ``pher-export`` (with its ``.json`` sidecar) or a training
 checkpoint. ``--env`` defaults to the policy's env id and must match it. The run_stack supervisor
 starts ``--num-sims`` sims (``<base>_eval<i>``, seeds ``S·1000 + i``) and the standalone policy node
-(``policy_file:=POLICY``, every episode deterministic), plus the recorder with ``--record``. This
-process watches every sim's step stream and counts the first complete episodes of each sim (N split
-over the sims, :mod:`pher_learner_node.evaluation`), then stops every child.
+(``policy_file:=POLICY``, every episode deterministic), plus the recorder with ``--record``. The policy
+node starts only once every sim's step stream reaches this process (and the recorder), so no episode
+start is missed: the lockstep sims wait at step 0 until then. This process counts the first complete
+episodes of each sim (N split over the sims, :mod:`pher_learner_node.evaluation`), so the same seeds
+count the same episodes, then stops every child.
 
 Prints the success rate with its 95 % Wilson interval, the mean return and episode length, and writes
 ``OUT/eval.json`` (``success_rate``, ``success_rate_95``, ``episodes``, ``env_id``, ``policy_sha256``,
@@ -46,6 +48,8 @@ from pher_learner_node.stack.supervisor import ChildRole, ChildSpec, EventKind, 
 from pher_msgs_py.ros_env import DISCOVERY_VARIABLE, Discovery, child_environment
 
 EVAL_NAME = "eval.json"
+MONITOR_DEPTH = 2000
+"""Step records the monitor's reader may hold (the sims' writers keep 100)."""
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -118,6 +122,7 @@ def watch(supervisor: Supervisor, tally: EpisodeTally, discovery: Discovery, tim
     import rclpy
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import QoSProfile
     from rclpy.signals import SignalHandlerOptions
     from std_msgs.msg import Float64MultiArray
     from tqdm import tqdm
@@ -145,13 +150,31 @@ def watch(supervisor: Supervisor, tally: EpisodeTally, discovery: Discovery, tim
         if tally.add(sim_id, record.episode, record.step, record.reward, done, record.is_success) is not None:
             bar.update(1)
 
-    for sim_id in tally.quota:  # subscribed before any child starts: no episode start is missed
-        node.create_subscription(Float64MultiArray, step_topic(sim_id), functools.partial(on_step, sim_id), STEP_QOS)
+    # A deep reader queue: a monitor slowed by a loaded machine must not lose records of counted episodes.
+    qos = QoSProfile(history=STEP_QOS.history, depth=MONITOR_DEPTH, reliability=STEP_QOS.reliability,
+                     durability=STEP_QOS.durability)  # fmt: skip
+    subscriptions = {
+        sim_id: node.create_subscription(Float64MultiArray, step_topic(sim_id), functools.partial(on_step, sim_id), qos)
+        for sim_id in tally.quota
+    }
+    readers = 2 if "recorder" in supervisor.children else 1
     reason, failure = "finished", {}
     deadline = time.monotonic() + timeout_s
+
+    def matched() -> bool:
+        """Every sim's step stream reaches this monitor (and the recorder): only then may the policy act."""
+        return all(
+            subscriptions[sim_id].get_publisher_count() >= 1 and node.count_subscribers(step_topic(sim_id)) >= readers
+            for sim_id in tally.quota
+        )
+
     try:
-        supervisor.start()
+        supervisor.start([name for name in supervisor.children if name != "policy"])
+        policy_started = False
         while not tally.complete:
+            if not policy_started and matched():
+                supervisor.start(["policy"])  # the sims wait at step 0 (lockstep) until the policy answers
+                policy_started = True
             executor.spin_once(timeout_sec=0.1)
             if received:
                 reason = "interrupted"

@@ -149,6 +149,7 @@ def test_evaluate_a_trained_fetch_reach_policy_over_ros(reach_checkpoint: Path, 
     assert again.returncode == 0, again.stderr[-3000:]
     second = json.loads((tmp_path / "eval_checkpoint" / "eval.json").read_text())
     assert second["policy_kind"] == "checkpoint" and second["success_rate"] >= 0.8
-    assert [(e["sim_id"], e["episode"]) for e in second["per_episode"]] == [
-        (e["sim_id"], e["episode"]) for e in document["per_episode"]
-    ]
+    expected = [(f"fetch_reach_eval{sim}", episode) for sim in (0, 1) for episode in range(5)]
+    for result in (document, second):  # each sim's first 5 episodes, none missed (the policy starts last)
+        assert [(e["sim_id"], e["episode"]) for e in result["per_episode"]] == expected
+        assert result["skipped_partial_episodes"] == 0
