@@ -154,7 +154,7 @@ class PolicyNode(Node):
             spec = EnvSpec.from_msg(message)
             standalone = self.standalone is not None
             mode = PolicyMode.EVAL if standalone or sim_id in self.eval_sim_ids else PolicyMode.TRAIN
-            if self.standalone is not None:
+            if self.standalone is not None:  # refused before any command is sent
                 self.standalone.info.check_spec(spec)
             self.core.add_sim(spec, mode)
         except (ContractError, ValueError) as error:

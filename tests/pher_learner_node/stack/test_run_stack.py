@@ -76,6 +76,7 @@ def test_quick_demo_reaches_test_success_0_9(spawn, tmp_path: Path) -> None:
     for name in ("checkpoint.pt", "success.png", "params.yaml", "run_config.json", "logs/learner.log",
                  "logs/policy.log", "logs/fetch_reach_0.log", "logs/fetch_reach_eval.log"):  # fmt: skip
         assert (run_dir / name).is_file(), name
+    assert len(list((run_dir / "tensorboard").glob("events.out.tfevents.*"))) == 1  # the learner's event file
     assert_no_orphans(run_dir)
 
 
