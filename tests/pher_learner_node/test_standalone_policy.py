@@ -45,6 +45,8 @@ def policy_args(policy_file: Path | str, sim_ids: str) -> list[str]:
 def test_standalone_node_drives_a_sim_with_the_onnx_policys_actions(
     short_onnx: Path, spawn: Callable[..., NodeProcess], ros_node: Any
 ) -> None:
+    """Every command is the ONNX policy's deterministic action for the record it answers. Also the regression
+    for the policy node dying with ParameterUninitializedException when ``eval_sim_ids`` was not given."""
     records: list[StepRecord] = []
     ros_node.create_subscription(Float64MultiArray, topics.step_topic("standalone"),
                                  lambda m: records.append(StepRecord.from_msg(m)), topics.STEP_QOS)  # fmt: skip
