@@ -4,7 +4,8 @@ Each epoch: ``cycles_per_epoch`` x (collect ``episodes_per_cycle`` episodes with
 lockstep envs and the exploring policy, then ``updates_per_cycle`` updates), then
 ``test_episodes`` deterministic episodes on separate test envs → test success (mean final
 is_success). The run folder ``--out`` holds ``config.yaml``, ``progress.csv`` (one row per epoch),
-``checkpoint.pt`` (after every epoch) and ``success.png``. ``--resume`` reloads the checkpoint
+``checkpoint.pt`` (after every epoch), ``tensorboard/`` (event files, :mod:`pher_learner_node.tensorboard_log`)
+and ``success.png``. ``--resume`` reloads the checkpoint
 (config, learner, envs, RNGs, CSV rows) and continues bit-for-bit; ``--epochs`` may then raise the
 total. CLI: every config field as ``--<section>.<field>`` plus the short aliases below;
 ``--params-file config/env/<env>.yaml`` starts from a task overlay's ``/**`` parameters (the file
@@ -29,6 +30,7 @@ from pher_learner_node.agent.policy import ActorPolicy
 from pher_learner_node.bag_ingest import BagIngestError, episodes_from_bags
 from pher_learner_node.checkpoint import load_checkpoint, save_checkpoint
 from pher_learner_node.config import ConfigError, LearnerConfig
+from pher_learner_node.front_door import FrontDoorError, check_env_id, check_input_file, check_output_dir
 from pher_learner_node.learner_core import LearnerCore
 from pher_learner_node.params import (
     ParameterError,
@@ -41,6 +43,7 @@ from pher_learner_node.params import (
 from pher_learner_node.rollout import LockstepEnvs
 from pher_learner_node.run_csv import write_csv
 from pher_learner_node.stack.settings import WILDCARD, SettingsError, read_params_file
+from pher_learner_node.tensorboard_log import TensorBoardLog
 
 ALIASES = {
     "--env": "train.env_id",
@@ -84,6 +87,7 @@ class LocalTrainer:
         self.env_steps = 0
         self.wall_s = 0.0
         self.rows: list[dict[str, float]] = []
+        self.tensorboard = TensorBoardLog(self.out_dir, config.replay.capacity_transitions)
         self.progress: Any = None
         """The tqdm bar while :meth:`train` runs (advanced once per cycle)."""
 
@@ -213,6 +217,7 @@ class LocalTrainer:
         self.env_steps = int(trainer["env_steps"])
         self.wall_s = float(trainer["wall_s"])
         self.rows = [dict(row) for row in trainer["rows"]]
+        self.tensorboard.logged = len(self.rows)  # the resumed rows are in the earlier event files
         self.rollout_rng.bit_generator.state = trainer["rollout_rng"]
         random.setstate(trainer["python_rng"])
         self.envs.load_state(trainer["envs"])
@@ -222,6 +227,7 @@ class LocalTrainer:
     def save(self) -> None:
         save_checkpoint(self.out_dir / CHECKPOINT_NAME, self.state_dict())
         write_csv(self.out_dir / "progress.csv", self.rows, CSV_COLUMNS)
+        self.tensorboard.log_rows(self.rows)
 
     def train(self, show_progress: bool = True) -> list[dict[str, float]]:
         """Run until ``train.epochs`` epochs are done, checkpointing after each."""
@@ -240,6 +246,7 @@ class LocalTrainer:
         return self.rows
 
     def close(self) -> None:
+        self.tensorboard.close()
         self.envs.close()
         if self.test_envs is not None:
             self.test_envs.close()
@@ -298,9 +305,21 @@ def main(argv: Sequence[str] | None = None) -> int:
         overrides = config_overrides(args)
         unflatten(LearnerConfig, overrides)
     except (SettingsError, ParameterError, ConfigError) as error:
-        print(f"train_local: {error}", file=sys.stderr)
+        print(f"train_local: error: {error}", file=sys.stderr)
         return 2
     out: Path = args.out
+    try:  # before anything is built or written: one line, exit 2
+        if args.resume:
+            check_input_file(out / CHECKPOINT_NAME, "--resume")
+        else:
+            check_env_id(str(overrides.get("train.env_id", LearnerConfig().train.env_id)))
+        for bag in args.from_bag or []:
+            if not bag.is_dir():
+                raise FrontDoorError(f"--from-bag {bag}: no such folder")
+        check_output_dir(out)  # last: it creates the run folder
+    except FrontDoorError as error:
+        print(f"train_local: error: {error}", file=sys.stderr)
+        return 2
     state: dict[str, Any] | None = None
     if args.resume:
         state = load_checkpoint(out / CHECKPOINT_NAME)
