@@ -1,0 +1,300 @@
+#!/usr/bin/env python3
+"""CPU the ROS path costs per env step beyond the physics, from /proc (a benchmark, not a test).
+
+It starts what the stack runs for one training sim: a lockstep ``pher_sim_node`` process and a
+``pher_learner_node.policy_node`` process serving it, and (like the learner node) this process
+subscribes to the step stream too (``--no-learner-reader`` drops it). It publishes actor weights of the
+default network, so the policy acts with its actor (exploration noise included), as it does in training.
+
+Per round, once both processes are serving, it reads ``utime + stime`` of each from ``/proc/<pid>/stat``
+at two ``/diagnostics`` messages of the sim, ``--steps`` applied commands apart (``commands_applied``,
+so start-up is excluded), and in this process it times ``env.step`` (and the resets at episode ends) of
+the same env, with actions of the same actor and exploration, by thread CPU time. Then, per env step:
+
+    sim overhead    = sim process CPU / steps  -  raw env.step CPU / step
+    policy          = policy process CPU / steps
+    ROS overhead    = sim overhead + policy                   (issue 12's target: <= 0.5 ms)
+
+``--baseline-root DIR`` runs every round twice, once with the nodes' code from DIR (another checkout,
+e.g. the main branch) and once from this one, alternating, so before and after come from one run on
+the same loaded machine. ``--sim-param name:=value`` (repeatable) passes parameters to the sim node.
+Medians over ``--rounds`` are printed. Process CPU counts every thread (DDS threads included); /proc
+ticks are 10 ms, so use a few thousand steps.
+
+    python scripts/bench_ros_overhead.py [--env-id FetchPush-v4] [--steps 3000] [--rounds 3]
+    python scripts/bench_ros_overhead.py --baseline-root /work/main --rounds 3
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+CLOCK_TICKS_PER_S = os.sysconf("SC_CLK_TCK")
+READY_TIMEOUT_S = 90.0
+
+
+def process_cpu_s(pid: int) -> float:
+    """``utime + stime`` of a process (all its threads), in seconds, from ``/proc/<pid>/stat``."""
+    with open(f"/proc/{pid}/stat") as handle:
+        fields = handle.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / CLOCK_TICKS_PER_S  # fields 14 and 15 of proc(5)
+
+
+@dataclass(frozen=True)
+class Round:
+    steps: int
+    sim_cpu_s: float
+    policy_cpu_s: float
+    raw_cpu_s: float
+    wall_s: float
+
+    @property
+    def sim_overhead_ms(self) -> float:
+        return (self.sim_cpu_s - self.raw_cpu_s) / self.steps * 1e3
+
+    @property
+    def policy_ms(self) -> float:
+        return self.policy_cpu_s / self.steps * 1e3
+
+    @property
+    def total_ms(self) -> float:
+        return self.sim_overhead_ms + self.policy_ms
+
+
+def default_actor_tensors(sizes: tuple[int, int, int], seed: int) -> dict[str, Any]:
+    """The tensors a learner publishes, for a freshly initialized actor of the default network."""
+    import torch
+
+    from pher_learner_node.agent.policy import ActorPolicy
+    from pher_learner_node.config import LearnerConfig
+    from pher_learner_node.episode import EpisodeDims
+
+    torch.manual_seed(seed)
+    config = LearnerConfig()
+    policy = ActorPolicy(config.network, EpisodeDims(*sizes), config.exploration, config.ddpg.observation_clip)
+    tensors: dict[str, Any] = {f"actor.{k}": v.numpy().copy() for k, v in policy.actor.state_dict().items()}
+    tensors.update({k: v.copy() for k, v in policy.statistics.items()})
+    return tensors
+
+
+def raw_step_cpu_s(env_id: str, steps: int, tensors: dict[str, Any], seed: int) -> float:
+    """Thread CPU of ``steps`` env.step calls (and the resets at episode ends) of the sim's own env, with the
+    policy core's training actions (actor + exploration) chosen outside the timed part."""
+    import numpy as np
+
+    from pher_learner_node.config import LearnerConfig
+    from pher_learner_node.policy_core import PolicyCore, PolicyMode
+    from pher_msgs_py import WeightsPayload
+    from pher_sim_node.core import SimConfig, SimCore
+
+    core = SimCore(SimConfig(env_id=env_id, seed=seed))  # only its env is stepped here, by hand
+    env = core.env
+    policy = PolicyCore(LearnerConfig(), seed)
+    policy.add_sim(core.spec, PolicyMode.TRAIN)
+    if not policy.load_payload(WeightsPayload(1, tensors)):
+        raise RuntimeError("the policy core rejected the benchmark's weights")
+    record = core.current
+    cpu = 0.0
+    for _ in range(steps):
+        policy.on_step(core.spec.sim_id, record.to_msg(), 0.0)
+        (_sim, command, _received), = policy.act_pending()
+        action = np.asarray(command.data, dtype=np.float64)[2:]
+        start = time.thread_time()
+        observation, reward, terminated, truncated, info = env.step(action)
+        if terminated or truncated:
+            observation, info = env.reset()
+        cpu += time.thread_time() - start
+        record = replace(record, step=0 if terminated or truncated else record.step + 1,
+                         observation=observation["observation"], desired_goal=observation["desired_goal"])  # fmt: skip
+    core.close()
+    return cpu
+
+
+class Harness:
+    """This process's node: publishes the weights, reads the sim's diagnostics, and reads the steps."""
+
+    def __init__(self, sim_id: str, tensors: dict[str, Any], learner_reader: bool) -> None:
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.node import Node
+        from std_msgs.msg import Float64MultiArray, UInt8MultiArray
+
+        from pher_learner_node.learner_node import LEARNER_STEP_QOS
+        from pher_msgs_py import WeightsPayload, topics
+
+        self.sim_id = sim_id
+        self.context = Context()
+        rclpy.init(context=self.context)
+        self.node = Node("bench_ros_overhead", context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.weights = WeightsPayload(1, tensors).to_msg()
+        self.weights_pub = self.node.create_publisher(UInt8MultiArray, topics.POLICY_WEIGHTS_TOPIC, topics.LATCHED_QOS)
+        self.weights_pub.publish(self.weights)
+        self.samples: list[tuple[int, dict[str, float]]] = []
+        self._pids: dict[str, int] = {}
+        self.node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS_TOPIC, self._on_diagnostics, 10)
+        self.steps_read = 0
+        if learner_reader:
+            self.node.create_subscription(
+                Float64MultiArray, topics.step_topic(sim_id), self._on_step, LEARNER_STEP_QOS, raw=True
+            )
+
+    def _on_step(self, _raw: bytes) -> None:
+        self.steps_read += 1
+
+    def _on_diagnostics(self, message: Any) -> None:
+        for status in message.status:
+            if status.hardware_id == self.sim_id and self._pids:
+                values = {kv.key: kv.value for kv in status.values}
+                cpu = {name: process_cpu_s(pid) for name, pid in self._pids.items()}
+                cpu["wall"] = time.monotonic()
+                self.samples.append((int(values["commands_applied"]), cpu))
+
+    def measure(self, pids: dict[str, int], steps: int, processes: list[subprocess.Popen[bytes]]) -> Round:
+        """Wait until the sim applies commands, then sample CPU between two diagnostics ``steps`` apart."""
+        self._pids, self.samples = pids, []
+        deadline = time.monotonic() + READY_TIMEOUT_S
+        first: tuple[int, dict[str, float]] | None = None
+        while True:
+            self.executor.spin_once(timeout_sec=0.1)
+            if any(process.poll() is not None for process in processes):
+                raise RuntimeError("a node process exited early")
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"the sim applied too few commands: {self.samples[-1:] or 'no diagnostics'}")
+            if first is None:
+                if len(self.samples) >= 2 and self.samples[-1][0] > self.samples[-2][0] > 0:
+                    first = self.samples[-1]  # commands flow: start here
+                    deadline = time.monotonic() + READY_TIMEOUT_S
+                continue
+            last = self.samples[-1]
+            if last[0] - first[0] >= steps:
+                break
+        self._pids = {}
+        applied = last[0] - first[0]
+        return Round(applied, last[1]["sim"] - first[1]["sim"], last[1]["policy"] - first[1]["policy"], 0.0,
+                     last[1]["wall"] - first[1]["wall"])  # fmt: skip
+
+    def close(self) -> None:
+        self.executor.shutdown(timeout_sec=1.0)
+        self.node.destroy_node()
+        self.context.try_shutdown()
+
+
+def start_nodes(code_root: Path, env_id: str, sim_id: str, seed: int, sim_params: list[str], log_dir: Path,
+                tag: str) -> dict[str, subprocess.Popen[bytes]]:  # fmt: skip
+    env = dict(os.environ, PYTHONPATH=str(code_root), OPENBLAS_NUM_THREADS="1")  # as run_stack gives its nodes
+    sim_argv = [sys.executable, "-m", "pher_sim_node", "--ros-args", "-r", f"__node:=sim_{sim_id}",
+                "-p", f"env_id:={env_id}", "-p", f"sim_id:={sim_id}", "-p", f"seed:={seed}"]  # fmt: skip
+    for param in sim_params:
+        sim_argv += ["-p", param]
+    policy_argv = [sys.executable, "-m", "pher_learner_node.policy_node", "--ros-args",
+                   "-p", f"sim_ids:=[{sim_id}]", "-p", "eval_sim_ids:=[bench_overhead_eval]", "-p", f"seed:={seed}"]  # fmt: skip
+    processes = {}
+    for name, argv in (("sim", sim_argv), ("policy", policy_argv)):
+        with open(log_dir / f"{tag}_{name}.log", "wb") as log:
+            processes[name] = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                               cwd=code_root, env=env)  # fmt: skip
+    return processes
+
+
+def stop_nodes(processes: dict[str, subprocess.Popen[bytes]]) -> None:
+    for process in processes.values():
+        if process.poll() is None:
+            process.send_signal(2)
+    for process in processes.values():
+        try:
+            process.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait()
+
+
+def run(args: argparse.Namespace) -> dict[str, list[Round]]:
+    from pher_sim_node.envs import make_env
+
+    probe = make_env(args.env_id)
+    space: Any = probe.observation_space
+    action_space: Any = probe.action_space
+    sizes = (int(space["observation"].shape[0]), int(space["desired_goal"].shape[0]), int(action_space.shape[0]))
+    probe.close()
+    tensors = default_actor_tensors(sizes, args.seed)
+    sim_id = "bench_overhead_0"
+    harness = Harness(sim_id, tensors, not args.no_learner_reader)
+    roots = {"this": ROOT} if args.baseline_root is None else {"baseline": args.baseline_root, "this": ROOT}
+    results: dict[str, list[Round]] = {name: [] for name in roots}
+    log_dir = Path(tempfile.mkdtemp(prefix="bench_ros_overhead_"))
+    try:
+        for index in range(args.rounds):
+            for name, code_root in roots.items():
+                raw = raw_step_cpu_s(args.env_id, args.steps, tensors, args.seed + index)
+                processes = start_nodes(code_root, args.env_id, sim_id, args.seed + index, args.sim_param, log_dir,
+                                        f"{name}{index}")  # fmt: skip
+                try:
+                    measured = harness.measure({k: p.pid for k, p in processes.items()}, args.steps,
+                                               list(processes.values()))  # fmt: skip
+                finally:
+                    stop_nodes(processes)
+                per_step_raw = raw / args.steps
+                result = Round(measured.steps, measured.sim_cpu_s, measured.policy_cpu_s,
+                               per_step_raw * measured.steps, measured.wall_s)  # fmt: skip
+                results[name].append(result)
+                print(f"  round {index} {name:8s} steps {result.steps:5d}  raw {per_step_raw * 1e3:.3f}  "
+                      f"sim {result.sim_cpu_s / result.steps * 1e3:.3f}  sim overhead {result.sim_overhead_ms:.3f}  "
+                      f"policy {result.policy_ms:.3f}  total {result.total_ms:.3f} ms/step  "
+                      f"({result.steps / result.wall_s:.0f} steps/s)", flush=True)  # fmt: skip
+    finally:
+        harness.close()
+    return results
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--env-id", default="FetchPush-v4")
+    parser.add_argument("--steps", type=int, default=3000, help="applied commands measured per round")
+    parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--baseline-root", type=Path, default=None, help="another checkout to compare against")
+    parser.add_argument("--sim-param", action="append", default=[], metavar="NAME:=VALUE")
+    parser.add_argument("--no-learner-reader", action="store_true", help="no second reader of the step stream")
+    args = parser.parse_args(argv)
+    if args.steps < 1 or args.rounds < 1:
+        parser.error("--steps and --rounds must be >= 1")
+    if args.baseline_root is not None and not (args.baseline_root / "pher_sim_node").is_dir():
+        parser.error(f"--baseline-root {args.baseline_root} has no pher_sim_node package")
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    if "ROS_DOMAIN_ID" not in os.environ:
+        from tests.harness.domain import reserve_domain_id
+
+        os.environ["ROS_DOMAIN_ID"] = str(reserve_domain_id())
+    print(f"bench_ros_overhead: {args.env_id}, {args.steps} steps x {args.rounds} rounds, "
+          f"learner reader {'off' if args.no_learner_reader else 'on'}, sim params {args.sim_param or 'default'}")  # fmt: skip
+    results = run(args)
+    print(f"{'code':<10}{'raw step':>10}{'sim':>9}{'sim over':>10}{'policy':>9}{'ROS overhead':>14}   (ms CPU per env step, medians)")  # fmt: skip
+    for name, rounds in results.items():
+        median = {key: statistics.median(getattr(r, key) for r in rounds)
+                  for key in ("sim_overhead_ms", "policy_ms", "total_ms")}  # fmt: skip
+        raw = statistics.median(r.raw_cpu_s / r.steps * 1e3 for r in rounds)
+        sim = statistics.median(r.sim_cpu_s / r.steps * 1e3 for r in rounds)
+        print(f"{name:<10}{raw:>10.3f}{sim:>9.3f}{median['sim_overhead_ms']:>10.3f}{median['policy_ms']:>9.3f}"
+              f"{median['total_ms']:>14.3f}")  # fmt: skip
+    print("ROS overhead = sim process CPU beyond raw env.step + policy process CPU (target <= 0.5 ms)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
