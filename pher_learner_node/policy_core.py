@@ -87,23 +87,27 @@ class NumpyActor:
         self.goal_mean = stats["goal_normalizer.mean"].copy()
         self.goal_std = stats["goal_normalizer.std"].copy()
         self.clip = policy.observation_clip
+        self._mean = np.concatenate((self.observation_mean, self.goal_mean))
+        self._std = np.concatenate((self.observation_std, self.goal_std))
+        self._layers = list(zip(self.weights, self.biases, strict=True))
 
     def __call__(self, observation: FloatArray, goal: FloatArray) -> npt.NDArray[np.float32]:
-        clip = self.clip
-        inputs = np.concatenate(
-            [
-                np.clip((observation - self.observation_mean) / self.observation_std, -clip, clip),
-                np.clip((goal - self.goal_mean) / self.goal_std, -clip, clip),
-            ],
-            axis=1,
-        ).astype(np.float32)
-        hidden = inputs
-        last = len(self.weights) - 1
-        for i, (weight, bias) in enumerate(zip(self.weights, self.biases, strict=True)):
-            hidden = hidden @ weight + bias
-            if i < last:
-                np.maximum(hidden, 0.0, out=hidden)
-        return np.tanh(hidden)
+        # Elementwise the same float64 then float32 operations as clip((x - mean) / std) per part, concatenated,
+        # with in-place ufuncs: a one-row forward is dominated by numpy's per-call cost, not by the FLOPs.
+        inputs = np.concatenate((observation, goal), axis=1)
+        np.subtract(inputs, self._mean, out=inputs)
+        np.divide(inputs, self._std, out=inputs)
+        np.maximum(inputs, -self.clip, out=inputs)
+        np.minimum(inputs, self.clip, out=inputs)
+        hidden = inputs.astype(np.float32)
+        *layers, (last_weight, last_bias) = self._layers
+        for weight, bias in layers:
+            hidden = hidden @ weight
+            np.add(hidden, bias, out=hidden)
+            np.maximum(hidden, 0.0, out=hidden)
+        hidden = hidden @ last_weight
+        np.add(hidden, last_bias, out=hidden)
+        return np.tanh(hidden, out=hidden)
 
 
 @dataclass
@@ -181,8 +185,9 @@ class PolicyCore:
         self.modes[spec.sim_id] = mode
 
     # -- steps -----------------------------------------------------------------------------------
-    def on_step(self, sim_id: str, message: Float64MultiArray, received_s: float) -> None:
-        """Decode and queue the record for acting (or hold it, or count it as rejected)."""
+    def on_step(self, sim_id: str, message: Float64MultiArray | bytes, received_s: float) -> None:
+        """Decode and queue the record for acting (or hold it, or count it as rejected); ``message`` may be
+        the serialized bytes of a raw subscription."""
         codec = self.codecs.get(sim_id)
         if codec is None:
             self.counters.rejected[RejectReason.UNKNOWN_SIM] += 1
@@ -237,13 +242,15 @@ class PolicyCore:
                 del self.held[sim_id]
                 self.pending[sim_id] = view
 
-    def act_pending(self) -> list[tuple[str, Float64MultiArray, float]]:
-        """Commands for every pending record: ``(sim_id, message, received_s)``; one batch per mode."""
+    def act_pending(self, serialized: bool = False) -> list[tuple[str, Float64MultiArray | bytes, float]]:
+        """Commands for every pending record: ``(sim_id, message, received_s)``; one batch per mode.
+
+        ``serialized``: each message is the command's CDR bytes (for a raw publish), not a message object."""
         if not self.pending:
             return []
         views = list(self.pending.values())
         self.pending.clear()
-        out: list[tuple[str, Float64MultiArray, float]] = []
+        out: list[tuple[str, Float64MultiArray | bytes, float]] = []
         for mode in PolicyMode:
             group = [v for v in views if self.modes[v.sim_id] is mode]
             if not group:
@@ -252,7 +259,8 @@ class PolicyCore:
             self.counters.batches += 1
             self.counters.batch_rows += len(group)
             for view, action in zip(group, actions, strict=True):
-                message = self.codecs[view.sim_id].command(view.episode, view.step, action)
+                codec = self.codecs[view.sim_id]
+                message = (codec.command_bytes if serialized else codec.command)(view.episode, view.step, action)
                 out.append((view.sim_id, message, view.received_s))
         self.counters.commands_sent += len(out)
         return out
@@ -262,12 +270,17 @@ class PolicyCore:
         actor = self.eval_actor if mode is PolicyMode.EVAL else self.train_actor
         if actor is None:
             return self.rng.uniform(-1.0, 1.0, size=(len(group), self.dims.action))
-        observation = np.stack([v.observation for v in group])
-        goal = np.stack([v.desired_goal for v in group])
+        if len(group) == 1:  # one sim (the common case): views, not np.stack's copies
+            observation, goal = group[0].observation[None, :], group[0].desired_goal[None, :]
+        else:
+            observation = np.stack([v.observation for v in group])
+            goal = np.stack([v.desired_goal for v in group])
         action = actor(observation, goal).astype(np.float64)
         if mode is PolicyMode.TRAIN:
             eps = self.config.exploration
-            action = np.clip(action + eps.noise_eps * self.rng.standard_normal(action.shape), -1.0, 1.0)
+            action += eps.noise_eps * self.rng.standard_normal(action.shape)
+            np.maximum(action, -1.0, out=action)  # clip to [-1, 1], without np.clip's per-call cost
+            np.minimum(action, 1.0, out=action)
             use_random = self.rng.random(len(group)) < eps.random_eps
             if use_random.any():
                 action[use_random] = self.rng.uniform(-1.0, 1.0, size=(int(use_random.sum()), self.dims.action))

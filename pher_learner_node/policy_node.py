@@ -129,19 +129,19 @@ class PolicyNode(Node):
             self.log.error(f"not serving {sim_id}: {error}")
             return
         self.command_publishers[sim_id] = self.create_publisher(Float64MultiArray, command_topic(sim_id), COMMAND_QOS)
-        self._step_subscriptions[sim_id] = self.create_subscription(
-            Float64MultiArray, step_topic(sim_id), functools.partial(self._on_step, sim_id), STEP_QOS
+        self._step_subscriptions[sim_id] = self.create_subscription(  # raw: decoded from the CDR bytes (step_codec)
+            Float64MultiArray, step_topic(sim_id), functools.partial(self._on_step, sim_id), STEP_QOS, raw=True
         )
         self.log.info(f"serving {sim_id} ({spec.env_id}) in {mode.value} mode")
         if self.core.train_actor is None and self._last_weights is not None:
             self._on_weights(self._last_weights)
 
     # -- hot path ----------------------------------------------------------------------------------
-    def _on_step(self, sim_id: str, message: Float64MultiArray) -> None:
+    def _on_step(self, sim_id: str, message: bytes) -> None:
         self.core.on_step(sim_id, message, time.perf_counter())
 
     def answer_pending(self) -> None:
-        for sim_id, message, received_s in self.core.act_pending():
+        for sim_id, message, received_s in self.core.act_pending(serialized=True):  # bytes: a raw publish
             self.command_publishers[sim_id].publish(message)
             self.core.record_latency(received_s, time.perf_counter())
 

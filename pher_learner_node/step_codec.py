@@ -7,6 +7,11 @@ else is handed to ``StepRecord.from_msg``, which raises the precise :class:`~phe
 (or, for a valid record in a non-canonical layout, returns it). So both accept and reject exactly what
 ``StepRecord.from_msg`` does (tested). :meth:`StepCodec.command` builds the JointCommand message from a
 cached layout (the same bytes as ``JointCommand.to_msg``).
+
+The policy node reads its step subscriptions raw and publishes serialized commands: :meth:`StepCodec.decode`
+also takes the CDR bytes (:class:`~pher_msgs_py.fast_codec.RawStepCodec`; bytes in any other layout are
+deserialized and take the path above), and :meth:`StepCodec.command_bytes` writes the command's CDR bytes.
+That skips building ten ``MultiArrayDimension`` objects per record and three per command in Python.
 """
 
 from __future__ import annotations
@@ -17,11 +22,12 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
+from rclpy.serialization import deserialize_message
 from std_msgs.msg import Float64MultiArray, MultiArrayLayout
 
 from pher_msgs_py import ContractError, EnvSpec, StepRecord
 from pher_msgs_py.errors import Violation
-from pher_msgs_py.fast_codec import DecodedStep, StepDecoder, command_dims
+from pher_msgs_py.fast_codec import DecodedStep, RawCommandCodec, RawStepCodec, StepDecoder, command_dims
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -45,22 +51,34 @@ class StepCodec:
     def __init__(self, spec: EnvSpec) -> None:
         self.spec = spec
         self._decoder = StepDecoder(spec.sizes)
+        self._raw_decoder = RawStepCodec(spec.sizes)
         self._command_dims = command_dims(spec.action_size)
+        self._raw_command = RawCommandCodec(spec.action_size)
 
-    def _decoded(self, message: Float64MultiArray) -> DecodedStep | StepRecord:
+    def _decoded(self, message: Float64MultiArray | bytes) -> DecodedStep | StepRecord:
         """The fast decode, else the reference one (which raises the precise ContractError)."""
+        if isinstance(message, bytes):
+            decoded = self._raw_decoder.decode(message)
+            if decoded is not None:
+                return decoded
+            try:
+                message = deserialize_message(message, Float64MultiArray)
+            except Exception as error:  # not a Float64MultiArray at all
+                raise ContractError("StepRecord", "data", Violation.BAD_LAYOUT, f"undecodable bytes: {error}") from None
         decoded = self._decoder.decode(message)
         return decoded if decoded is not None else StepRecord.from_msg(message, self.spec.sizes)
 
-    def decode(self, message: Float64MultiArray, received_s: float) -> StepView:
-        """The checked record, sliced for acting; ContractError if it is no valid record of this sim's spec."""
+    def decode(self, message: Float64MultiArray | bytes, received_s: float) -> StepView:
+        """The checked record, sliced for acting; ContractError if it is no valid record of this sim's spec.
+
+        ``message`` may be the serialized CDR bytes of a raw subscription."""
         decoded = self._decoded(message)
         if isinstance(decoded, StepRecord):  # valid, but not in the canonical layout the sim publishes
             raise ContractError("StepRecord", "layout", Violation.BAD_LAYOUT, "does not match the sim's spec")
         return StepView(self.spec.sim_id, decoded.episode, decoded.step, decoded.observation,
                         decoded.desired_goal, decoded.done, received_s)  # fmt: skip
 
-    def record(self, message: Float64MultiArray) -> StepRecord:
+    def record(self, message: Float64MultiArray | bytes) -> StepRecord:
         """The full, validated StepRecord: what ``StepRecord.from_msg`` returns, faster."""
         decoded = self._decoded(message)
         return decoded if isinstance(decoded, StepRecord) else decoded.to_record()
@@ -76,3 +94,7 @@ class StepCodec:
         data.frombytes(values.tobytes())
         message.data = data
         return message
+
+    def command_bytes(self, episode: int, step: int, action: npt.NDArray[Any]) -> bytes:
+        """The serialized CDR bytes of :meth:`command`'s message, for a raw publish (equal but for padding)."""
+        return self._raw_command.encode(episode, step, np.asarray(action, dtype=np.float64))

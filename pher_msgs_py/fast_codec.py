@@ -19,6 +19,8 @@ Users: the sim node and ``RosGoalEnv`` (raw bytes), the policy and learner nodes
 
 from __future__ import annotations
 
+import math
+import struct
 from dataclasses import dataclass
 
 import numpy as np
@@ -76,6 +78,10 @@ def _matches(message: Float64MultiArray, expected: list[tuple[str, int, int]], t
 
 def _exact_id(value: float) -> bool:
     return 0 <= value <= MAX_EXACT_INTEGER and value == int(value)
+
+
+def _flag(value: float) -> bool:
+    return value == 0.0 or value == 1.0
 
 
 class CommandDecoder:
@@ -149,7 +155,8 @@ class StepDecoder:
     def __init__(self, sizes: SegmentSizes) -> None:
         segments = step_segments(sizes)
         _dims, self._expected, self._total = _layout(segments)
-        self._slices = {label: slice(stride, stride + size) for label, size, stride in self._expected}
+        slices = {label: slice(stride, stride + size) for label, size, stride in self._expected}
+        self._vector_slices = tuple(slices[name] for name in ("observation", "achieved_goal", "desired_goal", "action"))
 
     def decode(self, message: Float64MultiArray) -> DecodedStep | None:
         data = _matches(message, self._expected, self._total)  # layout and length; values: decode_data
@@ -159,23 +166,23 @@ class StepDecoder:
         """Value checks on the flat data of a message whose layout already matched."""
         if data.size != self._total or not np.isfinite(data).all():
             return None
-        episode, step = float(data[0]), float(data[1])
-        flags = data[-3:]
-        if not (_exact_id(episode) and _exact_id(step)) or not np.all((flags == 0.0) | (flags == 1.0)):
+        episode, step = data[:2].tolist()
+        reward, terminated, truncated, success = data[-4:].tolist()  # python floats: cheap scalar checks
+        if not (_exact_id(episode) and _exact_id(step) and _flag(terminated) and _flag(truncated) and _flag(success)):
             return None
         data = data.copy()
-        s = self._slices
+        observation, achieved_goal, desired_goal, action = self._vector_slices
         return DecodedStep(
             int(episode),
             int(step),
-            data[s["observation"]],
-            data[s["achieved_goal"]],
-            data[s["desired_goal"]],
-            data[s["action"]],
-            float(data[s["reward"]][0]),
-            bool(flags[0] == 1.0),
-            bool(flags[1] == 1.0),
-            bool(flags[2] == 1.0),
+            data[observation],
+            data[achieved_goal],
+            data[desired_goal],
+            data[action],
+            reward,
+            terminated == 1.0,
+            truncated == 1.0,
+            success == 1.0,
         )
 
 
@@ -229,6 +236,8 @@ class _Prefix:
         """``raw`` has exactly this layout and length (ignoring padding bytes)."""
         if len(raw) != self.length:
             return False
+        if raw.startswith(self.data):  # zero padding, as this codec and Fast CDR write it: one memcmp
+            return True
         head = np.frombuffer(raw, dtype=np.uint8, count=len(self.data))
         return bool(np.array_equal(head & self.mask, self._masked))
 
@@ -270,6 +279,7 @@ class RawCommandCodec:
     def __init__(self, action_size: int) -> None:
         dims, _expected, self._total = _layout(command_segments(action_size))
         self._prefix = _Prefix(dims, self._total)
+        self._doubles = struct.Struct(f"<{self._total}d")
 
     def encode(self, episode: int, step: int, action: FloatArray) -> bytes:
         return self._prefix.data + np.concatenate((np.array([episode, step], dtype=np.float64), action)).tobytes()
@@ -277,10 +287,10 @@ class RawCommandCodec:
     def decode(self, raw: bytes) -> tuple[int, int, FloatArray] | None:
         if not self._prefix.matches(raw):
             return None
-        data = np.frombuffer(raw, dtype=np.float64, offset=len(self._prefix.data))
-        if not np.isfinite(data).all():
+        values = self._doubles.unpack_from(raw, len(self._prefix.data))  # python floats: exact, cheaper than numpy
+        if not all(map(math.isfinite, values)):
             return None
-        episode, step = float(data[0]), float(data[1])
+        episode, step = values[0], values[1]
         if not (_exact_id(episode) and _exact_id(step)):
             return None
-        return int(episode), int(step), data[2:].copy()
+        return int(episode), int(step), np.array(values[2:], dtype=np.float64)

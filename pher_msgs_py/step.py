@@ -15,6 +15,7 @@ every episode.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -69,8 +70,10 @@ class StepRecord:
                 Violation.WRONG_SIZE,
                 f"has size {self.desired_goal.size}, achieved_goal has {self.achieved_goal.size}",
             )
-        labelled.require_finite(RECORD, "reward", np.asarray([self.reward], dtype=np.float64))
-        object.__setattr__(self, "reward", float(self.reward))
+        reward = float(self.reward)
+        if not math.isfinite(reward):
+            labelled.require_finite(RECORD, "reward", np.asarray([reward]))  # raises, naming the value
+        object.__setattr__(self, "reward", reward)
 
     @property
     def sizes(self) -> SegmentSizes:

@@ -321,15 +321,20 @@ class SimCore:
 
     def handle_decoded(self, episode: int, step: int, action: FloatArray) -> Outcome:
         """Like :meth:`handle_command`, for a command already decoded (ids exact; the action is checked here)."""
-        try:
-            if not np.isfinite(action).all():
-                raise ContractError("JointCommand", "action", Violation.NON_FINITE, f"contains NaN or inf: {action}")
-            if action.shape != self._action_low.shape or not (
-                np.all(action >= self._action_low) and np.all(action <= self._action_high)
-            ):
+        # One vectorized test for the common valid case (NaN fails both comparisons); anything else is classified
+        # by the detailed checks below.
+        if (
+            action.shape != self._action_low.shape
+            or not ((action >= self._action_low) & (action <= self._action_high)).all()
+        ):
+            try:
+                if not np.isfinite(action).all():
+                    raise ContractError(
+                        "JointCommand", "action", Violation.NON_FINITE, f"contains NaN or inf: {action}"
+                    )
                 self.spec.check_action(action)
-        except ContractError as error:
-            return self._rejected(reject_of(error), str(error))
+            except ContractError as error:
+                return self._rejected(reject_of(error), str(error))
         address = (episode, step)
         current = (self._episode, self.current.step)
         if self.config.mode is Mode.FREE_RUNNING:

@@ -98,6 +98,10 @@ class SimNode:
         self._joint_msg.name = list(self.core.spec.joint_names)
         self._clock_msg = Clock()
         self._last_frame_time = 0.0
+        rate = self.extra["tools_rate_hz"]
+        self._tools_period_s = 1.0 / rate if rate > 0 else 0.0
+        self._tools_due = 0.0  # monotonic time from which joint_states/clock may be published again
+        self._tools_pending = False  # a step's joint_states/clock were skipped (sent once the sim is idle)
         self._logged_spec_seed = -1
         self._publish_spec()
         node.get_logger().info(
@@ -121,7 +125,8 @@ class SimNode:
             "camera_width": 320,
             "camera_height": 240,
         }
-        floats = {"step_timeout_s": 1.0, "rate_hz": 25.0, "camera_rate_hz": 10.0, "diagnostics_period_s": 1.0}
+        floats = {"step_timeout_s": 1.0, "rate_hz": 25.0, "camera_rate_hz": 10.0, "diagnostics_period_s": 1.0,
+                  "tools_rate_hz": 0.0}  # fmt: skip
         values = {name: node.declare_parameter(name, default).value for name, default in declared.items()}
         for name, default in floats.items():
             value = node.declare_parameter(name, default, FLOAT).value
@@ -136,6 +141,8 @@ class SimNode:
             raise ValueError(f"parameter camera_rate_hz must be > 0, got {values['camera_rate_hz']}")
         if not values["diagnostics_period_s"] > 0:
             raise ValueError(f"parameter diagnostics_period_s must be > 0, got {values['diagnostics_period_s']}")
+        if not 0 <= values["tools_rate_hz"] < float("inf"):
+            raise ValueError(f"parameter tools_rate_hz must be >= 0 (0: every step), got {values['tools_rate_hz']}")
         config = SimConfig(
             env_id=values["env_id"],
             sim_id=values["sim_id"],
@@ -149,7 +156,8 @@ class SimNode:
             render_size=(values["camera_width"], values["camera_height"]) if values["camera_enabled"] else None,
             first_episode=values["first_episode"],
         )
-        extra = {"camera_rate_hz": values["camera_rate_hz"], "diagnostics_period_s": values["diagnostics_period_s"]}
+        extra = {"camera_rate_hz": values["camera_rate_hz"], "diagnostics_period_s": values["diagnostics_period_s"],
+                 "tools_rate_hz": values["tools_rate_hz"]}  # fmt: skip
         return config, extra
 
     def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
@@ -245,9 +253,15 @@ class SimNode:
         reader = self.reader
         while not self._stopping.is_set():
             wait_s = IDLE_WAIT_S if deadline is None else min(IDLE_WAIT_S, max(0.0, deadline - time.monotonic()))
-            reader.wait(wait_s)
+            if self._tools_pending:
+                wait_s = min(wait_s, max(0.0, self._tools_due - time.monotonic()))
+            ready = reader.wait(wait_s)
             progressed = self._serve_requests()
-            while (message := reader.take()) is not None:
+            if self._tools_pending and not ready and time.monotonic() >= self._tools_due:
+                self._publish_tools()  # idle: the latest state, skipped by the rate limit
+            # One command per wake-up: more queued ones make the next wait return at once, and the usual
+            # single command then costs no second, empty take.
+            if ready and (message := reader.take()) is not None:
                 outcome = self._handle(message)
                 progressed |= outcome.kind is OutcomeKind.APPLIED
             if deadline is None:
@@ -303,13 +317,27 @@ class SimNode:
             self._publish_goal(stamp)
             if self.core.spec.seed != self._logged_spec_seed:
                 self._publish_spec()
+        if self._tools_period_s == 0.0:
+            self._publish_tools(stamp)
+        else:
+            self._tools_pending = True
+            if time.monotonic() >= self._tools_due:
+                self._publish_tools(stamp)
+        if self.image_pub is not None:
+            self._publish_image(stamp)
+
+    def _publish_tools(self, stamp: tuple[int, int] | None = None) -> None:
+        """joint_states and clock of the current state, each only while someone subscribes; with
+        ``tools_rate_hz`` at most that often (wall time), and the skipped latest state once the sim idles."""
+        if stamp is None:
+            stamp = _to_time(self.core.sim_time_s)
+        self._tools_pending = False
+        self._tools_due = time.monotonic() + self._tools_period_s
         if self.clock_pub.get_subscription_count() > 0:
             self._clock_msg.clock.sec, self._clock_msg.clock.nanosec = stamp
             self.clock_pub.publish(self._clock_msg)
         if self.joint_pub.get_subscription_count() > 0:
             self._publish_joint_state(stamp)
-        if self.image_pub is not None:
-            self._publish_image(stamp)
 
     def _publish_spec(self) -> None:
         self.spec_pub.publish(self.core.spec.to_msg())

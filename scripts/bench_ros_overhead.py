@@ -8,10 +8,11 @@ default network, so the policy acts with its actor (exploration noise included),
 
 Per round, once both processes are serving, it reads ``utime + stime`` of each from ``/proc/<pid>/stat``
 at two ``/diagnostics`` messages of the sim, ``--steps`` applied commands apart (``commands_applied``,
-so start-up is excluded), and in this process it times ``env.step`` (and the resets at episode ends) of
-the same env, with actions of the same actor and exploration, by thread CPU time. Then, per env step:
+so start-up is excluded). Before each round it times, in this process, ``env.step`` (and the resets at
+episode ends) of the same env, with actions of the same actor and exploration, by thread CPU time. Then,
+per env step:
 
-    sim overhead    = sim process CPU / steps  -  raw env.step CPU / step
+    sim overhead    = sim process CPU / steps  -  raw env.step CPU / step   (raw: median of all rounds)
     policy          = policy process CPU / steps
     ROS overhead    = sim overhead + policy                   (issue 12's target: <= 0.5 ms)
 
@@ -28,6 +29,7 @@ ticks are 10 ms, so use a few thousand steps.
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import statistics
 import subprocess
@@ -54,23 +56,14 @@ def process_cpu_s(pid: int) -> float:
 
 @dataclass(frozen=True)
 class Round:
+    """One measurement of one code version: CPU per applied env step, in ms."""
+
     steps: int
-    sim_cpu_s: float
-    policy_cpu_s: float
-    raw_cpu_s: float
-    wall_s: float
-
-    @property
-    def sim_overhead_ms(self) -> float:
-        return (self.sim_cpu_s - self.raw_cpu_s) / self.steps * 1e3
-
-    @property
-    def policy_ms(self) -> float:
-        return self.policy_cpu_s / self.steps * 1e3
-
-    @property
-    def total_ms(self) -> float:
-        return self.sim_overhead_ms + self.policy_ms
+    sim_ms: float
+    policy_ms: float
+    raw_ms: float
+    """raw env.step CPU, measured in this process just before the nodes ran"""
+    steps_per_s: float
 
 
 def default_actor_tensors(sizes: tuple[int, int, int], seed: int) -> dict[str, Any]:
@@ -109,12 +102,12 @@ def raw_step_cpu_s(env_id: str, steps: int, tensors: dict[str, Any], seed: int) 
     cpu = 0.0
     for _ in range(steps):
         policy.on_step(core.spec.sim_id, record.to_msg(), 0.0)
-        (_sim, command, _received), = policy.act_pending()
+        ((_sim, command, _received),) = policy.act_pending()
         action = np.asarray(command.data, dtype=np.float64)[2:]
         start = time.thread_time()
-        observation, reward, terminated, truncated, info = env.step(action)
+        observation, _reward, terminated, truncated, _info = env.step(action)
         if terminated or truncated:
-            observation, info = env.reset()
+            observation, _info = env.reset()
         cpu += time.thread_time() - start
         record = replace(record, step=0 if terminated or truncated else record.step + 1,
                          observation=observation["observation"], desired_goal=observation["desired_goal"])  # fmt: skip
@@ -185,9 +178,10 @@ class Harness:
             if last[0] - first[0] >= steps:
                 break
         self._pids = {}
-        applied = last[0] - first[0]
-        return Round(applied, last[1]["sim"] - first[1]["sim"], last[1]["policy"] - first[1]["policy"], 0.0,
-                     last[1]["wall"] - first[1]["wall"])  # fmt: skip
+        steps_measured = last[0] - first[0]
+        per_step_ms = {name: (last[1][name] - first[1][name]) / steps_measured * 1e3 for name in ("sim", "policy")}
+        steps_per_s = steps_measured / (last[1]["wall"] - first[1]["wall"])
+        return Round(steps_measured, per_step_ms["sim"], per_step_ms["policy"], math.nan, steps_per_s)
 
     def close(self) -> None:
         self.executor.shutdown(timeout_sec=1.0)
@@ -249,14 +243,11 @@ def run(args: argparse.Namespace) -> dict[str, list[Round]]:
                                                list(processes.values()))  # fmt: skip
                 finally:
                     stop_nodes(processes)
-                per_step_raw = raw / args.steps
-                result = Round(measured.steps, measured.sim_cpu_s, measured.policy_cpu_s,
-                               per_step_raw * measured.steps, measured.wall_s)  # fmt: skip
+                result = replace(measured, raw_ms=raw / args.steps * 1e3)
                 results[name].append(result)
-                print(f"  round {index} {name:8s} steps {result.steps:5d}  raw {per_step_raw * 1e3:.3f}  "
-                      f"sim {result.sim_cpu_s / result.steps * 1e3:.3f}  sim overhead {result.sim_overhead_ms:.3f}  "
-                      f"policy {result.policy_ms:.3f}  total {result.total_ms:.3f} ms/step  "
-                      f"({result.steps / result.wall_s:.0f} steps/s)", flush=True)  # fmt: skip
+                print(f"  round {index} {name:8s} {result.steps:5d} steps  raw env.step {result.raw_ms:.3f}  "
+                      f"sim {result.sim_ms:.3f}  policy {result.policy_ms:.3f} ms CPU/step  "
+                      f"({result.steps_per_s:.0f} steps/s)", flush=True)  # fmt: skip
     finally:
         harness.close()
     return results
@@ -284,15 +275,16 @@ def main(argv: list[str] | None = None) -> int:
     print(f"bench_ros_overhead: {args.env_id}, {args.steps} steps x {args.rounds} rounds, "
           f"learner reader {'off' if args.no_learner_reader else 'on'}, sim params {args.sim_param or 'default'}")  # fmt: skip
     results = run(args)
-    print(f"{'code':<10}{'raw step':>10}{'sim':>9}{'sim over':>10}{'policy':>9}{'ROS overhead':>14}   (ms CPU per env step, medians)")  # fmt: skip
+    raw = statistics.median(r.raw_ms for rounds in results.values() for r in rounds)
+    print(f"raw env.step: {raw:.3f} ms CPU (median of every round: the physics does not depend on the nodes' code)")
+    print(f"{'code':<10}{'sim':>9}{'sim - raw':>11}{'policy':>9}{'ROS overhead':>14}{'steps/s':>9}"
+          "   (ms CPU per env step, medians)")  # fmt: skip
     for name, rounds in results.items():
-        median = {key: statistics.median(getattr(r, key) for r in rounds)
-                  for key in ("sim_overhead_ms", "policy_ms", "total_ms")}  # fmt: skip
-        raw = statistics.median(r.raw_cpu_s / r.steps * 1e3 for r in rounds)
-        sim = statistics.median(r.sim_cpu_s / r.steps * 1e3 for r in rounds)
-        print(f"{name:<10}{raw:>10.3f}{sim:>9.3f}{median['sim_overhead_ms']:>10.3f}{median['policy_ms']:>9.3f}"
-              f"{median['total_ms']:>14.3f}")  # fmt: skip
-    print("ROS overhead = sim process CPU beyond raw env.step + policy process CPU (target <= 0.5 ms)")
+        sim = statistics.median(r.sim_ms for r in rounds)
+        policy = statistics.median(r.policy_ms for r in rounds)
+        rate = statistics.median(r.steps_per_s for r in rounds)
+        print(f"{name:<10}{sim:>9.3f}{sim - raw:>11.3f}{policy:>9.3f}{sim - raw + policy:>14.3f}{rate:>9.0f}")
+    print("ROS overhead = (sim process CPU - raw env.step CPU) + policy process CPU, per env step (target <= 0.5 ms)")
     return 0
 
 

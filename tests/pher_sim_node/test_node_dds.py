@@ -401,6 +401,39 @@ def test_spec_goal_joint_states_clock_and_reset_service(
     assert until(lambda: received["goal"][-1].pose.position.x != goal.position.x, 5.0)
 
 
+def test_tools_rate_hz_limits_joint_states_and_clock_and_still_sends_the_latest_state(
+    spawn: Callable[..., NodeProcess], ros_node: Any, until: Any
+) -> None:
+    """``tools_rate_hz``: joint_states and clock at most that often (wall time) while the sim steps fast,
+    and once it idles the skipped latest state still arrives (the clock ends at applied steps x dt)."""
+    sim_id = "tools_rate"
+    process = start_sim(spawn, "FetchReach-v4", "sim", sim_id=sim_id, tools_rate_hz=2.0)
+    joints: list[tuple[float, JointState]] = []
+    clocks: list[Clock] = []
+    ros_node.create_subscription(
+        JointState, topics.joint_states_topic(sim_id), lambda m: joints.append((time.monotonic(), m)), topics.SENSOR_QOS
+    )
+    ros_node.create_subscription(Clock, topics.clock_topic(sim_id), clocks.append, topics.CLOCK_QOS)
+    wait_for_publishers(ros_node, [topics.spec_topic(sim_id), topics.joint_states_topic(sim_id)], 30.0, [process])
+    env = RosGoalEnv(sim_id, context=ros_node.context)
+    try:
+        env.reset()
+        dt = env.sim_spec.dt
+        start = time.monotonic()
+        steps = 40
+        for _ in range(steps):
+            env.step(np.zeros(4))
+        elapsed = time.monotonic() - start
+    finally:
+        env.close()
+    assert until(lambda: clocks and clocks[-1].clock.nanosec > 0, 5.0)
+    spin_until(ros_node, lambda: False, 1.5)  # the trailing publish comes 1 / tools_rate_hz after the last one
+    during = [stamp for stamp, _ in joints if start <= stamp <= start + elapsed]
+    assert len(during) <= 2 * elapsed + 2, (len(during), elapsed)  # at most 2 Hz (+ the edges), not ~every step
+    assert clocks[-1].clock.sec + clocks[-1].clock.nanosec * 1e-9 == pytest.approx(steps * dt, abs=1e-6), clocks[-1]
+    assert len(joints[-1][1].position) == len(joints[-1][1].name) > 0
+
+
 def _gl_works() -> str | None:
     probe = subprocess.run(
         [
