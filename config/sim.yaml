@@ -13,6 +13,7 @@
     max_episode_steps: 0          # 0: the env's registered limit (Fetch 50, Hand 100)
     rate_hz: 25.0                 # free_running: steps per second (25 Hz = real time at dt 0.04 s)
     diagnostics_period_s: 1.0     # counters on /diagnostics
+    tools_rate_hz: 0.0            # joint_states and clock at most this often (wall time; 0: after every step)
     camera_enabled: false         # offscreen rgb8 images on /pher/<sim_id>/camera/image_raw (MUJOCO_GL=egl default)
     camera_rate_hz: 10.0
     camera_width: 320

@@ -35,3 +35,7 @@ run_stack:
     num_sims: 2
     eval_sims: 1
     max_respawns: 3
+    sim:
+      # joint_states and clock (tools' topics) at most 20 times a wall second, not after each of a
+      # training sim's ~400 steps a second (docs/sim_node.md); 0: after every step, the sim's own default
+      tools_rate_hz: 20.0

@@ -259,9 +259,7 @@ class SimNode:
             progressed = self._serve_requests()
             if self._tools_pending and not ready and time.monotonic() >= self._tools_due:
                 self._publish_tools()  # idle: the latest state, skipped by the rate limit
-            # One command per wake-up: more queued ones make the next wait return at once, and the usual
-            # single command then costs no second, empty take.
-            if ready and (message := reader.take()) is not None:
+            while (message := reader.take()) is not None:
                 outcome = self._handle(message)
                 progressed |= outcome.kind is OutcomeKind.APPLIED
             if deadline is None:

@@ -18,7 +18,8 @@ per env step:
 
 ``--baseline-root DIR`` runs every round twice, once with the nodes' code from DIR (another checkout,
 e.g. the main branch) and once from this one, alternating, so before and after come from one run on
-the same loaded machine. ``--sim-param name:=value`` (repeatable) passes parameters to the sim node.
+the same loaded machine. ``--sim-param name:=value`` (repeatable) passes parameters to the sim node
+(a node ignores parameters it does not declare); ``--tools-reader`` also subscribes joint_states and clock.
 Medians over ``--rounds`` are printed. Process CPU counts every thread (DDS threads included); /proc
 ticks are 10 ms, so use a few thousand steps.
 
@@ -118,12 +119,14 @@ def raw_step_cpu_s(env_id: str, steps: int, tensors: dict[str, Any], seed: int) 
 class Harness:
     """This process's node: publishes the weights, reads the sim's diagnostics, and reads the steps."""
 
-    def __init__(self, sim_id: str, tensors: dict[str, Any], learner_reader: bool) -> None:
+    def __init__(self, sim_id: str, tensors: dict[str, Any], learner_reader: bool, tools_reader: bool) -> None:
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.node import Node
+        from rosgraph_msgs.msg import Clock
+        from sensor_msgs.msg import JointState
         from std_msgs.msg import Float64MultiArray, UInt8MultiArray
 
         from pher_learner_node.learner_node import LEARNER_STEP_QOS
@@ -146,6 +149,11 @@ class Harness:
             self.node.create_subscription(
                 Float64MultiArray, topics.step_topic(sim_id), self._on_step, LEARNER_STEP_QOS, raw=True
             )
+        if tools_reader:  # a visualizer or `run_stack --record`: joint_states and clock have a reader
+            for topic, qos in ((topics.joint_states_topic(sim_id), topics.SENSOR_QOS),
+                               (topics.clock_topic(sim_id), topics.CLOCK_QOS)):  # fmt: skip
+                self.node.create_subscription(JointState if "joint" in topic else Clock, topic, self._on_step, qos,
+                                              raw=True)  # fmt: skip
 
     def _on_step(self, _raw: bytes) -> None:
         self.steps_read += 1
@@ -228,7 +236,7 @@ def run(args: argparse.Namespace) -> dict[str, list[Round]]:
     probe.close()
     tensors = default_actor_tensors(sizes, args.seed)
     sim_id = "bench_overhead_0"
-    harness = Harness(sim_id, tensors, not args.no_learner_reader)
+    harness = Harness(sim_id, tensors, not args.no_learner_reader, args.tools_reader)
     roots = {"this": ROOT} if args.baseline_root is None else {"baseline": args.baseline_root, "this": ROOT}
     results: dict[str, list[Round]] = {name: [] for name in roots}
     log_dir = Path(tempfile.mkdtemp(prefix="bench_ros_overhead_"))
@@ -262,6 +270,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--baseline-root", type=Path, default=None, help="another checkout to compare against")
     parser.add_argument("--sim-param", action="append", default=[], metavar="NAME:=VALUE")
     parser.add_argument("--no-learner-reader", action="store_true", help="no second reader of the step stream")
+    parser.add_argument("--tools-reader", action="store_true", help="also read joint_states and clock (as tools do)")
     args = parser.parse_args(argv)
     if args.steps < 1 or args.rounds < 1:
         parser.error("--steps and --rounds must be >= 1")
@@ -273,7 +282,8 @@ def main(argv: list[str] | None = None) -> int:
 
         os.environ["ROS_DOMAIN_ID"] = str(reserve_domain_id())
     print(f"bench_ros_overhead: {args.env_id}, {args.steps} steps x {args.rounds} rounds, "
-          f"learner reader {'off' if args.no_learner_reader else 'on'}, sim params {args.sim_param or 'default'}")  # fmt: skip
+          f"learner reader {'off' if args.no_learner_reader else 'on'}, tools reader {'on' if args.tools_reader else 'off'}, "
+          f"sim params {args.sim_param or 'default'}, load average {os.getloadavg()[0]:.1f}")  # fmt: skip
     results = run(args)
     raw = statistics.median(r.raw_ms for rounds in results.values() for r in rounds)
     print(f"raw env.step: {raw:.3f} ms CPU (median of every round: the physics does not depend on the nodes' code)")

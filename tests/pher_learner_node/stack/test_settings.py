@@ -41,6 +41,7 @@ def test_precedence_defaults_files_env_overlay_cli(tmp_path: Path) -> None:
 def test_the_shipped_config_files_resolve() -> None:
     push = resolve(None, {}, {}, CONFIG_DIR)
     assert push.learner_config.train.env_id == "FetchPush-v4" and push.learner_config.replay.mode is ReplayMode.PHER
+    assert push.sim_params == {"tools_rate_hz": 20.0}  # the stack's sims rate-limit joint_states and clock
     reach = resolve("FetchReach-v4", {}, {}, CONFIG_DIR)
     assert reach.learner_config.train.epochs == 5 and reach.learner_config.network.hidden_size == 64
     document = reach.params_document()
