@@ -99,7 +99,7 @@ class NumpyActor:
         np.divide(inputs, self._std, out=inputs)
         np.maximum(inputs, -self.clip, out=inputs)
         np.minimum(inputs, self.clip, out=inputs)
-        hidden = inputs.astype(np.float32)
+        hidden: npt.NDArray[np.float32] = inputs.astype(np.float32)
         *layers, (last_weight, last_bias) = self._layers
         for weight, bias in layers:
             hidden = hidden @ weight
@@ -107,7 +107,8 @@ class NumpyActor:
             np.maximum(hidden, 0.0, out=hidden)
         hidden = hidden @ last_weight
         np.add(hidden, last_bias, out=hidden)
-        return np.tanh(hidden, out=hidden)
+        np.tanh(hidden, out=hidden)
+        return hidden
 
 
 @dataclass
