@@ -236,7 +236,7 @@ class _Prefix:
         """``raw`` has exactly this layout and length (ignoring padding bytes)."""
         if len(raw) != self.length:
             return False
-        if raw.startswith(self.data):  # zero padding, as this codec and Fast CDR write it: one memcmp
+        if raw[: len(self.data)] == self.data:  # zero padding, as this codec and Fast CDR write it: one memcmp
             return True
         head = np.frombuffer(raw, dtype=np.uint8, count=len(self.data))
         return bool(np.array_equal(head & self.mask, self._masked))

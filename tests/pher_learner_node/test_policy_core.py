@@ -7,6 +7,8 @@ import math
 
 import numpy as np
 import pytest
+from rclpy.serialization import deserialize_message, serialize_message
+from std_msgs.msg import Float64MultiArray
 
 from pher_learner_node.agent.policy import ActorPolicy
 from pher_learner_node.config import LearnerConfig, NetworkConfig
@@ -124,6 +126,23 @@ def test_numpy_actor_equals_the_torch_actor() -> None:
     observation, goal = rng.normal(size=(64, 10)) * 3, rng.normal(size=(64, 3)) * 3
     expected = policy.act(observation, goal, explore=False)
     np.testing.assert_allclose(NumpyActor(policy)(observation, goal), expected, atol=2e-6)
+
+
+def test_serialized_records_and_commands_act_exactly_like_messages() -> None:
+    """The policy node's raw path (CDR bytes in, CDR bytes out) gives the same commands, exploration included."""
+    by_message, by_bytes = make_core(), make_core()
+    for core in (by_message, by_bytes):
+        assert core.load_payload(trained_payload())
+    for step in range(20):
+        message = record(0, step, seed=step).to_msg()
+        by_message.on_step("train_0", message, 0.0)
+        by_bytes.on_step("train_0", serialize_message(message), 0.0)
+        ((_, expected, _),) = by_message.act_pending()
+        ((_, raw, _),) = by_bytes.act_pending(serialized=True)
+        assert isinstance(raw, bytes)
+        ours = JointCommand.from_msg(deserialize_message(raw, Float64MultiArray), 4)
+        reference = JointCommand.from_msg(expected, 4)
+        assert (ours.episode, ours.step, ours.action.tobytes()) == (0, step, reference.action.tobytes())
 
 
 def _eval_action(core: PolicyCore, sim: str = "eval_0", episode: int = 0) -> np.ndarray:

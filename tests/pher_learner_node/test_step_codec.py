@@ -6,6 +6,8 @@ import array
 
 import numpy as np
 import pytest
+from rclpy.serialization import deserialize_message, serialize_message
+from std_msgs.msg import Float64MultiArray
 
 from pher_learner_node.step_codec import StepCodec
 from pher_msgs_py import ContractError, JointCommand, StepRecord
@@ -56,3 +58,31 @@ def test_fast_record_decode_equals_the_contract_codec(name: str) -> None:
         assert str(raised.value) == str(error)
     else:
         assert codec.record(message).equals(expected)
+
+
+@pytest.mark.parametrize("name", ["good", "wrong_label", "nan", "fractional_episode", "short", "other_sizes"])
+def test_serialized_decode_equals_the_message_decode(name: str) -> None:
+    """The policy's raw subscription: StepCodec.decode of the CDR bytes gives the same view as of the message,
+    and the same ContractError for every bad record."""
+    codec = StepCodec(spec("train_0"))
+    message = _bad_messages()[name]
+    raw = serialize_message(message)
+    try:
+        expected = codec.decode(message, 2.0)
+    except ContractError as error:
+        with pytest.raises(ContractError) as raised:
+            codec.decode(raw, 2.0)
+        assert str(raised.value) == str(error)
+    else:
+        view = codec.decode(raw, 2.0)
+        assert (view.episode, view.step, view.done, view.received_s) == (expected.episode, expected.step,
+                                                                         expected.done, 2.0)  # fmt: skip
+        assert view.observation.tobytes() == expected.observation.tobytes()
+        assert view.desired_goal.tobytes() == expected.desired_goal.tobytes()
+
+
+def test_command_bytes_deserialize_to_the_command_message() -> None:
+    codec = StepCodec(spec("train_0"))
+    action = np.array([0.5, -0.25, 1.0, -1.0])
+    decoded = JointCommand.from_msg(deserialize_message(codec.command_bytes(9, 3, action), Float64MultiArray), 4)
+    assert (decoded.episode, decoded.step, decoded.action.tobytes()) == (9, 3, action.tobytes())
