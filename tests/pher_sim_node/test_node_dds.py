@@ -341,6 +341,7 @@ def test_unsupported_env_id_fails_with_one_clear_line(env_id: str) -> None:
         ("timeout_policy:=sometimes", "timeout_policy must be one of"),
         ("seed:=abc", "seed"),
         ("sim_id:=Bad-Id", "sim_id"),
+        ("tools_rate_hz:=-1.0", "tools_rate_hz must be >= 0"),
     ],
 )
 def test_bad_parameter_fails_with_one_clear_line(parameter: str, message: str) -> None:
