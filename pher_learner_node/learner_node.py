@@ -47,6 +47,7 @@ from pher_learner_node.rollout import make_env, task_info
 from pher_learner_node.step_codec import StepCodec
 from pher_msgs_py import ContractError, EnvSpec, StepRecord, WeightsPayload
 from pher_msgs_py.ros_env import ensure_ros_isolation
+from pher_msgs_py.stack_key import load_stack_key
 from pher_msgs_py.teardown import arm_teardown_watchdog
 from pher_msgs_py.topics import (
     LATCHED_QOS,
@@ -93,6 +94,7 @@ class LearnerNode(Node):
             self.config = unflatten(type(self.config), {"train.epochs": self.config.train.epochs}, base=saved)
         torch.set_num_threads(self.config.train.torch_threads)
         self.weights_publisher = self.create_publisher(UInt8MultiArray, POLICY_WEIGHTS_TOPIC, LATCHED_QOS)
+        self.weights_key = load_stack_key()  # signs the weights (pher_msgs_py.stack_key) when set
         self.stats_publisher = self.create_publisher(Float64MultiArray, LEARNER_STATS_TOPIC, STATS_QOS)
         self.specs: dict[str, EnvSpec] = {}
         self._spec_json: dict[str, str] = {}
@@ -205,7 +207,7 @@ class LearnerNode(Node):
             self.loop.submit_training(assembled.episode)
 
     def _publish_weights(self, payload: WeightsPayload) -> None:
-        self.weights_publisher.publish(payload.to_msg())
+        self.weights_publisher.publish(payload.to_msg(self.weights_key))
 
     def dropped(self) -> dict[str, int]:
         counts = {reason.value: n for reason, n in self.assembler.counters.dropped.items()} if self.assembler else {}

@@ -139,10 +139,14 @@ class LatencyWindow:
 class PolicyCore:
     """Serves many sims; see the module docstring."""
 
-    def __init__(self, config: LearnerConfig, seed: int, max_backlog_episodes: int = 0) -> None:
+    def __init__(
+        self, config: LearnerConfig, seed: int, max_backlog_episodes: int = 0, weights_key: bytes | None = None
+    ) -> None:
         if max_backlog_episodes < 0:
             raise ValueError(f"max_backlog_episodes must be >= 0, got {max_backlog_episodes}")
         self.config = config
+        self.weights_key = weights_key
+        """With a key, only weights signed with it load (pher_msgs_py.stack_key); others count as malformed."""
         self.rng = np.random.default_rng(seed)
         self.max_backlog_episodes = max_backlog_episodes
         self.codecs: dict[str, StepCodec] = {}
@@ -282,7 +286,7 @@ class PolicyCore:
         if self.policy is None:
             return False  # no spec yet: the latched payload is re-read when the first sim is added
         try:
-            payload = WeightsPayload.from_msg(message)
+            payload = WeightsPayload.from_msg(message, self.weights_key)
         except ContractError:
             self.counters.weights_rejected += 1
             self.counters.rejected[RejectReason.MALFORMED_WEIGHTS] += 1

@@ -44,6 +44,7 @@ from pher_learner_node.params import flatten, unflatten
 from pher_learner_node.policy_core import PolicyCore, PolicyMode
 from pher_msgs_py import ContractError, EnvSpec
 from pher_msgs_py.ros_env import ensure_ros_isolation
+from pher_msgs_py.stack_key import load_stack_key
 from pher_msgs_py.teardown import arm_teardown_watchdog
 from pher_msgs_py.topics import (
     COMMAND_QOS,
@@ -88,7 +89,7 @@ class PolicyNode(Node):
         seed = int(self.declare_parameter("seed", 0).value)
         backlog = int(self.declare_parameter("max_backlog_episodes", 0).value)
         stats_period = float(self.declare_parameter("stats_period_s", 1.0).value)
-        self.core = PolicyCore(self.config, seed, backlog)
+        self.core = PolicyCore(self.config, seed, backlog, load_stack_key())
         self.command_publishers: dict[str, Publisher] = {}
         self._spec_subscriptions: dict[str, object] = {}
         self._step_subscriptions: dict[str, Any] = {}

@@ -24,6 +24,7 @@ class Violation(Enum):
     VERSION_MISMATCH = "version_mismatch"
     CHECKSUM = "checksum"
     BAD_TYPE = "bad_type"
+    SIGNATURE = "signature"
 
 
 class ContractError(ValueError):

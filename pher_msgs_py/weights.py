@@ -17,6 +17,14 @@ The manifest is a JSON object:
 Each tensor is its little-endian C-order bytes at ``offset`` in the payload, tensors packed in manifest
 order with no gaps. Decoding checks every field, the sizes, the CRC and finiteness, so a truncated or
 corrupted payload raises :class:`ContractError` and is never loaded.
+
+Signed (authenticated) weights carry a third segment,
+
+    layout.dim[2] = {label: "hmac_sha256", size: 32, stride: M + P}
+
+the HMAC-SHA256 of manifest and payload under the stack's shared key (:mod:`pher_msgs_py.stack_key`).
+``from_msg(message, key)`` with a key rejects an unsigned or wrongly signed message
+(:attr:`Violation.SIGNATURE`) before it parses anything; without a key the tag is not checked.
 """
 
 from __future__ import annotations
@@ -34,6 +42,7 @@ import numpy.typing as npt
 from std_msgs.msg import MultiArrayDimension, UInt8MultiArray
 
 from pher_msgs_py.errors import ContractError, Violation
+from pher_msgs_py.stack_key import TAG_BYTES, TAG_LABEL, tag_matches, weights_tag
 from pher_msgs_py.topics import CONTRACT_VERSION
 
 RECORD = "Weights"
@@ -191,35 +200,59 @@ class WeightsPayload:
         manifest = WeightsManifest(self.version, tuple(entries), len(payload), zlib.crc32(payload), dict(self.metadata))
         return manifest, payload
 
-    def to_msg(self) -> UInt8MultiArray:
+    def to_msg(self, key: bytes | None = None) -> UInt8MultiArray:
+        """The message; with ``key``, signed (a third segment ``hmac_sha256``)."""
         manifest, payload = self.manifest_and_payload()
         header = manifest.to_json().encode("utf-8")
         message = UInt8MultiArray()
-        message.layout.dim = [
+        dims = [
             MultiArrayDimension(label="manifest", size=len(header), stride=0),
             MultiArrayDimension(label="payload", size=len(payload), stride=len(header)),
         ]
+        data = header + payload
+        if key is not None:
+            dims.append(MultiArrayDimension(label=TAG_LABEL, size=TAG_BYTES, stride=len(data)))
+            data += weights_tag(key, header, payload)
+        message.layout.dim = dims
         message.layout.data_offset = 0
-        message.data = array.array("B", header + payload)
+        message.data = array.array("B", data)
         return message
 
     @classmethod
-    def from_msg(cls, message: UInt8MultiArray) -> WeightsPayload:
+    def from_msg(cls, message: UInt8MultiArray, key: bytes | None = None) -> WeightsPayload:
+        """Decode and check; with ``key``, only a message whose tag verifies (else ``Violation.SIGNATURE``)."""
         dims = list(message.layout.dim)
         labels = [d.label for d in dims]
-        if labels != ["manifest", "payload"]:
+        signed = labels == ["manifest", "payload", TAG_LABEL]
+        if labels != ["manifest", "payload"] and not signed:
             raise ContractError(
-                RECORD, "layout.dim", Violation.BAD_LAYOUT, f"labels are {labels}, expected ['manifest', 'payload']"
+                RECORD,
+                "layout.dim",
+                Violation.BAD_LAYOUT,
+                f"labels are {labels}, expected ['manifest', 'payload'] (+ '{TAG_LABEL}' when signed)",
             )
+        if key is not None and not signed:
+            raise ContractError(RECORD, TAG_LABEL, Violation.SIGNATURE, "missing: this receiver needs signed weights")
         data = bytes(message.data)
         header_size, payload_size = dims[0].size, dims[1].size
-        if dims[0].stride != 0 or dims[1].stride != header_size or header_size + payload_size != len(data):
+        tag_size = dims[2].size if signed else 0
+        if (
+            dims[0].stride != 0
+            or dims[1].stride != header_size
+            or (signed and (dims[2].stride != header_size + payload_size or tag_size != TAG_BYTES))
+            or header_size + payload_size + tag_size != len(data)
+        ):
             raise ContractError(
                 RECORD,
                 "layout.dim",
                 Violation.WRONG_SIZE,
-                f"segments {header_size}+{payload_size} bytes at {dims[0].stride}/{dims[1].stride} do not match {len(data)} data bytes",
+                f"segments {[d.size for d in dims]} bytes at {[d.stride for d in dims]} do not match {len(data)} data bytes",
             )
+        if key is not None:
+            end = header_size + payload_size
+            if not tag_matches(key, data[:header_size], data[header_size:end], data[end:]):
+                raise ContractError(RECORD, TAG_LABEL, Violation.SIGNATURE, "does not verify (wrong key or altered)")
+        data = data[: header_size + payload_size]
         manifest = WeightsManifest.from_json(
             data[:header_size].decode("utf-8", errors="strict") if _is_utf8(data[:header_size]) else "\x00"
         )
