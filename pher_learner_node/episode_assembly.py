@@ -157,6 +157,11 @@ class EpisodeAssembler:
         """The sim re-announced a changed spec: forget its completed ids, keep its open episode (see above)."""
         self._completed.pop(sim_id, None)
 
+    def drop_open(self, sim_id: str) -> None:
+        """The sim is gone (its host left): its open episode, if any, is dropped as INCOMPLETE."""
+        if sim_id in self._open:
+            self._drop(sim_id, DropReason.INCOMPLETE)
+
     def flush(self) -> None:
         """End of input (e.g. end of a bag): every open episode is dropped as INCOMPLETE."""
         for sim_id in list(self._open):

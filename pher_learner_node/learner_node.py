@@ -8,6 +8,9 @@ Parameters: every LearnerConfig field as ``<section>.<field>`` (``replay.mode``,
 
 - ``sim_ids``, ``eval_sim_ids`` (string arrays): training and evaluation sims; ``sim_ids`` empty:
   discover ``/pher/*/spec`` (every sim not in ``eval_sim_ids`` is a training sim).
+- ``run_id`` (string): a multi-host run's id (pher_learner_node/stack/roles.py): discovery takes only sims
+  named ``<run_id>_…``, and training episodes are counted per sim host on ``/pher/learner/hosts``.
+- ``host_label`` (string): the host that sims without a host in their id count for (default ``local``).
 - ``out_dir`` (string): run folder for ``checkpoint.pt`` and ``progress.csv``; empty: no files.
 - ``resume`` (bool): load ``out_dir/checkpoint.pt`` (networks, optimizers, normalizers, replay buffer
   with priorities, RNGs, counters, CSV rows) and continue; ``train.epochs`` may raise the total.
@@ -24,6 +27,7 @@ from __future__ import annotations
 import functools
 import sys
 import threading
+from collections import Counter
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -44,13 +48,16 @@ from pher_learner_node.learner_loop import CHECKPOINT_NAME, LearnerLoop, LoopSet
 from pher_learner_node.params import unflatten
 from pher_learner_node.policy_node import declare_learner_config, make_executor, stop_on_signals, string_list
 from pher_learner_node.rollout import make_env, task_info
+from pher_learner_node.stack.roles import run_prefix, sim_host
 from pher_learner_node.step_codec import StepCodec
 from pher_msgs_py import ContractError, EnvSpec, StepRecord, WeightsPayload
 from pher_msgs_py.ros_env import ensure_ros_isolation
 from pher_msgs_py.stack_key import load_stack_key
+from pher_msgs_py.stats import host_counts_to_msg
 from pher_msgs_py.teardown import arm_teardown_watchdog
 from pher_msgs_py.topics import (
     LATCHED_QOS,
+    LEARNER_HOSTS_TOPIC,
     LEARNER_STATS_TOPIC,
     POLICY_WEIGHTS_TOPIC,
     STATS_QOS,
@@ -75,6 +82,9 @@ class LearnerNode(Node):
         self.config = declare_learner_config(self)
         self.sim_ids = string_list(self, "sim_ids")
         self.eval_sim_ids = string_list(self, "eval_sim_ids")
+        self.run_id = str(self.declare_parameter("run_id", "").value)
+        self.host_label = str(self.declare_parameter("host_label", "local").value)
+        self.episodes_per_host: Counter[str] = Counter()
         out_dir = str(self.declare_parameter("out_dir", "").value)
         self.out_dir = Path(out_dir) if out_dir else None
         self.resume = bool(self.declare_parameter("resume", False).value)
@@ -96,6 +106,7 @@ class LearnerNode(Node):
         self.weights_publisher = self.create_publisher(UInt8MultiArray, POLICY_WEIGHTS_TOPIC, LATCHED_QOS)
         self.weights_key = load_stack_key()  # signs the weights (pher_msgs_py.stack_key) when set
         self.stats_publisher = self.create_publisher(Float64MultiArray, LEARNER_STATS_TOPIC, STATS_QOS)
+        self.hosts_publisher = self.create_publisher(Float64MultiArray, LEARNER_HOSTS_TOPIC, STATS_QOS)
         self.specs: dict[str, EnvSpec] = {}
         self._spec_json: dict[str, str] = {}
         self.codecs: dict[str, StepCodec] = {}
@@ -114,13 +125,23 @@ class LearnerNode(Node):
             self.create_timer(1.0, self._discover)
         self.create_timer(stats_period, self._publish_stats)
         self.create_timer(10.0, self._log_progress)
+        self.create_timer(2.0, self._drop_vanished_sims)
 
     # -- sims ------------------------------------------------------------------------------------
     def _discover(self) -> None:
         for topic, _types in self.get_topic_names_and_types():
             sim_id = sim_id_from_topic(topic)
-            if sim_id is not None and topic.endswith("/spec"):
+            if sim_id is not None and topic.endswith("/spec") and sim_id.startswith(run_prefix(self.run_id)):
                 self._watch(sim_id)
+
+    def _drop_vanished_sims(self) -> None:
+        """A sim (host) gone from the graph costs only its open episode: dropped, counted as incomplete."""
+        if self.assembler is None:
+            return
+        for sim_id in self.assembler.open_sims():
+            if self.count_publishers(step_topic(sim_id)) == 0:
+                self.assembler.drop_open(sim_id)
+                self.log.warning(f"{sim_id} left the graph: its open episode is dropped")
 
     def _watch(self, sim_id: str) -> None:
         if sim_id not in self._spec_subscriptions:
@@ -204,6 +225,7 @@ class LearnerNode(Node):
         if sim_id in self.eval_sim_ids:
             self.loop.submit_eval(bool(assembled.episode.is_success[-1]))
         else:
+            self.episodes_per_host[sim_host(sim_id, self.run_id, self.config.train.env_id, self.host_label)] += 1
             self.loop.submit_training(assembled.episode)
 
     def _publish_weights(self, payload: WeightsPayload) -> None:
@@ -217,6 +239,7 @@ class LearnerNode(Node):
     def _publish_stats(self) -> None:
         if self.loop is not None:
             self.stats_publisher.publish(self.loop.stats(self.dropped()).to_msg())
+            self.hosts_publisher.publish(host_counts_to_msg(self.episodes_per_host))
 
     def _log_progress(self) -> None:
         if self.loop is None or self.assembler is None:
@@ -227,7 +250,7 @@ class LearnerNode(Node):
             f"{self.malformed_records}), episodes stored {self.loop.episodes_stored} queued {self.loop.queued_episodes} "
             f"dropped {self.dropped()} assembled {counters.stored}, updates {self.loop.core.updates}, "
             f"epoch {self.loop.epoch}/{self.loop.boundaries}, weights v{self.loop.weights_version}, "
-            f"test episodes {self.loop.test_episodes}"
+            f"test episodes {self.loop.test_episodes}, training episodes per host {dict(self.episodes_per_host)}"
         )
 
     def shutdown(self) -> None:

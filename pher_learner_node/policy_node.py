@@ -8,6 +8,7 @@ used; the others are accepted so one params file serves learner and policy), plu
 
 - ``sim_ids`` (string array): training sims served in TRAIN mode; empty: discover ``/pher/*/spec``.
 - ``eval_sim_ids`` (string array): sims served in EVAL mode (also with discovery).
+- ``run_id`` (string): with discovery, serve only the sims of this multi-host run (ids ``<run_id>_…``).
 - ``seed`` (int): exploration and warm-up RNG.
 - ``max_backlog_episodes`` (int, 0 = off): see :mod:`pher_learner_node.policy_core`.
 - ``stats_period_s`` (float): period of ``/pher/policy/stats``.
@@ -42,6 +43,7 @@ from std_msgs.msg import Float64MultiArray, String, UInt8MultiArray
 from pher_learner_node.config import LearnerConfig
 from pher_learner_node.params import flatten, unflatten
 from pher_learner_node.policy_core import PolicyCore, PolicyMode
+from pher_learner_node.stack.roles import run_prefix
 from pher_msgs_py import ContractError, EnvSpec
 from pher_msgs_py.ros_env import ensure_ros_isolation
 from pher_msgs_py.stack_key import load_stack_key
@@ -86,6 +88,7 @@ class PolicyNode(Node):
         self.config = declare_learner_config(self)
         self.sim_ids = string_list(self, "sim_ids")
         self.eval_sim_ids = string_list(self, "eval_sim_ids")
+        self.sim_prefix = run_prefix(str(self.declare_parameter("run_id", "").value))
         seed = int(self.declare_parameter("seed", 0).value)
         backlog = int(self.declare_parameter("max_backlog_episodes", 0).value)
         stats_period = float(self.declare_parameter("stats_period_s", 1.0).value)
@@ -109,7 +112,7 @@ class PolicyNode(Node):
     def _discover(self) -> None:
         for topic, _types in self.get_topic_names_and_types():
             sim_id = sim_id_from_topic(topic)
-            if sim_id is not None and topic.endswith("/spec"):
+            if sim_id is not None and topic.endswith("/spec") and sim_id.startswith(self.sim_prefix):
                 self._watch(sim_id)
 
     def _watch(self, sim_id: str) -> None:

@@ -17,11 +17,52 @@ DOMAIN_VARIABLE = "ROS_DOMAIN_ID"
 MAX_DOMAIN_ID = 101
 
 
+STATIC_PEERS_VARIABLE = "ROS_STATIC_PEERS"
+DISCOVERY_SERVER_VARIABLE = "ROS_DISCOVERY_SERVER"
+SUPER_CLIENT_VARIABLE = "ROS_SUPER_CLIENT"
+
+
 class Discovery(Enum):
     """DDS discovery range (the values of ``ROS_AUTOMATIC_DISCOVERY_RANGE``)."""
 
     LOCALHOST = "LOCALHOST"
     SUBNET = "SUBNET"
+
+
+class DiscoveryMode(Enum):
+    """How run_stack's nodes find each other (``--discovery``); see :func:`discovery_environment`."""
+
+    LOCALHOST = "localhost"
+    """This host only (loopback); the default."""
+    SUBNET = "subnet"
+    """Multicast on the LAN (SPDP); every host of the run on one multicast-capable subnet."""
+    STATIC = "static"
+    """No multicast: this host plus unicast to ``ROS_STATIC_PEERS`` (the other hosts' addresses)."""
+    SERVER = "server"
+    """No multicast: every participant is a client of a Fast DDS discovery server (``ROS_DISCOVERY_SERVER``)."""
+
+
+def discovery_environment(mode: DiscoveryMode, peers: str | None = None, server: str | None = None) -> dict[str, str]:
+    """The variables that select ``mode`` for every node of a run.
+
+    - localhost / subnet: ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` / ``SUBNET``.
+    - static: ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` (this host's nodes, no multicast) and
+      ``ROS_STATIC_PEERS=ip;ip`` (Jazzy: unicast discovery of the nodes on those hosts).
+    - server: ``ROS_DISCOVERY_SERVER=ip:port`` (Fast DDS makes each participant a client of that server),
+      ``ROS_SUPER_CLIENT=TRUE`` (a client otherwise learns only the topics it matches, and the learner and
+      policy find their sims by listing ``/pher/*/spec``), and the range left to Fast DDS (``SYSTEM_DEFAULT``).
+    """
+    if mode is DiscoveryMode.STATIC:
+        if not peers:
+            raise ValueError("--discovery static needs --peers IP[;IP...] (the run's other hosts)")
+        return {DISCOVERY_VARIABLE: Discovery.LOCALHOST.value, STATIC_PEERS_VARIABLE: peers.replace(",", ";")}
+    if mode is DiscoveryMode.SERVER:
+        if not server:
+            raise ValueError("--discovery server needs --discovery-server IP:PORT (see scripts/discovery_server.py)")
+        return {DISCOVERY_VARIABLE: "SYSTEM_DEFAULT", DISCOVERY_SERVER_VARIABLE: server, SUPER_CLIENT_VARIABLE: "TRUE"}
+    if peers or server:
+        raise ValueError("--peers goes with --discovery static, --discovery-server with --discovery server")
+    return {DISCOVERY_VARIABLE: Discovery[mode.name].value}
 
 
 def ensure_ros_isolation(environ: MutableMapping[str, str] | None = None) -> str:

@@ -7,6 +7,7 @@ when not measured yet (e.g. ``test_success`` before the first evaluation); inf i
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, fields
 from typing import ClassVar, Self
 
@@ -127,3 +128,26 @@ class PolicyStats(_ScalarRecord):
 
     def __post_init__(self) -> None:
         self._validate()
+
+
+HOSTS_RECORD = "HostCounts"
+
+
+def host_counts_to_msg(counts: Mapping[str, int]) -> Float64MultiArray:
+    """``{host: episodes}`` → one size-1 segment per host (label = host label, value an exact integer)."""
+    for host, value in counts.items():
+        labelled.check_integer_field(HOSTS_RECORD, host, value)
+    return labelled.encode(Float64MultiArray, [(host, [float(n)]) for host, n in sorted(counts.items())])
+
+
+def host_counts_from_msg(message: Float64MultiArray) -> dict[str, int]:
+    """Inverse of :func:`host_counts_to_msg`; raises ContractError for a segment that is not one integer."""
+    counts: dict[str, int] = {}
+    data = list(message.data)
+    if len(data) != len(message.layout.dim):
+        raise ContractError(HOSTS_RECORD, "layout.dim", Violation.WRONG_SIZE, "needs one value per host")
+    for i, dim in enumerate(message.layout.dim):
+        if dim.size != 1 or dim.stride != i:
+            raise ContractError(HOSTS_RECORD, dim.label, Violation.BAD_LAYOUT, "each host is one value")
+        counts[dim.label] = labelled.integer_value(HOSTS_RECORD, dim.label, float(data[i]))
+    return counts

@@ -23,6 +23,8 @@ SIM_ID_PATTERN = re.compile(r"^[a-z][a-z0-9_]{0,62}$")
 
 POLICY_WEIGHTS_TOPIC = f"{NAMESPACE}/policy/weights"
 LEARNER_STATS_TOPIC = f"{NAMESPACE}/learner/stats"
+LEARNER_HOSTS_TOPIC = f"{NAMESPACE}/learner/hosts"
+"""Training episodes the learner assembled per sim host: labelled Float64MultiArray, one label per host."""
 POLICY_STATS_TOPIC = f"{NAMESPACE}/policy/stats"
 DIAGNOSTICS_TOPIC = "/diagnostics"
 

@@ -11,14 +11,20 @@ written by the learner), ``checkpoint.pt``, ``supervisor.json`` (pids, respawns,
 ``summary.json`` and, at the end, ``success.png``. Ctrl-C (SIGINT) or SIGTERM stops every node cleanly:
 the learner writes its checkpoint; exit code 0. A crashed sim, policy or learner is respawned
 (``--max-respawns``; the learner resumes from its checkpoint).
+
+Several hosts (docs/scale_out.md): ``--role learner --run-id ID`` on one host, ``--role sims --run-id ID``
+on each other host (same ``--env``/``--epochs``; sims hosts stop when the learner reports its last epoch),
+``--discovery subnet`` (or ``static``/``server``) and a shared key (``PHER_STACK_KEY`` or ``--key-file``).
 """
 
 from __future__ import annotations
 
 import argparse
 import functools
+import hashlib
 import json
 import math
+import os
 import sys
 from collections.abc import Sequence
 from datetime import datetime
@@ -27,10 +33,13 @@ from typing import Any
 
 from pher_learner_node.config import LearnerConfig
 from pher_learner_node.params import add_arguments, overrides_from_args
+from pher_learner_node.stack import roles
+from pher_learner_node.stack.roles import StackRole, sim_base_name
 from pher_learner_node.stack.settings import CONFIG_DIR, SettingsError, StackSettings, resolve
 from pher_learner_node.stack.supervisor import ChildRole, ChildSpec, Supervisor
 from pher_learner_node.train_local import TEST_SEED_OFFSET
-from pher_msgs_py.ros_env import Discovery, child_environment
+from pher_msgs_py.ros_env import DiscoveryMode, discovery_environment, ensure_ros_isolation
+from pher_msgs_py.stack_key import KEY_FILE_VARIABLE, KEY_VARIABLE, StackKeyError, load_stack_key
 
 ALIASES = {"--env": "train.env_id", "--replay": "replay.mode", "--seed": "train.seed", "--epochs": "train.epochs"}
 EPISODE_ID_STRIDE = 1_000_000
@@ -47,25 +56,38 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--out", type=Path, default=None, help="run folder (default: runs/<time>_<env>_<replay>)")
     parser.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
     parser.add_argument("--record", type=Path, default=None, metavar="DIR", help="also record a rosbag2 bag into DIR")
-    parser.add_argument("--discovery", choices=["localhost", "subnet"], default="localhost",
-                        help="DDS discovery range of every node (default: localhost; subnet leaves the host)")  # fmt: skip
+    parser.add_argument(
+        "--discovery",
+        choices=[d.value for d in DiscoveryMode],
+        default="localhost",
+        help="DDS discovery of every node (default: localhost; subnet multicasts on the LAN; "
+        "static: unicast to --peers; server: a Fast DDS discovery server, --discovery-server)",
+    )
+    parser.add_argument("--peers", default=None, metavar="IP[;IP...]", help="--discovery static: the other hosts")
+    parser.add_argument(
+        "--discovery-server",
+        default=None,
+        metavar="IP:PORT",
+        help="--discovery server: the address of `scripts/discovery_server.py`",
+    )
+    parser.add_argument(
+        "--role",
+        choices=[r.value for r in StackRole],
+        default=StackRole.ALL.value,
+        help="all: the whole stack here (default); learner: learner, policy, eval sim(s) and "
+        "--num-sims (>= 0) sims; sims: only --num-sims training sims joining the learner host",
+    )
+    parser.add_argument("--run-id", default=None, help="--role learner/sims: the run's id, shared by its hosts")
+    parser.add_argument("--host-label", default=None, help="this host's label in sim ids (default: from the hostname)")
+    parser.add_argument("--key-file", type=Path, default=None,
+                        help="file (mode 0600) holding the key that signs the weights (else PHER_STACK_KEY); "
+                             "required with any discovery but localhost")  # fmt: skip
     parser.add_argument("--max-respawns", type=int, default=None, help="respawns allowed per sim/policy")
     parser.add_argument("--config-dir", type=Path, default=CONFIG_DIR, help="folder of stack.yaml, policy.yaml, env/")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--no-plot", action="store_true", help="no success.png at the end")
     add_arguments(parser, LearnerConfig, ALIASES)
     return parser
-
-
-def sim_base_name(env_id: str) -> str:
-    """``FetchReach-v4`` → ``fetch_reach``; ``HandManipulateBlockRotateZ-v1`` → ``hand_manipulate_block_rotate_z``."""
-    name = env_id.split("-")[0]
-    out = []
-    for i, char in enumerate(name):
-        if char.isupper() and i:
-            out.append("_")
-        out.append(char.lower() if char.isalnum() else "_")
-    return "".join(out)[:40]
 
 
 def ros_value(value: Any) -> str:
@@ -79,13 +101,29 @@ def ros_value(value: Any) -> str:
 class Stack:
     """The children of one run and the argv of each."""
 
-    def __init__(self, settings: StackSettings, run_dir: Path, resume: bool, record: Path | None) -> None:
+    def __init__(
+        self,
+        settings: StackSettings,
+        run_dir: Path,
+        resume: bool,
+        record: Path | None,
+        role: StackRole = StackRole.ALL,
+        run_id: str = "",
+        host: str = "",
+    ) -> None:
         self.settings = settings
         self.run_dir = run_dir
         config = settings.learner_config
-        base = sim_base_name(config.train.env_id)
-        self.sim_ids = [f"{base}_{i}" for i in range(settings.num_sims)]
-        self.eval_sim_ids = [f"{base}_eval{'' if i == 0 else i}" for i in range(settings.eval_sims)]
+        env_id = config.train.env_id
+        base = sim_base_name(env_id)
+        self.role, self.run_id, self.host = role, run_id, host
+        if role.distributed:
+            self.sim_ids = [roles.training_sim_id(run_id, host, env_id, i) for i in range(settings.num_sims)]
+            eval_sims = 0 if role is StackRole.SIMS else settings.eval_sims
+            self.eval_sim_ids = [roles.eval_sim_id(run_id, host, env_id, i) for i in range(eval_sims)]
+        else:
+            self.sim_ids = [f"{base}_{i}" for i in range(settings.num_sims)]
+            self.eval_sim_ids = [f"{base}_eval{'' if i == 0 else i}" for i in range(settings.eval_sims)]
         self.params_file = run_dir / "params.yaml"
         self.resume = resume
         self.record = record
@@ -107,6 +145,12 @@ class Stack:
     def _sim_argv_at(self, sim_id: str, seed: int, respawns: int) -> list[str]:
         return self._sim_argv(sim_id, seed, respawns)
 
+    def _seed_offset(self) -> int:
+        """Sim hosts' sims get seeds apart from the learner host's (a stable hash of the host label)."""
+        if not self.host:
+            return 0
+        return 100 + int.from_bytes(hashlib.sha256(self.host.encode()).digest()[:2], "little") % 800
+
     def _node_argv(self, module: str, extra: dict[str, Any]) -> list[str]:
         argv = [sys.executable, "-m", module, "--ros-args", "--params-file", str(self.params_file)]
         for name, value in extra.items():
@@ -119,14 +163,20 @@ class Stack:
 
     def specs(self) -> list[ChildSpec]:
         seed = self.settings.learner_config.train.seed
-        ids: dict[str, Any] = {"sim_ids": self.sim_ids}
+        # A learner host discovers its run's sims (its own and the sim hosts'); a single host names them.
+        ids: dict[str, Any] = {"run_id": self.run_id} if self.role.distributed else {"sim_ids": self.sim_ids}
         if self.eval_sim_ids:
             ids["eval_sim_ids"] = self.eval_sim_ids
+        if self.role is StackRole.SIMS:
+            return [ChildSpec(sim_id, ChildRole.SIM, functools.partial(self._sim_argv_at, sim_id, seed * 1000 + i))
+                    for i, sim_id in enumerate(self.sim_ids, start=self._seed_offset())]  # fmt: skip
+        learner_ids = {**ids, "host_label": self.host} if self.host else ids
         specs = [
             ChildSpec(
                 "learner", ChildRole.LEARNER,
                 lambda r: self._node_argv("pher_learner_node.learner_node",
-                                          {**ids, "out_dir": str(self.run_dir), "resume": self._learner_resumes(r)}),
+                                          {**learner_ids, "out_dir": str(self.run_dir),
+                                           "resume": self._learner_resumes(r)}),
                 stop_timeout_s=120.0,
             ),
             ChildSpec("policy", ChildRole.POLICY,
@@ -173,13 +223,46 @@ def prepare(args: argparse.Namespace) -> tuple[StackSettings, Path]:
             print(f"--resume keeps the run's config; ignoring {ignored}", file=sys.stderr)
         return settings, args.out
     env_id = overrides.pop("train.env_id", None)
-    settings = resolve(str(env_id) if env_id is not None else None, overrides, stack_overrides, args.config_dir)
+    min_sims = 0 if args.role == StackRole.LEARNER.value else 1  # a learner host may leave all sims to sim hosts
+    settings = resolve(
+        str(env_id) if env_id is not None else None, overrides, stack_overrides, args.config_dir, min_sims=min_sims
+    )
     return settings, args.out if args.out is not None else default_run_dir(settings)
+
+
+def distribution(args: argparse.Namespace) -> tuple[StackRole, str, str, dict[str, str]]:
+    """Role, run id, host label and the discovery + key variables of the children; ValueError when wrong.
+
+    A key (``--key-file`` or ``PHER_STACK_KEY``) is required with every discovery but localhost: the
+    weights are then signed by the learner and verified by the policy (pher_msgs_py/stack_key.py).
+    """
+    role = StackRole(args.role)
+    mode = DiscoveryMode(args.discovery)
+    variables = discovery_environment(mode, args.peers, args.discovery_server)
+    if args.key_file is not None:
+        variables[KEY_FILE_VARIABLE] = str(args.key_file.resolve())
+        variables[KEY_VARIABLE] = ""  # the file wins over an inherited key (an empty PHER_STACK_KEY is unset)
+    key = load_stack_key({**os.environ, **variables})  # what every child will load
+    if key is None and mode is not DiscoveryMode.LOCALHOST:
+        raise StackKeyError(
+            f"--discovery {mode.value} lets other hosts publish weights: give a key (--key-file FILE with mode 0600, "
+            "or PHER_STACK_KEY), the same on every host of the run"
+        )
+    if role.distributed:
+        if args.run_id is None:
+            raise ValueError(f"--role {role.value} needs --run-id ID (the same on every host of the run)")
+        run_id = roles.check_run_id(args.run_id)
+        host = roles.check_host_label(args.host_label) if args.host_label else roles.host_label()
+        return role, run_id, host, variables
+    if args.run_id is not None or args.host_label is not None:
+        raise ValueError("--run-id and --host-label go with --role learner or --role sims")
+    return role, "", "", variables
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
+        role, run_id, host, variables = distribution(args)
         settings, run_dir = prepare(args)
     except (SettingsError, ValueError) as error:
         print(f"run_stack: {error}", file=sys.stderr)
@@ -192,15 +275,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     run_dir.mkdir(parents=True, exist_ok=True)
     settings.write(run_dir)
-    discovery = Discovery.SUBNET if args.discovery == "subnet" else Discovery.LOCALHOST
-    env = child_environment(discovery)
+    env = {**os.environ, **variables}
+    ensure_ros_isolation(env)
     env.setdefault("PYTHONUNBUFFERED", "1")
     # numpy's OpenBLAS threads only add spinning on a small machine (our matrices are one row or one
     # batch); torch's threads are set by train.torch_threads.
     env.setdefault("OPENBLAS_NUM_THREADS", "1")
     root = str(Path(__file__).resolve().parents[2])
     env["PYTHONPATH"] = root + (":" + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
-    stack = Stack(settings, run_dir, args.resume, args.record)
+    stack = Stack(settings, run_dir, args.resume, args.record, role, run_id, host)
     supervisor = Supervisor(stack.specs(), run_dir / "logs", env, settings.max_respawns, run_dir / "supervisor.json")
     from pher_learner_node.stack.monitor import run_monitor
 
@@ -208,10 +291,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(
         f"run_stack: {config.train.env_id} {config.replay.mode.value} seed {config.train.seed}, "
         f"{config.train.epochs} epochs, {len(stack.sim_ids)} training sim(s) + {len(stack.eval_sim_ids)} eval sim(s); "
+        f"role {role.value}{f' run {run_id} host {host}' if run_id else ''}, discovery {args.discovery}; "
         f"run folder {run_dir}",
         file=sys.stderr,
     )
-    outcome = run_monitor(supervisor, settings, discovery, show_progress=not args.no_progress)
+    outcome = run_monitor(supervisor, settings, variables, show_progress=not args.no_progress)
     summary = {**outcome, "run_dir": str(run_dir), "respawns": {n: s.respawns for n, s in supervisor.children.items()}}
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=str))
     if not args.no_plot and (run_dir / "progress.csv").is_file():

@@ -12,6 +12,7 @@ import contextlib
 import math
 import signal
 import time
+from collections.abc import Mapping
 from typing import Any
 
 import rclpy
@@ -25,15 +26,23 @@ from pher_learner_node.stack.settings import StackSettings
 from pher_learner_node.stack.supervisor import EventKind, Supervisor
 from pher_msgs_py import ContractError, LearnerStats, PolicyStats
 from pher_msgs_py.ros_env import DISCOVERY_VARIABLE, Discovery
-from pher_msgs_py.topics import LEARNER_STATS_TOPIC, POLICY_STATS_TOPIC, STATS_QOS
+from pher_msgs_py.stats import host_counts_from_msg
+from pher_msgs_py.topics import LEARNER_HOSTS_TOPIC, LEARNER_STATS_TOPIC, POLICY_STATS_TOPIC, STATS_QOS
 
 
 def run_monitor(
-    supervisor: Supervisor, settings: StackSettings, discovery: Discovery, show_progress: bool = True
+    supervisor: Supervisor,
+    settings: StackSettings,
+    discovery: Discovery | Mapping[str, str],
+    show_progress: bool = True,
 ) -> dict[str, Any]:
+    """``discovery``: the range, or every discovery variable of the run (ros_env.discovery_environment)."""
     import os
 
-    os.environ[DISCOVERY_VARIABLE] = discovery.value
+    if isinstance(discovery, Discovery):
+        os.environ[DISCOVERY_VARIABLE] = discovery.value
+    else:
+        os.environ.update(discovery)
     received: list[int] = []
     previous = {sig: signal.signal(sig, lambda s, _f: received.append(s)) for sig in (signal.SIGINT, signal.SIGTERM)}
     context = Context()
@@ -56,6 +65,13 @@ def run_monitor(
 
     node.create_subscription(Float64MultiArray, LEARNER_STATS_TOPIC, on_learner, STATS_QOS)
     node.create_subscription(Float64MultiArray, POLICY_STATS_TOPIC, on_policy, STATS_QOS)
+    episodes_per_host: dict[str, int] = {}
+
+    def on_hosts(message: Float64MultiArray) -> None:
+        with contextlib.suppress(ContractError):
+            episodes_per_host.update(host_counts_from_msg(message))
+
+    node.create_subscription(Float64MultiArray, LEARNER_HOSTS_TOPIC, on_hosts, STATS_QOS)
     start = time.monotonic()
     reason = "finished"
     failed: dict[str, Any] = {}
@@ -106,6 +122,7 @@ def run_monitor(
         "policy_latency_mean_ms": progress.policy.latency_mean_ms if progress.policy else math.nan,
         "policy_latency_p99_ms": progress.policy.latency_p99_ms if progress.policy else math.nan,
         "policy_weights_rejected": progress.policy.weights_rejected if progress.policy else 0,
+        "episodes_per_host": dict(sorted(episodes_per_host.items())),
     }
     if failed:
         outcome["failed"] = failed

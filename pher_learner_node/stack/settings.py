@@ -134,8 +134,9 @@ def resolve(
     learner_overrides: Mapping[str, object],
     stack_overrides: Mapping[str, object],
     config_dir: Path = CONFIG_DIR,
+    min_sims: int = 1,
 ) -> StackSettings:
-    """Defaults < config files < env overlay < CLI; see the module docstring."""
+    """Defaults < config files < env overlay < CLI; see the module docstring. ``min_sims``: 0 for a learner host."""
     shared: dict[str, Any] = {}
     per_node: dict[str, dict[str, Any]] = {LEARNER_NODE: {}, POLICY_NODE: {}, STACK_NODE: {}}
     sources: list[str] = []
@@ -168,9 +169,9 @@ def resolve(
     stack = copy.deepcopy(per_node[STACK_NODE])
     stack.update({k: v for k, v in stack_overrides.items() if v is not None})
     settings = StackSettings(config, per_node[LEARNER_NODE], per_node[POLICY_NODE], stack, sources)
-    if settings.num_sims < 1 or settings.eval_sims < 0 or settings.max_respawns < 0:
+    if settings.num_sims < min_sims or settings.eval_sims < 0 or settings.max_respawns < 0:
         raise SettingsError(
-            f"num_sims must be >= 1, eval_sims and max_respawns >= 0; got {settings.num_sims}, "
+            f"num_sims must be >= {min_sims}, eval_sims and max_respawns >= 0; got {settings.num_sims}, "
             f"{settings.eval_sims}, {settings.max_respawns}"
         )
     return settings
