@@ -32,6 +32,7 @@ from collections.abc import Sequence
 from typing import Any
 
 import rclpy
+from rclpy.exceptions import ParameterUninitializedException
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -72,7 +73,10 @@ def declare_learner_config(node: Node) -> LearnerConfig:
 
 def string_list(node: Node, name: str) -> list[str]:
     node.declare_parameter(name, Parameter.Type.STRING_ARRAY)
-    value = node.get_parameter(name).value
+    try:
+        value = node.get_parameter(name).value
+    except ParameterUninitializedException:  # not given at all: empty (e.g. sim_ids → discover)
+        return []
     if value is None:
         return []
     if isinstance(value, str):  # -p name:=a,b
