@@ -12,6 +12,7 @@ open shared object"), so this wrapper puts the venv's library folders on ``LD_LI
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import signal
 import subprocess
@@ -46,6 +47,11 @@ def server_environment(base: dict[str, str] | None = None) -> dict[str, str]:
     return env
 
 
+def _interrupt_group(pid: int) -> None:
+    with contextlib.suppress(ProcessLookupError):
+        os.killpg(pid, signal.SIGINT)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="discovery_server.py", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
@@ -57,9 +63,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except FileNotFoundError as error:
         print(f"discovery_server: {error}", file=sys.stderr)
         return 2
-    process = subprocess.Popen(command, env=server_environment())
+    # Its own process group: the server (a grandchild, under fastdds.py) stops on SIGINT to the group.
+    process = subprocess.Popen(command, env=server_environment(), start_new_session=True)
     for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda s, _f: process.send_signal(signal.SIGINT))
+        signal.signal(sig, lambda s, _f: _interrupt_group(process.pid))
     code = process.wait()
     return 0 if code in (0, -signal.SIGINT, 130) else code
 

@@ -1,0 +1,243 @@
+"""A run over two hosts: ``run_stack --role learner`` on one, ``run_stack --role sims`` on the other.
+
+The two hosts are two network namespaces this test creates (root only), joined by a veth pair with
+their own addresses, learner host ``a`` and sim host ``b``. ``FASTDDS_BUILTIN_TRANSPORTS=UDPv4`` forces
+the network path (the namespaces share /dev/shm, so Fast DDS would otherwise take shared memory and
+the test would prove nothing), and a tcpdump on the veth shows the traffic. Another tcpdump on eth0
+(when there is one) must see no UDP packet at all. The namespaces are always deleted at teardown.
+
+- subnet discovery (multicast on the veth): FetchReach learns to >= 0.9 from host b's sims alone.
+- static peers and the discovery server (no multicast route, 0 multicast packets on the veth): host b's
+  sims join and deliver every training episode.
+- on localhost (no root needed): a learner host with no sims of its own trains on a sims host's sims.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+pytestmark = pytest.mark.dds
+ROOT = Path(__file__).resolve().parents[3]
+RUN_STACK = str(ROOT / "scripts" / "run_stack.py")
+DISCOVERY_SERVER = str(ROOT / "scripts" / "discovery_server.py")
+KEY = "two-hosts-test-key-0123456789"
+SERVER_PORT = 11811
+
+
+@dataclass(frozen=True)
+class Hosts:
+    """Two namespaces ``a`` (learner) and ``b`` (sims) on one veth link."""
+
+    a: str
+    b: str
+    link_a: str
+    link_b: str
+    address_a: str
+    address_b: str
+
+    def exec(self, namespace: str, argv: list[str]) -> list[str]:
+        return ["ip", "netns", "exec", namespace, *argv]
+
+
+def _ip(*args: str) -> None:
+    subprocess.run(["ip", *args], check=True, capture_output=True, timeout=10)
+
+
+def _delete_namespaces(*names: str) -> None:
+    for name in names:
+        subprocess.run(["ip", "netns", "del", name], capture_output=True, timeout=10)  # deletes its veth end too
+
+
+def make_hosts(multicast: bool) -> Iterator[Hosts]:
+    if os.geteuid() != 0:
+        pytest.skip("needs root: the test creates network namespaces and a veth pair")
+    for tool in ("ip", "tcpdump"):
+        if shutil.which(tool) is None:
+            pytest.skip(f"needs `{tool}` (Debian: apt-get install iproute2 tcpdump)")
+    tag = f"{os.getpid() % 100000}"
+    subnet = f"10.{200 + os.getpid() % 50}.{os.getpid() % 250}"
+    hosts = Hosts(f"pher_a{tag}", f"pher_b{tag}", f"pa{tag}", f"pb{tag}", f"{subnet}.1", f"{subnet}.2")
+    _delete_namespaces(hosts.a, hosts.b)
+    try:
+        _ip("netns", "add", hosts.a)
+        _ip("netns", "add", hosts.b)
+        _ip("link", "add", hosts.link_a, "type", "veth", "peer", "name", hosts.link_b)
+        for namespace, link, address in (
+            (hosts.a, hosts.link_a, hosts.address_a),
+            (hosts.b, hosts.link_b, hosts.address_b),
+        ):
+            _ip("link", "set", link, "netns", namespace)
+            _ip("-n", namespace, "addr", "add", f"{address}/24", "dev", link)
+            _ip("-n", namespace, "link", "set", link, "up")
+            _ip("-n", namespace, "link", "set", "lo", "up")
+            if multicast:  # SPDP multicast goes out of the veth (a namespace has no default route)
+                _ip("-n", namespace, "route", "add", "224.0.0.0/4", "dev", link)
+    except (subprocess.CalledProcessError, subprocess.TimeoutExpired) as error:
+        _delete_namespaces(hosts.a, hosts.b)
+        pytest.skip(f"cannot create network namespaces here: {error}")
+    try:
+        yield hosts
+    finally:
+        _delete_namespaces(hosts.a, hosts.b)
+        subprocess.run(["ip", "link", "del", hosts.link_a], capture_output=True, timeout=10)  # if it escaped
+
+
+@pytest.fixture
+def multicast_hosts() -> Iterator[Hosts]:
+    yield from make_hosts(multicast=True)
+
+
+@pytest.fixture
+def unicast_hosts() -> Iterator[Hosts]:
+    yield from make_hosts(multicast=False)
+
+
+class Capture:
+    """tcpdump of UDP on one interface into a pcap; ``packets(filter)`` reads it back after stop()."""
+
+    def __init__(self, argv_prefix: list[str], interface: str, path: Path) -> None:
+        self.path = path
+        self.process = subprocess.Popen(
+            [*argv_prefix, "tcpdump", "-i", interface, "-n", "-U", "-w", str(path), "udp"],
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
+        )  # fmt: skip
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline and not path.exists():
+            time.sleep(0.1)
+
+    def stop(self) -> None:
+        if self.process.poll() is None:
+            os.kill(self.process.pid, signal.SIGINT)
+            try:
+                self.process.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                os.kill(self.process.pid, signal.SIGKILL)
+                self.process.wait(timeout=5)
+
+    def packets(self, expression: str = "") -> int:
+        result = subprocess.run(["tcpdump", "-n", "-r", str(self.path), *expression.split()],
+                                capture_output=True, text=True, timeout=60)  # fmt: skip
+        return len(result.stdout.splitlines())
+
+
+@pytest.fixture
+def eth0_capture(tmp_path: Path) -> Iterator[Capture | None]:
+    """Everything UDP on eth0 while the test runs (the project's loopback rule), when there is an eth0."""
+    if shutil.which("tcpdump") is None or not Path("/sys/class/net/eth0").exists():
+        yield None
+        return
+    capture = Capture([], "eth0", tmp_path / "eth0.pcap")
+    try:
+        yield capture
+    finally:
+        capture.stop()
+
+
+def environment() -> dict[str, str]:
+    env = {**os.environ, "FASTDDS_BUILTIN_TRANSPORTS": "UDPv4", "PHER_STACK_KEY": KEY}
+    env.pop("ROS_AUTOMATIC_DISCOVERY_RANGE", None)  # run_stack --discovery sets it in the namespaces
+    return env
+
+
+def stack_argv(role: str, host: str, sims: int, epochs: int, out: Path, discovery: list[str]) -> list[str]:
+    return [sys.executable, RUN_STACK, "--role", role, "--run-id", "t1", "--host-label", host, "--num-sims", str(sims),
+            "--env", "FetchReach-v4", "--epochs", str(epochs), "--out", str(out), "--no-progress", "--no-plot",
+            *discovery]  # fmt: skip
+
+
+def finish(learner, sims, learner_dir: Path, sims_dir: Path, timeout: float) -> dict:
+    """Wait for both hosts (the sims host stops when the learner reports its last epoch); the learner's summary."""
+    assert learner.wait(timeout=timeout) == 0, (
+        learner.log()[-3000:] + (learner_dir / "logs" / "learner.log").read_text()[-3000:]
+    )
+    assert sims.wait(timeout=60) == 0, sims.log()[-3000:]
+    summary = json.loads((learner_dir / "summary.json").read_text())
+    assert (
+        summary["reason"] == "finished" and json.loads((sims_dir / "summary.json").read_text())["reason"] == "finished"
+    )
+    assert all(code == 0 for code in summary["stop_exit_codes"].values()), summary
+    return summary
+
+
+def assert_no_udp_on_eth0(capture: Capture | None) -> None:
+    if capture is not None:
+        capture.stop()
+        assert capture.packets("not port 53 and not port 123") == 0, "DDS traffic left the test's namespaces"
+
+
+@pytest.mark.slow
+def test_fetch_reach_learns_from_the_sims_of_a_second_host(
+    multicast_hosts: Hosts, eth0_capture, spawn, tmp_path: Path
+) -> None:
+    hosts = multicast_hosts
+    veth = Capture(hosts.exec(hosts.b, []), hosts.link_b, tmp_path / "veth.pcap")
+    learner_dir, sims_dir = tmp_path / "learner", tmp_path / "sims"
+    discovery = ["--discovery", "subnet"]
+    start = time.monotonic()
+    learner = spawn(hosts.exec(hosts.a, stack_argv("learner", "hosta", 0, 5, learner_dir, discovery)), "learner_host",
+                    env=environment())  # fmt: skip
+    sims = spawn(hosts.exec(hosts.b, stack_argv("sims", "hostb", 2, 5, sims_dir, discovery)), "sims_host",
+                 env=environment())  # fmt: skip
+    summary = finish(learner, sims, learner_dir, sims_dir, timeout=170)
+    veth.stop()
+    rows = list(csv.DictReader((learner_dir / "progress.csv").read_text().splitlines()))
+    assert [int(r["epoch"]) for r in rows] == [1, 2, 3, 4, 5]
+    assert float(rows[-1]["test_success"]) >= 0.9, rows
+    # every training episode came over the veth from host b (host a has no training sim)
+    assert set(summary["episodes_per_host"]) == {"hostb"}, summary
+    assert summary["episodes_per_host"]["hostb"] >= int(rows[-1]["episodes"]) == 200
+    between = f"host {hosts.address_a} and host {hosts.address_b}"
+    assert veth.packets(between) > 5000, "the step stream should be unicast over the veth"
+    assert veth.packets("dst net 224.0.0.0/4") > 0  # subnet discovery: SPDP multicast on the veth
+    assert_no_udp_on_eth0(eth0_capture)
+    assert time.monotonic() - start < 180
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("mode", ["static", "server"])
+def test_sims_join_without_multicast(mode: str, unicast_hosts: Hosts, eth0_capture, spawn, tmp_path: Path) -> None:
+    hosts = unicast_hosts
+    veth = Capture(hosts.exec(hosts.b, []), hosts.link_b, tmp_path / "veth.pcap")
+    if mode == "static":
+        learner_discovery = ["--discovery", "static", "--peers", hosts.address_b]
+        sims_discovery = ["--discovery", "static", "--peers", hosts.address_a]
+    else:
+        server = f"{hosts.address_a}:{SERVER_PORT}"
+        spawn(hosts.exec(hosts.a, [sys.executable, DISCOVERY_SERVER, "--address", hosts.address_a, "--port",
+                                   str(SERVER_PORT)]), "discovery_server")  # fmt: skip
+        learner_discovery = sims_discovery = ["--discovery", "server", "--discovery-server", server]
+    learner_dir, sims_dir = tmp_path / "learner", tmp_path / "sims"
+    learner = spawn(hosts.exec(hosts.a, stack_argv("learner", "hosta", 0, 1, learner_dir, learner_discovery)),
+                    "learner_host", env=environment())  # fmt: skip
+    sims = spawn(hosts.exec(hosts.b, stack_argv("sims", "hostb", 2, 1, sims_dir, sims_discovery)), "sims_host",
+                 env=environment())  # fmt: skip
+    summary = finish(learner, sims, learner_dir, sims_dir, timeout=120)
+    veth.stop()
+    assert summary["env_steps"] == 2000 and summary["episodes_per_host"]["hostb"] >= 40, summary
+    assert veth.packets(f"host {hosts.address_a} and host {hosts.address_b}") > 1000
+    assert veth.packets("dst net 224.0.0.0/4") == 0, "no multicast route, no multicast"
+    assert_no_udp_on_eth0(eth0_capture)
+
+
+def test_a_learner_host_without_sims_trains_on_a_sims_host_on_localhost(spawn, tmp_path: Path) -> None:
+    """Regression: a learner or policy given no ``sim_ids`` crashed (ParameterUninitializedException) instead
+    of discovering its sims, so a learner host with ``--num-sims 0`` could never train."""
+    learner_dir, sims_dir = tmp_path / "learner", tmp_path / "sims"
+    learner = spawn(stack_argv("learner", "hosta", 0, 1, learner_dir, []), "learner_host")
+    sims = spawn(stack_argv("sims", "hostb", 1, 1, sims_dir, []), "sims_host")
+    summary = finish(learner, sims, learner_dir, sims_dir, timeout=85)
+    assert summary["env_steps"] == 2000 and summary["episodes_per_host"]["hostb"] >= 40, summary
+    children = json.loads((sims_dir / "supervisor.json").read_text())["children"]
+    assert list(children) == ["t1_hostb_fetch_reach_0"]
