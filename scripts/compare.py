@@ -39,6 +39,7 @@ from pher_learner_node.experiments.grid import (
     split_passthrough,
     steps_per_epoch,
 )
+from pher_learner_node.experiments.ray_runner import add_executor_arguments, executor_runner
 from pher_learner_node.experiments.report import export_runs, load_runs, write_report
 
 ALL_MODES = ("uniform", "per", "pher", "pher_weighted", "none")
@@ -55,6 +56,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--grid-dir", type=Path, help="run folders (default runs/compare/<env>)")
     parser.add_argument("--results-dir", type=Path, help="CSVs, PNG, table (default docs/results/<env>)")
     parser.add_argument("--jobs", type=int, default=1, help="train_local processes at a time (default 1)")
+    add_executor_arguments(parser)
     parser.add_argument("--plot-only", action="store_true", help="only regenerate PNG and table from the CSVs "
                         "in --results-dir (no training, no grid folder needed)")  # fmt: skip
     parser.add_argument("--no-export", action="store_true", help="train only; do not copy CSVs or plot")
@@ -80,7 +82,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 print(f"{args.env}: {per_epoch} env steps per epoch -> {epochs} epochs for {args.env_steps} steps")
             spec = GridSpec(args.env, tuple(args.modes), tuple(args.seeds), epochs, tuple(extra))
             interrupt_on_sigterm()
-            failed = run_grid(spec, grid_dir, jobs=args.jobs)
+            failed = run_grid(spec, grid_dir, jobs=args.jobs, runner=executor_runner(args))
             if failed:
                 print(f"{len(failed)} run(s) failed: {[(c.mode, c.seed) for c in failed]}", file=sys.stderr)
                 status = 1

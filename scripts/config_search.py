@@ -38,6 +38,7 @@ from pher_learner_node.experiments.grid import (  # noqa: E402
     split_passthrough,
     steps_per_epoch,
 )
+from pher_learner_node.experiments.ray_runner import add_executor_arguments, executor_runner  # noqa: E402
 from pher_learner_node.experiments.report import export_runs, load_runs  # noqa: E402
 from pher_learner_node.experiments.search import (  # noqa: E402
     SEARCH_FILE,
@@ -87,6 +88,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--search-dir", type=Path, help="run folders (default runs/search/<env>)")
     parser.add_argument("--results-dir", type=Path, help="CSVs, PNG, table (default docs/results/<env>-search)")
     parser.add_argument("--jobs", type=int, default=1, help="train_local processes at a time (default 1)")
+    add_executor_arguments(parser)
     parser.add_argument("--plot-only", action="store_true", help="only redo PNG and table from --results-dir")
     return parser
 
@@ -115,7 +117,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                     print(f"reusing {folder} as {name} seed {seed}")
                     reuse_run(spec, by_name[name], int(seed), Path(folder), search_dir)
             interrupt_on_sigterm()
-            failed = run_search(spec, search_dir, jobs=args.jobs)
+            failed = run_search(spec, search_dir, jobs=args.jobs, runner=executor_runner(args))
             if failed:
                 print(f"{len(failed)} run(s) failed: {[job.label for job in failed]}", file=sys.stderr)
                 return 1

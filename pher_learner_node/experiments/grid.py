@@ -209,9 +209,13 @@ class Job:
     """The full argv."""
 
 
+JobRunner = Callable[[Sequence[Job], Reporter, StopRule | None], list[Job]]
+"""Another executor of jobs, e.g. on a Ray cluster (experiments/ray_runner.py), with run_jobs' contract."""
+
+
 def run_grid(spec: GridSpec, grid_dir: Path, jobs: int = 1, report: Reporter = print,
-             environment: dict[str, str] | None = None) -> list[Cell]:  # fmt: skip
-    """Bring every cell to ``spec.epochs`` epochs, ``jobs`` train_local processes at a time.
+             environment: dict[str, str] | None = None, runner: JobRunner | None = None) -> list[Cell]:  # fmt: skip
+    """Bring every cell to ``spec.epochs`` epochs, ``jobs`` train_local processes at a time (or ``runner``'s).
 
     See :func:`run_jobs` for logs and interruption. Returns the cells that failed (non-zero exit);
     the others are done.
@@ -230,7 +234,7 @@ def run_grid(spec: GridSpec, grid_dir: Path, jobs: int = 1, report: Reporter = p
                f"{finished_epochs(cell.folder)} to {spec.epochs}")  # fmt: skip
         pending.append(Job(f"{cell.mode} seed {cell.seed}", cell.folder, tuple(train_command(spec, cell, state))))
         by_folder[cell.folder] = cell
-    failed = run_jobs(pending, jobs, report, environment)
+    failed = run_jobs(pending, jobs, report, environment) if runner is None else runner(pending, report, None)
     return [by_folder[job.folder] for job in failed]
 
 

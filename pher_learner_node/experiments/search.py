@@ -39,6 +39,7 @@ from pher_learner_node.experiments.grid import (
     GridError,
     GridSpec,
     Job,
+    JobRunner,
     Reporter,
     RunState,
     check_extra_args,
@@ -215,10 +216,15 @@ def pending_jobs(spec: SearchSpec, search_dir: Path, report: Reporter = print) -
     return jobs
 
 
-def run_search(spec: SearchSpec, search_dir: Path, jobs: int = 1, report: Reporter = print) -> list[Job]:
-    """Train every pending run (``jobs`` at a time), stopping each at the target; returns failures."""
+def run_search(
+    spec: SearchSpec, search_dir: Path, jobs: int = 1, report: Reporter = print, runner: JobRunner | None = None
+) -> list[Job]:
+    """Train every pending run (``jobs`` at a time, or on ``runner``), stopping each at the target; returns failures."""
     check_or_write_search_file(spec, search_dir)
-    return run_jobs(pending_jobs(spec, search_dir, report), jobs, report, stop=lambda f: reached(f, spec.target))
+    pending = pending_jobs(spec, search_dir, report)
+    if runner is not None:
+        return runner(pending, report, lambda f: reached(f, spec.target))
+    return run_jobs(pending, jobs, report, stop=lambda f: reached(f, spec.target))
 
 
 @dataclass(frozen=True)
