@@ -57,6 +57,7 @@ def environment() -> dict[str, str]:
         "RAY_USAGE_STATS_ENABLED": "0",
         "PYTHONPATH": python_path,
         "RAY_raylet_start_wait_time_s": "120",
+        "RAY_agent_register_timeout_ms": "120000",
     }
 
 
@@ -64,7 +65,7 @@ def start_node(argv: list[str], log: Path) -> subprocess.Popen[bytes]:
     handle = open(log, "wb")  # noqa: SIM115 - the node's log while it lives
     process = subprocess.Popen([RAY, "start", *argv, "--block"], stdout=handle, stderr=subprocess.STDOUT,
                                env=environment(), start_new_session=True)  # fmt: skip
-    deadline = time.monotonic() + 90
+    deadline = time.monotonic() + 150
     while time.monotonic() < deadline and process.poll() is None:
         if "Ray runtime started" in log.read_text(errors="replace"):
             return process
