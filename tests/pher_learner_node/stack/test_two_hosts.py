@@ -9,7 +9,7 @@ the test would prove nothing), and a tcpdump on the veth shows the traffic. Anot
 - subnet discovery (multicast on the veth): FetchReach learns to >= 0.9 from host b's sims alone.
 - static peers and the discovery server (no multicast route, 0 multicast packets on the veth): host b's
   sims join and deliver every training episode.
-- on localhost (no root needed): a learner host with no sims of its own trains on a sims host's sims.
+- on localhost (no root needed): a sims host that joins after the first epoch is used at once.
 """
 
 from __future__ import annotations
@@ -231,13 +231,23 @@ def test_sims_join_without_multicast(mode: str, unicast_hosts: Hosts, eth0_captu
     assert_no_udp_on_eth0(eth0_capture)
 
 
-def test_a_learner_host_without_sims_trains_on_a_sims_host_on_localhost(spawn, tmp_path: Path) -> None:
-    """Regression: a learner or policy given no ``sim_ids`` crashed (ParameterUninitializedException) instead
-    of discovering its sims, so a learner host with ``--num-sims 0`` could never train."""
+def test_a_sims_host_joining_mid_run_is_used_at_once_on_localhost(spawn, tmp_path: Path) -> None:
+    """No root needed. Also the regression test of: a learner or policy given no ``sim_ids`` crashed
+    (ParameterUninitializedException) instead of discovering its sims, so no learner host could train."""
     learner_dir, sims_dir = tmp_path / "learner", tmp_path / "sims"
-    learner = spawn(stack_argv("learner", "hosta", 0, 1, learner_dir, []), "learner_host")
-    sims = spawn(stack_argv("sims", "hostb", 1, 1, sims_dir, []), "sims_host")
-    summary = finish(learner, sims, learner_dir, sims_dir, timeout=85)
-    assert summary["env_steps"] == 2000 and summary["episodes_per_host"]["hostb"] >= 40, summary
+    learner = spawn(stack_argv("learner", "hosta", 1, 3, learner_dir, []), "learner_host")
+    deadline = time.monotonic() + 120
+    while not rows(learner_dir / "progress.csv") and time.monotonic() < deadline and learner.returncode is None:
+        time.sleep(0.2)
+    assert rows(learner_dir / "progress.csv"), learner.log()[-3000:]  # epoch 1 done with the learner host's sim
+    sims = spawn(stack_argv("sims", "hostb", 1, 3, sims_dir, []), "sims_host")
+    summary = finish(learner, sims, learner_dir, sims_dir, timeout=150)
+    assert summary["env_steps"] == 6000, summary
+    per_host = summary["episodes_per_host"]
+    assert set(per_host) == {"hosta", "hostb"} and per_host["hostb"] > 0, per_host
     children = json.loads((sims_dir / "supervisor.json").read_text())["children"]
     assert list(children) == ["t1_hostb_fetch_reach_0"]
+
+
+def rows(path: Path) -> list[dict[str, str]]:
+    return list(csv.DictReader(path.read_text().splitlines())) if path.is_file() else []
