@@ -78,7 +78,7 @@ def stop_group(process: subprocess.Popen[bytes]) -> None:
     with contextlib.suppress(ProcessLookupError):
         os.killpg(process.pid, signal.SIGTERM)
     with contextlib.suppress(subprocess.TimeoutExpired):
-        process.wait(timeout=15)
+        process.wait(timeout=5)
     with contextlib.suppress(ProcessLookupError):
         os.killpg(process.pid, signal.SIGKILL)  # raylets, GCS, workers: all in the node's group
     process.wait(timeout=15)
@@ -183,15 +183,24 @@ def test_a_ray_grid_equals_the_local_grid_and_a_cancelled_one_resumes(ray_cluste
     assert len(nodes) == 2, f"every run on one node: {nodes}"  # one CPU per node: the two ran side by side
 
 
+QUICK_DEMO = ["--cycles", "10", "--episodes-per-cycle", "4", "--num-envs", "2", "--updates-per-cycle", "20",
+              "--batch-size", "256", "--network.hidden_size", "64", "--test-episodes", "10", "--torch-threads", "1"]  # fmt: skip
+"""config/env/FetchReach-v4.yaml: test success 1.0 within 3-5 epochs of 2000 env steps."""
+
+
 def test_a_search_on_ray_stops_a_run_at_its_target(ray_cluster: str, tmp_path: Path) -> None:
     search_dir = tmp_path / "search"
-    command = [sys.executable, str(SEARCH), "--env", "FetchReach-v4", "--seeds", "0", "--target", "0.0",
-               "--max-env-steps", "20000", "--candidate", "tiny=", "--search-dir", str(search_dir),
+    command = [sys.executable, str(SEARCH), "--env", "FetchReach-v4", "--seeds", "0", "--target", "0.5",
+               "--max-env-steps", "40000", "--candidate", "demo=", "--search-dir", str(search_dir),
                "--results-dir", str(tmp_path / "results"), "--executor", "ray", "--ray-address", ray_cluster,
-               "--", *TINY]  # fmt: skip
+               "--", *QUICK_DEMO]  # fmt: skip
     output = run(command, timeout=240).stdout
-    assert "[stop]   tiny seed 0: stop rule met" in output, output
-    assert 1 <= len(rows(search_dir / "tiny" / "seed0" / "progress.csv")) <= 3  # of a 40-epoch cap
+    assert "[stop]   demo seed 0: stop rule met" in output, output
+    successes = [float(row["test_success"]) for row in rows(search_dir / "demo" / "seed0" / "progress.csv")]
+    crossing = next(i for i, value in enumerate(successes) if value >= 0.5)
+    # checked once a second, a FetchReach epoch takes seconds: stopped within an epoch of the crossing (of 20)
+    assert len(successes) <= crossing + 2, successes
+    assert "[ray] stopped (task cancelled)" in (search_dir / "demo" / "seed0" / "train.log").read_text()
     assert not trainers_of(search_dir)
 
 
