@@ -145,3 +145,13 @@ def test_stored_episode_is_bit_identical_to_direct_construction() -> None:
 def test_bad_expected_steps() -> None:
     with pytest.raises(ValueError, match="expected_steps"):
         EpisodeAssembler(expected_steps=0)
+
+
+def test_a_sim_that_left_costs_only_its_open_episode() -> None:
+    assembler = EpisodeAssembler(expected_steps=3)
+    assert feed(assembler, full(0), "sim_a") == [0]
+    feed(assembler, full(0)[:2], "sim_b")
+    assembler.drop_open("sim_b")  # sim_b's host left mid-episode
+    assembler.drop_open("sim_a")  # nothing open: nothing dropped
+    assert assembler.counters.dropped[DropReason.INCOMPLETE] == 1 and assembler.open_sims() == []
+    assert feed(assembler, full(1), "sim_a") == [1] and assembler.counters.stored == 2

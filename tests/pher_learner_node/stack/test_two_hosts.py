@@ -10,6 +10,7 @@ the test would prove nothing), and a tcpdump on the veth shows the traffic. Anot
 - static peers and the discovery server (no multicast route, 0 multicast packets on the veth): host b's
   sims join and deliver every training episode.
 - on localhost (no root needed): a sims host that joins after the first epoch is used at once.
+- on localhost: a sims host that disappears costs only its open episodes (dropped, counted).
 """
 
 from __future__ import annotations
@@ -251,3 +252,35 @@ def test_a_sims_host_joining_mid_run_is_used_at_once_on_localhost(spawn, tmp_pat
 
 def rows(path: Path) -> list[dict[str, str]]:
     return list(csv.DictReader(path.read_text().splitlines())) if path.is_file() else []
+
+
+def test_a_sims_host_that_disappears_costs_only_its_open_episodes(ros_node, spawn, tmp_path: Path) -> None:
+    """No root needed: the sims host is SIGKILLed mid-run (its sims get SIGTERM from PR_SET_PDEATHSIG); the
+    learner drops their open episodes as incomplete and trains on with the learner host's own sim."""
+    from std_msgs.msg import Float64MultiArray
+
+    from pher_msgs_py import LearnerStats
+    from pher_msgs_py.stats import host_counts_from_msg
+    from pher_msgs_py.topics import LEARNER_HOSTS_TOPIC, LEARNER_STATS_TOPIC, STATS_QOS
+    from tests.harness.processes import spin_until
+
+    stats: list[LearnerStats] = []
+    hosts: list[dict[str, int]] = []
+    ros_node.create_subscription(Float64MultiArray, LEARNER_STATS_TOPIC,
+                                 lambda m: stats.append(LearnerStats.from_msg(m)), STATS_QOS)  # fmt: skip
+    ros_node.create_subscription(Float64MultiArray, LEARNER_HOSTS_TOPIC,
+                                 lambda m: hosts.append(host_counts_from_msg(m)), STATS_QOS)  # fmt: skip
+    learner = spawn(stack_argv("learner", "hosta", 1, 50, tmp_path / "learner", []), "learner_host")
+    sims = spawn(stack_argv("sims", "hostb", 2, 50, tmp_path / "sims", []), "sims_host")
+    assert spin_until(ros_node, lambda: bool(hosts) and hosts[-1].get("hostb", 0) >= 4, 120.0), learner.log()[-2000:]
+    sims.send(signal.SIGKILL)
+    sims.wait(timeout=10)
+    before = stats[-1]
+    # host b's sims were mid-episode (lockstep never rests between episodes): dropped once gone from the graph
+    assert spin_until(ros_node, lambda: stats[-1].dropped_incomplete >= before.dropped_incomplete + 1, 30.0), stats[-1]
+    gone = hosts[-1]["hostb"]
+    assert spin_until(ros_node, lambda: stats[-1].episodes_stored >= before.episodes_stored + 5, 90.0), stats[-1]
+    assert hosts[-1]["hostb"] == gone and hosts[-1]["hosta"] > 0
+    assert stats[-1].transitions_stored == 50 * stats[-1].episodes_stored  # no partial episode got in
+    learner.send(signal.SIGINT)
+    assert learner.wait(timeout=120) == 0, learner.log()[-3000:]
