@@ -8,6 +8,7 @@ used; the others are accepted so one params file serves learner and policy), plu
 
 - ``sim_ids`` (string array): training sims served in TRAIN mode; empty: discover ``/pher/*/spec``.
 - ``eval_sim_ids`` (string array): sims served in EVAL mode (also with discovery).
+- ``run_id`` (string): with discovery, serve only the sims of this multi-host run (ids ``<run_id>_…``).
 - ``seed`` (int): exploration and warm-up RNG.
 - ``max_backlog_episodes`` (int, 0 = off): see :mod:`pher_learner_node.policy_core`.
 - ``stats_period_s`` (float): period of ``/pher/policy/stats``.
@@ -53,8 +54,10 @@ from pher_learner_node.config import ConfigError, LearnerConfig
 from pher_learner_node.params import flatten, unflatten
 from pher_learner_node.policy_core import PolicyCore, PolicyMode
 from pher_learner_node.policy_file import LoadedPolicy, PolicyFileError, load_policy_file
+from pher_learner_node.stack.roles import run_prefix
 from pher_msgs_py import ContractError, EnvSpec
 from pher_msgs_py.ros_env import ensure_ros_isolation
+from pher_msgs_py.stack_key import load_stack_key
 from pher_msgs_py.teardown import arm_teardown_watchdog
 from pher_msgs_py.topics import (
     COMMAND_QOS,
@@ -82,7 +85,7 @@ def string_list(node: Node, name: str) -> list[str]:
     node.declare_parameter(name, Parameter.Type.STRING_ARRAY)
     try:
         value = node.get_parameter(name).value
-    except ParameterUninitializedException:  # declared by type only and not given: an empty list
+    except ParameterUninitializedException:  # not given at all: empty (e.g. sim_ids → discover)
         return []
     if value is None:
         return []
@@ -99,11 +102,12 @@ class PolicyNode(Node):
         self.config = declare_learner_config(self)
         self.sim_ids = string_list(self, "sim_ids")
         self.eval_sim_ids = string_list(self, "eval_sim_ids")
+        self.sim_prefix = run_prefix(str(self.declare_parameter("run_id", "").value))
         seed = int(self.declare_parameter("seed", 0).value)
         backlog = int(self.declare_parameter("max_backlog_episodes", 0).value)
         stats_period = float(self.declare_parameter("stats_period_s", 1.0).value)
         policy_file = str(self.declare_parameter("policy_file", "").value)
-        self.core = PolicyCore(self.config, seed, backlog)
+        self.core = PolicyCore(self.config, seed, backlog, load_stack_key())
         self.standalone: LoadedPolicy | None = None
         self.fatal_error: str | None = None
         """A config error found while running (a listed sim that does not match the policy file)."""
@@ -137,7 +141,7 @@ class PolicyNode(Node):
     def _discover(self) -> None:
         for topic, _types in self.get_topic_names_and_types():
             sim_id = sim_id_from_topic(topic)
-            if sim_id is not None and topic.endswith("/spec"):
+            if sim_id is not None and topic.endswith("/spec") and sim_id.startswith(self.sim_prefix):
                 self._watch(sim_id)
 
     def _watch(self, sim_id: str) -> None:
