@@ -229,7 +229,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (FrontDoorError, PolicyFileError) as error:
         print(f"evaluate.py: error: {error}", file=sys.stderr)
         return EXIT_CONFIG_ERROR
-    from pher_learner_node.stack.cli import sim_base_name
+    from pher_learner_node.stack.roles import sim_base_name
 
     sim_ids = [f"{sim_base_name(env_id)}_eval{i}" for i in range(args.num_sims)]
     tally = EpisodeTally(split_quota(args.episodes, sim_ids))
