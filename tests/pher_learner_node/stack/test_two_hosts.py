@@ -232,18 +232,24 @@ def test_sims_join_without_multicast(mode: str, unicast_hosts: Hosts, eth0_captu
     assert_no_udp_on_eth0(eth0_capture)
 
 
+EPOCHS_JOINING = 8
+
+
 def test_a_sims_host_joining_mid_run_is_used_at_once_on_localhost(spawn, tmp_path: Path) -> None:
     """No root needed. Also the regression test of: a learner or policy given no ``sim_ids`` crashed
-    (ParameterUninitializedException) instead of discovering its sims, so no learner host could train."""
+    (ParameterUninitializedException) instead of discovering its sims, so no learner host could train.
+
+    8 epochs (16k env steps): in CI the learner host's one sim finished a 3-epoch run before the sims host
+    had started its sim (a start-up race, not a join failure), so the run must outlast that start-up."""
     learner_dir, sims_dir = tmp_path / "learner", tmp_path / "sims"
-    learner = spawn(stack_argv("learner", "hosta", 1, 3, learner_dir, []), "learner_host")
+    learner = spawn(stack_argv("learner", "hosta", 1, EPOCHS_JOINING, learner_dir, []), "learner_host")
     deadline = time.monotonic() + 120
     while not rows(learner_dir / "progress.csv") and time.monotonic() < deadline and learner.returncode is None:
         time.sleep(0.2)
     assert rows(learner_dir / "progress.csv"), learner.log()[-3000:]  # epoch 1 done with the learner host's sim
-    sims = spawn(stack_argv("sims", "hostb", 1, 3, sims_dir, []), "sims_host")
-    summary = finish(learner, sims, learner_dir, sims_dir, timeout=150)
-    assert summary["env_steps"] == 6000, summary
+    sims = spawn(stack_argv("sims", "hostb", 1, EPOCHS_JOINING, sims_dir, []), "sims_host")
+    summary = finish(learner, sims, learner_dir, sims_dir, timeout=240)
+    assert summary["env_steps"] == 2000 * EPOCHS_JOINING, summary
     per_host = summary["episodes_per_host"]
     assert set(per_host) == {"hosta", "hostb"} and per_host["hostb"] > 0, per_host
     children = json.loads((sims_dir / "supervisor.json").read_text())["children"]
