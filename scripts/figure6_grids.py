@@ -6,7 +6,9 @@
     python scripts/figure6_grids.py slide-best --best pher_weighted_per_tree
 
 Each grid is one ``scripts/compare.py`` command: 2 train_local runs at a time, ``--torch-threads 1``,
-the task's overlay ``config/env/<env>.yaml`` for every mode (``--params-file``), run folders under
+the task's overlay ``config/env/<env>.yaml`` for every mode (``--params-file``), the paper's β schedule
+(``--replay.beta0 0``: β annealed from 0 to 1, since these grids test the paper's claims; the committed
+FetchPush grid used Schaul's β0 = 0.4), run folders under
 ``runs/figure6/<env>`` (not committed), results (CSVs, configs, figure, table, grid.yaml,
 command.txt) under ``docs/results/``. Rerunning a grid's command skips its finished runs and resumes
 the others from their last epoch checkpoint, so a grid survives any number of interruptions
@@ -28,6 +30,8 @@ from pathlib import Path
 
 REPOSITORY = Path(__file__).resolve().parents[1]
 
+PAPER_BETA0 = 0.0
+"""The PHER paper anneals β "from 0 in the beginning to 1"."""
 REFERENCE_MODES = ("uniform", "pher", "pher_weighted")
 VARIANTS = ("pher_weighted_per_tree", "pher_weighted_hindsight_beta0")
 PAIRS = "pher_weighted_pairs"
@@ -51,7 +55,8 @@ class Grid:
             "--env", self.env_id, "--modes", *self.modes, "--seeds", *map(str, self.seeds),
             "--env-steps", str(self.env_steps), "--jobs", str(jobs),
             "--grid-dir", f"runs/figure6/{self.env_id}", "--results-dir", f"docs/results/{self.results_name}",
-            "--", "--params-file", f"config/env/{self.env_id}.yaml", "--torch-threads", "1",
+            "--", "--params-file", f"config/env/{self.env_id}.yaml", "--replay.beta0", str(PAPER_BETA0),
+            "--torch-threads", "1",
         ]  # fmt: skip
 
 

@@ -4,6 +4,7 @@ each other's runs (same grid folder and train_local arguments)."""
 
 from __future__ import annotations
 
+import dataclasses
 import subprocess
 import sys
 from pathlib import Path
@@ -38,6 +39,7 @@ def test_each_grid_is_a_compare_command_with_the_issues_budget(name: str) -> Non
     assert args.jobs == 2 and extra[-2:] == ["--torch-threads", "1"]
     config = train_local_config(["--env", grid.env_id, *extra])
     assert config.train.torch_threads == 1
+    assert config.replay.beta0 == 0.0  # the paper's schedule: β from 0 to 1
     per_epoch, warmup = steps_per_epoch(grid.env_id, extra)
     epochs = epochs_for_budget(args.env_steps, per_epoch, warmup)
     assert epochs == EPOCHS[name]
@@ -55,7 +57,9 @@ def test_the_overlays_budget_is_the_full_grid_and_run_stack_applies_it() -> None
         stack = resolve(grid.env_id, {}, {}).learner_config
         local = train_local_config(["--env", grid.env_id, *split_passthrough(grid.compare_args())[1]])
         assert stack.train.epochs == local.train.epochs == EPOCHS[name]
-        assert stack.replay == local.replay and stack.ddpg == local.ddpg
+        # the same task config, except that the grids anneal β from 0 (the paper's schedule)
+        assert local.replay.beta0 == 0.0
+        assert stack.replay == dataclasses.replace(local.replay, beta0=stack.replay.beta0) and stack.ddpg == local.ddpg
 
 
 def test_slide_grids_share_runs() -> None:
