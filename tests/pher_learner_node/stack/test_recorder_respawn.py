@@ -58,7 +58,9 @@ def episodes_in_sequence_gaps(split: Path) -> set[int]:
 def test_killed_recorder_is_respawned_and_reindex_recovers_its_split(ros_node: Any, spawn: Any, tmp_path: Path) -> None:
     node = ros_node
     run_dir, bag = tmp_path / "run", tmp_path / "bag"
-    stack_argv = [sys.executable, RUN_STACK, "--env", "FetchReach-v4", "--epochs", "1", "--num-sims", "1",
+    # 3 epochs: on an idle machine a 1-epoch run ended (13 s) before the respawned recorder had received
+    # a message, so it had nothing to count the missed ones against (a CI failure)
+    stack_argv = [sys.executable, RUN_STACK, "--env", "FetchReach-v4", "--epochs", "3", "--num-sims", "1",
                   "--out", str(run_dir), "--record", str(bag), "--no-progress", "--no-plot"]  # fmt: skip
     shm_before = fastdds_files()
     stack = spawn(stack_argv, "run_stack")
