@@ -25,7 +25,6 @@ import argparse
 import functools
 import json
 import os
-import signal
 import sys
 import time
 from collections.abc import Sequence
@@ -45,7 +44,7 @@ from pher_learner_node.front_door import (
 )
 from pher_learner_node.policy_file import LoadedPolicy, PolicyFileError, load_policy_file
 from pher_learner_node.stack.supervisor import ChildRole, ChildSpec, EventKind, Supervisor
-from pher_msgs_py.ros_env import DISCOVERY_VARIABLE, Discovery, child_environment
+from pher_msgs_py.ros_env import Discovery, child_environment
 
 EVAL_NAME = "eval.json"
 MONITOR_DEPTH = 2000
@@ -119,25 +118,21 @@ def child_specs(policy: Path, env_id: str, sim_ids: list[str], seed: int, record
 def watch(supervisor: Supervisor, tally: EpisodeTally, discovery: Discovery, timeout_s: float,
           show_progress: bool) -> tuple[str, dict[str, Any]]:  # fmt: skip
     """Start the children, count episodes until the tally is complete; returns (reason, failure)."""
-    import rclpy
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
+    from pher_learner_node.stack.monitor import supervisor_client
+
+    with supervisor_client("pher_evaluate", discovery) as (node, executor, received):
+        return _watch(supervisor, tally, timeout_s, show_progress, node, executor, received)
+
+
+def _watch(supervisor: Supervisor, tally: EpisodeTally, timeout_s: float, show_progress: bool, node: Any,
+           executor: Any, received: list[int]) -> tuple[str, dict[str, Any]]:  # fmt: skip
     from rclpy.qos import QoSProfile
-    from rclpy.signals import SignalHandlerOptions
     from std_msgs.msg import Float64MultiArray
     from tqdm import tqdm
 
     from pher_msgs_py import ContractError, StepRecord
     from pher_msgs_py.topics import STEP_QOS, step_topic
 
-    os.environ[DISCOVERY_VARIABLE] = discovery.value
-    received: list[int] = []
-    previous = {sig: signal.signal(sig, lambda s, _f: received.append(s)) for sig in (signal.SIGINT, signal.SIGTERM)}
-    context = Context()
-    rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
-    node = rclpy.create_node("pher_evaluate", context=context)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
     total = sum(tally.quota.values())
     bar = tqdm(total=total, desc="evaluate", unit="episode", disable=not show_progress)
 
@@ -191,11 +186,6 @@ def watch(supervisor: Supervisor, tally: EpisodeTally, discovery: Discovery, tim
     finally:
         bar.close()
         supervisor.stop()
-        executor.shutdown()
-        node.destroy_node()
-        context.try_shutdown()
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
     return reason, failure
 
 

@@ -16,13 +16,14 @@ import contextlib
 import math
 import signal
 import time
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from typing import Any
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import Float64MultiArray
 
@@ -52,13 +53,16 @@ def sum_drops(latest: dict[tuple[str, str], dict[str, int]]) -> dict[str, dict[s
     return total
 
 
-def run_monitor(
-    supervisor: Supervisor,
-    settings: StackSettings,
-    discovery: Discovery | Mapping[str, str],
-    show_progress: bool = True,
-) -> dict[str, Any]:
-    """``discovery``: the range, or every discovery variable of the run (ros_env.discovery_environment)."""
+@contextlib.contextmanager
+def supervisor_client(
+    name: str, discovery: Discovery | Mapping[str, str]
+) -> Iterator[tuple[Node, SingleThreadedExecutor, list[int]]]:
+    """The supervising process's own rclpy node in a private context, for run_stack and evaluate.py.
+
+    Sets the discovery variables (a range, or every variable of the run) before rclpy starts; SIGINT and
+    SIGTERM are appended to the yielded list instead of raising (the caller stops its children cleanly
+    and then returns); on exit the executor, node and context are shut down and the signal handlers restored.
+    """
     import os
 
     if isinstance(discovery, Discovery):
@@ -69,9 +73,38 @@ def run_monitor(
     previous = {sig: signal.signal(sig, lambda s, _f: received.append(s)) for sig in (signal.SIGINT, signal.SIGTERM)}
     context = Context()
     rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
-    node = rclpy.create_node("pher_run_stack", context=context)
+    node = rclpy.create_node(name, context=context)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
+    try:
+        yield node, executor, received
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        context.try_shutdown()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+def run_monitor(
+    supervisor: Supervisor,
+    settings: StackSettings,
+    discovery: Discovery | Mapping[str, str],
+    show_progress: bool = True,
+) -> dict[str, Any]:
+    """``discovery``: the range, or every discovery variable of the run (ros_env.discovery_environment)."""
+    with supervisor_client("pher_run_stack", discovery) as (node, executor, received):
+        return _monitor(supervisor, settings, show_progress, node, executor, received)
+
+
+def _monitor(
+    supervisor: Supervisor,
+    settings: StackSettings,
+    show_progress: bool,
+    node: Node,
+    executor: SingleThreadedExecutor,
+    received: list[int],
+) -> dict[str, Any]:
     config = settings.learner_config
     progress = Progress(config.train.epochs, f"{config.train.env_id} {config.replay.mode.value}", show_progress)
 
@@ -142,11 +175,6 @@ def run_monitor(
             while time.monotonic() < end:
                 executor.spin_once(timeout_sec=0.05)
         progress.close()
-        executor.shutdown()
-        node.destroy_node()
-        context.try_shutdown()
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
     last = progress.last
     outcome: dict[str, Any] = {
         "reason": reason,
