@@ -284,21 +284,27 @@ def run_jobs(jobs: Sequence[Job], parallel: int = 1, report: Reporter = print,
                     still.append((job, child, log, started))
                     continue
                 log.close()
-                elapsed = time.monotonic() - started
-                epochs = finished_epochs(job.folder)
-                if job.folder in stopped:
-                    report(f"[stop]   {job.label}: stop rule met after {epochs} epochs ({elapsed:.0f} s)")
-                elif code == 0:
-                    report(f"[ok]     {job.label}: {epochs} epochs ({elapsed:.0f} s)")
-                else:
+                if not report_outcome(job, code, job.folder in stopped, time.monotonic() - started, report):
                     failed.append(job)
-                    report(f"[FAILED] {job.label}: exit {code}, see {job.folder / LOG_NAME}")
             running = still
     finally:
         for _job, child, log, _started in running:
             _terminate(child)
             log.close()
     return failed
+
+
+def report_outcome(job: Job, code: object, stopped: bool, elapsed: float, report: Reporter, via: str = "") -> bool:
+    """Report one finished job (stopped by the stop rule, exit 0, or failed); False where it failed."""
+    epochs = finished_epochs(job.folder)
+    if stopped:
+        report(f"[stop]   {job.label}: stop rule met after {epochs} epochs ({elapsed:.0f} s)")
+    elif code == 0:
+        report(f"[ok]     {job.label}: {epochs} epochs ({elapsed:.0f} s{via})")
+    else:
+        report(f"[FAILED] {job.label}: exit {code}, see {job.folder / LOG_NAME}")
+        return False
+    return True
 
 
 def split_passthrough(argv: Sequence[str]) -> tuple[list[str], list[str]]:

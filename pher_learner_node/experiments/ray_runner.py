@@ -30,14 +30,13 @@ from pathlib import Path
 from typing import Any
 
 from pher_learner_node.experiments.grid import (
-    LOG_NAME,
     REPOSITORY,
     GridError,
     Job,
     JobRunner,
     Reporter,
     StopRule,
-    finished_epochs,
+    report_outcome,
     train_local_config,
 )
 
@@ -199,14 +198,8 @@ def _drive(ray: Any, jobs: Sequence[Job], report: Reporter, stop: StopRule | Non
                     code = ray.get(reference)
                 except (ray.exceptions.TaskCancelledError, ray.exceptions.RayTaskError) as error:
                     code = None if reference in stopped else f"{type(error).__name__}"
-                epochs = finished_epochs(job.folder)
-                if reference in stopped:
-                    report(f"[stop]   {job.label}: stop rule met after {epochs} epochs ({elapsed:.0f} s)")
-                elif code == 0:
-                    report(f"[ok]     {job.label}: {epochs} epochs ({elapsed:.0f} s, ray)")
-                else:
+                if not report_outcome(job, code, reference in stopped, elapsed, report, via=", ray"):
                     failed.append(job)
-                    report(f"[FAILED] {job.label}: exit {code}, see {job.folder / LOG_NAME}")
     except KeyboardInterrupt:
         for reference in running:
             ray.cancel(reference)
