@@ -240,7 +240,6 @@ def profile(case: Case, updates: int) -> None:
                    "aten::div", "aten::mul_", "aten::where", "aten::masked_fill"}  # fmt: skip
     stages: dict[str, float] = {}
     ops = {"GEMMs (mm/addmm)": 0.0, "elementwise (relu, casts, losses)": 0.0, "optimizer (fused Adam)": 0.0}
-    other = 0.0
     for event in prof.key_averages():
         if event.key.startswith("pher::"):
             stages[event.key] = event.cpu_time_total / 1e3 / updates
@@ -252,8 +251,6 @@ def profile(case: Case, updates: int) -> None:
             ops["optimizer (fused Adam)"] += self_ms
         elif event.key in elementwise:
             ops["elementwise (relu, casts, losses)"] += self_ms
-        else:
-            other += self_ms
     ddpg = stages["pher::ddpg"]
     normalize = stages["pher::normalize"]
     ops["normalizer + batch to tensors"] = normalize
