@@ -148,6 +148,18 @@ class MatmulPrecision(Enum):
     float32 inputs. Gradients reach the float32 parameters as float32."""
 
 
+class UpdatePath(Enum):
+    """How the learner update forms its gradients (``ddpg.update_path``); both compute the same
+    losses at the same ``ddpg.matmul_precision`` (tests/pher_learner_node/agent/test_fused_update.py)."""
+
+    AUTOGRAD = "autograd"
+    """torch autograd through the nn.Modules (the reference, and every run before the field existed)."""
+
+    FUSED = "fused"
+    """The MLP gradients written out by hand (:mod:`pher_learner_node.agent.fused_update`): no
+    autograd graph, no critic weight gradients in the actor step, bf16 ReLU as an int16 clamp."""
+
+
 def _require(condition: bool, where: str, message: str) -> None:
     if not condition:
         raise ConfigError(f"{where}: {message}")
@@ -252,6 +264,8 @@ class DDPGConfig:
     matmul_precision: MatmulPrecision = MatmulPrecision.BF16
     """Arithmetic of the update's matrix products: fp32, bf32 or bf16 (see :class:`MatmulPrecision`;
     bf16 is the fastest and reproduced the fp32 FetchPush curves, docs/performance.md)."""
+    update_path: UpdatePath = UpdatePath.AUTOGRAD
+    """How the gradients are formed: autograd or fused (see :class:`UpdatePath`)."""
 
     def __post_init__(self) -> None:
         _check_float("ddpg.gamma", self.gamma, 0.0, 1.0)
@@ -269,6 +283,11 @@ class DDPGConfig:
             isinstance(self.matmul_precision, MatmulPrecision),
             "ddpg.matmul_precision",
             f"must be a MatmulPrecision, got {self.matmul_precision!r}",
+        )
+        _require(
+            isinstance(self.update_path, UpdatePath),
+            "ddpg.update_path",
+            f"must be an UpdatePath, got {self.update_path!r}",
         )
 
     @property
@@ -363,7 +382,10 @@ class LearnerConfig:
             _require(isinstance(getattr(self, name), cls), name, f"must be a {cls.__name__}")
 
 
-RECORDED_BEFORE_FIELD: dict[str, str] = {"ddpg.matmul_precision": MatmulPrecision.FP32.value}
+RECORDED_BEFORE_FIELD: dict[str, str] = {
+    "ddpg.matmul_precision": MatmulPrecision.FP32.value,
+    "ddpg.update_path": UpdatePath.AUTOGRAD.value,
+}
 """Flat values of fields whose default is not what older records ran with: a recorded config
 (a checkpoint, a run's config.yaml, a stack's settings) that predates the field ran with this value,
 not with today's default. :func:`pher_learner_node.params.unflatten_recorded` applies it."""

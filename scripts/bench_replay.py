@@ -24,6 +24,8 @@ the rest, and the priority update (docs/performance.md).
 
     python scripts/bench_replay.py --updates 100 --threads 2 --batch-size 1024 --modes uniform pher
     python scripts/bench_replay.py --profile --modes pher --precisions fp32 --batch-size 1024 --threads 2
+    python scripts/bench_replay.py --updates 100 --threads 1 --modes pher --precisions fp32 bf16 \
+        --update-paths autograd fused
 """
 
 from __future__ import annotations
@@ -47,6 +49,7 @@ from pher_learner_node.config import (
     NetworkConfig,
     ReplayConfig,
     ReplayMode,
+    UpdatePath,
 )
 from pher_learner_node.episode import Episode, EpisodeDims
 from pher_learner_node.learner_core import LearnerCore
@@ -98,6 +101,7 @@ def gemm_shapes(network: NetworkConfig, batch: int) -> list[tuple[int, int, int]
 
 
 PRECISIONS = [p.value for p in MatmulPrecision]
+PATHS = [u.value for u in UpdatePath]
 
 
 def _operands(m: int, k: int, n: int, precision: MatmulPrecision) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -156,14 +160,21 @@ def fill(core: LearnerCore, rng: np.random.Generator, episodes: int) -> None:
 
 
 class Case:
-    """One (mode, precision) learner over a full buffer, timed in slices of updates."""
+    """One (mode, precision, update path) learner over a full buffer, timed in slices of updates."""
 
-    def __init__(self, mode: ReplayMode, precision: MatmulPrecision, args: argparse.Namespace, compute_reward: object):
+    def __init__(
+        self,
+        mode: ReplayMode,
+        precision: MatmulPrecision,
+        args: argparse.Namespace,
+        compute_reward: object,
+        path: UpdatePath = UpdatePath.AUTOGRAD,
+    ):
         network = NetworkConfig(hidden_size=args.hidden_size, hidden_layers=args.hidden_layers)
         self.config = LearnerConfig(
             replay=ReplayConfig(mode=mode, capacity_transitions=args.capacity),
             network=network,
-            ddpg=DDPGConfig(batch_size=args.batch_size, matmul_precision=precision),
+            ddpg=DDPGConfig(batch_size=args.batch_size, matmul_precision=precision, update_path=path),
         )
         self.core = LearnerCore(self.config, DIMS, STEPS, compute_reward, seed=0)  # type: ignore[arg-type]
         fill(self.core, np.random.default_rng(0), args.capacity // STEPS)
@@ -190,7 +201,11 @@ class Case:
                 self.times["priority"].append(t3 - t2)
 
 
-def bench_all(cases: dict[tuple[str, str], Case], args: argparse.Namespace) -> dict[tuple[str, str], dict[str, float]]:
+Key = tuple[str, str, str]
+"""(replay mode, matmul precision, update path)."""
+
+
+def bench_all(cases: dict[Key, Case], args: argparse.Namespace) -> dict[Key, dict[str, float]]:
     """Warm every case up, then time ``args.updates`` updates each in ``args.rounds`` interleaved rounds."""
     for case in cases.values():
         case.run(args.warmup, record=False)
@@ -257,6 +272,7 @@ def profile(case: Case, updates: int) -> None:
     ops["autograd, dispatch, Python (rest)"] = max(0.0, ddpg - sum(ops.values()))
     total = stages["pher::sample_relabel"] + ddpg + stages["pher::priorities"]
     print(f"profile: {case.config.replay.mode.value}, {case.config.ddpg.matmul_precision.value}, "
+          f"{case.config.ddpg.update_path.value}, "
           f"batch {case.batch_size}, {updates} updates, {torch.get_num_threads()} threads "
           f"(torch.profiler; times per update, profiler overhead included)")  # fmt: skip
     print("| part | ms per update | share |\n|---|---|---|")
@@ -270,8 +286,15 @@ def profile(case: Case, updates: int) -> None:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--modes", nargs="+", default=[m.value for m in ReplayMode])
-    parser.add_argument("--precisions", nargs="+", default=PRECISIONS, choices=PRECISIONS,
-                        help="ddpg.matmul_precision values to time side by side (default: all)")  # fmt: skip
+    parser.add_argument(
+        "--precisions",
+        nargs="+",
+        default=PRECISIONS,
+        choices=PRECISIONS,
+        help="ddpg.matmul_precision values to time side by side (default: all)",
+    )
+    parser.add_argument("--update-paths", nargs="+", default=[UpdatePath.AUTOGRAD.value], choices=PATHS,
+                        help="ddpg.update_path values to time side by side (default: autograd)")  # fmt: skip
     parser.add_argument("--batch-size", type=int, default=1024)
     parser.add_argument("--hidden-size", type=int, default=256)
     parser.add_argument("--hidden-layers", type=int, default=3)
@@ -288,9 +311,9 @@ def main() -> int:
     compute_reward = make_env("FetchPush-v4").unwrapped.compute_reward  # type: ignore[attr-defined]
     network = NetworkConfig(hidden_size=args.hidden_size, hidden_layers=args.hidden_layers)
     if args.profile:
-        profile(
-            Case(ReplayMode(args.modes[0]), MatmulPrecision(args.precisions[0]), args, compute_reward), args.updates
-        )
+        first = Case(ReplayMode(args.modes[0]), MatmulPrecision(args.precisions[0]), args, compute_reward,
+                     UpdatePath(args.update_paths[0]))  # fmt: skip
+        profile(first, args.updates)
         return 0
     floor = flop_floor_ms(network, args.batch_size, args.peak_gflops)
     flops = sum(2 * m * k * n for m, k, n in gemm_shapes(network, args.batch_size))
@@ -302,35 +325,35 @@ def main() -> int:
         print(f"  GEMM floor {p:<5} {ms:6.2f} ms ({flops / ms / 1e6:4.0f} GFLOP/s)")
     if args.shapes:
         print_shapes(network, args.batch_size)
-    cases = {(m, p): Case(ReplayMode(m), MatmulPrecision(p), args, compute_reward)
-             for m in args.modes for p in args.precisions}  # fmt: skip
+    cases = {(m, p, u): Case(ReplayMode(m), MatmulPrecision(p), args, compute_reward, UpdatePath(u))
+             for m in args.modes for p in args.precisions for u in args.update_paths}  # fmt: skip
     results = bench_all(cases, args)
     header = (
-        f"{'mode':<14}{'precision':>10}{'updates/s':>10}{'update ms':>11}{'x floor':>9}{'x gemm':>8}{'x amx':>7}"
+        f"{'mode':<14}{'precision':>10}{'path':>9}{'updates/s':>10}{'update ms':>11}{'x floor':>9}{'x gemm':>8}{'x amx':>7}"
         f"{'sample ms':>11}{'ddpg ms':>9}{'prio ms':>9}{'sample %':>10}{'prio %':>8}"
     )
     print(header)
-    for (name, precision), r in results.items():
+    for (name, precision, path), r in results.items():
         print(
-            f"{name:<14}{precision:>10}{r['updates_per_s']:>10.1f}{r['update_ms']:>11.2f}{r['update_ms'] / floor:>9.2f}"
+            f"{name:<14}{precision:>10}{path:>9}{r['updates_per_s']:>10.1f}{r['update_ms']:>11.2f}{r['update_ms'] / floor:>9.2f}"
             f"{r['update_ms'] / gemm[precision]:>8.2f}{r['update_ms'] / gemm['bf16']:>7.2f}"
             f"{r['sample_ms']:>11.2f}{r['ddpg_ms']:>9.2f}{r['priority_ms']:>9.3f}"
             f"{100 * r['sample_ms'] / r['update_ms']:>9.1f}%{100 * r['priority_ms'] / r['update_ms']:>7.1f}%"
         )
-    for precision in args.precisions:
+    for precision, path in itertools.product(args.precisions, args.update_paths):
         for name in ("pher", "pher_weighted"):
-            if (name, precision) in results and ("uniform", precision) in results:
-                r, u = results[name, precision], results["uniform", precision]
+            if (name, precision, path) in results and ("uniform", precision, path) in results:
+                r, u = results[name, precision, path], results["uniform", precision, path]
                 extra = r["sample_ms"] + r["priority_ms"] - u["sample_ms"]
                 print(
-                    f"{name} ({precision}): prioritized sampling + priority updates cost {extra:.2f} ms/update "
-                    f"beyond uniform sampling = {100 * extra / r['update_ms']:.1f}% of its update"
+                    f"{name} ({precision}, {path}): prioritized sampling + priority updates cost {extra:.2f} "
+                    f"ms/update beyond uniform sampling = {100 * extra / r['update_ms']:.1f}% of its update"
                 )
-        if precision != "fp32":
-            for name in args.modes:
-                if (name, "fp32") in results and (name, precision) in results:
-                    ratio = results[name, "fp32"]["update_ms"] / results[name, precision]["update_ms"]
-                    print(f"{name}: {precision} update {ratio:.2f}x faster than fp32 (same run)")
+    old = ("fp32", UpdatePath.AUTOGRAD.value)
+    for name, precision, path in results:
+        if (precision, path) != old and (name, *old) in results:
+            ratio = results[(name, *old)]["update_ms"] / results[name, precision, path]["update_ms"]
+            print(f"{name}: {precision} {path} update {ratio:.2f}x faster than fp32 autograd (same run)")
     return 0
 
 

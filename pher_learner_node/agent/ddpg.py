@@ -10,7 +10,8 @@ One update on a batch (ô, ĝ normalized and clipped; w the IS weights):
 
 δ is returned for the priority update. The forward and backward passes run in the arithmetic of
 ``ddpg.matmul_precision`` (:mod:`pher_learner_node.agent.precision`); the optimizer steps, the
-losses, δ and the polyak update are float32 in every setting.
+losses, δ and the polyak update are float32 in every setting. ``ddpg.update_path`` picks autograd
+or the hand-written gradients of :mod:`pher_learner_node.agent.fused_update` (same losses).
 """
 
 from __future__ import annotations
@@ -23,10 +24,11 @@ import numpy as np
 import numpy.typing as npt
 import torch
 
+from pher_learner_node.agent import fused_update
 from pher_learner_node.agent.networks import Actor, Critic
 from pher_learner_node.agent.normalizer import Normalizer
 from pher_learner_node.agent.precision import update_precision
-from pher_learner_node.config import DDPGConfig, NetworkConfig
+from pher_learner_node.config import DDPGConfig, MatmulPrecision, NetworkConfig, UpdatePath
 from pher_learner_node.episode import EpisodeDims
 from pher_learner_node.replay.her import TransitionBatch
 
@@ -47,6 +49,9 @@ class DDPG:
         self.critic_optimizer = torch.optim.Adam(self.critic.parameters(), lr=config.critic_lr, fused=True)
         self.observation_normalizer = Normalizer(dims.observation, config.normalizer_eps, config.observation_clip)
         self.goal_normalizer = Normalizer(dims.goal, config.normalizer_eps, config.observation_clip)
+        self._target_casts: tuple[fused_update.Casts, fused_update.Casts] | None = None
+        """The target networks' parameters in the fused path's compute dtype; dropped whenever the
+        targets change (update_targets, load_state_dict)."""
 
     def network_input(self, observation: npt.NDArray[Any], goal: npt.NDArray[Any]) -> torch.Tensor:
         """``[ô, ĝ]`` float32."""
@@ -64,9 +69,12 @@ class DDPG:
         reward = torch.from_numpy(np.asarray(batch.reward, dtype=np.float32))
         weight = torch.from_numpy(np.asarray(batch.weight, dtype=np.float32))
 
-        with update_precision(cfg.matmul_precision):
-            critic_loss, td_error, q = self._critic_step(inputs, next_inputs, action, reward, weight)
-            actor_loss = self._actor_step(inputs)
+        if cfg.update_path is UpdatePath.FUSED:
+            critic_loss, td_error, q, actor_loss = self._fused_steps(inputs, next_inputs, action, reward, weight)
+        else:
+            with update_precision(cfg.matmul_precision):
+                critic_loss, td_error, q = self._critic_step(inputs, next_inputs, action, reward, weight)
+                actor_loss = self._actor_step(inputs)
 
         td = td_error.detach().numpy().astype(np.float64)
         metrics = {
@@ -115,9 +123,46 @@ class DDPG:
         loss: torch.Tensor = actor_loss
         return loss
 
+    def _fused_steps(
+        self,
+        inputs: torch.Tensor,
+        next_inputs: torch.Tensor,
+        action: torch.Tensor,
+        reward: torch.Tensor,
+        weight: torch.Tensor,
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The critic step, then the actor step on the updated critic, with hand-written gradients;
+        returns (L_Q, δ, Q, L_π). bf32 keeps its oneDNN switch (float32 tensors) around both."""
+        cfg = self.config
+        dtype = torch.bfloat16 if cfg.matmul_precision is MatmulPrecision.BF16 else torch.float32
+        switch = MatmulPrecision.BF32 if cfg.matmul_precision is MatmulPrecision.BF32 else MatmulPrecision.FP32
+        if self._target_casts is None:
+            self._target_casts = (
+                fused_update.cast_layers(self.actor_target, dtype),
+                fused_update.cast_layers(self.critic_target, dtype),
+            )
+        actor_target, critic_target = self._target_casts
+        with update_precision(switch):
+            next_action = torch.tanh(fused_update.forward(actor_target, next_inputs, dtype))
+            next_q = fused_update.forward(critic_target, torch.cat([next_inputs, next_action], -1), dtype)
+            target = reward + cfg.gamma * next_q.squeeze(-1)
+            if cfg.clip_target:
+                low, high = cfg.target_range
+                target = target.clamp(low, high)
+            critic_loss, td_error, q, critic_grads = fused_update.critic_gradients(
+                self.critic, target, inputs, action, weight, dtype
+            )
+            fused_update.apply(self.critic_optimizer, self.critic, critic_grads)
+            actor_loss, actor_grads = fused_update.actor_gradients(
+                self.actor, self.critic, inputs, cfg.action_l2, dtype
+            )
+            fused_update.apply(self.actor_optimizer, self.actor, actor_grads)
+        return critic_loss, td_error, q, actor_loss
+
     def update_targets(self) -> None:
         """``θ' ← polyak θ' + (1 - polyak) θ`` for both target networks."""
         weight = 1.0 - self.config.polyak
+        self._target_casts = None
         with torch.no_grad():
             for target, source in ((self.actor_target, self.actor), (self.critic_target, self.critic)):
                 target_params: list[torch.Tensor] = list(target.parameters())
@@ -151,6 +196,7 @@ class DDPG:
         }
 
     def load_state_dict(self, state: Mapping[str, Any]) -> None:
+        self._target_casts = None
         self.actor.load_state_dict(state["actor"])
         self.critic.load_state_dict(state["critic"])
         self.actor_target.load_state_dict(state["actor_target"])

@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from pher_learner_node.checkpoint import load_checkpoint
-from pher_learner_node.config import MatmulPrecision
+from pher_learner_node.config import MatmulPrecision, UpdatePath
 from pher_learner_node.train_local import CSV_COLUMNS, main
 
 TINY = [
@@ -25,16 +25,21 @@ def rows(run: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(handle))
 
 
-@pytest.mark.parametrize("precision", list(MatmulPrecision))
-def test_resume_continues_bit_for_bit(tmp_path: Path, precision: MatmulPrecision) -> None:
-    """Within one ``ddpg.matmul_precision`` a resumed run equals the straight one bit for bit."""
+@pytest.mark.parametrize(
+    ("precision", "path"),
+    [*((p, UpdatePath.AUTOGRAD) for p in MatmulPrecision), (MatmulPrecision.BF16, UpdatePath.FUSED)],
+)
+def test_resume_continues_bit_for_bit(tmp_path: Path, precision: MatmulPrecision, path: UpdatePath) -> None:
+    """Within one ``ddpg.matmul_precision`` and ``ddpg.update_path`` a resumed run equals the
+    straight one bit for bit (the fused path's cached target casts are rebuilt after the load)."""
     straight, resumed = tmp_path / "straight", tmp_path / "resumed"
-    tiny = [*TINY, "--ddpg.matmul_precision", precision.value]
+    tiny = [*TINY, "--ddpg.matmul_precision", precision.value, "--ddpg.update_path", path.value]
     assert main([*tiny, "--epochs", "2", "--out", str(straight)]) == 0
     assert main([*tiny, "--epochs", "1", "--out", str(resumed), "--no-plot"]) == 0
     assert len(rows(resumed)) == 1
     assert main([*TINY, "--epochs", "2", "--out", str(resumed), "--resume"]) == 0
-    assert load_checkpoint(resumed / "checkpoint.pt")["config"]["ddpg.matmul_precision"] == precision.value
+    recorded = load_checkpoint(resumed / "checkpoint.pt")["config"]
+    assert (recorded["ddpg.matmul_precision"], recorded["ddpg.update_path"]) == (precision.value, path.value)
     a, b = rows(straight), rows(resumed)
     assert len(a) == len(b) == 2
     for row_a, row_b in zip(a, b, strict=True):

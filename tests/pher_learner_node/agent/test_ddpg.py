@@ -8,7 +8,7 @@ import torch
 
 from pher_learner_node.agent.ddpg import DDPG
 from pher_learner_node.agent.precision import update_precision
-from pher_learner_node.config import DDPGConfig, MatmulPrecision, NetworkConfig
+from pher_learner_node.config import DDPGConfig, MatmulPrecision, NetworkConfig, UpdatePath
 from pher_learner_node.episode import EpisodeDims
 from pher_learner_node.replay.her import TransitionBatch
 
@@ -39,12 +39,13 @@ def q_before(agent: DDPG, b: TransitionBatch) -> np.ndarray:
         return agent.critic(agent.network_input(b.observation, b.desired_goal), torch.from_numpy(b.action)).numpy()
 
 
+@pytest.mark.parametrize("path", list(UpdatePath))
 @pytest.mark.parametrize("precision", list(MatmulPrecision))
 @pytest.mark.parametrize(("bias", "reward", "expected_target"), [(100.0, 0.0, 0.0), (-1000.0, -1.0, -50.0)])
 def test_target_is_clipped_to_return_range(
-    bias: float, reward: float, expected_target: float, precision: MatmulPrecision
+    bias: float, reward: float, expected_target: float, precision: MatmulPrecision, path: UpdatePath
 ) -> None:
-    agent = make_agent(matmul_precision=precision)
+    agent = make_agent(matmul_precision=precision, update_path=path)
     with torch.no_grad():
         last = agent.critic_target.net[-1]
         assert isinstance(last, torch.nn.Linear)
@@ -57,9 +58,10 @@ def test_target_is_clipped_to_return_range(
     assert agent.config.target_range == pytest.approx((-50.0, 0.0))
 
 
+@pytest.mark.parametrize("path", list(UpdatePath))
 @pytest.mark.parametrize("precision", list(MatmulPrecision))
-def test_unclipped_target_when_disabled(precision: MatmulPrecision) -> None:
-    agent = make_agent(clip_target=False, matmul_precision=precision)
+def test_unclipped_target_when_disabled(precision: MatmulPrecision, path: UpdatePath) -> None:
+    agent = make_agent(clip_target=False, matmul_precision=precision, update_path=path)
     with torch.no_grad():
         agent.critic_target.net[-1].bias.fill_(100.0)  # type: ignore[union-attr]
         agent.critic_target.net[-1].weight.zero_()  # type: ignore[union-attr]
@@ -69,8 +71,9 @@ def test_unclipped_target_when_disabled(precision: MatmulPrecision) -> None:
     np.testing.assert_allclose(td, 0.98 * 100.0 - q, rtol=1e-5)
 
 
-def test_zero_importance_weights_leave_the_critic_unchanged() -> None:
-    agent = make_agent()
+@pytest.mark.parametrize("path", list(UpdatePath))
+def test_zero_importance_weights_leave_the_critic_unchanged(path: UpdatePath) -> None:
+    agent = make_agent(update_path=path)
     before = [p.detach().clone() for p in agent.critic.parameters()]
     agent.update(batch(np.random.default_rng(2), weight=0.0))
     for old, new in zip(before, agent.critic.parameters(), strict=True):
@@ -84,11 +87,12 @@ def test_weights_scale_the_critic_loss() -> None:
     assert m2["critic_loss"] == pytest.approx(0.5 * m1["critic_loss"], rel=1e-5)
 
 
+@pytest.mark.parametrize("path", list(UpdatePath))
 @pytest.mark.parametrize("precision", list(MatmulPrecision))
-def test_actor_loss_includes_action_penalty(precision: MatmulPrecision) -> None:
+def test_actor_loss_includes_action_penalty(precision: MatmulPrecision, path: UpdatePath) -> None:
     b = batch(np.random.default_rng(4))
-    m_no, _ = make_agent(action_l2=0.0, matmul_precision=precision).update(b)
-    agent = make_agent(action_l2=1.0, matmul_precision=precision)
+    m_no, _ = make_agent(action_l2=0.0, matmul_precision=precision, update_path=path).update(b)
+    agent = make_agent(action_l2=1.0, matmul_precision=precision, update_path=path)
     with torch.no_grad(), update_precision(precision):
         pi = agent.actor(agent.network_input(b.observation, b.desired_goal))
     m_l2, _ = agent.update(b)

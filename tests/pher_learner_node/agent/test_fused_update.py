@@ -1,0 +1,224 @@
+"""``ddpg.update_path = fused``: the hand-written gradients against torch autograd, layer by layer and
+for a whole update, at every ``ddpg.matmul_precision``; the bf16 ReLU; the setting's mirroring."""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+import pytest
+import torch
+
+from pher_learner_node.agent import fused_update
+from pher_learner_node.agent.ddpg import DDPG
+from pher_learner_node.agent.networks import Actor, Critic
+from pher_learner_node.agent.precision import update_precision
+from pher_learner_node.config import DDPGConfig, LearnerConfig, MatmulPrecision, NetworkConfig, UpdatePath
+from pher_learner_node.episode import EpisodeDims
+from pher_learner_node.params import add_arguments, flatten, overrides_from_args, unflatten, unflatten_recorded
+from pher_learner_node.replay.her import TransitionBatch
+
+DIMS = EpisodeDims(observation=25, goal=3, action=4)  # FetchPush's sizes
+
+
+def rows(size: int, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """(network inputs, actions, TD targets, IS weights)."""
+    generator = torch.Generator().manual_seed(seed)
+    inputs = torch.randn(size, DIMS.observation + DIMS.goal, generator=generator)
+    action = torch.rand(size, DIMS.action, generator=generator) * 2 - 1
+    target = -5.0 * torch.rand(size, generator=generator)
+    weight = 0.2 + 0.8 * torch.rand(size, generator=generator)
+    return inputs, action, target, weight
+
+
+def networks(hidden_layers: int, hidden_size: int) -> tuple[Actor, Critic]:
+    torch.manual_seed(1)
+    network = NetworkConfig(hidden_size=hidden_size, hidden_layers=hidden_layers)
+    actor, critic = Actor(DIMS, network), Critic(DIMS, network)
+    with torch.no_grad():
+        critic.net[-1].bias.fill_(-2.0)  # type: ignore[union-attr]
+    return actor, critic
+
+
+def autograd_critic(critic: Critic, target: torch.Tensor, inputs: torch.Tensor, action: torch.Tensor,
+                    weight: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:  # fmt: skip
+    critic.zero_grad(set_to_none=True)
+    loss = (weight * (target - critic(inputs, action)).square()).mean()
+    loss.backward()
+    return loss.detach(), [p.grad.clone() for p in critic.parameters()]  # type: ignore[union-attr]
+
+
+def autograd_actor(
+    actor: Actor, critic: Critic, inputs: torch.Tensor, action_l2: float
+) -> tuple[torch.Tensor, list[torch.Tensor]]:
+    actor.zero_grad(set_to_none=True)
+    critic.requires_grad_(False)
+    pi = actor(inputs)
+    loss = -critic(inputs, pi).mean() + action_l2 * pi.square().mean()
+    loss.backward()
+    critic.requires_grad_(True)
+    return loss.detach(), [p.grad.clone() for p in actor.parameters()]  # type: ignore[union-attr]
+
+
+def relative_error(a: list[torch.Tensor], b: list[torch.Tensor]) -> float:
+    flat_a, flat_b = torch.cat([t.flatten() for t in a]), torch.cat([t.flatten() for t in b])
+    return float((flat_a - flat_b).norm() / flat_b.norm())
+
+
+@pytest.mark.parametrize(("hidden_layers", "hidden_size"), [(1, 8), (2, 16), (3, 256)])
+def test_fp32_gradients_equal_autograd(hidden_layers: int, hidden_size: int) -> None:
+    """The backward pass written out matches autograd to float32 rounding (measured ≤ 3e-7 relative;
+    bound 1e-5) for the critic loss, the actor loss (through the frozen critic, with the action
+    penalty and the tanh) and for 1-3 hidden layers."""
+    actor, critic = networks(hidden_layers, hidden_size)
+    inputs, action, target, weight = rows(256)
+    loss_ref, grads_ref = autograd_critic(critic, target, inputs, action, weight)
+    loss, td, q, grads = fused_update.critic_gradients(critic, target, inputs, action, weight, torch.float32)
+    assert float(loss) == pytest.approx(float(loss_ref), rel=1e-6)
+    torch.testing.assert_close(td, target - q)
+    assert relative_error(grads.flat(), grads_ref) <= 1e-5
+    for grad, ref in zip(grads.flat(), grads_ref, strict=True):
+        assert grad.shape == ref.shape and grad.dtype == torch.float32
+        torch.testing.assert_close(grad, ref, rtol=1e-4, atol=1e-6)
+    loss_ref, grads_ref = autograd_actor(actor, critic, inputs, action_l2=0.7)
+    loss, actor_grads = fused_update.actor_gradients(actor, critic, inputs, 0.7, torch.float32)
+    assert float(loss) == pytest.approx(float(loss_ref), rel=1e-6)
+    for grad, ref in zip(actor_grads.flat(), grads_ref, strict=True):
+        torch.testing.assert_close(grad, ref, rtol=1e-4, atol=1e-6)
+
+
+def test_bf16_gradients_match_autocast_autograd() -> None:
+    """At bf16 the fused pass does the autograd path's arithmetic (bf16 hidden layers, float32 output
+    layers); the kernels' summation and rounding order differ. Measured relative gradient error
+    against autocast autograd 1.8e-3 (bound 5e-3); each is 3-6e-3 from fp32."""
+    actor, critic = networks(3, 256)
+    inputs, action, target, weight = rows(1024)
+    with update_precision(MatmulPrecision.BF16):
+        _, critic_ref = autograd_critic(critic, target, inputs, action, weight)
+        _, actor_ref = autograd_actor(actor, critic, inputs, 1.0)
+    _, _, _, critic_grads = fused_update.critic_gradients(critic, target, inputs, action, weight, torch.bfloat16)
+    _, actor_grads = fused_update.actor_gradients(actor, critic, inputs, 1.0, torch.bfloat16)
+    assert relative_error(critic_grads.flat(), critic_ref) <= 5e-3
+    assert relative_error(actor_grads.flat(), actor_ref) <= 5e-3
+    _, critic_fp32 = autograd_critic(critic, target, inputs, action, weight)
+    assert relative_error(critic_grads.flat(), critic_fp32) > 1e-5, "the bf16 pass ran in float32"
+
+
+def batch() -> TransitionBatch:
+    rng = np.random.default_rng(0)
+    size = 1024
+    return TransitionBatch(
+        observation=rng.standard_normal((size, DIMS.observation)),
+        desired_goal=rng.standard_normal((size, DIMS.goal)),
+        action=rng.uniform(-1, 1, (size, DIMS.action)),
+        reward=-rng.integers(0, 2, size).astype(np.float64),
+        next_observation=rng.standard_normal((size, DIMS.observation)),
+        weight=rng.uniform(0.2, 1.0, size),
+        transition_id=np.arange(size),
+        relabelled=np.zeros(size, bool),
+    )
+
+
+def updated(path: UpdatePath, precision: MatmulPrecision, updates: int = 3) -> tuple[list[dict[str, float]], DDPG]:
+    torch.manual_seed(0)
+    agent = DDPG(DDPGConfig(matmul_precision=precision, update_path=path), NetworkConfig(), DIMS)
+    with torch.no_grad():
+        for critic in (agent.critic, agent.critic_target):
+            critic.net[-1].bias.fill_(-5.0)  # type: ignore[union-attr]
+    metrics = []
+    for _ in range(updates):
+        metrics.append(agent.update(batch())[0])
+        agent.update_targets()
+    return metrics, agent
+
+
+@pytest.mark.parametrize("precision", list(MatmulPrecision))
+def test_fused_updates_follow_the_autograd_updates(precision: MatmulPrecision) -> None:
+    """Three whole updates (critic step, actor step on the updated critic, polyak) on the defaults'
+    3x256 networks: the losses agree and the parameters stay together. Measured: fp32 1e-7 on the
+    losses and 1e-8 on the parameters (bounds 1e-6); bf32 identical; bf16 3e-5 on the losses and
+    9e-4 on the parameters (bounds 1e-3 and 5e-3)."""
+    reference_metrics, reference = updated(UpdatePath.AUTOGRAD, precision)
+    metrics, agent = updated(UpdatePath.FUSED, precision)
+    loss_tolerance, parameter_tolerance = (1e-6, 1e-6) if precision is MatmulPrecision.FP32 else (1e-3, 5e-3)
+    for ours, theirs in zip(metrics, reference_metrics, strict=True):
+        for name, value in theirs.items():
+            assert ours[name] == pytest.approx(value, rel=loss_tolerance, abs=1e-7), name
+    for name in ("actor", "critic", "actor_target", "critic_target"):
+        ours_params = torch.cat([p.detach().flatten() for p in getattr(agent, name).parameters()])
+        theirs_params = torch.cat([p.detach().flatten() for p in getattr(reference, name).parameters()])
+        assert float((ours_params - theirs_params).norm() / theirs_params.norm()) <= parameter_tolerance, name
+    assert {v.dtype for s in agent.critic_optimizer.state.values() for v in s.values() if v.dim()} == {torch.float32}
+
+
+def test_bf16_relu_is_exact() -> None:
+    """The int16 clamp gives torch.relu's values on bf16, zeros and infinities included."""
+    values = torch.cat([torch.randn(4096) * 10.0 ** torch.randint(-30, 30, (4096,)),
+                        torch.tensor([0.0, -0.0, float("inf"), float("-inf"), 1e-40, -1e-40])]).bfloat16()  # fmt: skip
+    ours = fused_update._relu_(values.clone())
+    assert torch.equal(ours.float(), torch.relu(values).float())
+    assert not torch.signbit(ours.float()).any()
+
+
+def test_networks_without_linear_layers_are_refused() -> None:
+    with pytest.raises(ValueError, match="no Linear layers"):
+        fused_update.linear_layers(torch.nn.ReLU())
+
+
+@pytest.mark.parametrize("path", list(UpdatePath))
+def test_update_path_round_trips_through_flat_params_and_the_cli(path: UpdatePath) -> None:
+    config = LearnerConfig(ddpg=DDPGConfig(update_path=path))
+    flat = flatten(config)
+    assert flat["ddpg.update_path"] == path.value
+    assert unflatten(LearnerConfig, flat) == config
+    parser = argparse.ArgumentParser(allow_abbrev=False)
+    add_arguments(parser, LearnerConfig, {})
+    overrides = overrides_from_args(parser.parse_args(["--ddpg.update_path", path.value]), LearnerConfig)
+    assert overrides == {"ddpg.update_path": path.value}
+    assert unflatten(LearnerConfig, overrides).ddpg.update_path is path
+
+
+def test_update_path_is_a_ros_parameter(ros_node: object) -> None:
+    """``-p ddpg.update_path:=fused`` reaches the learner node's config (declare_learner_config)."""
+    import rclpy
+    from rclpy.parameter import Parameter
+
+    from pher_learner_node.policy_node import declare_learner_config
+
+    context = ros_node.context  # type: ignore[attr-defined]
+    for value in ("fused", "autograd"):
+        node = rclpy.create_node(
+            f"update_path_{value}", context=context, parameter_overrides=[Parameter("ddpg.update_path", value=value)]
+        )
+        try:
+            assert declare_learner_config(node).ddpg.update_path is UpdatePath(value)
+        finally:
+            node.destroy_node()
+
+
+def test_a_record_that_predates_the_field_loads_as_autograd() -> None:
+    recorded = flatten(LearnerConfig(ddpg=DDPGConfig(update_path=UpdatePath.FUSED)))
+    del recorded["ddpg.update_path"]
+    assert unflatten_recorded(LearnerConfig, recorded).ddpg.update_path is UpdatePath.AUTOGRAD
+    with pytest.raises(ValueError, match=r"ddpg.update_path: 'jit' is not one of autograd, fused"):
+        unflatten(LearnerConfig, {"ddpg.update_path": "jit"})
+
+
+def test_target_casts_are_dropped_whenever_the_targets_change() -> None:
+    """Regression: a first cache keyed on torch's ``_version`` kept stale bf16 critic weights (the
+    fused Adam step does not bump ``_version``) and the actor loss drifted by 4 % in three updates.
+    The target networks' casts are now dropped by update_targets and load_state_dict."""
+    layer = torch.nn.Linear(3, 2)
+    optimizer = torch.optim.Adam(layer.parameters(), fused=True)
+    layer.weight.grad, layer.bias.grad = torch.ones(2, 3), torch.ones(2)
+    version = layer.weight._version
+    optimizer.step()
+    assert layer.weight._version == version, "torch now bumps _version in fused Adam: a version cache would work"
+    _, agent = updated(UpdatePath.FUSED, MatmulPrecision.BF16, updates=1)
+    assert agent._target_casts is None  # updated() polyak-updates after each update
+    agent.update(batch())
+    assert agent._target_casts is not None
+    cached_critic = agent._target_casts[1]
+    assert torch.equal(cached_critic[0][0], agent.critic_target.net[0].weight.detach().bfloat16())  # type: ignore[index]
+    agent.load_state_dict(agent.state_dict())
+    assert agent._target_casts is None
