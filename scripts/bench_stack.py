@@ -4,6 +4,7 @@
     python scripts/bench_stack.py                              # FetchReach-v4, 5 epochs (10k env steps)
     python scripts/bench_stack.py --env FetchPush-v4 --epochs 2
     python scripts/bench_stack.py --env FetchPush-v4 --epochs 4 --precisions fp32 bf16   # old vs new update
+    python scripts/bench_stack.py --env FetchPush-v4 --epochs 4 --precisions fp32 bf16 --update-paths autograd fused
 
 Both runs get exactly the resolved run_stack config (config/*.yaml + overrides), the in-process one with
 ``train.num_envs = num_sims`` lockstep envs. Printed per run: the process wall time (start-up included),
@@ -13,13 +14,15 @@ rollouts and updates in separate processes, the in-process loop alternates them)
 
 ``--precisions fp32 bf16`` runs both of them once per ``ddpg.matmul_precision`` (the old fp32 update
 and the new bf16 one) in the same invocation, and prints env steps/s of each run and the speed-ups
-new / old, in process and through the stack.
+new / old, in process and through the stack. ``--update-paths autograd fused`` does the same per
+``ddpg.update_path``; with both flags every (precision, path) pair runs, the first pair is "old".
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
+import itertools
 import os
 import subprocess
 import sys
@@ -30,7 +33,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from pher_learner_node.config import MatmulPrecision  # noqa: E402
+from pher_learner_node.config import MatmulPrecision, UpdatePath  # noqa: E402
 from pher_learner_node.params import flatten  # noqa: E402
 from pher_learner_node.stack.settings import resolve  # noqa: E402
 
@@ -55,11 +58,13 @@ def timed(argv: list[str], log: Path) -> float:
     return elapsed
 
 
-def bench_pair(args: argparse.Namespace, precision: str | None, out: Path) -> dict[str, float]:
+def bench_pair(args: argparse.Namespace, precision: str | None, path: str | None, out: Path) -> dict[str, float]:
     """The in-process and the stack run of one config; returns env steps per training second of each."""
     overrides: dict[str, object] = {"train.epochs": args.epochs, "replay.mode": args.replay, "train.seed": args.seed}
     if precision is not None:
         overrides["ddpg.matmul_precision"] = precision
+    if path is not None:
+        overrides["ddpg.update_path"] = path
     if args.torch_threads is not None:
         overrides["train.torch_threads"] = args.torch_threads
     settings = resolve(args.env, overrides, {"num_sims": args.num_sims})
@@ -74,8 +79,9 @@ def bench_pair(args: argparse.Namespace, precision: str | None, out: Path) -> di
                   str(args.epochs), "--replay", args.replay, "--seed", str(args.seed), "--num-sims",
                   str(settings.num_sims), "--out", str(out / "stack"), "--no-progress", "--no-plot",
                   "--ddpg.matmul_precision", settings.learner_config.ddpg.matmul_precision.value,
+                  "--ddpg.update_path", settings.learner_config.ddpg.update_path.value,
                   "--train.torch_threads", str(settings.learner_config.train.torch_threads)]  # fmt: skip
-    label = settings.learner_config.ddpg.matmul_precision.value
+    label = f"{settings.learner_config.ddpg.matmul_precision.value} {settings.learner_config.ddpg.update_path.value}"
     print(f"bench_stack: {args.env} {args.replay} {label}, {args.epochs} epochs, {settings.num_sims} sims/envs; "
           f"runs in {out}")  # fmt: skip
     results = {}
@@ -103,21 +109,32 @@ def main() -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--num-sims", type=int, default=None)
     parser.add_argument("--out", type=Path, default=None, help="folder for both runs (default: a temp folder)")
-    parser.add_argument("--precisions", nargs="+", default=None, choices=[p.value for p in MatmulPrecision],
-                        help="run both once per ddpg.matmul_precision (default: the config's own)")  # fmt: skip
+    parser.add_argument(
+        "--precisions",
+        nargs="+",
+        default=None,
+        choices=[p.value for p in MatmulPrecision],
+        help="run both once per ddpg.matmul_precision (default: the config's own)",
+    )
+    parser.add_argument("--update-paths", nargs="+", default=None, choices=[u.value for u in UpdatePath],
+                        help="run both once per ddpg.update_path (default: the config's own)")  # fmt: skip
     parser.add_argument("--torch-threads", type=int, default=None, help="train.torch_threads of both runs")
     args = parser.parse_args()
     out = args.out or Path(tempfile.mkdtemp(prefix="bench_stack_"))
     out.mkdir(parents=True, exist_ok=True)
     precisions: list[str | None] = list(args.precisions) if args.precisions else [None]
-    rates: dict[tuple[str | None, str], float] = {}
-    for precision in precisions:
-        folder = out / precision if precision else out
-        for name, rate in bench_pair(args, precision, folder).items():
-            rates[precision, name] = rate
-    if len(precisions) > 1:
-        old = precisions[0]
-        for new in precisions[1:]:
+    paths: list[str | None] = list(args.update_paths) if args.update_paths else [None]
+    variants = list(itertools.product(precisions, paths))
+    rates: dict[tuple[str, str], float] = {}
+    for precision, path in variants:
+        label = "_".join(part for part in (precision, path) if part) or "default"
+        folder = out / label if len(variants) > 1 else out
+        for name, rate in bench_pair(args, precision, path, folder).items():
+            rates[label, name] = rate
+    labels = list(dict.fromkeys(label for label, _ in rates))
+    if len(labels) > 1:
+        old = labels[0]
+        for new in labels[1:]:
             for name in ("in-process", "stack"):
                 print(f"  {name:10s} env steps/s: {new} {rates[new, name]:.0f} vs {old} {rates[old, name]:.0f} "
                       f"= {rates[new, name] / rates[old, name]:.2f}x")  # fmt: skip
