@@ -27,8 +27,11 @@ SEARCHES = sorted(path.parent for path in RESULTS.glob(f"*/{SEARCH_FILE}"))
 
 
 def test_the_results_folders_are_there() -> None:
+    """Every task has a grid folder: ``<env>`` or ``<env>-<variant>`` (e.g. the 120k grids kept beside
+    the Figure 6 ones)."""
     names = {folder.name for folder in GRIDS}
-    assert {"FetchReach-v4", "FetchPush-v4", "FetchPickAndPlace-v4", "FetchSlide-v4", "HandManipulateBlock-v1"} <= names
+    for env in ("FetchReach-v4", "FetchPush-v4", "FetchPickAndPlace-v4", "FetchSlide-v4", "HandManipulateBlock-v1"):
+        assert any(name == env or name.startswith(f"{env}-") for name in names), env
     assert [folder.name for folder in SEARCHES] == ["FetchPush-v4-search"]
 
 
