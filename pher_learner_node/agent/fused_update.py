@@ -65,6 +65,19 @@ def cast_layers(network: nn.Module, dtype: torch.dtype) -> Casts:
     return [*casts, (layers[-1].weight.detach(), layers[-1].bias.detach())]
 
 
+def _linear(inputs: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
+    """``inputs Wᵀ + b``. On bf16 oneDNN's linear, which adds the bias inside the GEMM (addmm first
+    copies the broadcast bias into the output: one more pass over a 1024×256 activation)."""
+    if inputs.dtype is torch.bfloat16 and _ONEDNN_LINEAR is not None:
+        output: torch.Tensor = _ONEDNN_LINEAR(inputs, weight, bias, "none", [], "")
+        return output
+    return torch.addmm(bias, inputs, weight.t())
+
+
+_ONEDNN_LINEAR = getattr(getattr(torch.ops, "mkldnn", None), "_linear_pointwise", None)
+"""oneDNN's fused linear (torch's own, used by inductor on CPU); absent in builds without mkldnn."""
+
+
 def _relu_(hidden: torch.Tensor) -> torch.Tensor:
     """In-place ReLU; on bf16 a clamp of the int16 view (same bits as relu, ~4x faster here)."""
     if hidden.dtype is torch.bfloat16:
@@ -90,7 +103,7 @@ class _Pass:
         for weight, bias in casts[:-1]:
             self.inputs.append(hidden)
             self.weights.append(weight)
-            hidden = _relu_(torch.addmm(bias, hidden, weight.t()))
+            hidden = _relu_(_linear(hidden, weight, bias))
             self.activations.append(hidden)
         weight, bias = casts[-1]
         hidden = hidden.float()
