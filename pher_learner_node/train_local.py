@@ -313,6 +313,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             check_input_file(out / CHECKPOINT_NAME, "--resume")
         else:
             check_env_id(str(overrides.get("train.env_id", LearnerConfig().train.env_id)))
+            if (out / CHECKPOINT_NAME).exists():  # a new run would overwrite it epoch by epoch
+                raise FrontDoorError(
+                    f"--out {out} holds the checkpoint of an earlier run: --resume continues it, "
+                    "or choose another --out"
+                )
         for bag in args.from_bag or []:
             if not bag.is_dir():
                 raise FrontDoorError(f"--from-bag {bag}: no such folder")

@@ -86,3 +86,16 @@ def test_params_file_under_the_command_line(tmp_path: Path) -> None:
     for path in (bad, tmp_path / "missing.yaml"):
         assert main(["--params-file", str(path), "--out", str(tmp_path / "run")]) == 2
     assert not (tmp_path / "run").exists()
+
+
+def test_a_new_run_refuses_a_folder_with_a_checkpoint(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Regression: ``train_local --out DIR`` without ``--resume`` on the folder of an earlier run
+    started a new run there and overwrote its checkpoint, CSV and config at the first epoch (e.g. a
+    grid job launched by hand beside compare.py). Now it exits 2 and leaves the folder as it was."""
+    run = tmp_path / "run"
+    assert main([*TINY, "--epochs", "1", "--out", str(run), "--no-plot"]) == 0
+    before = {path.name: path.read_bytes() for path in run.iterdir() if path.is_file()}
+    capsys.readouterr()
+    assert main([*TINY, "--epochs", "1", "--out", str(run), "--no-plot"]) == 2
+    assert "holds the checkpoint of an earlier run: --resume continues it" in capsys.readouterr().err
+    assert {path.name: path.read_bytes() for path in run.iterdir() if path.is_file()} == before
