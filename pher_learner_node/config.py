@@ -157,7 +157,7 @@ class UpdatePath(Enum):
 
     FUSED = "fused"
     """The MLP gradients written out by hand (:mod:`pher_learner_node.agent.fused_update`): no
-    autograd graph, no critic weight gradients in the actor step, bf16 ReLU as an int16 clamp."""
+    autograd graph, bf16 ReLU as an int16 clamp, oneDNN linear for the bf16 hidden layers."""
 
 
 def _require(condition: bool, where: str, message: str) -> None:

@@ -18,9 +18,9 @@ The losses are :mod:`pher_learner_node.agent.ddpg`'s, so the upstream gradients 
 The arithmetic is the autograd path's at the same ``ddpg.matmul_precision``: hidden layers in the
 compute dtype (bf16 under ``bf16``, float32 otherwise), output layers in float32 on float32 inputs,
 gradients handed to the float32 parameters as float32. What it saves (docs/performance.md): the
-graph's bookkeeping and dispatch; the critic's weight gradients in the actor step (never formed,
-where autograd only skips accumulating them); ReLU on bf16 as a clamp of the int16 view (exact: a
-bf16 is negative iff its sign bit, the int16 sign bit, is set).
+graph's bookkeeping and dispatch; ReLU on bf16 as a clamp of the int16 view (exact: a bf16 is
+negative iff its sign bit, the int16 sign bit, is set); the bias copy of ``addmm`` (oneDNN's linear
+adds it inside the GEMM); the target networks' casts between polyak updates.
 """
 
 from __future__ import annotations
