@@ -85,6 +85,14 @@ class DDPG:
         }
         return metrics, td
 
+    def _td_target(self, reward: torch.Tensor, next_q: torch.Tensor) -> torch.Tensor:
+        """``y = r + γ Q'(x', π'(x'))``, clipped to ``[-1/(1-γ), 0]`` where ``clip_target``."""
+        target = reward + self.config.gamma * next_q
+        if self.config.clip_target:
+            low, high = self.config.target_range
+            target = target.clamp(low, high)
+        return target
+
     def _critic_step(
         self,
         inputs: torch.Tensor,
@@ -94,12 +102,8 @@ class DDPG:
         weight: torch.Tensor,
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """One Adam step on ``L_Q = mean(w δ²)``; returns (L_Q, δ, Q)."""
-        cfg = self.config
         with torch.no_grad():
-            target = reward + cfg.gamma * self.critic_target(next_inputs, self.actor_target(next_inputs))
-            if cfg.clip_target:
-                low, high = cfg.target_range
-                target = target.clamp(low, high)
+            target = self._td_target(reward, self.critic_target(next_inputs, self.actor_target(next_inputs)))
         q = self.critic(inputs, action)
         td_error = target - q
         critic_loss = (weight * td_error.square()).mean()
@@ -145,10 +149,7 @@ class DDPG:
         with update_precision(switch):
             next_action = torch.tanh(fused_update.forward(actor_target, next_inputs, dtype))
             next_q = fused_update.forward(critic_target, torch.cat([next_inputs, next_action], -1), dtype)
-            target = reward + cfg.gamma * next_q.squeeze(-1)
-            if cfg.clip_target:
-                low, high = cfg.target_range
-                target = target.clamp(low, high)
+            target = self._td_target(reward, next_q.squeeze(-1))
             critic_loss, td_error, q, critic_grads = fused_update.critic_gradients(
                 self.critic, target, inputs, action, weight, dtype
             )

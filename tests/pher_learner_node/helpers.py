@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 
 from pher_learner_node.episode import Episode, EpisodeDims
+from pher_learner_node.replay.her import TransitionBatch
 from pher_learner_node.rollout import LockstepEnvs
 
 # Upper 0.1% points of the chi-square distribution (table values), keyed by degrees of freedom.
@@ -46,3 +47,19 @@ def wilson_hilferty_999(dof: int) -> float:
     """Approximate upper 0.1% chi-square point (used only to cross-check the table)."""
     z = 3.090232
     return dof * (1 - 2 / (9 * dof) + z * math.sqrt(2 / (9 * dof))) ** 3
+
+
+def random_batch(dims: EpisodeDims, size: int = 1024, seed: int = 0) -> TransitionBatch:
+    """A fixed batch of standard-normal inputs, uniform actions, {-1, 0} rewards and IS weights in
+    [0.2, 1] (for comparing update paths on the same data)."""
+    rng = np.random.default_rng(seed)
+    return TransitionBatch(
+        observation=rng.standard_normal((size, dims.observation)),
+        desired_goal=rng.standard_normal((size, dims.goal)),
+        action=rng.uniform(-1, 1, (size, dims.action)),
+        reward=-rng.integers(0, 2, size).astype(np.float64),
+        next_observation=rng.standard_normal((size, dims.observation)),
+        weight=rng.uniform(0.2, 1.0, size),
+        transition_id=np.arange(size),
+        relabelled=np.zeros(size, bool),
+    )

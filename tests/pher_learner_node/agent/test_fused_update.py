@@ -3,9 +3,6 @@ for a whole update, at every ``ddpg.matmul_precision``; the bf16 ReLU; the setti
 
 from __future__ import annotations
 
-import argparse
-
-import numpy as np
 import pytest
 import torch
 
@@ -15,8 +12,9 @@ from pher_learner_node.agent.networks import Actor, Critic
 from pher_learner_node.agent.precision import update_precision
 from pher_learner_node.config import DDPGConfig, LearnerConfig, MatmulPrecision, NetworkConfig, UpdatePath
 from pher_learner_node.episode import EpisodeDims
-from pher_learner_node.params import add_arguments, flatten, overrides_from_args, unflatten, unflatten_recorded
+from pher_learner_node.params import flatten, unflatten, unflatten_recorded
 from pher_learner_node.replay.her import TransitionBatch
+from tests.pher_learner_node.helpers import random_batch
 
 DIMS = EpisodeDims(observation=25, goal=3, action=4)  # FetchPush's sizes
 
@@ -105,18 +103,7 @@ def test_bf16_gradients_match_autocast_autograd() -> None:
 
 
 def batch() -> TransitionBatch:
-    rng = np.random.default_rng(0)
-    size = 1024
-    return TransitionBatch(
-        observation=rng.standard_normal((size, DIMS.observation)),
-        desired_goal=rng.standard_normal((size, DIMS.goal)),
-        action=rng.uniform(-1, 1, (size, DIMS.action)),
-        reward=-rng.integers(0, 2, size).astype(np.float64),
-        next_observation=rng.standard_normal((size, DIMS.observation)),
-        weight=rng.uniform(0.2, 1.0, size),
-        transition_id=np.arange(size),
-        relabelled=np.zeros(size, bool),
-    )
+    return random_batch(DIMS)
 
 
 def updated(path: UpdatePath, precision: MatmulPrecision, updates: int = 3) -> tuple[list[dict[str, float]], DDPG]:
@@ -163,37 +150,6 @@ def test_bf16_relu_is_exact() -> None:
 def test_networks_without_linear_layers_are_refused() -> None:
     with pytest.raises(ValueError, match="no Linear layers"):
         fused_update.linear_layers(torch.nn.ReLU())
-
-
-@pytest.mark.parametrize("path", list(UpdatePath))
-def test_update_path_round_trips_through_flat_params_and_the_cli(path: UpdatePath) -> None:
-    config = LearnerConfig(ddpg=DDPGConfig(update_path=path))
-    flat = flatten(config)
-    assert flat["ddpg.update_path"] == path.value
-    assert unflatten(LearnerConfig, flat) == config
-    parser = argparse.ArgumentParser(allow_abbrev=False)
-    add_arguments(parser, LearnerConfig, {})
-    overrides = overrides_from_args(parser.parse_args(["--ddpg.update_path", path.value]), LearnerConfig)
-    assert overrides == {"ddpg.update_path": path.value}
-    assert unflatten(LearnerConfig, overrides).ddpg.update_path is path
-
-
-def test_update_path_is_a_ros_parameter(ros_node: object) -> None:
-    """``-p ddpg.update_path:=fused`` reaches the learner node's config (declare_learner_config)."""
-    import rclpy
-    from rclpy.parameter import Parameter
-
-    from pher_learner_node.policy_node import declare_learner_config
-
-    context = ros_node.context  # type: ignore[attr-defined]
-    for value in ("fused", "autograd"):
-        node = rclpy.create_node(
-            f"update_path_{value}", context=context, parameter_overrides=[Parameter("ddpg.update_path", value=value)]
-        )
-        try:
-            assert declare_learner_config(node).ddpg.update_path is UpdatePath(value)
-        finally:
-            node.destroy_node()
 
 
 def test_a_record_that_predates_the_field_loads_as_autograd() -> None:

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import argparse
+from enum import Enum
 
 import numpy as np
 import pytest
@@ -11,27 +12,18 @@ import torch
 
 from pher_learner_node.agent.ddpg import DDPG
 from pher_learner_node.agent.precision import bf16_supported, update_precision
-from pher_learner_node.config import DDPGConfig, LearnerConfig, MatmulPrecision, NetworkConfig
+from pher_learner_node.config import DDPGConfig, LearnerConfig, MatmulPrecision, NetworkConfig, UpdatePath
 from pher_learner_node.episode import EpisodeDims
 from pher_learner_node.params import add_arguments, flatten, overrides_from_args, unflatten, unflatten_recorded
 from pher_learner_node.replay.her import TransitionBatch
+from tests.pher_learner_node.helpers import random_batch
 
 DIMS = EpisodeDims(observation=25, goal=3, action=4)  # FetchPush's sizes
 BATCH = 1024
 
 
 def fixed_batch() -> TransitionBatch:
-    rng = np.random.default_rng(0)
-    return TransitionBatch(
-        observation=rng.standard_normal((BATCH, DIMS.observation)),
-        desired_goal=rng.standard_normal((BATCH, DIMS.goal)),
-        action=rng.uniform(-1, 1, (BATCH, DIMS.action)),
-        reward=-rng.integers(0, 2, BATCH).astype(np.float64),
-        next_observation=rng.standard_normal((BATCH, DIMS.observation)),
-        weight=rng.uniform(0.2, 1.0, BATCH),
-        transition_id=np.arange(BATCH),
-        relabelled=np.zeros(BATCH, bool),
-    )
+    return random_batch(DIMS)
 
 
 def one_update(precision: MatmulPrecision) -> tuple[dict[str, float], np.ndarray, torch.Tensor, DDPG]:
@@ -109,34 +101,38 @@ def test_this_cpu_runs_bf16_natively() -> None:
     assert bf16_supported()
 
 
-@pytest.mark.parametrize("precision", list(MatmulPrecision))
-def test_precision_round_trips_through_flat_params_and_the_cli(precision: MatmulPrecision) -> None:
-    config = LearnerConfig(ddpg=DDPGConfig(matmul_precision=precision))
+SETTINGS = [("ddpg.matmul_precision", p) for p in MatmulPrecision] + [("ddpg.update_path", u) for u in UpdatePath]
+
+
+@pytest.mark.parametrize(("field", "value"), SETTINGS, ids=lambda v: getattr(v, "value", v))
+def test_update_settings_round_trip_through_flat_params_and_the_cli(field: str, value: Enum) -> None:
+    """``ddpg.matmul_precision`` and ``ddpg.update_path``: config ↔ flat params ↔ CLI."""
+    config = unflatten(LearnerConfig, {field: value.value})
+    assert getattr(config.ddpg, field.split(".")[1]) is value
     flat = flatten(config)
-    assert flat["ddpg.matmul_precision"] == precision.value
+    assert flat[field] == value.value
     assert unflatten(LearnerConfig, flat) == config
     parser = argparse.ArgumentParser(allow_abbrev=False)
     add_arguments(parser, LearnerConfig, {})
-    overrides = overrides_from_args(parser.parse_args(["--ddpg.matmul_precision", precision.value]), LearnerConfig)
-    assert overrides == {"ddpg.matmul_precision": precision.value}
-    assert unflatten(LearnerConfig, overrides).ddpg.matmul_precision is precision
+    overrides = overrides_from_args(parser.parse_args([f"--{field}", value.value]), LearnerConfig)
+    assert overrides == {field: value.value}
 
 
-def test_precision_is_a_ros_parameter(ros_node: object) -> None:
-    """``-p ddpg.matmul_precision:=fp32`` reaches the learner node's config (declare_learner_config)."""
+def test_update_settings_are_ros_parameters(ros_node: object) -> None:
+    """``-p ddpg.matmul_precision:=fp32`` and ``-p ddpg.update_path:=fused`` reach the learner node's
+    config (declare_learner_config)."""
     import rclpy
     from rclpy.parameter import Parameter
 
     from pher_learner_node.policy_node import declare_learner_config
 
     context = ros_node.context  # type: ignore[attr-defined]
-    for value in ("fp32", "bf32"):
+    for index, (field, value) in enumerate(SETTINGS):
         node = rclpy.create_node(
-            f"precision_{value}", context=context,
-            parameter_overrides=[Parameter("ddpg.matmul_precision", value=value)],
-        )  # fmt: skip
+            f"update_setting_{index}", context=context, parameter_overrides=[Parameter(field, value=value.value)]
+        )
         try:
-            assert declare_learner_config(node).ddpg.matmul_precision is MatmulPrecision(value)
+            assert getattr(declare_learner_config(node).ddpg, field.split(".")[1]) is value
         finally:
             node.destroy_node()
 
