@@ -8,7 +8,11 @@ The task starts today's ``python -m pher_learner_node.train_local ...`` argv wit
 Python, in its own process group, with its output appended to ``<run folder>/train.log`` (headed by
 the Ray node that ran it). When a task is cancelled (Ctrl-C or SIGTERM of the script, or a search's
 stop rule) the task SIGTERMs the group (train_local writes its checkpoint after every epoch), SIGKILLs
-it after a grace period, and the child also dies with the worker (``PR_SET_PDEATHSIG``).
+it after a grace period, and the child also dies with the worker (``PR_SET_PDEATHSIG``). A cancel is
+sent twice: ``ray.cancel`` (a KeyboardInterrupt in the task) and a ``STOP_FILE`` written into the run
+folder, which the task polls every 0.2 s. So a run stops even when Ray's interrupt is late or lost
+(seen once in CI: the run went on to its end). The runner removes a stale ``STOP_FILE`` before it
+submits the job.
 
 Resume semantics are the local runner's: the caller skips finished runs and passes ``--resume`` to
 unfinished ones, so the run folders (and the checkout, which is the task's working directory and
@@ -43,6 +47,8 @@ from pher_learner_node.experiments.grid import (
 USAGE_STATS_VARIABLE = "RAY_USAGE_STATS_ENABLED"
 GRACE_S = 30.0
 POLL_S = 0.5
+STOP_FILE = "ray_stop_request"
+"""In a run folder: the driver asks the task to stop its run (written on cancel, removed on submit)."""
 TRAIN_MODULE = "pher_learner_node.train_local"
 
 
@@ -104,7 +110,7 @@ def connect(address: str | None, temp_dir: Path | None = None) -> Any:
 
 
 def _run_in_process_group(
-    arguments: list[str], folder: str, cwd: str, overrides: dict[str, str], grace_s: float
+    arguments: list[str], folder: str, cwd: str, overrides: dict[str, str], grace_s: float, stop_file: str
 ) -> int:
     """The Ray task (pickled by value: it needs only the standard library on the worker)."""
     import contextlib
@@ -130,6 +136,8 @@ def _run_in_process_group(
                 os.killpg(child.pid, signal.SIGKILL)
             child.wait()
         log.write(f"[ray] stopped (task cancelled): exit {child.returncode}\n")
+        with contextlib.suppress(OSError):
+            os.remove(os.path.join(folder, stop_file))
 
     argv = [sys.executable, *arguments]
     env = {**os.environ, **overrides}
@@ -139,8 +147,12 @@ def _run_in_process_group(
         log.flush()
         child = subprocess.Popen(argv, cwd=cwd, env=env, stdout=log, stderr=subprocess.STDOUT,
                                  start_new_session=True, preexec_fn=die_with_worker)  # fmt: skip
+        stop_request = os.path.join(folder, stop_file)
         try:
             while child.poll() is None:
+                if os.path.exists(stop_request):  # the driver's cancel, should Ray's interrupt not come
+                    stop(child, log)
+                    return int(child.returncode)
                 time.sleep(0.2)
         except BaseException:  # KeyboardInterrupt / TaskCancelledError from ray.cancel
             stop(child, log)
@@ -175,8 +187,9 @@ def _drive(ray: Any, jobs: Sequence[Job], report: Reporter, stop: StopRule | Non
     running: dict[Any, tuple[Job, float]] = {}
     for job in jobs:
         arguments = list(job.command[1:])  # the worker's own Python runs it
+        (job.folder / STOP_FILE).unlink(missing_ok=True)
         reference = task.options(num_cpus=task_cpus(job)).remote(
-            arguments, str(job.folder), str(REPOSITORY), overrides, GRACE_S
+            arguments, str(job.folder), str(REPOSITORY), overrides, GRACE_S, STOP_FILE
         )
         running[reference] = (job, time.monotonic())
     stopped: set[Any] = set()
@@ -190,7 +203,7 @@ def _drive(ray: Any, jobs: Sequence[Job], report: Reporter, stop: StopRule | Non
                 for reference, (job, _started) in running.items():
                     if reference not in stopped and stop(job.folder):
                         stopped.add(reference)
-                        ray.cancel(reference)
+                        cancel(ray, reference, job)
             for reference in ready:
                 job, started = running.pop(reference)
                 elapsed = time.monotonic() - started
@@ -201,9 +214,17 @@ def _drive(ray: Any, jobs: Sequence[Job], report: Reporter, stop: StopRule | Non
                 if not report_outcome(job, code, reference in stopped, elapsed, report, via=", ray"):
                     failed.append(job)
     except KeyboardInterrupt:
-        for reference in running:
-            ray.cancel(reference)
+        for reference, (job, _started) in running.items():
+            cancel(ray, reference, job)
         # wait (bounded) until each task has stopped its run: its checkpoint is the resume point
         ray.wait(list(running), num_returns=len(running), timeout=GRACE_S + 10)
         raise
     return failed
+
+
+def cancel(ray: Any, reference: Any, job: Job) -> None:
+    """Ask a job's task to stop its run: the stop file (polled by the task), then ``ray.cancel``
+    (which also removes a task that has not started yet)."""
+    job.folder.mkdir(parents=True, exist_ok=True)
+    (job.folder / STOP_FILE).touch()
+    ray.cancel(reference)

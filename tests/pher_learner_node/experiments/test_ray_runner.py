@@ -31,7 +31,7 @@ import pytest
 pytest.importorskip("ray", reason="Ray is in the optional extra: pip install '.[cluster]'")
 
 from pher_learner_node.experiments.grid import Job
-from pher_learner_node.experiments.ray_runner import task_cpus
+from pher_learner_node.experiments.ray_runner import STOP_FILE, _run_in_process_group, task_cpus
 
 pytestmark = pytest.mark.slow
 ROOT = Path(__file__).resolve().parents[3]
@@ -40,6 +40,9 @@ SEARCH = ROOT / "scripts" / "config_search.py"
 RAY = str(Path(sys.executable).with_name("ray"))
 TINY = ["--cycles", "10", "--episodes-per-cycle", "1", "--num-envs", "1", "--updates-per-cycle", "2",
         "--batch-size", "32", "--network.hidden_size", "16", "--test-episodes", "2", "--torch-threads", "1"]  # fmt: skip
+SLOW_EPOCHS = [*TINY, "--cycles", "60"]
+"""Epochs of ~3 s on an idle machine (TINY's take 0.7 s): a cancel sent after the first one lands long
+before the second ends (regression: with TINY's epochs a 2-epoch run once finished before the cancel)."""
 WALL_CLOCK = ("wall_s",)
 
 
@@ -104,10 +107,11 @@ def ray_cluster() -> Iterator[str]:
         shutil.rmtree(temp_dir, ignore_errors=True)
 
 
-def compare(grid: Path, results: Path, seeds: list[int], epochs: int, ray: str | None) -> list[str]:
+def compare(grid: Path, results: Path, seeds: list[int], epochs: int, ray: str | None,
+            train: list[str] = TINY) -> list[str]:  # fmt: skip
     executor = ["--executor", "ray", "--ray-address", ray] if ray else []
     return [sys.executable, str(COMPARE), "--env", "FetchReach-v4", "--modes", "pher", "--seeds", *map(str, seeds),
-            "--epochs", str(epochs), "--grid-dir", str(grid), "--results-dir", str(results), *executor, "--", *TINY]  # fmt: skip
+            "--epochs", str(epochs), "--grid-dir", str(grid), "--results-dir", str(results), *executor, "--", *train]  # fmt: skip
 
 
 def run(command: list[str], timeout: float) -> subprocess.CompletedProcess[str]:
@@ -150,12 +154,12 @@ def test_the_task_gets_the_runs_torch_threads_as_cpus() -> None:
 
 def test_a_ray_grid_equals_the_local_grid_and_a_cancelled_one_resumes(ray_cluster: str, tmp_path: Path) -> None:
     local = tmp_path / "local"
-    run(compare(local, tmp_path / "local_results", [0, 1], 2, None), timeout=300)
+    run(compare(local, tmp_path / "local_results", [0, 1], 2, None, SLOW_EPOCHS), timeout=300)
 
     # On Ray: cancelled (SIGTERM) once seed 0 has finished its first epoch, then resumed to the end.
     on_ray = tmp_path / "ray"
     progress = on_ray / "pher" / "seed0" / "progress.csv"
-    process = subprocess.Popen(compare(on_ray, tmp_path / "ray_results", [0, 1], 2, ray_cluster), cwd=ROOT,
+    process = subprocess.Popen(compare(on_ray, tmp_path / "ray_results", [0, 1], 2, ray_cluster, SLOW_EPOCHS), cwd=ROOT,
                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=environment())  # fmt: skip
     deadline = time.monotonic() + 180
     while not rows(progress) and time.monotonic() < deadline and process.poll() is None:
@@ -170,8 +174,9 @@ def test_a_ray_grid_equals_the_local_grid_and_a_cancelled_one_resumes(ray_cluste
         time.sleep(0.2)
     assert not trainers_of(on_ray), "a cancelled Ray task left its train_local running"
     assert len(rows(progress)) == 1
+    assert not (on_ray / "pher" / "seed0" / STOP_FILE).exists(), "the task left its stop request behind"
 
-    resumed = run(compare(on_ray, tmp_path / "ray_results", [0, 1], 2, ray_cluster), timeout=300).stdout
+    resumed = run(compare(on_ray, tmp_path / "ray_results", [0, 1], 2, ray_cluster, SLOW_EPOCHS), timeout=300).stdout
     assert "[resume] pher seed 0: from epoch 1 to 2" in resumed, resumed
     assert "ray)" in resumed
     nodes = set()
@@ -202,6 +207,33 @@ def test_a_search_on_ray_stops_a_run_at_its_target(ray_cluster: str, tmp_path: P
     assert len(successes) <= crossing + 2, successes
     assert "[ray] stopped (task cancelled)" in (search_dir / "demo" / "seed0" / "train.log").read_text()
     assert not trainers_of(search_dir)
+
+
+def test_the_stop_file_alone_stops_a_task_s_run(ray_cluster: str, tmp_path: Path) -> None:
+    """Regression (CI, stop 18's check): a run went on to its end after the driver's ``ray.cancel``.
+    The driver's second channel, the stop file, stops the run without any Ray interrupt."""
+    import ray
+
+    folder = tmp_path / "run"
+    argv = ["-m", "pher_learner_node.train_local", "--env", "FetchReach-v4", "--replay", "pher", "--seed", "0",
+            "--epochs", "50", "--out", str(folder), "--no-progress", "--no-plot", *TINY]  # fmt: skip
+    ray.init(address=ray_cluster, log_to_driver=False, runtime_env={"env_vars": {"RAY_USAGE_STATS_ENABLED": "0"}})
+    try:
+        overrides = {"PYTHONPATH": environment()["PYTHONPATH"]}
+        task = ray.remote(max_retries=0)(_run_in_process_group)
+        reference = task.remote(argv, str(folder), str(ROOT), overrides, 30.0, STOP_FILE)
+        deadline = time.monotonic() + 180
+        while not rows(folder / "progress.csv") and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert rows(folder / "progress.csv"), (folder / "train.log").read_text(errors="replace")[-3000:]
+        (folder / STOP_FILE).touch()
+        code = ray.get(reference, timeout=60)
+    finally:
+        ray.shutdown()
+    assert code == -signal.SIGTERM
+    assert "[ray] stopped (task cancelled)" in (folder / "train.log").read_text()
+    assert 1 <= len(rows(folder / "progress.csv")) < 50
+    assert not (folder / STOP_FILE).exists() and not trainers_of(folder)
 
 
 def test_ray_address_without_the_ray_executor_is_refused(tmp_path: Path) -> None:
