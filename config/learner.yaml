@@ -41,3 +41,4 @@
       test_episodes: 10
       torch_threads: 1
       warmup_episodes: 0
+      overlap_updates: false

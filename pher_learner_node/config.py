@@ -337,9 +337,21 @@ class TrainConfig:
     slower per update than 1 thread (scripts/bench_replay.py); use 2 only on an idle machine."""
     warmup_episodes: int = 0
     """Episodes of uniform random actions collected before the first cycle (0: none)."""
+    overlap_updates: bool = False
+    """train_local only (in the ROS stack the sims and the policy already run beside the learner):
+    run each cycle's gradient updates on a second thread while that cycle's episodes are collected.
+    Cycle c then updates on the replay as it was before its own episodes (they are stored after
+    both finish), instead of after them: the updates lag the data by one cycle (``episodes_per_cycle``
+    episodes out of the whole buffer); the episodes are still collected with the actor of cycle
+    c - 1's updates, as without overlap. A cycle that starts with an empty replay runs collect, then
+    update. Deterministic and resumable bit for bit like the sequential loop (separate RNGs, stores
+    only after the join), but a different trajectory from it. Not with ``ddpg.matmul_precision
+    bf32``, whose process-wide oneDNN switch would reach the concurrent rollouts."""
 
     def __post_init__(self) -> None:
         _require(isinstance(self.env_id, str) and bool(self.env_id), "train.env_id", f"empty: {self.env_id!r}")
+        _require(isinstance(self.overlap_updates, bool), "train.overlap_updates",
+                 f"must be a bool, got {self.overlap_updates!r}")  # fmt: skip
         _check_int("train.seed", self.seed, 0)
         _check_int("train.epochs", self.epochs, 0)
         _check_int("train.cycles_per_epoch", self.cycles_per_epoch, 1)
@@ -380,6 +392,12 @@ class LearnerConfig:
             ("train", TrainConfig),
         ):
             _require(isinstance(getattr(self, name), cls), name, f"must be a {cls.__name__}")
+        _require(
+            not (self.train.overlap_updates and self.ddpg.matmul_precision is MatmulPrecision.BF32),
+            "train.overlap_updates",
+            "not with ddpg.matmul_precision bf32: its process-wide oneDNN switch would reach the rollouts "
+            "that run during the updates (use bf16 or fp32)",
+        )
 
 
 RECORDED_BEFORE_FIELD: dict[str, str] = {

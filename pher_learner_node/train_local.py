@@ -19,6 +19,7 @@ import random
 import sys
 import time
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -30,6 +31,7 @@ from pher_learner_node.agent.policy import ActorPolicy
 from pher_learner_node.bag_ingest import BagIngestError, episodes_from_bags
 from pher_learner_node.checkpoint import load_checkpoint, save_checkpoint
 from pher_learner_node.config import ConfigError, LearnerConfig
+from pher_learner_node.episode import Episode
 from pher_learner_node.front_door import FrontDoorError, check_env_id, check_input_file, check_output_dir
 from pher_learner_node.learner_core import LearnerCore
 from pher_learner_node.params import (
@@ -90,10 +92,21 @@ class LocalTrainer:
         self.tensorboard = TensorBoardLog(self.out_dir, config.replay.capacity_transitions)
         self.progress: Any = None
         """The tqdm bar while :meth:`train` runs (advanced once per cycle)."""
+        self._updater = ThreadPoolExecutor(
+            1, "pher_updates", initializer=torch.set_num_threads, initargs=(train.torch_threads,)
+        ) if train.overlap_updates else None  # fmt: skip
+        """The update thread of ``train.overlap_updates`` (torch's thread count is per thread: set there too)."""
 
     # -- one epoch -----------------------------------------------------------------------------
     def _collect(self, explore: bool, random_actions: bool = False) -> float:
         """Run num_envs episodes, store them; returns their mean final success."""
+        episodes, success = self._rollout(explore, random_actions)
+        self._store(episodes)
+        return success
+
+    def _rollout(self, explore: bool, random_actions: bool = False) -> tuple[list[Episode], float]:
+        """Run num_envs episodes with the loaded policy (nothing stored); the episodes and their mean
+        final success."""
 
         def act(observation: np.ndarray, goal: np.ndarray) -> np.ndarray:
             if random_actions:
@@ -101,10 +114,32 @@ class LocalTrainer:
             return self.policy.act(observation, goal, explore=explore, rng=self.rollout_rng)
 
         episodes, success = self.envs.run(act)
+        return list(episodes), float(success.mean())
+
+    def _store(self, episodes: Sequence[Episode]) -> None:
         for episode in episodes:
             self.core.add_episode(episode)
             self.env_steps += episode.steps
-        return float(success.mean())
+
+    def _cycle(self, train_success: list[float]) -> dict[str, float]:
+        """One cycle: collect ``episodes_per_cycle`` episodes and run ``updates_per_cycle`` updates,
+        one after the other, or side by side with ``train.overlap_updates`` (see its docstring)."""
+        train = self.config.train
+        self.policy.load_tensors(self.core.policy_tensors())
+        rounds = train.episodes_per_cycle // train.num_envs
+        if self._updater is None or self.core.episodes == 0:
+            for _ in range(rounds):
+                train_success.append(self._collect(explore=True))
+            return self.core.update(train.updates_per_cycle)
+        updates = self._updater.submit(self.core.update, train.updates_per_cycle)
+        try:
+            collected = [self._rollout(explore=True) for _ in range(rounds)]
+        finally:
+            metrics = updates.result()  # the updates end before anything is stored, even on an error
+        for episodes, success in collected:
+            self._store(episodes)
+            train_success.append(success)
+        return metrics
 
     def test_success(self) -> float:
         if self.test_envs is None:
@@ -122,10 +157,7 @@ class LocalTrainer:
         sums: dict[str, float] = {}
         train_success: list[float] = []
         for _ in range(train.cycles_per_epoch):
-            self.policy.load_tensors(self.core.policy_tensors())
-            for _ in range(train.episodes_per_cycle // train.num_envs):
-                train_success.append(self._collect(explore=True))
-            for name, value in self.core.update(train.updates_per_cycle).items():
+            for name, value in self._cycle(train_success).items():
                 sums[name] = sums.get(name, 0.0) + value
             if self.progress is not None:
                 self.progress.update(1)
@@ -246,6 +278,8 @@ class LocalTrainer:
         return self.rows
 
     def close(self) -> None:
+        if self._updater is not None:
+            self._updater.shutdown(wait=True)
         self.tensorboard.close()
         self.envs.close()
         if self.test_envs is not None:

@@ -16,6 +16,11 @@ rollouts and updates in separate processes, the in-process loop alternates them)
 and the new bf16 one) in the same invocation, and prints env steps/s of each run and the speed-ups
 new / old, in process and through the stack. ``--update-paths autograd fused`` does the same per
 ``ddpg.update_path``; with both flags every (precision, path) pair runs, the first pair is "old".
+``--overlap-updates false true`` adds ``train.overlap_updates`` to the product: it changes only the
+in-process loop (the stack already runs rollouts and updates in separate processes), so an
+overlapped variant runs in process only and is compared with the old pair's in-process rate.
+
+    python scripts/bench_stack.py --env FetchPush-v4 --epochs 3 --precisions fp32 bf16 --update-paths autograd fused --overlap-updates false true
 """
 
 from __future__ import annotations
@@ -58,9 +63,14 @@ def timed(argv: list[str], log: Path) -> float:
     return elapsed
 
 
-def bench_pair(args: argparse.Namespace, precision: str | None, path: str | None, out: Path) -> dict[str, float]:
-    """The in-process and the stack run of one config; returns env steps per training second of each."""
+def bench_pair(
+    args: argparse.Namespace, precision: str | None, path: str | None, overlap: bool | None, out: Path
+) -> dict[str, float]:
+    """The in-process and the stack run of one config (in process only for overlapped updates);
+    returns env steps per training second of each."""
     overrides: dict[str, object] = {"train.epochs": args.epochs, "replay.mode": args.replay, "train.seed": args.seed}
+    if overlap is not None:
+        overrides["train.overlap_updates"] = overlap
     if precision is not None:
         overrides["ddpg.matmul_precision"] = precision
     if path is not None:
@@ -82,11 +92,14 @@ def bench_pair(args: argparse.Namespace, precision: str | None, path: str | None
                   "--ddpg.update_path", settings.learner_config.ddpg.update_path.value,
                   "--train.torch_threads", str(settings.learner_config.train.torch_threads)]  # fmt: skip
     label = f"{settings.learner_config.ddpg.matmul_precision.value} {settings.learner_config.ddpg.update_path.value}"
+    overlapped = settings.learner_config.train.overlap_updates
+    label += " overlapped updates" if overlapped else ""
     print(f"bench_stack: {args.env} {args.replay} {label}, {args.epochs} epochs, {settings.num_sims} sims/envs; "
           f"runs in {out}")  # fmt: skip
     results = {}
     rates = {}
-    for name, argv in (("in-process", local_argv), ("stack", stack_argv)):
+    runs = [("in-process", local_argv)] + ([] if overlapped else [("stack", stack_argv)])
+    for name, argv in runs:
         process_s = timed(argv, out / f"{name}.log")
         folder = out / ("in_process" if name == "in-process" else "stack")
         row = last_row(folder / "progress.csv")
@@ -95,6 +108,8 @@ def bench_pair(args: argparse.Namespace, precision: str | None, path: str | None
         print(f"  {name:10s}  process {process_s:7.1f} s   training {float(row['wall_s']):7.1f} s   "
               f"env_steps {row['env_steps']} ({rates[name]:.0f}/s)  updates {row['updates']}  "
               f"test_success {float(row['test_success']):.2f}")  # fmt: skip
+    if overlapped:
+        return rates
     (stack_process, stack_training), (local_process, local_training) = results["stack"], results["in-process"]
     print(f"  ratio stack / in-process: process {stack_process / local_process:.2f}, "
           f"training {stack_training / local_training:.2f} (target <= 1.0)")  # fmt: skip
@@ -118,24 +133,31 @@ def main() -> int:
     )
     parser.add_argument("--update-paths", nargs="+", default=None, choices=[u.value for u in UpdatePath],
                         help="run both once per ddpg.update_path (default: the config's own)")  # fmt: skip
+    parser.add_argument("--overlap-updates", nargs="+", default=None, choices=["false", "true"],
+                        help="run once per train.overlap_updates (in process only when true)")  # fmt: skip
     parser.add_argument("--torch-threads", type=int, default=None, help="train.torch_threads of both runs")
     args = parser.parse_args()
     out = args.out or Path(tempfile.mkdtemp(prefix="bench_stack_"))
     out.mkdir(parents=True, exist_ok=True)
     precisions: list[str | None] = list(args.precisions) if args.precisions else [None]
     paths: list[str | None] = list(args.update_paths) if args.update_paths else [None]
-    variants = list(itertools.product(precisions, paths))
+    overlaps: list[bool | None] = (
+        [value == "true" for value in args.overlap_updates] if args.overlap_updates else [None]
+    )
+    variants = list(itertools.product(precisions, paths, overlaps))
     rates: dict[tuple[str, str], float] = {}
-    for precision, path in variants:
-        label = "_".join(part for part in (precision, path) if part) or "default"
+    for precision, path, overlap in variants:
+        label = "_".join(part for part in (precision, path, "overlap" if overlap else None) if part) or "default"
         folder = out / label if len(variants) > 1 else out
-        for name, rate in bench_pair(args, precision, path, folder).items():
+        for name, rate in bench_pair(args, precision, path, overlap, folder).items():
             rates[label, name] = rate
     labels = list(dict.fromkeys(label for label, _ in rates))
     if len(labels) > 1:
         old = labels[0]
         for new in labels[1:]:
             for name in ("in-process", "stack"):
+                if (new, name) not in rates:
+                    continue
                 print(f"  {name:10s} env steps/s: {new} {rates[new, name]:.0f} vs {old} {rates[old, name]:.0f} "
                       f"= {rates[new, name] / rates[old, name]:.2f}x")  # fmt: skip
     return 0

@@ -8,6 +8,8 @@ from pher_learner_node.config import (
     ConfigError,
     DDPGConfig,
     ExplorationConfig,
+    LearnerConfig,
+    MatmulPrecision,
     NetworkConfig,
     ReplayConfig,
     ReplayMode,
@@ -30,6 +32,9 @@ from pher_learner_node.config import (
         (lambda: ExplorationConfig(random_eps=1.2), "exploration.random_eps"),
         (lambda: TrainConfig(num_envs=3, episodes_per_cycle=4), "train.episodes_per_cycle"),
         (lambda: TrainConfig(env_id=""), "train.env_id"),
+        (lambda: TrainConfig(overlap_updates=1), "train.overlap_updates"),  # type: ignore[arg-type]
+        (lambda: LearnerConfig(ddpg=DDPGConfig(matmul_precision=MatmulPrecision.BF32),
+                               train=TrainConfig(overlap_updates=True)), "train.overlap_updates"),  # fmt: skip
     ],
 )
 def test_invalid_values_name_the_field(build: object, field: str) -> None:

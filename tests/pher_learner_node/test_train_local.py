@@ -99,3 +99,28 @@ def test_a_new_run_refuses_a_folder_with_a_checkpoint(tmp_path: Path, capsys: py
     assert main([*TINY, "--epochs", "1", "--out", str(run), "--no-plot"]) == 2
     assert "holds the checkpoint of an earlier run: --resume continues it" in capsys.readouterr().err
     assert {path.name: path.read_bytes() for path in run.iterdir() if path.is_file()} == before
+
+
+def test_overlapped_updates_resume_bit_for_bit_and_differ_from_the_sequential_loop(tmp_path: Path) -> None:
+    """``train.overlap_updates``: deterministic (a resumed run equals the straight one bit for bit),
+    and not the sequential loop under another name (the updates see one cycle less of data)."""
+    overlap = [*TINY, "--train.overlap_updates", "true", "--no-plot"]
+    straight, resumed, sequential = tmp_path / "straight", tmp_path / "resumed", tmp_path / "sequential"
+    assert main([*overlap, "--epochs", "2", "--out", str(straight)]) == 0
+    assert main([*overlap, "--epochs", "1", "--out", str(resumed)]) == 0
+    assert main([*overlap, "--epochs", "2", "--out", str(resumed), "--resume"]) == 0
+    assert main([*TINY, "--epochs", "2", "--out", str(sequential), "--no-plot"]) == 0
+    assert load_checkpoint(resumed / "checkpoint.pt")["config"]["train.overlap_updates"] is True
+
+    def deterministic(run: Path) -> list[dict[str, str]]:
+        return [{k: v for k, v in row.items() if k != "wall_s"} for row in rows(run)]
+
+    assert deterministic(straight) == deterministic(resumed)
+    assert len(deterministic(straight)) == 2
+    a = load_checkpoint(straight / "checkpoint.pt")["core"]["agent"]["critic"]
+    b = load_checkpoint(sequential / "checkpoint.pt")["core"]["agent"]["critic"]
+    assert not all(torch.equal(a[name], b[name]) for name in a)
+    # the same data was collected and the same number of updates ran
+    for row_o, row_s in zip(rows(straight), rows(sequential), strict=True):
+        assert (row_o["env_steps"], row_o["updates"], row_o["episodes"]) == (
+            row_s["env_steps"], row_s["updates"], row_s["episodes"])  # fmt: skip
