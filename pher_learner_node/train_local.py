@@ -19,7 +19,6 @@ import random
 import sys
 import time
 from collections.abc import Sequence
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -31,7 +30,6 @@ from pher_learner_node.agent.policy import ActorPolicy
 from pher_learner_node.bag_ingest import BagIngestError, episodes_from_bags
 from pher_learner_node.checkpoint import load_checkpoint, save_checkpoint
 from pher_learner_node.config import ConfigError, LearnerConfig
-from pher_learner_node.episode import Episode
 from pher_learner_node.front_door import FrontDoorError, check_env_id, check_input_file, check_output_dir
 from pher_learner_node.learner_core import LearnerCore
 from pher_learner_node.params import (
@@ -42,7 +40,8 @@ from pher_learner_node.params import (
     unflatten,
     unflatten_recorded,
 )
-from pher_learner_node.rollout import LockstepEnvs
+from pher_learner_node.rollout import LockstepEnvs, make_env, task_info
+from pher_learner_node.rollout_worker import RolloutProcess, Rollouts, RolloutSpec, Round
 from pher_learner_node.run_csv import write_csv
 from pher_learner_node.stack.settings import WILDCARD, SettingsError, read_params_file
 from pher_learner_node.tensorboard_log import TensorBoardLog
@@ -77,14 +76,26 @@ class LocalTrainer:
         train = config.train
         torch.set_num_threads(train.torch_threads)
         random.seed(train.seed)
-        self.envs = LockstepEnvs(train.env_id, [train.seed * 1000 + i for i in range(train.num_envs)])
+        spec = RolloutSpec(train.env_id, tuple(train.seed * 1000 + i for i in range(train.num_envs)),
+                           config.network, config.exploration, config.ddpg.observation_clip, (train.seed, 1),
+                           train.torch_threads)  # fmt: skip
+        self.rollouts: Rollouts | RolloutProcess
+        """Training rollouts: here, or in a child process beside the updates (``train.overlap_updates``)."""
+        self._reward_env: Any = None
+        if train.overlap_updates:
+            self.rollouts = RolloutProcess(spec)
+            self._reward_env = make_env(train.env_id)  # compute_reward and dims; the child's envs stay there
+            info = task_info(self._reward_env)
+        else:
+            self.rollouts = Rollouts(spec)
+            info = self.rollouts.info
+        self.info = info
         self.test_envs = LockstepEnvs(
             train.env_id, [TEST_SEED_OFFSET + train.seed * 1000 + i for i in range(train.test_episodes)]
         ) if train.test_episodes else None  # fmt: skip
-        info = self.envs.info
         self.core = LearnerCore(config, info.dims, info.max_episode_steps, info.compute_reward, train.seed)
         self.policy = ActorPolicy(config.network, info.dims, config.exploration, config.ddpg.observation_clip)
-        self.rollout_rng = np.random.default_rng([train.seed, 1])
+        """The test episodes' policy (the training rollouts have their own)."""
         self.epoch = 0
         self.env_steps = 0
         self.wall_s = 0.0
@@ -92,53 +103,29 @@ class LocalTrainer:
         self.tensorboard = TensorBoardLog(self.out_dir, config.replay.capacity_transitions)
         self.progress: Any = None
         """The tqdm bar while :meth:`train` runs (advanced once per cycle)."""
-        self._updater = ThreadPoolExecutor(
-            1, "pher_updates", initializer=torch.set_num_threads, initargs=(train.torch_threads,)
-        ) if train.overlap_updates else None  # fmt: skip
-        """The update thread of ``train.overlap_updates`` (torch's thread count is per thread: set there too)."""
 
     # -- one epoch -----------------------------------------------------------------------------
-    def _collect(self, explore: bool, random_actions: bool = False) -> float:
-        """Run num_envs episodes, store them; returns their mean final success."""
-        episodes, success = self._rollout(explore, random_actions)
-        self._store(episodes)
-        return success
-
-    def _rollout(self, explore: bool, random_actions: bool = False) -> tuple[list[Episode], float]:
-        """Run num_envs episodes with the loaded policy (nothing stored); the episodes and their mean
-        final success."""
-
-        def act(observation: np.ndarray, goal: np.ndarray) -> np.ndarray:
-            if random_actions:
-                return self.policy.random_actions(observation.shape[0], self.rollout_rng)
-            return self.policy.act(observation, goal, explore=explore, rng=self.rollout_rng)
-
-        episodes, success = self.envs.run(act)
-        return list(episodes), float(success.mean())
-
-    def _store(self, episodes: Sequence[Episode]) -> None:
-        for episode in episodes:
-            self.core.add_episode(episode)
-            self.env_steps += episode.steps
+    def _store(self, collected: Sequence[Round], train_success: list[float] | None = None) -> None:
+        for episodes, success in collected:
+            for episode in episodes:
+                self.core.add_episode(episode)
+                self.env_steps += episode.steps
+            if train_success is not None:
+                train_success.append(success)
 
     def _cycle(self, train_success: list[float]) -> dict[str, float]:
         """One cycle: collect ``episodes_per_cycle`` episodes and run ``updates_per_cycle`` updates,
         one after the other, or side by side with ``train.overlap_updates`` (see its docstring)."""
         train = self.config.train
-        self.policy.load_tensors(self.core.policy_tensors())
-        rounds = train.episodes_per_cycle // train.num_envs
-        if self._updater is None or self.core.episodes == 0:
-            for _ in range(rounds):
-                train_success.append(self._collect(explore=True))
+        self.rollouts.start(self.core.policy_tensors(), train.episodes_per_cycle // train.num_envs)
+        if not train.overlap_updates or self.core.episodes == 0:
+            self._store(self.rollouts.finish(), train_success)
             return self.core.update(train.updates_per_cycle)
-        updates = self._updater.submit(self.core.update, train.updates_per_cycle)
         try:
-            collected = [self._rollout(explore=True) for _ in range(rounds)]
+            metrics = self.core.update(train.updates_per_cycle)
         finally:
-            metrics = updates.result()  # the updates end before anything is stored, even on an error
-        for episodes, success in collected:
-            self._store(episodes)
-            train_success.append(success)
+            collected = self.rollouts.finish()  # stored after the updates, as the docstring says
+        self._store(collected, train_success)
         return metrics
 
     def test_success(self) -> float:
@@ -151,9 +138,9 @@ class LocalTrainer:
     def run_epoch(self) -> dict[str, float]:
         train = self.config.train
         start = time.perf_counter()
-        if self.core.episodes == 0:
-            for _ in range(0, train.warmup_episodes, train.num_envs):
-                self._collect(explore=True, random_actions=True)
+        if self.core.episodes == 0 and train.warmup_episodes:
+            self.rollouts.start(None, len(range(0, train.warmup_episodes, train.num_envs)), random_actions=True)
+            self._store(self.rollouts.finish())
         sums: dict[str, float] = {}
         train_success: list[float] = []
         for _ in range(train.cycles_per_epoch):
@@ -186,7 +173,7 @@ class LocalTrainer:
     # -- training from bags -------------------------------------------------------------------
     def ingest_bags(self, paths: Sequence[Path]) -> int:
         """Store the complete training episodes of recorded bags (see :mod:`pher_learner_node.bag_ingest`)."""
-        result = episodes_from_bags(paths, expected_steps=self.envs.info.max_episode_steps)
+        result = episodes_from_bags(paths, expected_steps=self.info.max_episode_steps)
         for problem in result.problems:
             print(f"--from-bag: skipped {problem}", file=sys.stderr)
         env_ids = {spec.env_id for spec in result.specs.values()}
@@ -235,9 +222,8 @@ class LocalTrainer:
                 "env_steps": self.env_steps,
                 "wall_s": self.wall_s,
                 "rows": self.rows,
-                "rollout_rng": self.rollout_rng.bit_generator.state,
+                **self.rollouts.state(),  # "rollout_rng" and "envs"
                 "python_rng": random.getstate(),
-                "envs": self.envs.state(),
                 "test_envs": self.test_envs.state() if self.test_envs is not None else None,
             },
         }
@@ -250,9 +236,8 @@ class LocalTrainer:
         self.wall_s = float(trainer["wall_s"])
         self.rows = [dict(row) for row in trainer["rows"]]
         self.tensorboard.logged = len(self.rows)  # the resumed rows are in the earlier event files
-        self.rollout_rng.bit_generator.state = trainer["rollout_rng"]
+        self.rollouts.load_state(trainer)
         random.setstate(trainer["python_rng"])
-        self.envs.load_state(trainer["envs"])
         if self.test_envs is not None:
             self.test_envs.load_state(trainer["test_envs"])
 
@@ -278,10 +263,10 @@ class LocalTrainer:
         return self.rows
 
     def close(self) -> None:
-        if self._updater is not None:
-            self._updater.shutdown(wait=True)
+        self.rollouts.close()
+        if self._reward_env is not None:
+            self._reward_env.close()
         self.tensorboard.close()
-        self.envs.close()
         if self.test_envs is not None:
             self.test_envs.close()
 

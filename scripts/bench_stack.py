@@ -21,6 +21,10 @@ in-process loop (the stack already runs rollouts and updates in separate process
 overlapped variant runs in process only and is compared with the old pair's in-process rate.
 
     python scripts/bench_stack.py --env FetchPush-v4 --epochs 3 --precisions fp32 bf16 --update-paths autograd fused --overlap-updates false true
+
+``--variants PRECISION:PATH:OVERLAP ...`` names the variants instead of the product (the first is "old"):
+
+    python scripts/bench_stack.py --env FetchPush-v4 --epochs 3 --variants fp32:autograd:false bf16:fused:false bf16:fused:true
 """
 
 from __future__ import annotations
@@ -116,6 +120,15 @@ def bench_pair(
     return rates
 
 
+def variant(text: str) -> tuple[str, str, bool]:
+    """``PRECISION:PATH:OVERLAP`` (e.g. ``bf16:fused:true``) for ``--variants``."""
+    parts = text.split(":")
+    if (len(parts) != 3 or parts[0] not in {p.value for p in MatmulPrecision}
+            or parts[1] not in {u.value for u in UpdatePath} or parts[2] not in {"false", "true"}):  # fmt: skip
+        raise argparse.ArgumentTypeError(f"expected PRECISION:PATH:OVERLAP such as bf16:fused:true, got {text!r}")
+    return parts[0], parts[1], parts[2] == "true"
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--env", default="FetchReach-v4")
@@ -135,6 +148,8 @@ def main() -> int:
                         help="run both once per ddpg.update_path (default: the config's own)")  # fmt: skip
     parser.add_argument("--overlap-updates", nargs="+", default=None, choices=["false", "true"],
                         help="run once per train.overlap_updates (in process only when true)")  # fmt: skip
+    parser.add_argument("--variants", nargs="+", default=None, type=variant, metavar="PRECISION:PATH:OVERLAP",
+                        help="these (matmul_precision, update_path, overlap_updates) variants, not the product")  # fmt: skip
     parser.add_argument("--torch-threads", type=int, default=None, help="train.torch_threads of both runs")
     args = parser.parse_args()
     out = args.out or Path(tempfile.mkdtemp(prefix="bench_stack_"))
@@ -144,7 +159,9 @@ def main() -> int:
     overlaps: list[bool | None] = (
         [value == "true" for value in args.overlap_updates] if args.overlap_updates else [None]
     )
-    variants = list(itertools.product(precisions, paths, overlaps))
+    variants = args.variants or list(itertools.product(precisions, paths, overlaps))
+    if args.variants and (args.precisions or args.update_paths or args.overlap_updates):
+        parser.error("--variants replaces --precisions, --update-paths and --overlap-updates")
     rates: dict[tuple[str, str], float] = {}
     for precision, path, overlap in variants:
         label = "_".join(part for part in (precision, path, "overlap" if overlap else None) if part) or "default"

@@ -1,8 +1,7 @@
-"""``train.overlap_updates``: what each cycle's updates see, and on which thread they run."""
+"""``train.overlap_updates``: what each cycle's updates see, and that a child process collects meanwhile."""
 
 from __future__ import annotations
 
-import threading
 from pathlib import Path
 from typing import Any
 
@@ -19,16 +18,16 @@ SMALL = {
 }  # fmt: skip
 
 
-def spied_cycles(overlap: bool, warmup_episodes: int, tmp_path: Path) -> list[tuple[str, int]]:
-    """(thread name, transitions stored when the updates began) for each cycle of one epoch."""
+def spied_cycles(overlap: bool, warmup_episodes: int, tmp_path: Path) -> list[tuple[bool, int]]:
+    """(rollouts in flight, transitions stored) when each cycle's updates began, for one epoch."""
     config = unflatten(LearnerConfig, {**SMALL, "train.overlap_updates": overlap,
                                        "train.warmup_episodes": warmup_episodes})  # fmt: skip
     trainer = LocalTrainer(config, tmp_path)
-    seen: list[tuple[str, int]] = []
+    seen: list[tuple[bool, int]] = []
     update = trainer.core.update
 
     def spy(updates: int) -> Any:
-        seen.append((threading.current_thread().name, trainer.core.transitions_stored))
+        seen.append((trainer.rollouts.in_flight, trainer.core.transitions_stored))
         return update(updates)
 
     trainer.core.update = spy  # type: ignore[method-assign]
@@ -45,12 +44,8 @@ def test_each_cycle_s_updates_see_the_replay_before_its_episodes(tmp_path: Path,
     warm = warmup_episodes * 50
     overlapped = spied_cycles(True, warmup_episodes, tmp_path / "overlap")
     sequential = spied_cycles(False, warmup_episodes, tmp_path / "sequential")
-    assert [stored for _, stored in sequential] == [warm + steps, warm + 2 * steps, warm + 3 * steps]
-    assert all(name == threading.main_thread().name for name, _ in sequential)
+    assert sequential == [(False, warm + steps), (False, warm + 2 * steps), (False, warm + 3 * steps)]
     if warmup_episodes == 0:  # the first cycle has nothing to update on: collect, then update
-        assert overlapped[0] == (threading.main_thread().name, steps)
-        assert [stored for _, stored in overlapped[1:]] == [steps, 2 * steps]
-        assert all(name.startswith("pher_updates") for name, _ in overlapped[1:])
+        assert overlapped == [(False, steps), (True, steps), (True, 2 * steps)]
     else:
-        assert [stored for _, stored in overlapped] == [warm, warm + steps, warm + 2 * steps]
-        assert all(name.startswith("pher_updates") for name, _ in overlapped)
+        assert overlapped == [(True, warm), (True, warm + steps), (True, warm + 2 * steps)]

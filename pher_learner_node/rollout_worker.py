@@ -1,0 +1,232 @@
+"""train_local's training rollouts, in process or in a child process (``train.overlap_updates``).
+
+:class:`Rollouts` owns what a training rollout uses: the :class:`~pher_learner_node.rollout.LockstepEnvs`,
+an :class:`~pher_learner_node.agent.policy.ActorPolicy` and the exploration RNG. Both classes here
+have one interface: ``start(actor, rounds, ...)`` hands over the actor's tensors and asks for
+``rounds`` rounds of ``num_envs`` lockstep episodes; ``finish()`` returns them as ``[(episodes,
+mean final success)]``, one pair per round. :class:`Rollouts` does the work in ``finish`` (the
+sequential loop); :class:`RolloutProcess` runs the same :class:`Rollouts` in a spawned child
+process, so that the caller's gradient updates run between ``start`` and ``finish`` on another core.
+(Threads do not do it: measured, 40 fused bf16 updates took 0.44 s alone and 0.88 s beside a
+rollout thread, whose envs and policy hold the GIL most of the time.)
+
+The child gets the same seeds and RNG as the in-process object and the same actor tensors at the
+same points, so the episodes are the same bit for bit. ``state()`` / ``load_state()`` give the
+exploration RNG and the envs' state for checkpoints (the format the trainer wrote before).
+Messages are the worker's own (numpy arrays, dicts) between this process and its child; nothing
+from a user or a topic is unpickled. The child exits when its pipe closes, so it does not outlive
+the trainer, even one killed by SIGKILL.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import traceback
+from collections.abc import Mapping
+from dataclasses import dataclass
+from multiprocessing.connection import Connection
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+import torch
+
+from pher_learner_node.agent.policy import ActorPolicy
+from pher_learner_node.config import ExplorationConfig, NetworkConfig
+from pher_learner_node.episode import Episode
+from pher_learner_node.rollout import LockstepEnvs, TaskInfo
+
+Round = tuple[list[Episode], float]
+"""One round: ``num_envs`` episodes and their mean final ``is_success``."""
+ActorTensors = Mapping[str, npt.NDArray[np.generic]]
+
+
+class RolloutWorkerError(RuntimeError):
+    """The rollout process failed; the message carries its traceback."""
+
+
+@dataclass(frozen=True)
+class RolloutSpec:
+    """What a :class:`Rollouts` is built from (picklable: it travels to the child)."""
+
+    env_id: str
+    seeds: tuple[int, ...]
+    """One reset seed per lockstep env."""
+    network: NetworkConfig
+    exploration: ExplorationConfig
+    observation_clip: float
+    rng_seed: tuple[int, ...]
+    """``np.random.default_rng`` seed of the exploration noise."""
+    torch_threads: int
+
+
+class Rollouts:
+    """Training rollouts in this process (see the module docstring)."""
+
+    def __init__(self, spec: RolloutSpec) -> None:
+        self.envs = LockstepEnvs(spec.env_id, list(spec.seeds))
+        self.policy = ActorPolicy(spec.network, self.envs.info.dims, spec.exploration, spec.observation_clip)
+        self.rng = np.random.default_rng(list(spec.rng_seed))
+        self._pending: tuple[ActorTensors | None, int, bool, bool] | None = None
+
+    @property
+    def info(self) -> TaskInfo:
+        """The envs' dims, episode length and ``compute_reward`` (in process only: a child's
+        ``compute_reward`` is a method of its env and stays there; the caller builds its own)."""
+        return self.envs.info
+
+    @property
+    def in_flight(self) -> bool:
+        """Between ``start`` and ``finish``."""
+        return self._pending is not None
+
+    def start(
+        self, actor: ActorTensors | None, rounds: int, explore: bool = True, random_actions: bool = False
+    ) -> None:
+        """Ask for ``rounds`` rounds with ``actor`` (None: the actor already loaded)."""
+        if self._pending is not None:
+            raise RuntimeError("start() twice without finish()")
+        self._pending = (actor, rounds, explore, random_actions)
+
+    def finish(self) -> list[Round]:
+        if self._pending is None:
+            raise RuntimeError("finish() without start()")
+        actor, rounds, explore, random_actions = self._pending
+        self._pending = None
+        return self.collect(actor, rounds, explore, random_actions)
+
+    def collect(self, actor: ActorTensors | None, rounds: int, explore: bool, random_actions: bool) -> list[Round]:
+        if actor is not None:
+            self.policy.load_tensors(actor)
+
+        def act(observation: np.ndarray, goal: np.ndarray) -> np.ndarray:
+            if random_actions:
+                return self.policy.random_actions(observation.shape[0], self.rng)
+            return self.policy.act(observation, goal, explore=explore, rng=self.rng)
+
+        collected: list[Round] = []
+        for _ in range(rounds):
+            episodes, success = self.envs.run(act)
+            collected.append((list(episodes), float(success.mean())))
+        return collected
+
+    def state(self) -> dict[str, Any]:
+        """The exploration RNG and the envs (between rounds)."""
+        return {"rollout_rng": self.rng.bit_generator.state, "envs": self.envs.state()}
+
+    def load_state(self, state: Mapping[str, Any]) -> None:
+        self.rng.bit_generator.state = state["rollout_rng"]
+        self.envs.load_state(state["envs"])
+
+    def close(self) -> None:
+        self.envs.close()
+
+
+def _serve(connection: Connection, spec: RolloutSpec) -> None:
+    """The child: build :class:`Rollouts`, then answer (command, payload) messages until "close" or EOF."""
+    torch.set_num_threads(spec.torch_threads)
+    try:
+        rollouts = Rollouts(spec)
+    except Exception:
+        connection.send(("error", traceback.format_exc()))
+        return
+    connection.send(("ready", None))
+    try:
+        while True:
+            try:
+                command, payload = connection.recv()
+            except EOFError:
+                return
+            try:
+                if command == "collect":
+                    answer: object = rollouts.collect(*payload)
+                elif command == "state":
+                    answer = rollouts.state()
+                elif command == "load_state":
+                    rollouts.load_state(payload)
+                    answer = None
+                elif command == "close":
+                    connection.send(("ok", None))
+                    return
+                else:
+                    raise ValueError(f"unknown command {command!r}")
+            except Exception:
+                connection.send(("error", traceback.format_exc()))
+                continue
+            connection.send(("ok", answer))
+    finally:
+        rollouts.close()
+
+
+class RolloutProcess:
+    """:class:`Rollouts` in a spawned child process; ``start`` returns at once."""
+
+    def __init__(self, spec: RolloutSpec) -> None:
+        context = multiprocessing.get_context("spawn")  # no fork of a process with OpenMP threads
+        self._connection, child = context.Pipe()
+        self._process = context.Process(target=_serve, args=(child, spec), name="pher_rollouts", daemon=True)
+        self._process.start()
+        child.close()
+        self._waiting = False
+        self._answer()  # "ready" once the child's envs exist (or its error)
+
+    @property
+    def in_flight(self) -> bool:
+        """Between ``start`` and ``finish`` (the child is collecting)."""
+        return self._waiting
+
+    @property
+    def pid(self) -> int | None:
+        return self._process.pid
+
+    def _answer(self) -> Any:
+        try:
+            kind, payload = self._connection.recv()
+        except EOFError:
+            raise RolloutWorkerError(f"the rollout process exited (code {self._process.exitcode})") from None
+        if kind == "error":
+            raise RolloutWorkerError(f"the rollout process failed:\n{payload}")
+        return payload
+
+    def _call(self, command: str, payload: object = None) -> Any:
+        if self._waiting:
+            raise RuntimeError(f"{command}: a start() is waiting for its finish()")
+        self._connection.send((command, payload))
+        return self._answer()
+
+    def start(
+        self, actor: ActorTensors | None, rounds: int, explore: bool = True, random_actions: bool = False
+    ) -> None:
+        if self._waiting:
+            raise RuntimeError("start() twice without finish()")
+        actor_copy = None if actor is None else {name: np.array(value, copy=True) for name, value in actor.items()}
+        self._connection.send(("collect", (actor_copy, rounds, explore, random_actions)))
+        self._waiting = True
+
+    def finish(self) -> list[Round]:
+        if not self._waiting:
+            raise RuntimeError("finish() without start()")
+        self._waiting = False
+        collected: list[Round] = self._answer()
+        return collected
+
+    def state(self) -> dict[str, Any]:
+        state: dict[str, Any] = self._call("state")
+        return state
+
+    def load_state(self, state: Mapping[str, Any]) -> None:
+        self._call("load_state", dict(state))
+
+    def close(self) -> None:
+        if self._process.is_alive():
+            try:
+                if self._waiting:
+                    self.finish()
+                self._call("close")
+            except (RolloutWorkerError, OSError, RuntimeError):
+                pass
+        self._connection.close()
+        self._process.join(timeout=10)
+        if self._process.is_alive():
+            self._process.kill()
+            self._process.join()
