@@ -339,14 +339,15 @@ class TrainConfig:
     """Episodes of uniform random actions collected before the first cycle (0: none)."""
     overlap_updates: bool = False
     """train_local only (in the ROS stack the sims and the policy already run beside the learner):
-    run each cycle's gradient updates on a second thread while that cycle's episodes are collected.
+    collect each cycle's episodes in a child process (:mod:`pher_learner_node.rollout_worker`) while
+    this process runs the cycle's gradient updates (on a 2-core machine 1.7x the env steps/s).
     Cycle c then updates on the replay as it was before its own episodes (they are stored after
     both finish), instead of after them: the updates lag the data by one cycle (``episodes_per_cycle``
     episodes out of the whole buffer); the episodes are still collected with the actor of cycle
     c - 1's updates, as without overlap. A cycle that starts with an empty replay runs collect, then
     update. Deterministic and resumable bit for bit like the sequential loop (separate RNGs, stores
-    only after the join), but a different trajectory from it. Not with ``ddpg.matmul_precision
-    bf32``, whose process-wide oneDNN switch would reach the concurrent rollouts."""
+    after both finish), but a different trajectory from it. The child has its own torch settings
+    (``torch_threads``; bf32's process-wide oneDNN switch does not reach it)."""
 
     def __post_init__(self) -> None:
         _require(isinstance(self.env_id, str) and bool(self.env_id), "train.env_id", f"empty: {self.env_id!r}")
@@ -392,12 +393,6 @@ class LearnerConfig:
             ("train", TrainConfig),
         ):
             _require(isinstance(getattr(self, name), cls), name, f"must be a {cls.__name__}")
-        _require(
-            not (self.train.overlap_updates and self.ddpg.matmul_precision is MatmulPrecision.BF32),
-            "train.overlap_updates",
-            "not with ddpg.matmul_precision bf32: its process-wide oneDNN switch would reach the rollouts "
-            "that run during the updates (use bf16 or fp32)",
-        )
 
 
 RECORDED_BEFORE_FIELD: dict[str, str] = {

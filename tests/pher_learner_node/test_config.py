@@ -8,8 +8,6 @@ from pher_learner_node.config import (
     ConfigError,
     DDPGConfig,
     ExplorationConfig,
-    LearnerConfig,
-    MatmulPrecision,
     NetworkConfig,
     ReplayConfig,
     ReplayMode,
@@ -33,12 +31,6 @@ from pher_learner_node.config import (
         (lambda: TrainConfig(num_envs=3, episodes_per_cycle=4), "train.episodes_per_cycle"),
         (lambda: TrainConfig(env_id=""), "train.env_id"),
         (lambda: TrainConfig(overlap_updates=1), "train.overlap_updates"),  # type: ignore[arg-type]
-        (
-            lambda: LearnerConfig(
-                ddpg=DDPGConfig(matmul_precision=MatmulPrecision.BF32), train=TrainConfig(overlap_updates=True)
-            ),
-            "train.overlap_updates",
-        ),
     ],
 )
 def test_invalid_values_name_the_field(build: object, field: str) -> None:
