@@ -1,8 +1,12 @@
 #!/usr/bin/env python3
-"""The learning check of ``ddpg.matmul_precision`` as a figure: the committed fp32 FetchPush ``pher`` grid
-and the bf16 one, median test success with IQR bands, from their committed CSVs alone.
+"""The learning checks of issue 12 as a figure and a table: the committed fp32 FetchPush ``pher`` grid
+against one or more candidate grids (bf16, the fused path, overlapped updates), median test success
+with IQR bands, and per seed: env steps to 0.9, the mean test success of epochs 51-60 and of the
+last epoch, all from the committed CSVs alone.
 
     python scripts/plot_precision_check.py     # writes docs/results/FetchPush-v4-bf16/fp32_vs_bf16.png
+    python scripts/plot_precision_check.py --candidate docs/results/FetchPush-v4-bf16-fused \\
+        --out docs/results/FetchPush-v4-bf16-fused/fp32_vs_fused.png
 """
 
 from __future__ import annotations
@@ -11,29 +15,56 @@ import argparse
 import sys
 from pathlib import Path
 
+import numpy as np
+
 REPOSITORY = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPOSITORY))
 
-from pher_learner_node.experiments.aggregate import band, read_run_csv  # noqa: E402
+from pher_learner_node.experiments.aggregate import RunCurve, band, read_run_csv  # noqa: E402
 from pher_learner_node.experiments.figures import plot_bands  # noqa: E402
+
+TARGET = 0.9
+LATE_EPOCHS = (51, 60)
+
+
+def steps_to(curve: RunCurve, target: float) -> str:
+    hits = np.flatnonzero(curve.test_success >= target)
+    return f"{curve.env_steps[hits[0]] / 1000:.0f}k" if hits.size else "never"
+
+
+def late_mean(curve: RunCurve) -> float:
+    late = (curve.epoch >= LATE_EPOCHS[0]) & (curve.epoch <= LATE_EPOCHS[1])
+    return float(curve.test_success[late].mean()) if late.any() else float("nan")
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--mode", default="pher")
     parser.add_argument("--reference", type=Path, default=REPOSITORY / "docs/results/FetchPush-v4", help="fp32 results")
-    parser.add_argument("--candidate", type=Path, default=REPOSITORY / "docs/results/FetchPush-v4-bf16", help="bf16")
-    parser.add_argument("--out", type=Path, default=None, help="PNG (default: CANDIDATE/fp32_vs_bf16.png)")
+    parser.add_argument("--candidate", type=Path, action="append", default=None,
+                        help="a candidate grid's results folder (repeatable; default: docs/results/FetchPush-v4-bf16)")  # fmt: skip
+    parser.add_argument("--out", type=Path, default=None, help="PNG (default: <first candidate>/fp32_vs_bf16.png)")
     args = parser.parse_args()
+    candidates: list[Path] = args.candidate or [REPOSITORY / "docs/results/FetchPush-v4-bf16"]
+    folders = [("fp32 (committed grid)", args.reference)] + [(folder.name, folder) for folder in candidates]
     bands = []
-    for label, folder in ((f"{args.mode} fp32", args.reference), (f"{args.mode} bf16", args.candidate)):
+    print(f"| {args.mode} | env steps to {TARGET}, per seed | mean test success, epochs {LATE_EPOCHS[0]}-"
+          f"{LATE_EPOCHS[1]}, per seed (mean) | last epoch, per seed |")  # fmt: skip
+    print("|---|---|---|---|")
+    for label, folder in folders:
         runs = sorted((folder / "runs" / args.mode).glob("seed*/progress.csv"))
         if not runs:
             print(f"plot_precision_check.py: error: no {args.mode} runs under {folder}", file=sys.stderr)
             return 2
-        bands.append(band([read_run_csv(path, label, int(path.parent.name[4:])) for path in runs]))
-    out = args.out or args.candidate / "fp32_vs_bf16.png"
-    plot_bands(bands, out, f"FetchPush-v4 {args.mode}: fp32 vs bf16 update (ddpg.matmul_precision)")
+        curves = [read_run_csv(path, label, int(path.parent.name[4:])) for path in runs]
+        late = [late_mean(curve) for curve in curves]
+        print(f"| {label} | {', '.join(steps_to(c, TARGET) for c in curves)} | "
+              f"{', '.join(f'{v:.2f}' for v in late)} ({np.mean(late):.2f}) | "
+              f"{', '.join(f'{c.test_success[-1]:.1f}' for c in curves)} |")  # fmt: skip
+        bands.append(band(curves))
+    out = args.out or candidates[0] / "fp32_vs_bf16.png"
+    names = " vs ".join(label for label, _ in folders)
+    plot_bands(bands, out, f"FetchPush-v4 {args.mode}: {names}")
     print(f"wrote {out}")
     return 0
 
