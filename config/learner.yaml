@@ -26,7 +26,7 @@
       target_update_interval: 20
       clip_target: true
       matmul_precision: bf16
-      update_path: autograd
+      update_path: fused
     exploration:
       random_eps: 0.3
       noise_eps: 0.2

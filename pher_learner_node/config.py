@@ -264,8 +264,9 @@ class DDPGConfig:
     matmul_precision: MatmulPrecision = MatmulPrecision.BF16
     """Arithmetic of the update's matrix products: fp32, bf32 or bf16 (see :class:`MatmulPrecision`;
     bf16 is the fastest and reproduced the fp32 FetchPush curves, docs/performance.md)."""
-    update_path: UpdatePath = UpdatePath.AUTOGRAD
-    """How the gradients are formed: autograd or fused (see :class:`UpdatePath`)."""
+    update_path: UpdatePath = UpdatePath.FUSED
+    """How the gradients are formed: autograd or fused (see :class:`UpdatePath`; fused is the
+    faster and passed the FetchPush learning check, docs/results/FetchPush-v4-bf16-fused)."""
 
     def __post_init__(self) -> None:
         _check_float("ddpg.gamma", self.gamma, 0.0, 1.0)
