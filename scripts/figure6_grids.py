@@ -35,6 +35,9 @@ PAPER_BETA0 = 0.0
 REFERENCE_MODES = ("uniform", "pher", "pher_weighted")
 VARIANTS = ("pher_weighted_per_tree", "pher_weighted_hindsight_beta0")
 PAIRS = "pher_weighted_pairs"
+PINNED = ("--ddpg.update_path", "fused", "--train.overlap_updates", "false")
+"""The fused update (the default since session 7, after its learning check) and the sequential
+loop (three runs at a time already fill both cores, so overlapping a run's rollouts gains nothing)."""
 
 
 @dataclass(frozen=True)
@@ -48,6 +51,10 @@ class Grid:
     results_name: str
     """Folder under docs/results/."""
     purpose: str
+    pinned: tuple[str, ...] = ()
+    """train_local arguments that fix settings whose defaults changed or may change while the grid
+    runs (a grid folder's runs must share one config: compare.py checks the arguments, not the
+    defaults behind them). Empty for the PickAndPlace grid, created before there was anything to pin."""
 
     def compare_args(self, jobs: int = 2) -> list[str]:
         """The compare.py arguments (after ``python scripts/compare.py``)."""
@@ -56,7 +63,7 @@ class Grid:
             "--env-steps", str(self.env_steps), "--jobs", str(jobs),
             "--grid-dir", f"runs/figure6/{self.env_id}", "--results-dir", f"docs/results/{self.results_name}",
             "--", "--params-file", f"config/env/{self.env_id}.yaml", "--replay.beta0", str(PAPER_BETA0),
-            "--torch-threads", "1",
+            "--torch-threads", "1", *self.pinned,
         ]  # fmt: skip
 
 
@@ -66,17 +73,17 @@ def grids(best: str | None = None) -> dict[str, Grid]:
         "pickandplace": Grid("FetchPickAndPlace-v4", REFERENCE_MODES, (0, 1, 2), 500_000, "FetchPickAndPlace-v4",
                              "PHER solves it faster and ends higher than HER"),
         "slide-ablation": Grid("FetchSlide-v4", (*REFERENCE_MODES, *VARIANTS), (0, 1, 2), 500_000,
-                               "FetchSlide-v4-ablation", "which hindsight weighting removes PHER's deficit"),
+                               "FetchSlide-v4-ablation", "which hindsight weighting removes PHER's deficit", PINNED),
         "slide-pairs": Grid("FetchSlide-v4", (*REFERENCE_MODES, *VARIANTS, PAIRS), (0, 1, 2), 500_000,
-                            "FetchSlide-v4-ablation", "only if the first variants do not separate"),
+                            "FetchSlide-v4-ablation", "only if the first variants do not separate", PINNED),
         "slide": Grid("FetchSlide-v4", REFERENCE_MODES, (0, 1, 2), 1_000_000, "FetchSlide-v4",
-                      "PHER is worse than HER; continues the ablation's runs"),
+                      "PHER is worse than HER; continues the ablation's runs", PINNED),
         "hand": Grid("HandManipulateBlock-v1", REFERENCE_MODES, (0, 1), 1_000_000, "HandManipulateBlock-v1",
-                     "PHER is worse than HER (1M of the published ~40M env steps)"),
+                     "PHER is worse than HER (1M of the published ~40M env steps)", PINNED),
     }  # fmt: skip
     if best is not None:
         table["slide-best"] = Grid("FetchSlide-v4", (*REFERENCE_MODES, best), (0, 1, 2), 1_000_000, "FetchSlide-v4",
-                                   f"the best ablation variant ({best}) at the full budget")  # fmt: skip
+                                   f"the best ablation variant ({best}) at the full budget", PINNED)  # fmt: skip
     return table
 
 

@@ -17,6 +17,7 @@ sys.path.insert(0, str(ROOT / "scripts"))
 import compare  # noqa: E402
 import figure6_grids  # noqa: E402
 
+from pher_learner_node.config import UpdatePath  # noqa: E402
 from pher_learner_node.experiments.grid import (  # noqa: E402
     epochs_for_budget,
     split_passthrough,
@@ -36,9 +37,11 @@ def test_each_grid_is_a_compare_command_with_the_issues_budget(name: str) -> Non
     grid = GRIDS[name]
     own, extra = split_passthrough(grid.compare_args())
     args = compare.build_parser().parse_args(own)
-    assert args.jobs == 2 and extra[-2:] == ["--torch-threads", "1"]
+    assert args.jobs == 2 and extra[extra.index("--torch-threads") + 1] == "1"
     config = train_local_config(["--env", grid.env_id, *extra])
     assert config.train.torch_threads == 1
+    if name != "pickandplace":  # pinned: the fused update, the sequential loop
+        assert config.ddpg.update_path is UpdatePath.FUSED and not config.train.overlap_updates
     assert config.replay.beta0 == 0.0  # the paper's schedule: β from 0 to 1
     per_epoch, warmup = steps_per_epoch(grid.env_id, extra)
     epochs = epochs_for_budget(args.env_steps, per_epoch, warmup)
@@ -60,6 +63,13 @@ def test_the_overlays_budget_is_the_full_grid_and_run_stack_applies_it() -> None
         # the same task config, except that the grids anneal β from 0 (the paper's schedule)
         assert local.replay.beta0 == 0.0
         assert stack.replay == dataclasses.replace(local.replay, beta0=stack.replay.beta0) and stack.ddpg == local.ddpg
+
+
+def test_the_committed_pickandplace_grid_is_rerun_by_the_same_command() -> None:
+    """Its grid.yaml refuses other train_local arguments: pins added later must not reach it."""
+    committed = (ROOT / "docs" / "results" / "FetchPickAndPlace-v4" / "command.txt").read_text().split()
+    ours = ["python", "scripts/compare.py", *GRIDS["pickandplace"].compare_args(jobs=3)]
+    assert split_passthrough(committed)[1] == split_passthrough(ours)[1]
 
 
 def test_slide_grids_share_runs() -> None:
