@@ -348,7 +348,9 @@ class TrainConfig:
     c - 1's updates, as without overlap. A cycle that starts with an empty replay runs collect, then
     update. Deterministic and resumable bit for bit like the sequential loop (separate RNGs, stores
     after both finish), but a different trajectory from it. The child has its own torch settings
-    (``torch_threads``; bf32's process-wide oneDNN switch does not reach it)."""
+    (``torch_threads``; bf32's process-wide oneDNN switch does not reach it). Off by default: its
+    FetchPush learning check plateaued lower (test success 0.75 against 0.91 over epochs 51-60,
+    docs/results/FetchPush-v4-bf16-fused-overlap)."""
 
     def __post_init__(self) -> None:
         _require(isinstance(self.env_id, str) and bool(self.env_id), "train.env_id", f"empty: {self.env_id!r}")
