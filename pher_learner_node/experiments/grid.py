@@ -172,6 +172,48 @@ def train_local_config(arguments: Sequence[str]) -> LearnerConfig:
         raise GridError(f"train_local arguments {list(arguments)}: {error}") from None
 
 
+CELL_FIELDS = frozenset({"replay.mode", "train.seed", "train.epochs"})
+"""The config fields in which the runs of one grid differ by design."""
+
+
+def recorded_config(config_text: str) -> dict[str, object]:
+    """A run's ``config.yaml`` as a flat config, read through the dataclasses (fields it predates
+    take the value older runs had, :func:`pher_learner_node.params.unflatten_recorded`)."""
+    from pher_learner_node.config import LearnerConfig
+    from pher_learner_node.params import ParameterError, flatten, unflatten_recorded
+
+    nested = yaml.safe_load(config_text) or {}
+    flat = {f"{section}.{name}": value for section, fields in nested.items() for name, value in fields.items()}
+    try:
+        return dict(flatten(unflatten_recorded(LearnerConfig, flat)))
+    except (ParameterError, ValueError) as error:
+        raise GridError(f"recorded config does not load: {error}") from error
+
+
+def check_new_runs_share_the_config(spec: GridSpec, grid_dir: Path, new_folders: Sequence[Path]) -> None:
+    """Refuse to start new runs whose config (the grid's arguments over today's defaults) differs
+    from that of a run already in the grid beyond :data:`CELL_FIELDS`: a default changed between
+    the two, and the grid would compare runs of two configs. The message names the fields; pinning
+    them in the train_local arguments (in a new grid folder) is the way out."""
+    if not new_folders:
+        return
+    from pher_learner_node.params import flatten
+
+    wanted = dict(flatten(train_local_config(["--env", spec.env_id, *spec.extra_args])))
+    fresh = {folder.resolve() for folder in new_folders}
+    for path in sorted(grid_dir.glob("*/seed*/config.yaml")):
+        if path.parent.resolve() in fresh:
+            continue
+        recorded = recorded_config(path.read_text())
+        differing = sorted(key for key in set(recorded) | set(wanted)
+                           if key not in CELL_FIELDS and recorded.get(key) != wanted.get(key))  # fmt: skip
+        if differing:
+            details = ", ".join(f"{key} {recorded.get(key)!r} (a new run: {wanted.get(key)!r})" for key in differing)
+            raise GridError(f"{path.parent} was trained with {details}; new runs of this grid would differ "
+                            "from it (a default has changed since). Start the grid in another --grid-dir with "
+                            "these fields pinned after --, or add only seeds/modes whose config matches")  # fmt: skip
+
+
 def steps_per_epoch(env_id: str, extra_args: Sequence[str]) -> tuple[int, int]:
     """``(env steps per epoch, warm-up env steps)`` of the config that train_local would build."""
     from pher_learner_node.rollout import make_env
@@ -228,6 +270,7 @@ def run_grid(spec: GridSpec, grid_dir: Path, jobs: int = 1, report: Reporter = p
     check_or_write_grid_file(spec, grid_dir)
     pending: list[Job] = []
     by_folder: dict[Path, Cell] = {}
+    new_folders: list[Path] = []
     for cell in cells(spec, grid_dir):
         state = run_state(cell, spec.epochs)
         if state is RunState.DONE:
@@ -237,6 +280,9 @@ def run_grid(spec: GridSpec, grid_dir: Path, jobs: int = 1, report: Reporter = p
                f"{finished_epochs(cell.folder)} to {spec.epochs}")  # fmt: skip
         pending.append(Job(f"{cell.mode} seed {cell.seed}", cell.folder, tuple(train_command(spec, cell, state))))
         by_folder[cell.folder] = cell
+        if state is RunState.NEW:
+            new_folders.append(cell.folder)
+    check_new_runs_share_the_config(spec, grid_dir, new_folders)
     failed = run_jobs(pending, jobs, report, environment) if runner is None else runner(pending, report, None)
     return [by_folder[job.folder] for job in failed]
 

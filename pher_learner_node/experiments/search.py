@@ -44,6 +44,7 @@ from pher_learner_node.experiments.grid import (
     RunState,
     check_extra_args,
     finished_epochs,
+    recorded_config,
     run_jobs,
     train_local_config,
 )
@@ -153,17 +154,6 @@ def candidate_config(spec: SearchSpec, candidate: Candidate, seed: int) -> dict[
     return dict(flatten(train_local_config(arguments)))
 
 
-def _normalized(flat: dict[str, object]) -> dict[str, object]:
-    """A recorded flat config through the dataclasses: fields it predates get their defaults."""
-    from pher_learner_node.config import LearnerConfig
-    from pher_learner_node.params import ParameterError, flatten, unflatten_recorded
-
-    try:
-        return dict(flatten(unflatten_recorded(LearnerConfig, flat)))
-    except (ParameterError, ValueError) as error:
-        raise GridError(f"recorded config does not load: {error}") from error
-
-
 def reuse_run(spec: SearchSpec, candidate: Candidate, seed: int, source: Path, search_dir: Path) -> Path:
     """Take an existing run folder (e.g. a compare.py grid run) as this candidate's seed.
 
@@ -181,8 +171,7 @@ def reuse_run(spec: SearchSpec, candidate: Candidate, seed: int, source: Path, s
         lines = (source / PROGRESS_NAME).read_text().splitlines(keepends=True)
     except OSError as error:
         raise GridError(f"cannot reuse {source}: {error}") from error
-    recorded = _normalized({f"{section}.{name}": value for section, fields in yaml.safe_load(config_text).items()
-                            for name, value in fields.items()})  # fmt: skip
+    recorded = recorded_config(config_text)
     wanted = candidate_config(spec, candidate, seed)
     differing = sorted(key for key in set(recorded) | set(wanted)
                        if key != "train.epochs" and recorded.get(key) != wanted.get(key))  # fmt: skip

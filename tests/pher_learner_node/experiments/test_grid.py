@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+import yaml
 
 from pher_learner_node.experiments.grid import (
     GRID_FILE,
@@ -13,12 +14,17 @@ from pher_learner_node.experiments.grid import (
     GridSpec,
     RunState,
     cells,
+    check_new_runs_share_the_config,
     check_or_write_grid_file,
     epochs_for_budget,
+    run_grid,
     run_state,
     steps_per_epoch,
     train_command,
+    train_local_config,
 )
+from pher_learner_node.params import flatten
+from pher_learner_node.train_local import nested
 
 
 def test_epochs_for_budget_rounds_up_and_counts_warmup() -> None:
@@ -91,3 +97,41 @@ def test_grid_file_refuses_other_arguments_and_merges_modes(tmp_path: Path) -> N
         check_or_write_grid_file(GridSpec("FetchReach-v4", ("pher",), (0,), 2, ("--batch-size", "32")), tmp_path)
     with pytest.raises(GridError, match="FetchPush"):
         check_or_write_grid_file(GridSpec("FetchPush-v4", ("pher",), (0,), 2, ("--batch-size", "64")), tmp_path)
+
+
+def write_run(folder: Path, arguments: list[str], **changed: object) -> None:
+    """A run folder's config.yaml as train_local writes it, with ``changed`` fields."""
+    flat = {**flatten(train_local_config(arguments)), **changed}
+    folder.mkdir(parents=True)
+    (folder / "config.yaml").write_text(yaml.safe_dump(nested(flat), sort_keys=False))
+
+
+def test_new_runs_must_share_the_config_of_the_grid_s_runs(tmp_path: Path) -> None:
+    """Regression (issue 13's grids): compare.py checked a grid's arguments but not the defaults
+    behind them, so a run added after a default changed (here ddpg.update_path autograd -> fused)
+    would have joined a grid of runs trained with the old one."""
+    spec = GridSpec("FetchReach-v4", ("pher", "uniform"), (0, 1), 1, ("--batch-size", "64"))
+    arguments = ["--env", "FetchReach-v4", "--batch-size", "64"]
+    # runs differ by mode, seed and epochs by design: accepted
+    write_run(tmp_path / "pher" / "seed0", [*arguments, "--replay", "pher", "--seed", "0", "--epochs", "7"])
+    check_new_runs_share_the_config(spec, tmp_path, [tmp_path / "uniform" / "seed1"])
+    write_run(tmp_path / "uniform" / "seed0", [*arguments, "--replay", "uniform"], **{"ddpg.update_path": "autograd"})
+    with pytest.raises(GridError, match=r"ddpg\.update_path 'autograd' \(a new run: 'fused'\)"):
+        check_new_runs_share_the_config(spec, tmp_path, [tmp_path / "pher" / "seed1"])
+    check_new_runs_share_the_config(spec, tmp_path, [])  # only resumes: each keeps its own config
+    # run_grid refuses before it starts anything (uniform seed 0 finished its 1 epoch; the rest are new)
+    (tmp_path / "uniform" / "seed0" / "progress.csv").write_text("epoch,test_success\n1,0.5\n")
+    with pytest.raises(GridError, match="update_path"):
+        run_grid(spec, tmp_path, jobs=1, report=lambda _line: None)
+    assert not (tmp_path / "pher" / "seed1").exists()
+
+
+def test_a_config_that_predates_a_field_reads_as_the_runs_of_its_time(tmp_path: Path) -> None:
+    """A config.yaml without ddpg.update_path was trained with autograd (RECORDED_BEFORE_FIELD)."""
+    arguments = ["--env", "FetchReach-v4"]
+    write_run(tmp_path / "pher" / "seed0", arguments)
+    text = (tmp_path / "pher" / "seed0" / "config.yaml").read_text().replace("  update_path: fused\n", "")
+    (tmp_path / "pher" / "seed0" / "config.yaml").write_text(text)
+    spec = GridSpec("FetchReach-v4", ("pher",), (0, 1), 1, ())
+    with pytest.raises(GridError, match="update_path 'autograd'"):
+        check_new_runs_share_the_config(spec, tmp_path, [tmp_path / "pher" / "seed1"])
