@@ -1,0 +1,21 @@
+env_id: FetchSlide-v4
+modes:
+- uniform
+- pher
+- pher_weighted
+- pher_weighted_per_tree
+- pher_weighted_hindsight_beta0
+seeds:
+- 0
+epochs: 98
+extra_args:
+- --params-file
+- config/env/FetchSlide-v4.yaml
+- --replay.beta0
+- '0.0'
+- --torch-threads
+- '1'
+- --ddpg.update_path
+- fused
+- --train.overlap_updates
+- 'false'
