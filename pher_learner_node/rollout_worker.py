@@ -199,8 +199,8 @@ class RolloutProcess:
     ) -> None:
         if self._waiting:
             raise RuntimeError("start() twice without finish()")
-        actor_copy = None if actor is None else {name: np.array(value, copy=True) for name, value in actor.items()}
-        self._connection.send(("collect", (actor_copy, rounds, explore, random_actions)))
+        # send() pickles at once: the child gets the tensors as they are now, whatever the caller does next
+        self._connection.send(("collect", (None if actor is None else dict(actor), rounds, explore, random_actions)))
         self._waiting = True
 
     def finish(self) -> list[Round]:

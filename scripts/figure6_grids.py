@@ -53,8 +53,9 @@ class Grid:
     purpose: str
     pinned: tuple[str, ...] = ()
     """train_local arguments that fix settings whose defaults changed or may change while the grid
-    runs (a grid folder's runs must share one config: compare.py checks the arguments, not the
-    defaults behind them). Empty for the PickAndPlace grid, created before there was anything to pin."""
+    runs (a grid folder's runs must share one config; compare.py refuses a new run whose config
+    differs from the grid's existing runs, so a later default change would otherwise stop the grid).
+    Empty for the PickAndPlace grid, created before there was anything to pin."""
 
     def compare_args(self, jobs: int = 2) -> list[str]:
         """The compare.py arguments (after ``python scripts/compare.py``)."""

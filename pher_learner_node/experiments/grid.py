@@ -27,7 +27,7 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from enum import Enum
 from pathlib import Path
@@ -190,6 +190,15 @@ def recorded_config(config_text: str) -> dict[str, object]:
         raise GridError(f"recorded config does not load: {error}") from error
 
 
+def config_differences(
+    recorded: Mapping[str, object], wanted: Mapping[str, object], ignore: frozenset[str]
+) -> list[str]:
+    """The flat config keys, outside ``ignore``, where two configs differ (sorted)."""
+    return sorted(
+        key for key in set(recorded) | set(wanted) if key not in ignore and recorded.get(key) != wanted.get(key)
+    )
+
+
 def check_new_runs_share_the_config(spec: GridSpec, grid_dir: Path, new_folders: Sequence[Path]) -> None:
     """Refuse to start new runs whose config (the grid's arguments over today's defaults) differs
     from that of a run already in the grid beyond :data:`CELL_FIELDS`: a default changed between
@@ -205,8 +214,7 @@ def check_new_runs_share_the_config(spec: GridSpec, grid_dir: Path, new_folders:
         if path.parent.resolve() in fresh:
             continue
         recorded = recorded_config(path.read_text())
-        differing = sorted(key for key in set(recorded) | set(wanted)
-                           if key not in CELL_FIELDS and recorded.get(key) != wanted.get(key))  # fmt: skip
+        differing = config_differences(recorded, wanted, CELL_FIELDS)
         if differing:
             details = ", ".join(f"{key} {recorded.get(key)!r} (a new run: {wanted.get(key)!r})" for key in differing)
             raise GridError(f"{path.parent} was trained with {details}; new runs of this grid would differ "

@@ -43,6 +43,7 @@ from pher_learner_node.experiments.grid import (
     Reporter,
     RunState,
     check_extra_args,
+    config_differences,
     finished_epochs,
     recorded_config,
     run_jobs,
@@ -173,8 +174,7 @@ def reuse_run(spec: SearchSpec, candidate: Candidate, seed: int, source: Path, s
         raise GridError(f"cannot reuse {source}: {error}") from error
     recorded = recorded_config(config_text)
     wanted = candidate_config(spec, candidate, seed)
-    differing = sorted(key for key in set(recorded) | set(wanted)
-                       if key != "train.epochs" and recorded.get(key) != wanted.get(key))  # fmt: skip
+    differing = config_differences(recorded, wanted, frozenset({"train.epochs"}))
     if differing:
         details = ", ".join(f"{key}: {recorded.get(key)!r} != {wanted.get(key)!r}" for key in differing)
         raise GridError(f"{source} is not a run of candidate {candidate.name!r} seed {seed}: {details}")
