@@ -1,14 +1,20 @@
-"""Whole episodes in a ring of preallocated numpy arrays.
+"""Whole episodes in a ring of one preallocated float32 array of per-step records.
 
 Capacity is given in transitions and stored as ``E = capacity_transitions // T`` episode slots of
 ``T = max_episode_steps`` transitions each; transition ``(slot e, step t)`` has the flat id
 ``e T + t`` (what the samplers and sum trees index). Slots fill 0, 1, ..., E-1 and then wrap
 around, overwriting the oldest episode, so the live ids are always ``0 .. size T - 1``.
 
-Arrays (float32, copied in from the float64 :class:`Episode`):
-``observation[E, T+1, obs]``, ``achieved_goal[E, T+1, goal]``, ``desired_goal[E, T, goal]``,
-``action[E, T, act]``. Rewards are not stored: they are recomputed by the env's ``compute_reward``
-for whichever goal a sample ends up with.
+Layout (array of structures): ``record[E, T+1, W]``, ``W = obs + 2 goal + act``, one row per step
+``t = 0..T`` with the columns ``[observation_t | achieved_goal_t | desired_goal_t | action_t]``
+(row T has no desired goal or action: those columns stay 0). ``observation[E, T+1, obs]``,
+``achieved_goal[E, T+1, goal]``, ``desired_goal[E, T, goal]`` and ``action[E, T, act]`` are views of
+its columns. A transition ``(e, t)`` needs rows t and t+1 only (o_t, g_t, a_t; o_{t+1}, ag_{t+1}),
+which lie next to each other in memory, so a batch of B random transitions touches B pairs of
+adjacent rows instead of 5 B scattered rows of four arrays (:meth:`EpisodeBuffer.transition_rows`;
+the HER gather is memory-latency bound). Values are float32, copied in from the float64
+:class:`Episode`. Rewards are not stored: they are recomputed by the env's ``compute_reward`` for
+whichever goal a sample ends up with.
 """
 
 from __future__ import annotations
@@ -30,6 +36,18 @@ class EpisodeShapeError(ValueError):
     """An episode does not match the buffer's dims or episode length."""
 
 
+class RecordColumns:
+    """Column slices of a step record: ``[observation | achieved_goal | desired_goal | action]``."""
+
+    def __init__(self, dims: EpisodeDims) -> None:
+        o, g, a = dims.observation, dims.goal, dims.action
+        self.observation = slice(0, o)
+        self.achieved_goal = slice(o, o + g)
+        self.desired_goal = slice(o + g, o + 2 * g)
+        self.action = slice(o + 2 * g, o + 2 * g + a)
+        self.width = o + 2 * g + a
+
+
 class EpisodeBuffer:
     """Ring buffer of complete episodes of fixed length ``steps``."""
 
@@ -42,10 +60,14 @@ class EpisodeBuffer:
         self.steps = steps
         self.capacity_episodes = capacity_transitions // steps
         e, t = self.capacity_episodes, steps
-        self.observation: StoreArray = np.zeros((e, t + 1, dims.observation), np.float32)
-        self.achieved_goal: StoreArray = np.zeros((e, t + 1, dims.goal), np.float32)
-        self.desired_goal: StoreArray = np.zeros((e, t, dims.goal), np.float32)
-        self.action: StoreArray = np.zeros((e, t, dims.action), np.float32)
+        self.columns = RecordColumns(dims)
+        self.record: StoreArray = np.zeros((e, t + 1, self.columns.width), np.float32)
+        """``[E, T+1, W]`` per-step records (module docstring); the named arrays below are views."""
+        self._rows = self.record.reshape(e * (t + 1), self.columns.width)
+        self.observation: StoreArray = self.record[:, :, self.columns.observation]
+        self.achieved_goal: StoreArray = self.record[:, :, self.columns.achieved_goal]
+        self.desired_goal: StoreArray = self.record[:, :t, self.columns.desired_goal]
+        self.action: StoreArray = self.record[:, :t, self.columns.action]
         self.size = 0
         """Number of stored episodes (<= capacity_episodes)."""
         self.next_slot = 0
@@ -88,6 +110,23 @@ class EpisodeBuffer:
     def split(self, transition_id: IntArray) -> tuple[IntArray, IntArray]:
         """Flat ids → (slot, step)."""
         return transition_id // self.steps, transition_id % self.steps
+
+    def transition_rows(self, episode: IntArray, time: IntArray) -> StoreArray:
+        """``[B, 2, W]``: the records of steps t and t+1 of each transition ``(episode, time)``.
+
+        One gather of the rows ``r, r+1`` (``r = e (T+1) + t``), interleaved so that each
+        transition's two rows are read, and written, next to each other.
+        """
+        row = episode * (self.steps + 1) + time
+        pairs = np.empty((row.size, 2), np.int64)
+        pairs[:, 0] = row
+        pairs[:, 1] = row + 1
+        return np.take(self._rows, pairs.reshape(-1), axis=0).reshape(row.size, 2, self.columns.width)
+
+    def achieved_goal_rows(self, episode: IntArray, step: IntArray) -> StoreArray:
+        """``achieved_goal[episode, step]`` (step in 0..T), gathered as whole records."""
+        rows = np.take(self._rows, episode * (self.steps + 1) + step, axis=0)
+        return np.ascontiguousarray(rows[:, self.columns.achieved_goal])
 
     def state_dict(self) -> dict[str, object]:
         """The stored episodes (only the filled slots) and the ring counters."""

@@ -21,6 +21,8 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from pher_learner_node.replay.episode_buffer import EpisodeBuffer
+
 FloatArray = npt.NDArray[np.floating[Any]]
 IntArray = npt.NDArray[np.int64]
 BoolArray = npt.NDArray[np.bool_]
@@ -89,21 +91,34 @@ def goals_at(
     achieved_goal: FloatArray, desired_goal: FloatArray, episode: IntArray, time: IntArray, goal_time: IntArray
 ) -> FloatArray:
     """``achieved_goal[e, t']`` where ``goal_time = t' >= 0``, else ``desired_goal[e, t]``."""
-    goals = np.array(desired_goal[episode, time], copy=True)
+    return replace_goals(
+        np.array(desired_goal[episode, time], copy=True),
+        episode, time, goal_time, desired_goal.shape[1],
+        lambda rows_episode, later: achieved_goal[rows_episode, later],
+    )  # fmt: skip
+
+
+def replace_goals(
+    goals: FloatArray,
+    episode: IntArray,
+    time: IntArray,
+    goal_time: IntArray,
+    steps: int,
+    achieved_at: Callable[[IntArray, IntArray], FloatArray],
+) -> FloatArray:
+    """``goals`` (in place) with row b set to ``achieved_at(e_b, t'_b)`` where ``goal_time = t' >= 0``;
+    IndexError unless every such ``t'`` lies in ``t+1..T``."""
     rows = np.flatnonzero(goal_time >= 0)
     if rows.size:
         later = goal_time[rows]
-        if np.any(later <= time[rows]) or later.max() > desired_goal.shape[1]:
-            raise IndexError(f"goal_time must lie in t+1..{desired_goal.shape[1]}")
-        goals[rows] = achieved_goal[episode[rows], later]
+        if np.any(later <= time[rows]) or later.max() > steps:
+            raise IndexError(f"goal_time must lie in t+1..{steps}")
+        goals[rows] = achieved_at(episode[rows], later)
     return goals
 
 
 def make_batch(
-    observation: FloatArray,
-    achieved_goal: FloatArray,
-    desired_goal: FloatArray,
-    action: FloatArray,
+    buffer: EpisodeBuffer,
     episode: IntArray,
     time: IntArray,
     relabel: BoolArray,
@@ -112,31 +127,41 @@ def make_batch(
     compute_reward: ComputeReward,
     goal_time: IntArray | None = None,
 ) -> TransitionBatch:
-    """Gather transitions ``(episode, time)`` from episode arrays, relabel, recompute rewards.
+    """Gather transitions ``(episode, time)`` from the buffer's records, relabel, recompute rewards.
 
     The relabelled rows' goal steps t' are drawn (``t' ~ U{t+1..T}``) unless ``goal_time`` gives
-    them (then ``relabel`` must be exactly ``goal_time >= 0``).
+    them (then ``relabel`` must be exactly ``goal_time >= 0``). Each transition's two records
+    (steps t and t+1) come from one gather (:meth:`EpisodeBuffer.transition_rows`), a relabelled
+    row's goal from one more; every field of the batch is a C-contiguous array of its own.
     """
-    steps = action.shape[1]
+    steps = buffer.steps
     if episode.shape != time.shape or relabel.shape != time.shape or weight.shape != time.shape:
         raise ValueError("episode, time, relabel and weight must have the same shape")
     if time.size and (time.min() < 0 or time.max() >= steps):
         raise IndexError(f"time index out of [0, {steps})")
+    if episode.size and (episode.min() < 0 or episode.max() >= buffer.capacity_episodes):
+        raise IndexError(f"episode index out of [0, {buffer.capacity_episodes})")
     if goal_time is None:
         goal_time = draw_goal_time(time, relabel, steps, rng)
     elif goal_time.shape != time.shape or not np.array_equal(goal_time >= 0, relabel):
         raise ValueError("goal_time must have the batch's shape and be >= 0 exactly on the relabelled rows")
-    goals = goals_at(achieved_goal, desired_goal, episode, time, goal_time)
-    next_achieved = achieved_goal[episode, time + 1]
+    records = buffer.transition_rows(episode, time)
+    current, following = records[:, 0], records[:, 1]
+    columns = buffer.columns
+    goals = replace_goals(
+        np.ascontiguousarray(current[:, columns.desired_goal]), episode, time, goal_time, steps,
+        buffer.achieved_goal_rows,
+    )  # fmt: skip
+    next_achieved = np.ascontiguousarray(following[:, columns.achieved_goal])
     reward = np.asarray(compute_reward(next_achieved, goals, {}), dtype=np.float32).reshape(-1)
     if reward.shape != time.shape:
         raise ValueError(f"compute_reward returned shape {reward.shape}, expected {time.shape}")
     return TransitionBatch(
-        observation=observation[episode, time],
+        observation=np.ascontiguousarray(current[:, columns.observation]),
         desired_goal=goals,
-        action=action[episode, time],
+        action=np.ascontiguousarray(current[:, columns.action]),
         reward=reward,
-        next_observation=observation[episode, time + 1],
+        next_observation=np.ascontiguousarray(following[:, columns.observation]),
         weight=weight,
         transition_id=episode * steps + time,
         relabelled=relabel,

@@ -149,11 +149,7 @@ class Replay:
         else:
             ids, weight, relabel = self._draw(batch_size, beta)
         episode, time = self.buffer.split(ids)
-        b = self.buffer
-        return make_batch(
-            b.observation, b.achieved_goal, b.desired_goal, b.action,
-            episode, time, relabel, weight, self._rng, self.compute_reward, goal_time,
-        )  # fmt: skip
+        return make_batch(self.buffer, episode, time, relabel, weight, self._rng, self.compute_reward, goal_time)
 
     def update_priorities(self, batch: TransitionBatch, td_error: npt.ArrayLike) -> None:
         """Feed |δ| back to the tree(s) the rows came from (see module docstring)."""

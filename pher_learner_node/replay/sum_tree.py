@@ -9,7 +9,8 @@ from its leaves gives a bit-identical array, which is what checkpoints rely on.
 Sampling ``find_prefix(u)`` returns, for each u in ``[0, total)``, the leaf i with
 ``Σ_{j<i} v_j <= u < Σ_{j<=i} v_j``. Stratified sampling draws ``u_b = (b + U_b) total / B`` for
 b = 0..B-1, so the batch covers the mass evenly and ``P(i) = v_i / total`` for each draw.
-All operations loop over the ``log2 L`` levels, never over samples.
+All operations loop over the ``log2 L`` levels, never over samples (an update recomputes the levels
+narrower than twice its batch whole, which gives the same array).
 """
 
 from __future__ import annotations
@@ -76,10 +77,19 @@ class SumTree:
         nodes = idx + self._leaf_base
         tree = self._tree
         tree[nodes] = vals
-        for _ in range(self._depth):
+        # Levels wider than ~2 nodes per update: refresh only the changed nodes. Narrower (top)
+        # levels: recompute the whole level from its children, one strided add instead of a
+        # gather-add-scatter of idx.size nodes; every node gets left + right either way, so the
+        # array is the same bit for bit.
+        width = self._leaf_base
+        while width > 1 and width > 2 * nodes.size:
             nodes >>= 1
             left = nodes << 1
             tree[nodes] = tree[left] + tree[left + 1]
+            width >>= 1
+        while width > 1:
+            np.add(tree[width : 2 * width : 2], tree[width + 1 : 2 * width : 2], out=tree[width // 2 : width])
+            width >>= 1
 
     def rebuild(self, leaves: npt.ArrayLike) -> None:
         """Replace all leaves (length ``capacity``) and recompute every internal node."""

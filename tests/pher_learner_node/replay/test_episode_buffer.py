@@ -73,3 +73,49 @@ def test_state_round_trip() -> None:
     assert (b.size, b.next_slot, b.episodes_added) == (4, 2, 6)
     with pytest.raises(ValueError, match="capacity_episodes"):
         EpisodeBuffer(DIMS, 5, 40).load_state_dict(a.state_dict())
+
+
+def test_named_arrays_are_columns_of_one_record_per_step() -> None:
+    """The record layout: row (e, t) is [o_t | ag_t | g_t | a_t]; the last row of a slot has no goal
+    or action (zeros); the named arrays are views that write through."""
+    buffer = EpisodeBuffer(DIMS, steps=5, capacity_transitions=15)
+    episode = synthetic_episode(DIMS, 5, np.random.default_rng(3))
+    buffer.add(episode)
+    width = DIMS.observation + 2 * DIMS.goal + DIMS.action
+    assert buffer.record.shape == (3, 6, width)
+    row = buffer.record[0, 2]
+    expected = np.concatenate(
+        [episode.observation[2], episode.achieved_goal[2], episode.desired_goal[2], episode.action[2]]
+    ).astype(np.float32)
+    np.testing.assert_array_equal(row, expected)
+    np.testing.assert_array_equal(buffer.record[0, 5, DIMS.observation + DIMS.goal :], 0.0)
+    for name in ("observation", "achieved_goal", "desired_goal", "action"):
+        assert np.shares_memory(getattr(buffer, name), buffer.record), name
+
+
+def test_transition_rows_are_the_steps_t_and_t_plus_1() -> None:
+    buffer = EpisodeBuffer(DIMS, steps=5, capacity_transitions=15)
+    rng = np.random.default_rng(4)
+    for marker in (1.0, 2.0, 3.0):
+        buffer.add(synthetic_episode(DIMS, 5, rng, marker=marker))
+    episode, time = np.array([2, 0, 1, 2]), np.array([4, 0, 3, 0])
+    rows = buffer.transition_rows(episode, time)
+    assert rows.shape == (4, 2, buffer.columns.width)
+    np.testing.assert_array_equal(rows[:, 0], buffer.record[episode, time])
+    np.testing.assert_array_equal(rows[:, 1], buffer.record[episode, time + 1])
+    np.testing.assert_array_equal(buffer.achieved_goal_rows(episode, time + 1), buffer.achieved_goal[episode, time + 1])
+
+
+def test_state_dict_keeps_the_per_array_format() -> None:
+    """Checkpoints written before the record layout hold four C-contiguous arrays; the layout keeps
+    writing (and reading) exactly those, so old checkpoints resume and new ones stay readable."""
+    buffer = EpisodeBuffer(DIMS, steps=5, capacity_transitions=15)
+    buffer.add(synthetic_episode(DIMS, 5, np.random.default_rng(5)))
+    state = buffer.state_dict()
+    shapes = {"observation": (1, 6, 4), "achieved_goal": (1, 6, 2), "desired_goal": (1, 5, 2), "action": (1, 5, 3)}
+    for name, shape in shapes.items():
+        array = state[name]
+        assert isinstance(array, np.ndarray) and array.shape == shape and array.flags.c_contiguous, name
+    copy = EpisodeBuffer(DIMS, steps=5, capacity_transitions=15)
+    copy.load_state_dict(state)
+    assert copy.record.tobytes() == buffer.record.tobytes()

@@ -5,19 +5,28 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from pher_learner_node.replay.episode_buffer import EpisodeBuffer
 from pher_learner_node.replay.her import future_time, make_batch, relabel_goals
 from tests.pher_learner_node.helpers import fetch_reach_episodes
 
+Fixture = tuple[EpisodeBuffer, dict[str, np.ndarray], object]
+
 
 @pytest.fixture(scope="module")
-def fetch_reach() -> tuple[dict[str, np.ndarray], object]:
+def fetch_reach() -> Fixture:
+    """Three real FetchReach episodes in a buffer of three slots, and their arrays as stored (float32)
+    plus the env's rewards."""
     episodes, compute_reward, envs = fetch_reach_episodes(3, seed=11)
     envs.close()
+    buffer = EpisodeBuffer(episodes[0].dims, 50, 150)
+    for episode in episodes:
+        buffer.add(episode)
     arrays = {
-        name: np.stack([getattr(e, name) for e in episodes])
-        for name in ("observation", "achieved_goal", "desired_goal", "action", "reward")
+        name: np.stack([getattr(e, name) for e in episodes]).astype(np.float32)
+        for name in ("observation", "achieved_goal", "desired_goal", "action")
     }
-    return arrays, compute_reward
+    arrays["reward"] = np.stack([e.reward for e in episodes])
+    return buffer, arrays, compute_reward
 
 
 def test_future_time_is_uniform_over_later_steps() -> None:
@@ -32,29 +41,55 @@ def test_future_time_is_uniform_over_later_steps() -> None:
         assert np.all(np.abs(counts - expected) < 5 * np.sqrt(expected))
 
 
-def test_unrelabelled_rewards_equal_the_env_rewards(fetch_reach: tuple[dict[str, np.ndarray], object]) -> None:
-    arrays, compute_reward = fetch_reach
+def test_unrelabelled_rewards_equal_the_env_rewards(fetch_reach: Fixture) -> None:
+    buffer, arrays, compute_reward = fetch_reach
     episode, time = np.repeat(np.arange(3), 50), np.tile(np.arange(50), 3)
     batch = make_batch(
-        arrays["observation"], arrays["achieved_goal"], arrays["desired_goal"], arrays["action"],
-        episode, time, np.zeros(150, bool), np.ones(150), np.random.default_rng(0), compute_reward,  # type: ignore[arg-type]
+        buffer, episode, time, np.zeros(150, bool), np.ones(150), np.random.default_rng(0), compute_reward,  # type: ignore[arg-type]
     )  # fmt: skip
     np.testing.assert_array_equal(batch.reward, arrays["reward"][episode, time])
+    np.testing.assert_array_equal(batch.observation, arrays["observation"][episode, time])
+    np.testing.assert_array_equal(batch.action, arrays["action"][episode, time])
     np.testing.assert_array_equal(batch.desired_goal, arrays["desired_goal"][episode, time])
     np.testing.assert_array_equal(batch.next_observation, arrays["observation"][episode, time + 1])
     np.testing.assert_array_equal(batch.transition_id, episode * 50 + time)
 
 
-def test_relabelled_goals_are_future_achieved_goals(fetch_reach: tuple[dict[str, np.ndarray], object]) -> None:
-    arrays, compute_reward = fetch_reach
+def test_batch_fields_are_contiguous_arrays_of_their_own(fetch_reach: Fixture) -> None:
+    """The record-layout gather returns every field C-contiguous and not a view of the buffer (what
+    torch.from_numpy and the normalizers saw before the layout changed), so writing into a batch
+    cannot change the replay."""
+    buffer, _, compute_reward = fetch_reach
+    rng = np.random.default_rng(2)
+    episode, time = rng.integers(0, 3, 64), rng.integers(0, 50, 64)
+    batch = make_batch(buffer, episode, time, rng.random(64) < 0.5, np.ones(64), rng, compute_reward)  # type: ignore[arg-type]
+    for name in ("observation", "desired_goal", "action", "next_observation", "reward"):
+        field = getattr(batch, name)
+        assert field.flags.c_contiguous, name
+        assert not np.shares_memory(field, buffer.record), name
+    before = buffer.record.copy()
+    batch.observation[:] = 7.0
+    batch.desired_goal[:] = 7.0
+    np.testing.assert_array_equal(buffer.record, before)
+
+
+def test_indices_outside_the_buffer_are_refused(fetch_reach: Fixture) -> None:
+    buffer, _, compute_reward = fetch_reach
+    rng = np.random.default_rng(0)
+    ones, no = np.ones(1), np.zeros(1, bool)
+    with pytest.raises(IndexError, match="time"):
+        make_batch(buffer, np.array([0]), np.array([50]), no, ones, rng, compute_reward)  # type: ignore[arg-type]
+    with pytest.raises(IndexError, match="episode"):
+        make_batch(buffer, np.array([3]), np.array([0]), no, ones, rng, compute_reward)  # type: ignore[arg-type]
+
+
+def test_relabelled_goals_are_future_achieved_goals(fetch_reach: Fixture) -> None:
+    buffer, arrays, compute_reward = fetch_reach
     rng = np.random.default_rng(4)
     n = 4000
     episode, time = rng.integers(0, 3, n), rng.integers(0, 50, n)
     relabel = rng.random(n) < 0.8
-    batch = make_batch(
-        arrays["observation"], arrays["achieved_goal"], arrays["desired_goal"], arrays["action"],
-        episode, time, relabel, np.ones(n), rng, compute_reward,  # type: ignore[arg-type]
-    )  # fmt: skip
+    batch = make_batch(buffer, episode, time, relabel, np.ones(n), rng, compute_reward)  # type: ignore[arg-type]
     achieved = arrays["achieved_goal"]
     for b in np.flatnonzero(relabel)[:500]:
         future = achieved[episode[b], time[b] + 1 :]
@@ -78,14 +113,15 @@ def test_relabel_goals_draws_nothing_without_relabelling() -> None:
     assert rng.bit_generator.state == state
 
 
-def test_given_goal_steps_are_used_and_checked(fetch_reach: tuple[dict[str, np.ndarray], object]) -> None:
+def test_given_goal_steps_are_used_and_checked(fetch_reach: Fixture) -> None:
     """make_batch(goal_time=...) (pher_weighted_pairs): the relabelled rows take achieved_goal[e, t'] for
-    the given t', the env recomputes their rewards, and t' outside t+1..T or off the mask is refused."""
-    arrays, compute_reward = fetch_reach
+    the given t', the env recomputes their rewards, and t' outside t+1..T or off the mask is refused
+    (t' = T + 1 would be the next slot's first record in the buffer's layout)."""
+    buffer, arrays, compute_reward = fetch_reach
     episode, time = np.array([0, 1, 2, 2]), np.array([0, 10, 49, 3])
     relabel = np.array([True, False, True, True])
     goal_time = np.array([50, -1, 50, 4])
-    args = (arrays["observation"], arrays["achieved_goal"], arrays["desired_goal"], arrays["action"], episode, time)
+    args = (buffer, episode, time)
     batch = make_batch(*args, relabel, np.ones(4), np.random.default_rng(0), compute_reward, goal_time)  # type: ignore[arg-type]
     achieved = arrays["achieved_goal"]
     np.testing.assert_array_equal(batch.desired_goal[[0, 2, 3]], achieved[[0, 2, 2], [50, 50, 4]])
@@ -97,3 +133,6 @@ def test_given_goal_steps_are_used_and_checked(fetch_reach: tuple[dict[str, np.n
     with pytest.raises(IndexError, match="goal_time"):
         make_batch(*args, relabel, np.ones(4), np.random.default_rng(0), compute_reward,  # type: ignore[arg-type]
                    np.array([0, -1, 50, 4]))  # fmt: skip
+    with pytest.raises(IndexError, match="goal_time"):
+        make_batch(*args, relabel, np.ones(4), np.random.default_rng(0), compute_reward,  # type: ignore[arg-type]
+                   np.array([51, -1, 50, 4]))  # fmt: skip

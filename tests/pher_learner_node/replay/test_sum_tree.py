@@ -46,12 +46,15 @@ def test_capacity_one_and_validation() -> None:
         SumTree(3).find_prefix([0.0])
 
 
-def test_rebuild_is_bit_identical_to_incremental_updates() -> None:
+@pytest.mark.parametrize("batch", [1, 2, 37, 700, 5000])
+def test_rebuild_is_bit_identical_to_incremental_updates(batch: int) -> None:
+    """Also the check of update()'s whole-level recompute of the top levels (narrower than twice the
+    batch): for every batch size, incremental updates leave the array a rebuild from the leaves gives."""
     rng = np.random.default_rng(3)
     tree = SumTree(1000)
     for _ in range(50):
-        idx = rng.integers(0, 1000, size=37)
-        tree.update(idx, rng.random(37) ** 3)
+        idx = rng.integers(0, 1000, size=batch)
+        tree.update(idx, rng.random(batch) ** 3)
     rebuilt = SumTree(1000)
     rebuilt.rebuild(tree.leaves)
     assert rebuilt._tree.tobytes() == tree._tree.tobytes()
