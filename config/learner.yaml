@@ -42,3 +42,4 @@
       torch_threads: 1
       warmup_episodes: 0
       overlap_updates: false
+      env_processes: 1

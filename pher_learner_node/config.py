@@ -312,6 +312,11 @@ class ExplorationConfig:
         _check_float("exploration.noise_eps", self.noise_eps, 0.0, 10.0)
 
 
+SPEED_ONLY_FIELDS = frozenset({"train.env_processes"})
+"""Flat config fields that change how fast a run goes and never its numbers (bit for bit): a run
+may resume with another value, and runs that differ only in them are runs of one config."""
+
+
 @dataclass(frozen=True)
 class TrainConfig:
     """The in-process training loop (the ROS stack reuses env_id, seed and the update ratio)."""
@@ -352,8 +357,17 @@ class TrainConfig:
     FetchPush learning check plateaued lower (test success 0.75 against 0.91 over epochs 51-60,
     docs/results/FetchPush-v4-bf16-fused-overlap)."""
 
+    env_processes: int = 1
+    """train_local only: processes that step the lockstep envs (training and test), each a share
+    of them at the same time (:mod:`pher_learner_node.env_workers`); 1 steps all of them in the
+    trainer's process. The episodes are the same bit for bit for every value (same envs, seeds and
+    RNGs), so it changes only the speed, and a run may resume with another value. FetchPush, 2 envs,
+    1 torch thread: 398 -> 437-459 env steps/s with 2 (a lockstep step 1.8 -> 1.3 ms); no gain
+    measured with 2 torch threads (docs/performance.md)."""
+
     def __post_init__(self) -> None:
         _require(isinstance(self.env_id, str) and bool(self.env_id), "train.env_id", f"empty: {self.env_id!r}")
+        _check_int("train.env_processes", self.env_processes, 1)
         _require(isinstance(self.overlap_updates, bool), "train.overlap_updates",
                  f"must be a bool, got {self.overlap_updates!r}")  # fmt: skip
         _check_int("train.seed", self.seed, 0)

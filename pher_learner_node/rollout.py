@@ -7,13 +7,21 @@ MuJoCo integration state and each env's RNG are exposed by :meth:`LockstepEnvs.s
 resumed run continues bit-for-bit. (Fetch's reset calls ``mj_resetData``, so there the RNG alone
 determines the next episode; the MuJoCo state is saved too, cheaply, for envs whose reset keeps
 some of it.)
+
+With ``processes = P > 1`` the N envs are split into P contiguous shares: this process steps the
+first, and each other share is stepped by an :class:`~pher_learner_node.env_workers.EnvWorker`
+process at the same time (physics on several cores). Each env is the same object with the same
+seed and RNG wherever it runs, so the episodes, and :meth:`LockstepEnvs.state`, are the same bit
+for bit for every P.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+import itertools
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
+from functools import partial
+from typing import Any, Protocol
 
 import gymnasium as gym
 import mujoco
@@ -25,6 +33,10 @@ from pher_learner_node.replay.her import ComputeReward
 
 ActFunction = Callable[[npt.NDArray[np.float64], npt.NDArray[np.float64]], npt.NDArray[Any]]
 _MJ_STATE = mujoco.mjtState.mjSTATE_INTEGRATION
+_OBS_KEYS = ("observation", "achieved_goal", "desired_goal")
+StepArrays = tuple[npt.NDArray[np.float64], ...]
+"""One array per quantity, a row per env: ``(observation, achieved_goal, desired_goal)`` after a
+reset, plus ``(reward, is_success)`` after a step."""
 
 
 def make_env(env_id: str, **kwargs: Any) -> gym.Env[Any, Any]:
@@ -59,52 +71,54 @@ def task_info(env: gym.Env[Any, Any]) -> TaskInfo:
     return TaskInfo(dims, int(steps), env.unwrapped.compute_reward)  # type: ignore[attr-defined]
 
 
-class LockstepEnvs:
-    """``count`` envs of one id, run episode by episode in lockstep."""
+class LocalEnvs:
+    """The envs of one share, stepped here: one batched reset and step for all of them.
+
+    ``start_*`` does the work, ``finish_*`` returns it (the interface of an
+    :class:`~pher_learner_node.env_workers.EnvWorker`, whose ``start_*`` only sends a request).
+    """
 
     def __init__(self, env_id: str, seeds: Sequence[int]) -> None:
         self.envs = [make_env(env_id) for _ in seeds]
         self.seeds = list(seeds)
-        self.info = task_info(self.envs[0])
-        self._seeded = False
+        self.seeded = False
+        self._result: tuple[npt.NDArray[np.float64], ...] | None = None
 
     def __len__(self) -> int:
         return len(self.envs)
 
-    def run(self, act: ActFunction) -> tuple[list[Episode], npt.NDArray[np.float64]]:
-        """One episode per env; returns the episodes and each one's final is_success."""
-        dims, steps, n = self.info.dims, self.info.max_episode_steps, len(self.envs)
-        observation = np.zeros((n, steps + 1, dims.observation))
-        achieved = np.zeros((n, steps + 1, dims.goal))
-        desired = np.zeros((n, steps, dims.goal))
-        actions = np.zeros((n, steps, dims.action))
-        reward = np.zeros((n, steps))
-        success = np.zeros((n, steps))
-        goal_now = np.zeros((n, dims.goal))
+    def reset(self) -> StepArrays:
+        """Reset every env (seeded the first time); ``(observation, achieved_goal, desired_goal)``."""
+        records = []
         for i, env in enumerate(self.envs):
-            obs, _ = env.reset(seed=None if self._seeded else self.seeds[i])
-            observation[i, 0], achieved[i, 0], goal_now[i] = (
-                obs["observation"],
-                obs["achieved_goal"],
-                obs["desired_goal"],
-            )
-        self._seeded = True
-        for t in range(steps):
-            desired[:, t] = goal_now
-            action = np.asarray(act(observation[:, t], goal_now), dtype=np.float64)
-            actions[:, t] = action
-            for i, env in enumerate(self.envs):
-                obs, r, _, _, info = env.step(action[i])
-                observation[i, t + 1], achieved[i, t + 1] = obs["observation"], obs["achieved_goal"]
-                goal_now[i] = obs["desired_goal"]
-                reward[i, t] = r
-                success[i, t] = float(info.get("is_success", 0.0))
-        episodes = [
-            Episode(observation[i], achieved[i], desired[i], actions[i], reward[i], success[i]) for i in range(n)
-        ]
-        return episodes, success[:, -1].copy()
+            obs, _ = env.reset(seed=None if self.seeded else self.seeds[i])
+            records.append(obs)
+        self.seeded = True
+        return tuple(np.stack([obs[key] for obs in records]).astype(np.float64) for key in _OBS_KEYS)
 
-    def state(self) -> dict[str, object]:
+    def step(self, action: npt.NDArray[np.float64]) -> StepArrays:
+        """Step env i with ``action[i]``; ``(observation, achieved_goal, desired_goal, reward, is_success)``."""
+        records, reward, success = [], np.zeros(len(self.envs)), np.zeros(len(self.envs))
+        for i, env in enumerate(self.envs):
+            obs, r, _, _, info = env.step(action[i])
+            records.append(obs)
+            reward[i] = r
+            success[i] = float(info.get("is_success", 0.0))
+        arrays = tuple(np.stack([obs[key] for obs in records]).astype(np.float64) for key in _OBS_KEYS)
+        return (*arrays, reward, success)
+
+    def start_reset(self) -> None:
+        self._result = self.reset()
+
+    def start_step(self, action: npt.NDArray[np.float64]) -> None:
+        self._result = self.step(action)
+
+    def finish(self) -> StepArrays:
+        result, self._result = self._result, None
+        assert result is not None, "finish() without start_*()"
+        return result
+
+    def state(self) -> list[dict[str, object]]:
         """Per env: RNG state and MuJoCo integration state (call between episodes)."""
         states: list[dict[str, object]] = []
         for env in self.envs:
@@ -113,21 +127,112 @@ class LockstepEnvs:
             mj_state = np.zeros(mujoco.mj_stateSize(model, _MJ_STATE))
             mujoco.mj_getState(model, data, mj_state, _MJ_STATE)
             states.append({"rng": base.np_random.bit_generator.state, "mujoco": mj_state})
-        return {"seeded": self._seeded, "envs": states}
+        return states
 
-    def load_state(self, state: dict[str, Any]) -> None:
-        if len(state["envs"]) != len(self.envs):
-            raise ValueError(f"env state for {len(state['envs'])} envs, have {len(self.envs)}")
-        for env, env_state in zip(self.envs, state["envs"], strict=True):
+    def load_state(self, states: Sequence[Mapping[str, Any]], seeded: bool) -> None:
+        for env, env_state in zip(self.envs, states, strict=True):
             base = env.unwrapped
-            if not self._seeded:
+            if not self.seeded:
                 env.reset(seed=0)  # initialise wrappers (order enforcing) before restoring
             generator = np.random.Generator(np.random.PCG64())
             generator.bit_generator.state = env_state["rng"]
             base.np_random = generator
             mujoco.mj_setState(base.model, base.data, np.asarray(env_state["mujoco"], np.float64), _MJ_STATE)  # type: ignore[attr-defined]
-        self._seeded = bool(state["seeded"])
+        self.seeded = seeded
 
     def close(self) -> None:
         for env in self.envs:
             env.close()
+
+
+class EnvShare(Protocol):
+    """A share of the lockstep envs: :class:`LocalEnvs` or an ``EnvWorker``."""
+
+    def __len__(self) -> int: ...
+    def start_reset(self) -> None: ...
+    def start_step(self, action: npt.NDArray[np.float64]) -> None: ...
+    def finish(self) -> StepArrays: ...
+    def state(self) -> list[dict[str, object]]: ...
+    def load_state(self, states: Sequence[Mapping[str, Any]], seeded: bool) -> None: ...
+    def close(self) -> None: ...
+
+
+def _start_step(share: EnvShare, rows: slice, action: npt.NDArray[np.float64]) -> None:
+    share.start_step(action[rows])
+
+
+class LockstepEnvs:
+    """``count`` envs of one id, run episode by episode in lockstep, over ``processes`` processes."""
+
+    def __init__(self, env_id: str, seeds: Sequence[int], processes: int = 1) -> None:
+        if not isinstance(processes, int) or processes < 1:
+            raise ValueError(f"processes must be an int >= 1, got {processes!r}")
+        if not seeds:
+            raise ValueError("LockstepEnvs needs at least one env seed")
+        shares = [
+            list(share) for share in np.array_split(np.asarray(seeds, dtype=np.int64), min(processes, len(seeds)))
+        ]
+        self.local = LocalEnvs(env_id, [int(seed) for seed in shares[0]])
+        self.envs = self.local.envs
+        """The envs stepped in this process (all of them when ``processes`` is 1)."""
+        self.seeds = list(seeds)
+        self.info = task_info(self.envs[0])
+        self.shares: list[EnvShare] = [self.local]
+        if len(shares) > 1:
+            from pher_learner_node.env_workers import EnvWorker
+
+            try:
+                for share in shares[1:]:
+                    self.shares.append(EnvWorker(env_id, [int(seed) for seed in share]))
+            except BaseException:
+                self.close()
+                raise
+        bounds = np.cumsum([0, *map(len, self.shares)])
+        self._rows = [slice(int(a), int(b)) for a, b in itertools.pairwise(bounds)]
+        """The env rows of each share."""
+
+    def __len__(self) -> int:
+        return len(self.seeds)
+
+    def _gather(self, start: Callable[[EnvShare, slice], None]) -> list[npt.NDArray[np.float64]]:
+        """Start every share, the workers first (so that they step while this process steps its own
+        share), then collect their arrays in env order."""
+        for index in [*range(1, len(self.shares)), 0]:
+            start(self.shares[index], self._rows[index])
+        parts = [share.finish() for share in self.shares]
+        return [np.concatenate(arrays) for arrays in zip(*parts, strict=True)]
+
+    def run(self, act: ActFunction) -> tuple[list[Episode], npt.NDArray[np.float64]]:
+        """One episode per env; returns the episodes and each one's final is_success."""
+        dims, steps, n = self.info.dims, self.info.max_episode_steps, len(self.seeds)
+        observation = np.zeros((n, steps + 1, dims.observation))
+        achieved = np.zeros((n, steps + 1, dims.goal))
+        desired = np.zeros((n, steps, dims.goal))
+        actions = np.zeros((n, steps, dims.action))
+        reward = np.zeros((n, steps))
+        success = np.zeros((n, steps))
+        observation[:, 0], achieved[:, 0], goal_now = self._gather(lambda share, _: share.start_reset())
+        for t in range(steps):
+            desired[:, t] = goal_now
+            action = np.asarray(act(observation[:, t], goal_now), dtype=np.float64)
+            actions[:, t] = action
+            result = self._gather(partial(_start_step, action=action))
+            observation[:, t + 1], achieved[:, t + 1], goal_now, reward[:, t], success[:, t] = result
+        episodes = [
+            Episode(observation[i], achieved[i], desired[i], actions[i], reward[i], success[i]) for i in range(n)
+        ]
+        return episodes, success[:, -1].copy()
+
+    def state(self) -> dict[str, object]:
+        """Per env (in seed order): RNG state and MuJoCo integration state (call between episodes)."""
+        return {"seeded": self.local.seeded, "envs": [state for share in self.shares for state in share.state()]}
+
+    def load_state(self, state: dict[str, Any]) -> None:
+        if len(state["envs"]) != len(self.seeds):
+            raise ValueError(f"env state for {len(state['envs'])} envs, have {len(self.seeds)}")
+        for share, rows in zip(self.shares, self._rows, strict=True):
+            share.load_state(state["envs"][rows], bool(state["seeded"]))
+
+    def close(self) -> None:
+        for share in self.shares:
+            share.close()

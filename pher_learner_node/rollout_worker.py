@@ -58,13 +58,15 @@ class RolloutSpec:
     rng_seed: tuple[int, ...]
     """``np.random.default_rng`` seed of the exploration noise."""
     torch_threads: int
+    env_processes: int = 1
+    """Processes that step the envs (``train.env_processes``)."""
 
 
 class Rollouts:
     """Training rollouts in this process (see the module docstring)."""
 
     def __init__(self, spec: RolloutSpec) -> None:
-        self.envs = LockstepEnvs(spec.env_id, list(spec.seeds))
+        self.envs = LockstepEnvs(spec.env_id, list(spec.seeds), spec.env_processes)
         self.policy = ActorPolicy(spec.network, self.envs.info.dims, spec.exploration, spec.observation_clip)
         self.rng = np.random.default_rng(list(spec.rng_seed))
         self._pending: tuple[ActorTensors | None, int, bool, bool] | None = None

@@ -29,7 +29,7 @@ import yaml
 from pher_learner_node.agent.policy import ActorPolicy
 from pher_learner_node.bag_ingest import BagIngestError, episodes_from_bags
 from pher_learner_node.checkpoint import load_checkpoint, save_checkpoint
-from pher_learner_node.config import ConfigError, LearnerConfig
+from pher_learner_node.config import SPEED_ONLY_FIELDS, ConfigError, LearnerConfig
 from pher_learner_node.front_door import FrontDoorError, check_env_id, check_input_file, check_output_dir
 from pher_learner_node.learner_core import LearnerCore
 from pher_learner_node.params import (
@@ -78,7 +78,7 @@ class LocalTrainer:
         random.seed(train.seed)
         spec = RolloutSpec(train.env_id, tuple(train.seed * 1000 + i for i in range(train.num_envs)),
                            config.network, config.exploration, config.ddpg.observation_clip, (train.seed, 1),
-                           train.torch_threads)  # fmt: skip
+                           train.torch_threads, train.env_processes)  # fmt: skip
         self.rollouts: Rollouts | RolloutProcess
         """Training rollouts: here, or in a child process beside the updates (``train.overlap_updates``)."""
         self._reward_env: Any = None
@@ -91,7 +91,8 @@ class LocalTrainer:
             info = self.rollouts.info
         self.info = info
         self.test_envs = LockstepEnvs(
-            train.env_id, [TEST_SEED_OFFSET + train.seed * 1000 + i for i in range(train.test_episodes)]
+            train.env_id, [TEST_SEED_OFFSET + train.seed * 1000 + i for i in range(train.test_episodes)],
+            train.env_processes,
         ) if train.test_episodes else None  # fmt: skip
         self.core = LearnerCore(config, info.dims, info.max_episode_steps, info.compute_reward, train.seed)
         self.policy = ActorPolicy(config.network, info.dims, config.exploration, config.ddpg.observation_clip)
@@ -348,11 +349,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.resume:
         state = load_checkpoint(out / CHECKPOINT_NAME)
         config = unflatten_recorded(LearnerConfig, state["config"])
-        changed = {k: v for k, v in overrides.items() if k != "train.epochs" and flatten(config)[k] != v}
+        adjustable = {"train.epochs", *SPEED_ONLY_FIELDS}
+        changed = {k: v for k, v in overrides.items() if k not in adjustable and flatten(config)[k] != v}
         if changed:
             print(f"--resume keeps the run's config; ignoring {changed}", file=sys.stderr)
-        if "train.epochs" in overrides:
-            config = unflatten(LearnerConfig, {"train.epochs": overrides["train.epochs"]}, base=config)
+        adjusted = {k: v for k, v in overrides.items() if k in adjustable}
+        if adjusted:
+            config = unflatten(LearnerConfig, adjusted, base=config)
     else:
         config = unflatten(LearnerConfig, overrides)
     out.mkdir(parents=True, exist_ok=True)

@@ -22,9 +22,12 @@ overlapped variant runs in process only and is compared with the old pair's in-p
 
     python scripts/bench_stack.py --env FetchPush-v4 --epochs 3 --precisions fp32 bf16 --update-paths autograd fused --overlap-updates false true
 
-``--variants PRECISION:PATH:OVERLAP ...`` names the variants instead of the product (the first is "old"):
+``--variants PRECISION:PATH:OVERLAP[:ENV_PROCESSES] ...`` names the variants instead of the product
+(the first is "old"); a fourth part sets ``train.env_processes``, which, like overlap, changes only the
+in-process loop (the stack's sims are processes already), so such a variant runs in process only:
 
     python scripts/bench_stack.py --env FetchPush-v4 --epochs 3 --variants fp32:autograd:false bf16:fused:false bf16:fused:true
+    python scripts/bench_stack.py --env FetchPush-v4 --epochs 3 --variants fp32:autograd:false bf16:fused:false bf16:fused:false:2
 """
 
 from __future__ import annotations
@@ -68,13 +71,20 @@ def timed(argv: list[str], log: Path) -> float:
 
 
 def bench_pair(
-    args: argparse.Namespace, precision: str | None, path: str | None, overlap: bool | None, out: Path
+    args: argparse.Namespace,
+    precision: str | None,
+    path: str | None,
+    overlap: bool | None,
+    out: Path,
+    env_processes: int | None = None,
 ) -> dict[str, float]:
-    """The in-process and the stack run of one config (in process only for overlapped updates);
-    returns env steps per training second of each."""
+    """The in-process and the stack run of one config (in process only for overlapped updates or
+    ``env_processes``); returns env steps per training second of each."""
     overrides: dict[str, object] = {"train.epochs": args.epochs, "replay.mode": args.replay, "train.seed": args.seed}
     if overlap is not None:
         overrides["train.overlap_updates"] = overlap
+    if env_processes is not None:
+        overrides["train.env_processes"] = env_processes
     if precision is not None:
         overrides["ddpg.matmul_precision"] = precision
     if path is not None:
@@ -96,8 +106,10 @@ def bench_pair(
                   "--ddpg.update_path", settings.learner_config.ddpg.update_path.value,
                   "--train.torch_threads", str(settings.learner_config.train.torch_threads)]  # fmt: skip
     label = f"{settings.learner_config.ddpg.matmul_precision.value} {settings.learner_config.ddpg.update_path.value}"
-    overlapped = settings.learner_config.train.overlap_updates
-    label += " overlapped updates" if overlapped else ""
+    split = settings.learner_config.train.env_processes > 1
+    overlapped = settings.learner_config.train.overlap_updates or split
+    label += " overlapped updates" if settings.learner_config.train.overlap_updates else ""
+    label += f" envs in {settings.learner_config.train.env_processes} processes" if split else ""
     print(f"bench_stack: {args.env} {args.replay} {label}, {args.epochs} epochs, {settings.num_sims} sims/envs; "
           f"runs in {out}")  # fmt: skip
     results = {}
@@ -120,13 +132,16 @@ def bench_pair(
     return rates
 
 
-def variant(text: str) -> tuple[str, str, bool]:
-    """``PRECISION:PATH:OVERLAP`` (e.g. ``bf16:fused:true``) for ``--variants``."""
+def variant(text: str) -> tuple[str, str, bool, int | None]:
+    """``PRECISION:PATH:OVERLAP[:ENV_PROCESSES]`` (e.g. ``bf16:fused:true``) for ``--variants``."""
     parts = text.split(":")
-    if (len(parts) != 3 or parts[0] not in {p.value for p in MatmulPrecision}
-            or parts[1] not in {u.value for u in UpdatePath} or parts[2] not in {"false", "true"}):  # fmt: skip
-        raise argparse.ArgumentTypeError(f"expected PRECISION:PATH:OVERLAP such as bf16:fused:true, got {text!r}")
-    return parts[0], parts[1], parts[2] == "true"
+    if (len(parts) not in (3, 4) or parts[0] not in {p.value for p in MatmulPrecision}
+            or parts[1] not in {u.value for u in UpdatePath} or parts[2] not in {"false", "true"}
+            or (len(parts) == 4 and not (parts[3].isdigit() and int(parts[3]) >= 1))):  # fmt: skip
+        raise argparse.ArgumentTypeError(
+            f"expected PRECISION:PATH:OVERLAP[:ENV_PROCESSES] such as bf16:fused:true or bf16:fused:false:2, got {text!r}"
+        )
+    return parts[0], parts[1], parts[2] == "true", int(parts[3]) if len(parts) == 4 else None
 
 
 def main() -> int:
@@ -148,7 +163,7 @@ def main() -> int:
                         help="run both once per ddpg.update_path (default: the config's own)")  # fmt: skip
     parser.add_argument("--overlap-updates", nargs="+", default=None, choices=["false", "true"],
                         help="run once per train.overlap_updates (in process only when true)")  # fmt: skip
-    parser.add_argument("--variants", nargs="+", default=None, type=variant, metavar="PRECISION:PATH:OVERLAP",
+    parser.add_argument("--variants", nargs="+", default=None, type=variant, metavar="PRECISION:PATH:OVERLAP[:N]",
                         help="these (matmul_precision, update_path, overlap_updates) variants, not the product")  # fmt: skip
     parser.add_argument("--torch-threads", type=int, default=None, help="train.torch_threads of both runs")
     args = parser.parse_args()
@@ -159,14 +174,15 @@ def main() -> int:
     overlaps: list[bool | None] = (
         [value == "true" for value in args.overlap_updates] if args.overlap_updates else [None]
     )
-    variants = args.variants or list(itertools.product(precisions, paths, overlaps))
+    variants = args.variants or [(*product, None) for product in itertools.product(precisions, paths, overlaps)]
     if args.variants and (args.precisions or args.update_paths or args.overlap_updates):
         parser.error("--variants replaces --precisions, --update-paths and --overlap-updates")
     rates: dict[tuple[str, str], float] = {}
-    for precision, path, overlap in variants:
-        label = "_".join(part for part in (precision, path, "overlap" if overlap else None) if part) or "default"
+    for precision, path, overlap, env_processes in variants:
+        split = f"envs{env_processes}" if env_processes else None
+        label = "_".join(part for part in (precision, path, "overlap" if overlap else None, split) if part) or "default"
         folder = out / label if len(variants) > 1 else out
-        for name, rate in bench_pair(args, precision, path, overlap, folder).items():
+        for name, rate in bench_pair(args, precision, path, overlap, folder, env_processes).items():
             rates[label, name] = rate
     labels = list(dict.fromkeys(label for label, _ in rates))
     if len(labels) > 1:

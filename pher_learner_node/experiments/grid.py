@@ -36,6 +36,8 @@ from typing import TYPE_CHECKING, Any
 
 import yaml
 
+from pher_learner_node.config import SPEED_ONLY_FIELDS
+
 if TYPE_CHECKING:
     from pher_learner_node.config import LearnerConfig
 
@@ -174,6 +176,8 @@ def train_local_config(arguments: Sequence[str]) -> LearnerConfig:
 
 CELL_FIELDS = frozenset({"replay.mode", "train.seed", "train.epochs"})
 """The config fields in which the runs of one grid differ by design."""
+IGNORED_FIELDS = CELL_FIELDS | SPEED_ONLY_FIELDS
+"""What the new-run check ignores: the cell fields and the speed-only ones (same numbers)."""
 
 
 def recorded_config(config_text: str) -> dict[str, object]:
@@ -214,7 +218,7 @@ def check_new_runs_share_the_config(spec: GridSpec, grid_dir: Path, new_folders:
         if path.parent.resolve() in fresh:
             continue
         recorded = recorded_config(path.read_text())
-        differing = config_differences(recorded, wanted, CELL_FIELDS)
+        differing = config_differences(recorded, wanted, IGNORED_FIELDS)
         if differing:
             details = ", ".join(f"{key} {recorded.get(key)!r} (a new run: {wanted.get(key)!r})" for key in differing)
             raise GridError(f"{path.parent} was trained with {details}; new runs of this grid would differ "

@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from pher_learner_node.config import SPEED_ONLY_FIELDS
 from pher_learner_node.experiments.aggregate import RunCurve, first_crossing, read_run_csv
 from pher_learner_node.experiments.grid import (
     CHECKPOINT_NAME,
@@ -174,7 +175,7 @@ def reuse_run(spec: SearchSpec, candidate: Candidate, seed: int, source: Path, s
         raise GridError(f"cannot reuse {source}: {error}") from error
     recorded = recorded_config(config_text)
     wanted = candidate_config(spec, candidate, seed)
-    differing = config_differences(recorded, wanted, frozenset({"train.epochs"}))
+    differing = config_differences(recorded, wanted, frozenset({"train.epochs"}) | SPEED_ONLY_FIELDS)
     if differing:
         details = ", ".join(f"{key}: {recorded.get(key)!r} != {wanted.get(key)!r}" for key in differing)
         raise GridError(f"{source} is not a run of candidate {candidate.name!r} seed {seed}: {details}")

@@ -31,6 +31,8 @@ from pher_learner_node.config import (
         (lambda: TrainConfig(num_envs=3, episodes_per_cycle=4), "train.episodes_per_cycle"),
         (lambda: TrainConfig(env_id=""), "train.env_id"),
         (lambda: TrainConfig(overlap_updates=1), "train.overlap_updates"),  # type: ignore[arg-type]
+        (lambda: TrainConfig(env_processes=0), "train.env_processes"),
+        (lambda: TrainConfig(env_processes=True), "train.env_processes"),  # type: ignore[arg-type]
     ],
 )
 def test_invalid_values_name_the_field(build: object, field: str) -> None:

@@ -124,3 +124,30 @@ def test_overlapped_updates_resume_bit_for_bit_and_differ_from_the_sequential_lo
     for row_o, row_s in zip(rows(straight), rows(sequential), strict=True):
         assert (row_o["env_steps"], row_o["updates"], row_o["episodes"]) == (
             row_s["env_steps"], row_s["updates"], row_s["episodes"])  # fmt: skip
+
+
+def test_env_processes_change_only_the_speed_and_may_change_on_resume(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``train.env_processes 2`` writes the same CSV rows and networks as the default 1 (training and
+    test envs stepped in two processes), and ``--resume`` may switch it (a speed-only field) without
+    the "keeps the run's config" warning."""
+    straight, split, resumed = tmp_path / "straight", tmp_path / "split", tmp_path / "resumed"
+    assert main([*TINY, "--epochs", "2", "--out", str(straight), "--no-plot"]) == 0
+    assert main([*TINY, "--epochs", "2", "--out", str(split), "--no-plot", "--train.env_processes", "2"]) == 0
+    assert main([*TINY, "--epochs", "1", "--out", str(resumed), "--no-plot", "--train.env_processes", "2"]) == 0
+    capsys.readouterr()
+    resume = ["--no-plot", "--resume", "--train.env_processes", "1"]
+    assert main([*TINY, "--epochs", "2", "--out", str(resumed), *resume]) == 0
+    assert "ignoring" not in capsys.readouterr().err
+    assert load_checkpoint(resumed / "checkpoint.pt")["config"]["train.env_processes"] == 1
+    assert load_checkpoint(split / "checkpoint.pt")["config"]["train.env_processes"] == 2
+
+    def deterministic(run: Path) -> list[dict[str, str]]:
+        return [{k: v for k, v in row.items() if k != "wall_s"} for row in rows(run)]
+
+    assert len(deterministic(straight)) == 2
+    assert deterministic(straight) == deterministic(split) == deterministic(resumed)
+    a = load_checkpoint(straight / "checkpoint.pt")["core"]["agent"]["critic"]
+    b = load_checkpoint(split / "checkpoint.pt")["core"]["agent"]["critic"]
+    assert all(torch.equal(a[name], b[name]) for name in a)

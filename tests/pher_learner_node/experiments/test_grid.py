@@ -115,6 +115,9 @@ def test_new_runs_must_share_the_config_of_the_grid_s_runs(tmp_path: Path) -> No
     # runs differ by mode, seed and epochs by design: accepted
     write_run(tmp_path / "pher" / "seed0", [*arguments, "--replay", "pher", "--seed", "0", "--epochs", "7"])
     check_new_runs_share_the_config(spec, tmp_path, [tmp_path / "uniform" / "seed1"])
+    # and by the speed-only fields (the same numbers bit for bit): accepted
+    write_run(tmp_path / "pher" / "seed2", arguments, **{"train.env_processes": 2})
+    check_new_runs_share_the_config(spec, tmp_path, [tmp_path / "uniform" / "seed1"])
     write_run(tmp_path / "uniform" / "seed0", [*arguments, "--replay", "uniform"], **{"ddpg.update_path": "autograd"})
     with pytest.raises(GridError, match=r"ddpg\.update_path 'autograd' \(a new run: 'fused'\)"):
         check_new_runs_share_the_config(spec, tmp_path, [tmp_path / "pher" / "seed1"])
