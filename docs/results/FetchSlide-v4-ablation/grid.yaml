@@ -7,6 +7,8 @@ modes:
 - pher_weighted_hindsight_beta0
 seeds:
 - 0
+- 1
+- 2
 epochs: 98
 extra_args:
 - --params-file
