@@ -14,17 +14,15 @@ The child gets the same seeds and RNG as the in-process object and the same acto
 same points, so the episodes are the same bit for bit. ``state()`` / ``load_state()`` give the
 exploration RNG and the envs' state for checkpoints (the format the trainer wrote before).
 Messages are the worker's own (numpy arrays, dicts) between this process and its child; nothing
-from a user or a topic is unpickled. The child exits when its pipe closes, so it does not outlive
-the trainer, even one killed by SIGKILL.
+from a user or a topic is unpickled. The child is a :class:`~pher_learner_node.child_process.RequestChild`:
+it exits when its pipe closes, so it does not outlive the trainer, even one killed by SIGKILL.
 """
 
 from __future__ import annotations
 
-import multiprocessing
-import traceback
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from multiprocessing.connection import Connection
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -32,6 +30,7 @@ import numpy.typing as npt
 import torch
 
 from pher_learner_node.agent.policy import ActorPolicy
+from pher_learner_node.child_process import RequestChild
 from pher_learner_node.config import ExplorationConfig, NetworkConfig
 from pher_learner_node.episode import Episode
 from pher_learner_node.rollout import LockstepEnvs, TaskInfo
@@ -124,111 +123,57 @@ class Rollouts:
         self.envs.close()
 
 
-def _serve(connection: Connection, spec: RolloutSpec) -> None:
-    """The child: build :class:`Rollouts`, then answer (command, payload) messages until "close" or EOF."""
+def _build(spec: RolloutSpec) -> Rollouts:
+    """The child's :class:`Rollouts`, with the spec's torch thread count."""
     torch.set_num_threads(spec.torch_threads)
-    try:
-        rollouts = Rollouts(spec)
-    except Exception:
-        connection.send(("error", traceback.format_exc()))
-        return
-    connection.send(("ready", None))
-    try:
-        while True:
-            try:
-                command, payload = connection.recv()
-            except EOFError:
-                return
-            try:
-                if command == "collect":
-                    answer: object = rollouts.collect(*payload)
-                elif command == "state":
-                    answer = rollouts.state()
-                elif command == "load_state":
-                    rollouts.load_state(payload)
-                    answer = None
-                elif command == "close":
-                    connection.send(("ok", None))
-                    return
-                else:
-                    raise ValueError(f"unknown command {command!r}")
-            except Exception:
-                connection.send(("error", traceback.format_exc()))
-                continue
-            connection.send(("ok", answer))
-    finally:
-        rollouts.close()
+    return Rollouts(spec)
+
+
+def _commands(rollouts: Rollouts) -> Mapping[str, Callable[..., object]]:
+    return {"collect": rollouts.collect, "state": rollouts.state, "load_state": rollouts.load_state}
 
 
 class RolloutProcess:
-    """:class:`Rollouts` in a spawned child process; ``start`` returns at once."""
+    """:class:`Rollouts` in a spawned child process (a :class:`~pher_learner_node.child_process.RequestChild`);
+    ``start`` returns at once."""
 
     def __init__(self, spec: RolloutSpec) -> None:
-        context = multiprocessing.get_context("spawn")  # no fork of a process with OpenMP threads
-        self._connection, child = context.Pipe()
-        self._process = context.Process(target=_serve, args=(child, spec), name="pher_rollouts", daemon=True)
-        self._process.start()
-        child.close()
-        self._waiting = False
-        self._answer()  # "ready" once the child's envs exist (or its error)
+        self._child = RequestChild(partial(_build, spec), _commands, "pher_rollouts", RolloutWorkerError,
+                                   "the rollout process")  # fmt: skip
 
     @property
     def in_flight(self) -> bool:
         """Between ``start`` and ``finish`` (the child is collecting)."""
-        return self._waiting
+        return self._child.pending
 
     @property
     def pid(self) -> int | None:
-        return self._process.pid
+        return self._child.pid
 
-    def _answer(self) -> Any:
-        try:
-            kind, payload = self._connection.recv()
-        except EOFError:
-            raise RolloutWorkerError(f"the rollout process exited (code {self._process.exitcode})") from None
-        if kind == "error":
-            raise RolloutWorkerError(f"the rollout process failed:\n{payload}")
-        return payload
-
-    def _call(self, command: str, payload: object = None) -> Any:
-        if self._waiting:
-            raise RuntimeError(f"{command}: a start() is waiting for its finish()")
-        self._connection.send((command, payload))
-        return self._answer()
+    @property
+    def alive(self) -> bool:
+        return self._child.alive
 
     def start(
         self, actor: ActorTensors | None, rounds: int, explore: bool = True, random_actions: bool = False
     ) -> None:
-        if self._waiting:
+        if self._child.pending:
             raise RuntimeError("start() twice without finish()")
-        # send() pickles at once: the child gets the tensors as they are now, whatever the caller does next
-        self._connection.send(("collect", (None if actor is None else dict(actor), rounds, explore, random_actions)))
-        self._waiting = True
+        # request() pickles at once: the child gets the tensors as they are now, whatever the caller does next
+        self._child.request("collect", None if actor is None else dict(actor), rounds, explore, random_actions)
 
     def finish(self) -> list[Round]:
-        if not self._waiting:
+        if not self._child.pending:
             raise RuntimeError("finish() without start()")
-        self._waiting = False
-        collected: list[Round] = self._answer()
+        collected: list[Round] = self._child.reply()
         return collected
 
     def state(self) -> dict[str, Any]:
-        state: dict[str, Any] = self._call("state")
+        state: dict[str, Any] = self._child.call("state")
         return state
 
     def load_state(self, state: Mapping[str, Any]) -> None:
-        self._call("load_state", dict(state))
+        self._child.call("load_state", dict(state))
 
     def close(self) -> None:
-        if self._process.is_alive():
-            try:
-                if self._waiting:
-                    self.finish()
-                self._call("close")
-            except (RolloutWorkerError, OSError, RuntimeError):
-                pass
-        self._connection.close()
-        self._process.join(timeout=10)
-        if self._process.is_alive():
-            self._process.kill()
-            self._process.join()
+        self._child.close()

@@ -60,7 +60,7 @@ def test_the_child_collects_the_same_episodes_and_states_round_trip() -> None:
     finally:
         local.close()
         child.close()
-    assert not child._process.is_alive()
+    assert not child.alive
 
 
 def test_a_failing_child_raises_with_its_traceback() -> None:
