@@ -117,7 +117,7 @@ class EpisodeBuffer:
         One gather of the rows ``r, r+1`` (``r = e (T+1) + t``), interleaved so that each
         transition's two rows are read, and written, next to each other.
         """
-        row = episode * (self.steps + 1) + time
+        row = self._row(episode, time)
         pairs = np.empty((row.size, 2), np.int64)
         pairs[:, 0] = row
         pairs[:, 1] = row + 1
@@ -125,8 +125,12 @@ class EpisodeBuffer:
 
     def achieved_goal_rows(self, episode: IntArray, step: IntArray) -> StoreArray:
         """``achieved_goal[episode, step]`` (step in 0..T), gathered as whole records."""
-        rows = np.take(self._rows, episode * (self.steps + 1) + step, axis=0)
+        rows = np.take(self._rows, self._row(episode, step), axis=0)
         return np.ascontiguousarray(rows[:, self.columns.achieved_goal])
+
+    def _row(self, episode: IntArray, step: IntArray) -> IntArray:
+        """Row ``e (T+1) + t`` of step t of slot e in the flat ``[E (T+1), W]`` view of the records."""
+        return np.asarray(episode * (self.steps + 1) + step, dtype=np.int64)
 
     def state_dict(self) -> dict[str, object]:
         """The stored episodes (only the filled slots) and the ring counters."""

@@ -87,9 +87,7 @@ class SumTree:
             left = nodes << 1
             tree[nodes] = tree[left] + tree[left + 1]
             width >>= 1
-        while width > 1:
-            np.add(tree[width : 2 * width : 2], tree[width + 1 : 2 * width : 2], out=tree[width // 2 : width])
-            width >>= 1
+        self._recompute_levels(width)
 
     def rebuild(self, leaves: npt.ArrayLike) -> None:
         """Replace all leaves (length ``capacity``) and recompute every internal node."""
@@ -101,11 +99,15 @@ class SumTree:
         tree = self._tree
         tree[:] = 0.0
         tree[self._leaf_base : self._leaf_base + self.capacity] = values
-        level = self._leaf_base
-        while level > 1:
-            parents = np.arange(level // 2, level)
-            tree[parents] = tree[2 * parents] + tree[2 * parents + 1]
-            level //= 2
+        self._recompute_levels(self._leaf_base)
+
+    def _recompute_levels(self, width: int) -> None:
+        """Every node above the level of ``width`` nodes (nodes ``width .. 2 width - 1``), whole
+        levels at a time: ``tree[n] = tree[2n] + tree[2n+1]``, one strided add per level."""
+        tree = self._tree
+        while width > 1:
+            np.add(tree[width : 2 * width : 2], tree[width + 1 : 2 * width : 2], out=tree[width // 2 : width])
+            width >>= 1
 
     def find_prefix(self, mass: npt.ArrayLike) -> IntArray:
         """Leaf index whose cumulative-sum interval contains each ``mass`` (see module docstring).
