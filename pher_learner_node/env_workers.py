@@ -18,12 +18,15 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
 from functools import partial
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import numpy.typing as npt
 
 from pher_learner_node.child_process import RequestChild
+
+if TYPE_CHECKING:
+    from pher_learner_node.rollout import LocalEnvs
 
 START_TIMEOUT_S = 120.0
 """How long a new worker may take to build its envs before it is reported as failed."""
@@ -33,13 +36,15 @@ class EnvWorkerError(RuntimeError):
     """An env worker failed or died; the message names its seeds (and carries its traceback)."""
 
 
-def _build(env_id: str, seeds: list[int]) -> Any:
+def _build(env_id: str, seeds: list[int]) -> LocalEnvs:
+    """In the child: the share's envs (imported here: rollout imports this module lazily too)."""
     from pher_learner_node.rollout import LocalEnvs
 
     return LocalEnvs(env_id, seeds)
 
 
-def _commands(envs: Any) -> Mapping[str, Callable[..., object]]:
+def _commands(envs: LocalEnvs) -> Mapping[str, Callable[..., object]]:
+    """In the child: the requests an :class:`EnvWorker` sends, by name."""
     return {"reset": envs.reset, "step": envs.step, "state": envs.state, "load_state": envs.load_state}
 
 

@@ -71,6 +71,11 @@ def task_info(env: gym.Env[Any, Any]) -> TaskInfo:
     return TaskInfo(dims, int(steps), env.unwrapped.compute_reward)  # type: ignore[attr-defined]
 
 
+def _stack(records: Sequence[Mapping[str, npt.NDArray[Any]]]) -> StepArrays:
+    """Per env's observation dict → ``(observation, achieved_goal, desired_goal)``, one row per env, float64."""
+    return tuple(np.stack([obs[key] for obs in records]).astype(np.float64) for key in _OBS_KEYS)
+
+
 class LocalEnvs:
     """The envs of one share, stepped here: one batched reset and step for all of them.
 
@@ -94,7 +99,7 @@ class LocalEnvs:
             obs, _ = env.reset(seed=None if self.seeded else self.seeds[i])
             records.append(obs)
         self.seeded = True
-        return tuple(np.stack([obs[key] for obs in records]).astype(np.float64) for key in _OBS_KEYS)
+        return _stack(records)
 
     def step(self, action: npt.NDArray[np.float64]) -> StepArrays:
         """Step env i with ``action[i]``; ``(observation, achieved_goal, desired_goal, reward, is_success)``."""
@@ -104,8 +109,7 @@ class LocalEnvs:
             records.append(obs)
             reward[i] = r
             success[i] = float(info.get("is_success", 0.0))
-        arrays = tuple(np.stack([obs[key] for obs in records]).astype(np.float64) for key in _OBS_KEYS)
-        return (*arrays, reward, success)
+        return (*_stack(records), reward, success)
 
     def start_reset(self) -> None:
         self._result = self.reset()
@@ -115,7 +119,8 @@ class LocalEnvs:
 
     def finish(self) -> StepArrays:
         result, self._result = self._result, None
-        assert result is not None, "finish() without start_*()"
+        if result is None:
+            raise RuntimeError("LocalEnvs.finish() without a start_reset() or start_step() before it")
         return result
 
     def state(self) -> list[dict[str, object]]:
