@@ -21,7 +21,9 @@ from __future__ import annotations
 
 import math
 import struct
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
@@ -192,7 +194,18 @@ class StepDecoder:
 # parsing that directly skips rclpy's per-field (de)serialization of the ten MultiArrayDimension objects.
 
 
-class _Prefix:
+class Dimension(Protocol):
+    """A ``MultiArrayDimension``, rclpy's or rosbags'."""
+
+    @property
+    def label(self) -> str: ...
+    @property
+    def size(self) -> int: ...
+    @property
+    def stride(self) -> int: ...
+
+
+class LayoutPrefix:
     """The CDR bytes before the doubles, and a mask of the bytes that carry meaning (not alignment padding).
 
     XCDR1 little endian: a 4-byte encapsulation header, then (offsets counted after it) the ``dim`` sequence
@@ -201,7 +214,8 @@ class _Prefix:
     here; other writers (Fast CDR) may leave anything there, which the mask ignores when reading.
     """
 
-    def __init__(self, dims: list[MultiArrayDimension], total: int) -> None:
+    def __init__(self, dims: Sequence[Dimension], total: int) -> None:
+        """``dims``: the layout's dimensions (rclpy's or rosbags' ``MultiArrayDimension``); ``total``: the doubles."""
         body = bytearray()
         meaningful: list[bool] = []
 
@@ -252,7 +266,7 @@ class RawStepCodec:
 
     def __init__(self, sizes: SegmentSizes) -> None:
         dims, _expected, self._total = _layout(step_segments(sizes))
-        self._prefix = _Prefix(dims, self._total)
+        self._prefix = LayoutPrefix(dims, self._total)
         self._decoder = StepDecoder(sizes)
 
     def encode(self, record: StepRecord) -> bytes:
@@ -278,7 +292,7 @@ class RawCommandCodec:
 
     def __init__(self, action_size: int) -> None:
         dims, _expected, self._total = _layout(command_segments(action_size))
-        self._prefix = _Prefix(dims, self._total)
+        self._prefix = LayoutPrefix(dims, self._total)
         self._doubles = struct.Struct(f"<{self._total}d")
 
     def encode(self, episode: int, step: int, action: FloatArray) -> bytes:

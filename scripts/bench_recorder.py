@@ -4,7 +4,8 @@
 
 Writes FetchPush-sized step records (25 + 3 + 3 + 4 + 4 values, labelled) and joint commands, as rclpy
 serializes them, into a temporary directory with the default chunking (1 MB, 1 s), and prints the mean
-cost per message of each kind and the cost of closing the split.
+cost per message of each kind (after each topic's first message, which registers the topic and is
+printed apart) and the cost of closing the split.
 """
 
 from __future__ import annotations
@@ -42,6 +43,11 @@ def main() -> None:
         core = BagRecorderCore(Path(directory) / "bag")
         costs: dict[str, float] = {}
         t_ns = time.time_ns()
+        start = time.perf_counter()
+        for topic, cdr in (("/pher/a/step", step), ("/pher/a/joint_command", command)):
+            t_ns += 1000
+            core.write(topic, STEP_TYPE, cdr, t_ns)  # the first message of a topic registers it (schema, typestore)
+        first_ms = (time.perf_counter() - start) * 1e3
         for name, topic, cdr in (("step", "/pher/a/step", step), ("command", "/pher/a/joint_command", command)):
             start = time.perf_counter()
             for _ in range(args.messages):
@@ -52,7 +58,8 @@ def main() -> None:
         core.close()
         close_ms = (time.perf_counter() - start) * 1e3
     print(
-        f"write: step record {costs['step']:.1f} µs, command {costs['command']:.1f} µs per message; close {close_ms:.1f} ms"
+        f"write: step record {costs['step']:.1f} µs, command {costs['command']:.1f} µs per message; "
+        f"each topic's first message {first_ms / 2:.1f} ms; close {close_ms:.1f} ms"
     )
 
 

@@ -12,6 +12,10 @@ split opens on the next message. An episode is counted when a step record (``/ph
 summed over the splits equal what was received; latched topics (spec, goal) are therefore only in the
 split where they arrived (readers of a directory see all splits; see :mod:`pher_msgs_py.bag.reader`).
 
+Every message is stored as it came off the wire if rosbags reads it, else re-encoded
+(:mod:`pher_msgs_py.bag.cdr`); a ``Float64MultiArray`` with the layout and length of one rosbags already
+read on its topic skips that check (:mod:`pher_msgs_py.bag.known_layouts`).
+
 Timestamps are the receive times the caller passes, made strictly increasing (``t = max(t, last + 1)``)
 so that the time-ordered read-back of a bag reproduces the order of arrival exactly.
 
@@ -34,6 +38,7 @@ from rosbags.interfaces import Qos
 
 from pher_msgs_py.bag.cdr import make_rosbags_readable
 from pher_msgs_py.bag.errors import BagError
+from pher_msgs_py.bag.known_layouts import KnownLayouts
 from pher_msgs_py.bag.metadata import BAG_VERSION
 from pher_msgs_py.bag.split_writer import DEFAULT_CHUNK_BYTES, DEFAULT_CHUNK_PERIOD_S, SplitWriter
 from pher_msgs_py.topics import sim_id_from_topic
@@ -137,6 +142,7 @@ class BagRecorderCore:
         self._split: SplitState | None = None
         self._last_t_ns = 0
         self._closed = False
+        self._layouts = KnownLayouts()
 
     @property
     def open_split(self) -> SplitState | None:
@@ -181,16 +187,24 @@ class BagRecorderCore:
             writer.add_connection(topic, msgtype, offered_qos)
         elif known != msgtype:
             raise BagError(f"{topic}: type changed from {known} to {msgtype} while recording")
-        data, decoded, reencoded = make_rosbags_readable(cdr, msgtype, topic)
-        if reencoded:
-            self.counters.reencoded[topic] = self.counters.reencoded.get(topic, 0) + 1
+        data = bytes(cdr)
+        layout = self._layouts.match(topic, data)
+        if layout is not None:  # the same layout as a message rosbags read: readable (known_layouts.py)
+            closes = layout.closes_episode(data)
+        else:
+            data, decoded, reencoded = make_rosbags_readable(data, msgtype, topic)
+            if reencoded:
+                self.counters.reencoded[topic] = self.counters.reencoded.get(topic, 0) + 1
+            else:
+                self._layouts.learn(topic, msgtype, decoded, data)
+            closes = msgtype == STEP_TYPE and closes_episode(decoded)
         t_ns = max(int(t_ns), self._last_t_ns + 1)
         self._last_t_ns = t_ns
         writer.write(topic, t_ns, data, sequence)
         split.messages[topic] = split.messages.get(topic, 0) + 1
         self.counters.messages[topic] = self.counters.messages.get(topic, 0) + 1
         split.payload_bytes += len(data)
-        if msgtype == STEP_TYPE and is_step_topic(topic) and closes_episode(decoded):
+        if closes and msgtype == STEP_TYPE and is_step_topic(topic):
             sim_id = sim_id_from_topic(topic) or "?"
             split.episodes[sim_id] = split.episodes.get(sim_id, 0) + 1
             self.counters.episodes[sim_id] = self.counters.episodes.get(sim_id, 0) + 1

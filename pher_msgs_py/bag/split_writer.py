@@ -75,7 +75,8 @@ class SplitWriter:
         )
         self._writer.start(profile=PROFILE, library=LIBRARY)
         self.chunk_period_s = chunk_period_s
-        self._topics: dict[str, tuple[int, TopicEntry]] = {}
+        self._topics: dict[str, tuple[int, TopicEntry]] = {}  # the entry's count is 0: see _counts
+        self._counts: dict[str, int] = {}
         self._schemas: dict[str, int] = {}
         self._pending = 0
         self._pending_since = 0.0
@@ -96,6 +97,7 @@ class SplitWriter:
         qos = offered_qos if isinstance(offered_qos, str) else qos_text(offered_qos)
         channel_id = self._writer.register_channel(topic, "cdr", schema_id, {"offered_qos_profiles": qos})
         self._topics[topic] = (channel_id, TopicEntry(topic, msgtype, qos, digest, 0))
+        self._counts[topic] = 0
         return channel_id
 
     def msgtype(self, topic: str) -> str | None:
@@ -108,11 +110,11 @@ class SplitWriter:
         ``sequence``: the publisher's sequence number (MCAP's Message.sequence, uint32; 0: unknown), which lets
         a reader of the bag count the messages the recorder missed (:mod:`pher_msgs_py.drops`).
         """
-        channel_id, entry = self._topics[topic]
+        channel_id = self._topics[topic][0]
         self._writer.add_message(
             channel_id, log_time=t_ns, data=data, publish_time=t_ns, sequence=int(sequence) & 0xFFFFFFFF
         )
-        self._topics[topic] = (channel_id, entry.counted(1))
+        self._counts[topic] += 1
         if self.start_ns is None:
             self.start_ns = t_ns
         self.end_ns = t_ns
@@ -138,7 +140,7 @@ class SplitWriter:
         """Write the last chunk and the MCAP summary, close the file; returns the topics with their counts."""
         self._writer.finish()
         self._stream.close()
-        return [entry for _, entry in self._topics.values()]
+        return [entry.counted(self._counts[topic]) for topic, (_, entry) in self._topics.items()]
 
     def close(self, custom_data: dict[str, str]) -> None:
         """:meth:`finish`, then ``metadata.yaml``."""
