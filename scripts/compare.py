@@ -39,6 +39,7 @@ from pher_learner_node.experiments.grid import (
     run_grid,
     split_passthrough,
     steps_per_epoch,
+    write_grid_file,
 )
 from pher_learner_node.experiments.ray_runner import add_executor_arguments, executor_runner
 from pher_learner_node.experiments.report import export_runs, load_runs, write_report
@@ -101,7 +102,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             if args.no_export:
                 return status
             export_runs(grid_dir, results_dir, args.modes, epochs)
-            (results_dir / GRID_FILE).write_text((grid_dir / GRID_FILE).read_text())
+            write_grid_file(results_dir / GRID_FILE, spec)  # what was exported, not the grid folder's union
             command = "python scripts/compare.py " + shlex.join(sys.argv[1:] if argv is None else list(argv))
             (results_dir / "command.txt").write_text(command + "\n")
         curves = load_runs(results_dir, args.modes)

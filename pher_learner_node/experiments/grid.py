@@ -28,7 +28,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from enum import Enum
 from pathlib import Path
 from types import FrameType
@@ -154,9 +154,17 @@ def check_or_write_grid_file(spec: GridSpec, grid_dir: Path) -> None:
     else:
         modes, seeds, epochs = list(spec.modes), sorted(spec.seeds), spec.epochs
     grid_dir.mkdir(parents=True, exist_ok=True)
-    document = {"env_id": spec.env_id, "modes": modes, "seeds": seeds, "epochs": epochs,
-                "extra_args": list(spec.extra_args)}  # fmt: skip
-    temporary = path.with_name(f".{GRID_FILE}.tmp")
+    write_grid_file(path, replace(spec, modes=tuple(modes), seeds=tuple(seeds), epochs=epochs))
+
+
+def write_grid_file(path: Path, spec: GridSpec) -> None:
+    """``grid.yaml`` for ``spec`` (env, modes, sorted seeds, epochs, train_local arguments), atomically.
+
+    A grid folder's file lists every mode and seed any command has run there (the union), a results
+    folder's only what that command exported: compare.py writes the latter from its own spec."""
+    document = {"env_id": spec.env_id, "modes": list(spec.modes), "seeds": sorted(spec.seeds),
+                "epochs": spec.epochs, "extra_args": list(spec.extra_args)}  # fmt: skip
+    temporary = path.with_name(f".{path.name}.tmp")
     temporary.write_text(yaml.safe_dump(document, sort_keys=False))
     temporary.replace(path)
 

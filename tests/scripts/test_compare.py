@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 
 import pytest
+import yaml
 
 ROOT = Path(__file__).resolve().parents[2]
 COMPARE = ROOT / "scripts" / "compare.py"
@@ -111,3 +112,23 @@ def test_plot_only_without_csvs_fails_clearly(tmp_path: Path) -> None:
                             timeout=120)  # fmt: skip
     assert result.returncode == 2
     assert "nothing to plot" in result.stderr
+
+
+@pytest.mark.timeout(200)
+def test_the_results_grid_file_lists_what_was_exported_not_the_grid_folders_union(tmp_path: Path) -> None:
+    """Regression: compare.py copied the grid folder's grid.yaml into the results folder. That file is
+    the union of every command run in the folder (the Slide 1M grid shares its folder with the
+    five-mode ablation), so the results' grid.yaml named modes and a budget the results did not hold,
+    and the committed-results check failed on it."""
+    grid, results = tmp_path / "grid", tmp_path / "results"
+    grid.mkdir()
+    earlier = {"env_id": "FetchReach-v4", "modes": ["uniform", "pher"], "seeds": [0, 1], "epochs": 5,
+               "extra_args": TINY}  # fmt: skip
+    (grid / "grid.yaml").write_text(yaml.safe_dump(earlier, sort_keys=False))
+    run = subprocess.run(compare_command(grid, results, 1), cwd=ROOT, capture_output=True, text=True, timeout=180)
+    assert run.returncode == 0, run.stdout + run.stderr
+    exported = yaml.safe_load((results / "grid.yaml").read_text())
+    assert (exported["modes"], exported["seeds"], exported["epochs"]) == (["pher"], [0], 1)
+    assert exported["extra_args"] == TINY and exported["env_id"] == "FetchReach-v4"
+    union = yaml.safe_load((grid / "grid.yaml").read_text())
+    assert (union["modes"], union["seeds"], union["epochs"]) == (["uniform", "pher"], [0, 1], 5)
