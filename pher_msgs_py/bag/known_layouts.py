@@ -24,14 +24,24 @@ the full check, which also re-learns the topic's layout. Messages that need re-e
 from __future__ import annotations
 
 import struct
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from pher_msgs_py.fast_codec import LayoutPrefix
+from pher_msgs_py.fast_codec import Dimension, LayoutPrefix
 
 FLOAT64_MULTI_ARRAY = "std_msgs/msg/Float64MultiArray"
 EPISODE_END_LABELS = ("terminated", "truncated")
 _DOUBLE = struct.Struct("<d")
+
+
+def episode_end_strides(dims: Sequence[Dimension], total: int) -> tuple[int, ...]:
+    """Where a step record's ``terminated`` and ``truncated`` values sit in its data: the strides of the
+    size-1 segments with those labels inside ``total`` doubles (the one definition the recorder's two
+    paths share: :meth:`KnownLayout.closes_episode` and :func:`pher_msgs_py.bag.recorder.closes_episode`)."""
+    return tuple(
+        int(dim.stride) for dim in dims if dim.label in EPISODE_END_LABELS and dim.size == 1 and 0 <= dim.stride < total
+    )
 
 
 @dataclass(frozen=True)
@@ -53,11 +63,7 @@ class KnownLayout:
         prefix = LayoutPrefix(layout.dim, total)
         if not prefix.matches(data):
             return None
-        offsets = tuple(
-            len(prefix.data) + 8 * int(dim.stride)
-            for dim in layout.dim
-            if dim.label in EPISODE_END_LABELS and dim.size == 1 and 0 <= dim.stride < total
-        )
+        offsets = tuple(len(prefix.data) + 8 * stride for stride in episode_end_strides(layout.dim, total))
         return cls(prefix, offsets)
 
     def matches(self, data: bytes) -> bool:

@@ -38,7 +38,7 @@ from rosbags.interfaces import Qos
 
 from pher_msgs_py.bag.cdr import make_rosbags_readable
 from pher_msgs_py.bag.errors import BagError
-from pher_msgs_py.bag.known_layouts import KnownLayouts
+from pher_msgs_py.bag.known_layouts import KnownLayouts, episode_end_strides
 from pher_msgs_py.bag.metadata import BAG_VERSION
 from pher_msgs_py.bag.split_writer import DEFAULT_CHUNK_BYTES, DEFAULT_CHUNK_PERIOD_S, SplitWriter
 from pher_msgs_py.topics import sim_id_from_topic
@@ -188,23 +188,24 @@ class BagRecorderCore:
         elif known != msgtype:
             raise BagError(f"{topic}: type changed from {known} to {msgtype} while recording")
         data = bytes(cdr)
-        layout = self._layouts.match(topic, data)
-        if layout is not None:  # the same layout as a message rosbags read: readable (known_layouts.py)
-            closes = layout.closes_episode(data)
-        else:
+        layout = self._layouts.match(topic, data)  # the layout of a message rosbags read: readable as it is
+        if layout is None:
             data, decoded, reencoded = make_rosbags_readable(data, msgtype, topic)
             if reencoded:
                 self.counters.reencoded[topic] = self.counters.reencoded.get(topic, 0) + 1
             else:
                 self._layouts.learn(topic, msgtype, decoded, data)
-            closes = msgtype == STEP_TYPE and closes_episode(decoded)
         t_ns = max(int(t_ns), self._last_t_ns + 1)
         self._last_t_ns = t_ns
         writer.write(topic, t_ns, data, sequence)
         split.messages[topic] = split.messages.get(topic, 0) + 1
         self.counters.messages[topic] = self.counters.messages.get(topic, 0) + 1
         split.payload_bytes += len(data)
-        if closes and msgtype == STEP_TYPE and is_step_topic(topic):
+        if (
+            msgtype == STEP_TYPE
+            and is_step_topic(topic)
+            and (layout.closes_episode(data) if layout is not None else closes_episode(decoded))
+        ):
             sim_id = sim_id_from_topic(topic) or "?"
             split.episodes[sim_id] = split.episodes.get(sim_id, 0) + 1
             self.counters.episodes[sim_id] = self.counters.episodes.get(sim_id, 0) + 1
@@ -273,10 +274,4 @@ def closes_episode(message: Any) -> bool:
     it counts episodes for splitting and never validates: the learner's assembly does that on reading.
     """
     data = message.data
-    return any(
-        dim.label in ("terminated", "truncated")
-        and dim.size == 1
-        and 0 <= dim.stride < len(data)
-        and data[dim.stride] == 1.0
-        for dim in message.layout.dim
-    )
+    return any(data[stride] == 1.0 for stride in episode_end_strides(message.layout.dim, len(data)))
