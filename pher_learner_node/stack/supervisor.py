@@ -8,7 +8,10 @@ so a respawned sim gets fresh episode ids and seeds and a respawned learner resu
 Any other unexpected exit is a failure of the run, and so is an exit with :data:`EXIT_CONFIG_ERROR`
 (2, a bad parameter or input: a respawn would fail the same way), whatever the role; its event carries
 the child's last error line from its log. Each child also asks the kernel for SIGTERM when the
-supervisor dies (``PR_SET_PDEATHSIG``), so even a SIGKILLed run_stack leaves no orphans.
+supervisor dies (``PR_SET_PDEATHSIG``), and a :class:`~pher_learner_node.stack.guardian.Guardian` process
+told of every child finishes the stop should the supervisor die first: SIGTERM, then after the child's
+``stop_timeout_s`` SIGABRT, then SIGKILL. So even a SIGKILLed run_stack leaves no orphans, not even a
+child hung with the GIL held, whose Python SIGTERM handler can never run.
 
 :meth:`Supervisor.stop` sends SIGINT (the nodes' clean shutdown) to every child and waits up to each
 child's ``stop_timeout_s``. A child still running then gets SIGABRT: the children run with
@@ -29,6 +32,8 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from enum import Enum
 from pathlib import Path
+
+from pher_learner_node.stack.guardian import Guardian
 
 ArgvFactory = Callable[[int], Sequence[str]]
 EXIT_CONFIG_ERROR = 2
@@ -108,6 +113,7 @@ class Supervisor:
         self.max_respawns = max_respawns
         self.status_path = status_path
         self.stopping = False
+        self._guardian: Guardian | None = None
 
     def _start(self, state: ChildState) -> None:
         self.log_dir.mkdir(parents=True, exist_ok=True)
@@ -126,6 +132,9 @@ class Supervisor:
             )
         state.pids.append(state.process.pid)
         state.started_at = time.monotonic()
+        if self._guardian is None:
+            self._guardian = Guardian(self.log_dir / "guardian.log", self.env)
+        self._guardian.watch(state.process.pid, state.spec.stop_timeout_s)
 
     def start(self, names: Sequence[str] | None = None) -> None:
         for name in names if names is not None else list(self.children):
@@ -182,6 +191,8 @@ class Supervisor:
                 codes[state.spec.name] = _abort(process)
             _kill_group(process.pid)
             state.exit_codes.append(int(process.returncode))
+        if self._guardian is not None:
+            self._guardian.close()
         self.write_status(final=codes)
         return codes
 

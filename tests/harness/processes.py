@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import itertools
 import os
 import signal
 import subprocess
@@ -13,24 +14,55 @@ from pathlib import Path
 
 from rclpy.node import Node
 
+MARKER = "PHER_TEST_PROCESS"
+"""An environment variable every NodeProcess gets, with a value of its own; its descendants inherit it."""
+_markers = itertools.count()
+
+
+def marked_processes(value: str) -> list[int]:
+    """Pids of the live processes whose environment has ``PHER_TEST_PROCESS=value``."""
+    needle = f"{MARKER}={value}".encode()
+    found = []
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit() or int(entry) == os.getpid():
+            continue
+        try:
+            with open(f"/proc/{entry}/environ", "rb") as handle:
+                variables = handle.read().split(b"\0")
+        except OSError:
+            continue
+        if needle in variables:
+            found.append(int(entry))
+    return found
+
 
 class NodeProcess:
-    """A node process whose stdout+stderr go to a log file; stop() is idempotent."""
+    """A node process whose stdout+stderr go to a log file; stop() is idempotent.
+
+    stop() also SIGKILLs every process that still carries this one's marker, wherever it went: run_stack's
+    children run in sessions of their own, so a killpg of run_stack does not reach them, and a test that
+    SIGKILLs run_stack must not leave a node running into the next test on the same ROS domain id.
+    """
 
     def __init__(self, args: Sequence[str], name: str, log_dir: Path, env: dict[str, str] | None = None) -> None:
         self.args = list(args)
         self.name = name
         self.log_path = log_dir / f"{name}.log"
         self._log = open(self.log_path, "wb")  # noqa: SIM115 - closed in stop()
+        self.marker = f"{os.getpid()}-{next(_markers)}"
+        environment = dict(env if env is not None else os.environ)
+        environment[MARKER] = self.marker
         self.process = subprocess.Popen(
             self.args,
             stdout=self._log,
             stderr=subprocess.STDOUT,
             stdin=subprocess.DEVNULL,
-            env=env if env is not None else dict(os.environ),
+            env=environment,
             start_new_session=True,
         )
         self.pid = self.process.pid
+        self.leftovers: list[int] = []
+        """What stop() found still running under this process's marker (and killed)."""
 
     @classmethod
     def python_module(
@@ -67,6 +99,10 @@ class NodeProcess:
         finally:
             with contextlib.suppress(ProcessLookupError, PermissionError):
                 os.killpg(self.pid, signal.SIGKILL)  # children of the node, if any
+            self.leftovers = marked_processes(self.marker)
+            for pid in self.leftovers:  # descendants in sessions of their own (run_stack's nodes)
+                with contextlib.suppress(ProcessLookupError, PermissionError):
+                    os.kill(pid, signal.SIGKILL)
             self._log.close()
         return self.process.returncode
 

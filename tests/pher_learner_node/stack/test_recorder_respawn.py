@@ -1,7 +1,8 @@
-"""Issue 16 end to end: a SIGKILLed recorder is respawned, the run finishes, reindex recovers the killed split.
+"""Issue 16 end to end: a SIGKILLed recorder is respawned, the run goes on, reindex recovers the killed split.
 
 run_stack with ``--record``, every node a real process, real MuJoCo, real DDS. The recorder is SIGKILLed
-mid-episode. The run must finish; supervisor.json counts the respawn; summary.json counts the messages
+mid-episode. The run must go on until the respawned recorder records again, then stop cleanly on SIGINT;
+supervisor.json counts the respawn; summary.json counts the messages
 the recorder missed. After ``pher-bag reindex`` every episode that closed more than one chunk period
 before the kill is in the bag, bit for bit equal to what the learner stored; the report names the
 incomplete ones; an episode the recorder itself lost records of while it was alive (it can fall behind on
@@ -55,12 +56,19 @@ def episodes_in_sequence_gaps(split: Path) -> set[int]:
     return covered
 
 
+def respawn_received(log: Path, topic: str) -> bool:
+    """Whether the recorder's log shows its first respawn receiving ``topic`` (pher-record logs each topic's first)."""
+    parts = log.read_text(errors="replace").split("===== respawn 1 =====") if log.is_file() else []
+    return len(parts) == 2 and f"first message on {topic}" in parts[1]
+
+
 def test_killed_recorder_is_respawned_and_reindex_recovers_its_split(ros_node: Any, spawn: Any, tmp_path: Path) -> None:
     node = ros_node
     run_dir, bag = tmp_path / "run", tmp_path / "bag"
-    # 3 epochs: on an idle machine a 1-epoch run ended (13 s) before the respawned recorder had received
-    # a message, so it had nothing to count the missed ones against (a CI failure)
-    stack_argv = [sys.executable, RUN_STACK, "--env", "FetchReach-v4", "--epochs", "3", "--num-sims", "1",
+    # More epochs than the test needs: it stops the run itself (SIGINT) once the respawned recorder has
+    # received a step record. A respawned recorder that has received nothing has nothing to count the missed
+    # messages against; a run that ended first (1 epoch, 13 s, idle; then 3 epochs beside a grid) failed CI twice.
+    stack_argv = [sys.executable, RUN_STACK, "--env", "FetchReach-v4", "--epochs", "20", "--num-sims", "1",
                   "--out", str(run_dir), "--record", str(bag), "--no-progress", "--no-plot"]  # fmt: skip
     shm_before = fastdds_files()
     stack = spawn(stack_argv, "run_stack")
@@ -87,10 +95,16 @@ def test_killed_recorder_is_respawned_and_reindex_recovers_its_split(ros_node: A
     killed_at = time.time()
     cut_episode = max(closed_at) + 1  # the episode in progress at the kill
     assert spin_until(node, lambda: children(run_dir)["recorder"]["respawns"] >= 1, 30.0)
+    recorder_log = run_dir / "logs" / "recorder.log"
+    assert spin_until(node, lambda: respawn_received(recorder_log, step_topic("fetch_reach_0")), 120.0), (
+        recorder_log.read_text(errors="replace")[-3000:]
+    )
+    spin_until(node, lambda: False, 2.5)  # the recorder's 1 Hz diagnostics carry its counts to run_stack
+    stack.send(signal.SIGINT)
     code = stack.wait(timeout=400)
     assert code == 0, stack.log()[-3000:]
     summary = json.loads((run_dir / "summary.json").read_text())
-    assert summary["reason"] == "finished" and summary["respawns"]["recorder"] == 1
+    assert summary["reason"] == "interrupted" and summary["respawns"]["recorder"] == 1
     recorder = children(run_dir)["recorder"]
     assert recorder["exit_codes"][0] == -signal.SIGKILL and len(recorder["pids"]) == 2
     missed = summary["dropped_messages"].get("pher_recorder", {})

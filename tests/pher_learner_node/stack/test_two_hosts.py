@@ -29,6 +29,9 @@ from pathlib import Path
 
 import pytest
 
+from pher_learner_node.stack.guardian import ABORT_GRACE_S
+from tests.harness.processes import marked_processes
+
 pytestmark = pytest.mark.dds
 ROOT = Path(__file__).resolve().parents[3]
 RUN_STACK = str(ROOT / "scripts" / "run_stack.py")
@@ -281,6 +284,12 @@ def test_a_sims_host_that_disappears_costs_only_its_open_episodes(ros_node, spaw
     assert spin_until(ros_node, lambda: bool(hosts) and hosts[-1].get("hostb", 0) >= 4, 120.0), learner.log()[-2000:]
     sims.send(signal.SIGKILL)
     sims.wait(timeout=10)
+    # the orphans stop on their own (the kernel's SIGTERM, then the guardian's escalation): none may live on
+    # into the next test on this domain id (session 9: a sim hung with the GIL held did, until SIGKILLed)
+    deadline = time.monotonic() + 10.0 + ABORT_GRACE_S + 5.0
+    while marked_processes(sims.marker) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not marked_processes(sims.marker), [log.read_text() for log in (tmp_path / "sims").glob("**/guardian.log")]
     before = stats[-1]
     # host b's sims were mid-episode (lockstep never rests between episodes): dropped once gone from the graph
     assert spin_until(ros_node, lambda: stats[-1].dropped_incomplete >= before.dropped_incomplete + 1, 30.0), stats[-1]

@@ -1,0 +1,159 @@
+"""The guardian finishes a stop the supervisor could not: real child processes, one hung with the GIL held."""
+
+from __future__ import annotations
+
+import io
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from pher_learner_node.stack.guardian import ABORT_GRACE_S, Watched, finish_stop, parse_line
+
+# Installs a Python SIGTERM handler, as every node does, then blocks on a futex with the GIL held
+# (ctypes.PyDLL keeps the GIL across the call; relocking a normal pthread mutex never returns): the
+# C-level handler notes the signal, but the Python handler never runs. This is the hang of the orphaned sim.
+HUNG_WITH_GIL = (
+    "import ctypes, signal, sys\n"
+    "signal.signal(signal.SIGTERM, lambda *a: sys.exit(0))\n"
+    "print('up', flush=True)\n"
+    "libc = ctypes.PyDLL(None)\n"
+    "mutex = ctypes.create_string_buffer(64)\n"
+    "libc.pthread_mutex_lock(mutex)\n"
+    "libc.pthread_mutex_lock(mutex)\n"
+)
+POLITE = "import signal, sys, time; signal.signal(signal.SIGTERM, lambda *a: sys.exit(0)); print('up', flush=True); time.sleep(60)"
+DEAF = (
+    "import signal, time; signal.signal(signal.SIGTERM, signal.SIG_IGN); signal.signal(signal.SIGABRT, signal.SIG_IGN); "
+    "print('up', flush=True); time.sleep(60)"
+)
+
+
+def start(code: str) -> subprocess.Popen[bytes]:
+    process = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, start_new_session=True)
+    assert process.stdout is not None and process.stdout.readline() == b"up\n"
+    return process
+
+
+def test_parse_line_accepts_pid_and_timeout_and_rejects_the_rest() -> None:
+    assert parse_line("123 10.0\n") == (123, 10.0)
+    for bad in ("", "123", "123 1 2", "x 1", "0 1", "5 -1", "5 nan"):
+        with pytest.raises(ValueError):
+            parse_line(bad)
+
+
+def test_a_child_that_stops_on_sigterm_gets_nothing_more() -> None:
+    process = start(POLITE)
+    watched = Watched.open(process.pid, 10.0)
+    assert watched is not None and watched.alive()
+    log = io.StringIO()
+    began = time.monotonic()
+    assert finish_stop([watched], log) == 1
+    assert process.wait(timeout=5) == 0  # its own handler ran: a clean exit, well inside the timeout
+    assert time.monotonic() - began < 5.0
+    assert "SIGABRT" not in log.getvalue()
+
+
+def test_a_child_hung_with_the_gil_held_is_aborted_after_its_stop_timeout() -> None:
+    """Regression (session 9): an orphaned sim blocked on a futex with the GIL held ignored SIGTERM for good;
+    nothing escalated, and it went on publishing on a domain id the next test reused."""
+    process = start(HUNG_WITH_GIL)
+    os.kill(process.pid, signal.SIGTERM)
+    with pytest.raises(subprocess.TimeoutExpired):
+        process.wait(timeout=1.0)  # the hang is real: SIGTERM alone does not end it
+    watched = Watched.open(process.pid, 0.5)
+    assert watched is not None
+    log = io.StringIO()
+    began = time.monotonic()
+    finish_stop([watched], log)
+    assert process.wait(timeout=5) == -signal.SIGABRT
+    assert 0.5 <= time.monotonic() - began < 0.5 + ABORT_GRACE_S
+    assert "SIGABRT" in log.getvalue() and "SIGKILL" not in log.getvalue()
+
+
+def test_a_child_deaf_to_sigabrt_is_killed_with_its_group() -> None:
+    process = start(DEAF)
+    watched = Watched.open(process.pid, 0.2)
+    assert watched is not None
+    log = io.StringIO()
+    finish_stop([watched], log)
+    assert process.wait(timeout=5) == -signal.SIGKILL
+    assert "SIGKILL" in log.getvalue()
+
+
+def test_children_already_gone_need_no_stop() -> None:
+    process = start(POLITE)
+    watched = Watched.open(process.pid, 10.0)
+    process.kill()
+    process.wait()
+    log = io.StringIO()
+    assert watched is not None and finish_stop([watched], log) == 0
+    assert log.getvalue() == ""
+
+
+def test_a_killed_supervisor_leaves_no_child_hung_with_the_gil(tmp_path: Path) -> None:
+    """Regression (session 9): run_stack SIGKILLed, its sim hung with the GIL held; the kernel's SIGTERM
+    (PR_SET_PDEATHSIG) did nothing and the orphan lived on. The guardian aborts it after its stop timeout."""
+    pid_file = tmp_path / "child.pid"
+    script = tmp_path / "supervise.py"
+    script.write_text(
+        "import os, sys, time\n"
+        "from pathlib import Path\n"
+        "from pher_learner_node.stack.supervisor import ChildRole, ChildSpec, Supervisor\n"
+        f"spec = ChildSpec('sim', ChildRole.SIM, lambda r: [sys.executable, '-c', {HUNG_WITH_GIL!r}], stop_timeout_s=1.0)\n"
+        f"s = Supervisor([spec], Path({str(tmp_path)!r}), dict(os.environ))\n"
+        "s.start()\n"
+        f"Path({str(pid_file)!r}).write_text(str(s.pid('sim')))\n"
+        "time.sleep(60)\n"
+    )
+    parent = subprocess.Popen([sys.executable, str(script)], env=dict(os.environ))
+    child = None
+    try:
+        deadline = time.monotonic() + 20
+        while time.monotonic() < deadline and "up" not in _text(tmp_path / "sim.log"):
+            time.sleep(0.05)
+        child = int(pid_file.read_text())
+        parent.kill()
+        parent.wait()
+        began = time.monotonic()
+        while time.monotonic() - began < 1.0 + ABORT_GRACE_S + 5 and _alive(child):
+            time.sleep(0.05)
+        assert not _alive(child), "the hung child outlived its supervisor"
+        assert time.monotonic() - began >= 0.9  # it had its stop timeout first
+        log = _text(tmp_path / "guardian.log")
+        assert "SIGTERM" in log and "SIGABRT" in log, log
+    finally:
+        parent.kill()
+        if child is not None and _alive(child):
+            os.kill(child, signal.SIGKILL)
+
+
+def test_a_normal_stop_ends_the_guardian_silently(tmp_path: Path) -> None:
+    from pher_learner_node.stack.supervisor import ChildRole, ChildSpec, Supervisor
+
+    sleeper = "import signal, sys, time; signal.signal(signal.SIGINT, lambda *a: sys.exit(0)); print('up', flush=True); time.sleep(60)"
+    supervisor = Supervisor(
+        [ChildSpec("sim", ChildRole.SIM, lambda r: [sys.executable, "-c", sleeper])], tmp_path, dict(os.environ)
+    )
+    supervisor.start()
+    guardian = supervisor._guardian
+    assert guardian is not None and guardian.process.poll() is None
+    supervisor.stop()
+    assert guardian.process.returncode == 0
+    assert _text(tmp_path / "guardian.log") == ""
+
+
+def _text(path: Path) -> str:
+    return path.read_text(errors="replace") if path.is_file() else ""
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as handle:
+            return handle.read().split(")")[-1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
