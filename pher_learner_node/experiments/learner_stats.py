@@ -1,0 +1,185 @@
+"""The learner's own statistics of a committed grid, per mode, against env steps: Q, |δ| and the losses.
+
+Where test success is all zeros (HandManipulateBlock at 1M of the published ~40M env steps) or where
+modes part (FetchSlide), these say what the critic is doing. Each ``progress.csv`` row holds, for its
+epoch, the mean over the epoch's cycles of each cycle's mean over its updates (``train_local``):
+
+* ``mean_q``: mean of Q(s, a) over the update batches (rewards are 0 or -1 per step, so Q ∈ [-1/(1-γ), 0]);
+* ``mean_abs_td``: mean |δ| = |y - Q(s, a)|, y = r + γ Q'(s', π'(s')); the quantity PER/PHER prioritise;
+* ``critic_loss``: the IS-weighted mean of δ² (weights 1 for ``uniform``);
+* ``actor_loss``: -mean Q(s, π(s)) (plus the action penalty).
+
+A mode's batches differ in what they sample (prioritised real rows, hindsight rows, IS weights), so these
+are statistics *of each mode's own batches*, not of one fixed state distribution: a lower mean |δ| under
+PHER can mean it samples what it has already fitted. Per seed ``s`` and epoch ``e`` the panel shows the
+trailing ``W``-epoch mean of the column, then per epoch the median and the 25-75 % band over seeds (the
+smoothing of :mod:`pher_learner_node.experiments.figure6`).
+"""
+
+from __future__ import annotations
+
+import csv
+import re
+from collections.abc import Sequence
+from dataclasses import dataclass
+from enum import Enum
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from pher_learner_node.experiments.aggregate import ResultsError
+from pher_learner_node.experiments.figures import MODE_COLOURS
+from pher_learner_node.experiments.report import RUNS
+from pher_learner_node.plotting import save_figure
+
+FloatArray = NDArray[np.float64]
+SEED_FOLDER = re.compile(r"^seed(\d+)$")
+
+
+class Statistic(Enum):
+    """A progress.csv column this figure can draw, with its axis label."""
+
+    TEST_SUCCESS = "test_success"
+    TRAIN_SUCCESS = "train_success"
+    MEAN_Q = "mean_q"
+    MEAN_ABS_TD = "mean_abs_td"
+    CRITIC_LOSS = "critic_loss"
+    ACTOR_LOSS = "actor_loss"
+
+    @property
+    def label(self) -> str:
+        return {
+            Statistic.TEST_SUCCESS: "test success",
+            Statistic.TRAIN_SUCCESS: "train success (exploring)",
+            Statistic.MEAN_Q: "mean Q(s, a) of the batches",
+            Statistic.MEAN_ABS_TD: "mean |δ| of the batches",
+            Statistic.CRITIC_LOSS: "critic loss (IS-weighted mean δ²)",
+            Statistic.ACTOR_LOSS: "actor loss (-mean Q(s, π(s)))",
+        }[self]
+
+
+DEFAULT_STATISTICS = (Statistic.TEST_SUCCESS, Statistic.MEAN_Q, Statistic.MEAN_ABS_TD, Statistic.CRITIC_LOSS)
+
+
+@dataclass(frozen=True)
+class SeedSeries:
+    """One run's env steps and one column, per epoch."""
+
+    mode: str
+    seed: int
+    env_steps: FloatArray
+    values: FloatArray
+
+
+@dataclass(frozen=True)
+class StatBand:
+    """One mode's median and 25-75 % band of a smoothed column over its seeds, per common epoch."""
+
+    mode: str
+    seeds: int
+    env_steps: FloatArray
+    median: FloatArray
+    lower: FloatArray
+    upper: FloatArray
+
+
+def read_series(path: Path, mode: str, seed: int, statistic: Statistic) -> SeedSeries:
+    """One column of a ``progress.csv``; ResultsError for a missing column or a non-numeric value."""
+    try:
+        with open(path, newline="") as handle:
+            reader = csv.DictReader(handle)
+            rows = list(reader)
+            columns = reader.fieldnames or []
+    except OSError as error:
+        raise ResultsError(f"cannot read {path}: {error}") from error
+    for name in ("env_steps", statistic.value):
+        if name not in columns:
+            raise ResultsError(f"{path} lacks column {name!r} (has {columns})")
+    try:
+        steps = np.array([float(row["env_steps"]) for row in rows])
+        values = np.array([float(row[statistic.value]) for row in rows])
+    except (TypeError, ValueError) as error:
+        raise ResultsError(f"{path}: a non-numeric value: {error}") from error
+    return SeedSeries(mode, seed, steps, values)
+
+
+def trailing_mean(values: FloatArray, window: int) -> FloatArray:
+    """``mean(v[e-W+1..e])`` per epoch ``e`` (fewer at the start); NaN epochs (no update yet) are skipped."""
+    if window < 1:
+        raise ResultsError(f"window must be >= 1 epoch, got {window}")
+    finite = np.isfinite(values)
+    sums = np.concatenate(([0.0], np.cumsum(np.where(finite, values, 0.0))))
+    counts = np.concatenate(([0], np.cumsum(finite)))
+    ends = np.arange(1, len(values) + 1)
+    starts = np.maximum(0, ends - window)
+    count = counts[ends] - counts[starts]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(count > 0, (sums[ends] - sums[starts]) / np.maximum(count, 1), np.nan)
+
+
+def stat_bands(
+    results_dir: Path, statistic: Statistic, window: int, modes: Sequence[str] | None = None
+) -> list[StatBand]:
+    """Per mode (in ``MODE_COLOURS`` order), the band of ``statistic`` over the epochs every run has."""
+    root = results_dir / RUNS
+    if not root.is_dir():
+        raise ResultsError(f"no {root} folder: nothing to plot")
+    found = sorted(path.name for path in root.iterdir() if path.is_dir())
+    chosen = [mode for mode in modes if mode in found] if modes is not None else found
+    series = [
+        read_series(run / "progress.csv", mode, int(match.group(1)), statistic)
+        for mode in chosen
+        for run in sorted((root / mode).iterdir())
+        if (match := SEED_FOLDER.match(run.name)) and (run / "progress.csv").is_file()
+    ]
+    series = [item for item in series if len(item.values)]
+    if not series:
+        raise ResultsError(f"{results_dir}: no run with a finished epoch")
+    shortest = min(len(item.values) for item in series)
+    order = sorted({item.mode for item in series},
+                   key=lambda mode: (list(MODE_COLOURS).index(mode) if mode in MODE_COLOURS else len(MODE_COLOURS), mode))  # fmt: skip
+    bands = []
+    for mode in order:
+        runs = [item for item in series if item.mode == mode]
+        smoothed = np.stack([trailing_mean(item.values[:shortest], window) for item in runs])
+        steps = np.stack([item.env_steps[:shortest] for item in runs])
+        with np.errstate(invalid="ignore"):
+            lower, median, upper = np.nanpercentile(smoothed, [25.0, 50.0, 75.0], axis=0)
+        bands.append(StatBand(mode, len(runs), np.median(steps, axis=0), median, lower, upper))
+    return bands
+
+
+def plot_learner_stats(
+    results_dir: Path,
+    out_png: str | Path,
+    window: int,
+    statistics: Sequence[Statistic] = DEFAULT_STATISTICS,
+    modes: Sequence[str] | None = None,
+    title: str = "",
+) -> Path:
+    """One panel per statistic (two per row), every mode's band; returns the PNG's path."""
+    if not statistics:
+        raise ResultsError("no statistic to plot")
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    columns = min(2, len(statistics))
+    rows = (len(statistics) + columns - 1) // columns
+    figure, axes = plt.subplots(rows, columns, figsize=(6.4 * columns, 4.0 * rows), squeeze=False)
+    for axis, statistic in zip(axes.flat, statistics, strict=False):
+        for item in stat_bands(results_dir, statistic, window, modes):
+            colour = MODE_COLOURS.get(item.mode)
+            axis.plot(item.env_steps, item.median, color=colour, label=f"{item.mode} (n={item.seeds})", linewidth=1.6)
+            axis.fill_between(item.env_steps, item.lower, item.upper, color=colour, alpha=0.18, linewidth=0)
+        axis.set_title(statistic.label, fontsize="medium")
+        axis.set_xlabel("env steps")
+        axis.ticklabel_format(axis="x", style="sci", scilimits=(3, 3))
+        axis.grid(alpha=0.3)
+        axis.legend(loc="best", fontsize="small")
+    for axis in list(axes.flat)[len(statistics) :]:
+        axis.set_visible(False)
+    heading = title or f"{results_dir.name}: learner statistics, {window}-epoch mean (median, 25-75 % over seeds)"
+    return save_figure(figure, out_png, heading)
