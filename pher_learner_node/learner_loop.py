@@ -48,6 +48,7 @@ from pher_learner_node.params import flatten
 from pher_learner_node.run_csv import write_csv
 from pher_learner_node.tensorboard_log import TensorBoardLog
 from pher_msgs_py import LearnerStats, WeightsPayload
+from pher_msgs_py.weights import INCARNATION_KEY
 
 CSV_COLUMNS = (
     "epoch", "env_steps", "updates", "episodes", "test_success", "train_success", "mean_q",
@@ -140,6 +141,9 @@ class LearnerLoop:
         self.boundaries = 0
         """Epochs whose training is complete."""
         self.weights_version = 0
+        self.incarnation_ns = time.time_ns()
+        """This process's start: orders its weights after every earlier learner's (``WeightsPayload.order``);
+        not restored from a checkpoint, whose ``weights_version`` may be below what a predecessor published."""
         self.test_success = math.nan
         self.test_episodes = 0
         self.episodes_ignored = 0
@@ -250,6 +254,7 @@ class LearnerLoop:
             "eval_episodes": (self.config.train.test_episodes - len(active.successes)) if active is not None else 0,
             "env_id": self.config.train.env_id,
             "training_done": int(self.training_done),
+            INCARNATION_KEY: self.incarnation_ns,
         }
         self.publish_weights(WeightsPayload(self.weights_version, dict(tensors), metadata))
 

@@ -76,6 +76,9 @@ class RejectReason(Enum):
     UNKNOWN_SIM = "unknown_sim"
     MALFORMED_WEIGHTS = "malformed_weights"
     MISMATCHED_WEIGHTS = "mismatched_weights"
+    STALE_WEIGHTS = "stale_weights"
+    """Validly decoded (and signed) weights that order before the loaded ones (``WeightsPayload.order``):
+    a replayed or late payload, or one of a learner older than the loaded one's."""
 
 
 class NumpyActor:
@@ -176,6 +179,8 @@ class PolicyCore:
         self._eval_admitted: dict[str, int] = {}
         self.training_done = False
         """The learner stored its last training episode (weights metadata ``training_done``)."""
+        self.loaded_order: tuple[int, int] | None = None
+        """``WeightsPayload.order`` of the loaded weights; an older payload is rejected as stale."""
         self._backlog: int | None = None
         self._finished_since_payload = 0
         self._payload_time_s = 0.0
@@ -327,13 +332,19 @@ class PolicyCore:
         return self.load_payload(payload, now_s)
 
     def load_payload(self, payload: WeightsPayload, now_s: float | None = None) -> bool:
+        """Load ``payload`` unless it orders before the loaded one (:attr:`WeightsPayload.order`) or does not fit."""
         assert self.policy is not None
+        if self.loaded_order is not None and payload.order < self.loaded_order:
+            self.counters.weights_rejected += 1
+            self.counters.rejected[RejectReason.STALE_WEIGHTS] += 1
+            return False
         try:
             self.policy.load_tensors(payload.tensors)
         except ValueError:
             self.counters.weights_rejected += 1
             self.counters.rejected[RejectReason.MISMATCHED_WEIGHTS] += 1
             return False
+        self.loaded_order = payload.order
         self.train_actor = NumpyActor(self.policy)
         self.counters.weights_loaded += 1
         self.counters.weights_version = payload.version

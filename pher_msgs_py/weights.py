@@ -25,6 +25,15 @@ Signed (authenticated) weights carry a third segment,
 the HMAC-SHA256 of manifest and payload under the stack's shared key (:mod:`pher_msgs_py.stack_key`).
 ``from_msg(message, key)`` with a key rejects an unsigned or wrongly signed message
 (:attr:`Violation.SIGNATURE`) before it parses anything; without a key the tag is not checked.
+
+Order. A signature proves who made a payload, not that it is the newest: a recorded payload of the same
+learner is validly signed forever. So every payload is ordered by :attr:`WeightsPayload.order`,
+``(incarnation_ns, version)`` compared lexicographically. ``version`` counts the payloads of one learner
+process; ``metadata["incarnation_ns"]`` (:data:`INCARNATION_KEY`) is that process's start, wall-clock
+nanoseconds, so a respawned learner, which resumes ``version`` from an older checkpoint (possibly below what
+its predecessor published), still orders after every payload of its predecessor. A payload without the
+key orders as incarnation 0 (before any learner that sets it). A consumer that has loaded order ``o``
+loads only payloads of order ``>= o`` (equal: the same payload again, e.g. a latched re-read).
 """
 
 from __future__ import annotations
@@ -174,6 +183,10 @@ class WeightsManifest:
         )
 
 
+INCARNATION_KEY = "incarnation_ns"
+"""Metadata key: the publishing learner process's start, ``time.time_ns()`` (see "Order" above)."""
+
+
 @dataclass(frozen=True, eq=False)
 class WeightsPayload:
     """Named tensors (float32 or float64 numpy arrays, in order) plus a version and free metadata."""
@@ -181,6 +194,12 @@ class WeightsPayload:
     version: int
     tensors: Mapping[str, npt.NDArray[Any]]
     metadata: Mapping[str, MetadataValue] = field(default_factory=dict)
+
+    @property
+    def order(self) -> tuple[int, int]:
+        """``(incarnation_ns, version)``: a newer payload orders higher (module docstring, "Order")."""
+        incarnation = self.metadata.get(INCARNATION_KEY, 0)
+        return (incarnation if isinstance(incarnation, int) and not isinstance(incarnation, bool) else 0, self.version)
 
     def manifest_and_payload(self) -> tuple[WeightsManifest, bytes]:
         entries = []

@@ -178,7 +178,7 @@ def test_no_test_episodes_gives_nan_success(episodes: list) -> None:
 
 def test_checkpoint_resume_continues_counters_rows_and_the_core(episodes: list, tmp_path: Path) -> None:
     cfg = config(epochs=3, test_episodes=1)
-    loop, _ = make_loop(cfg, tmp_path)
+    loop, first = make_loop(cfg, tmp_path)
     for episode in episodes[:5]:
         loop.submit_training(episode)
     drain(loop)
@@ -192,6 +192,9 @@ def test_checkpoint_resume_continues_counters_rows_and_the_core(episodes: list, 
     assert (resumed.epoch, resumed.episodes_stored, resumed.core.updates) == (1, 5, 7)
     assert resumed.rows == loop.rows
     assert published and published[-1].metadata["eval_round"] == 0  # the resumed actor goes out at once
+    # a policy must load it: it orders after everything its predecessor published (its version comes from
+    # the checkpoint, and a predecessor that published past its last checkpoint had higher ones)
+    assert published[-1].order > max(payload.order for payload in first)
     for name, tensor in loop.core.policy_tensors().items():
         assert np.array_equal(published[-1].tensors[name], tensor)
     # both continue identically from here (same replay, priorities and RNG states)

@@ -15,6 +15,7 @@ from pher_learner_node.config import LearnerConfig, NetworkConfig
 from pher_learner_node.episode import EpisodeDims
 from pher_learner_node.policy_core import NumpyActor, PolicyCore, PolicyMode, RejectReason
 from pher_msgs_py import EnvSpec, JointCommand, StepRecord, WeightsPayload
+from pher_msgs_py.weights import INCARNATION_KEY
 
 DIMS = EpisodeDims(10, 3, 4)
 CONFIG = LearnerConfig(network=NetworkConfig(hidden_size=16, hidden_layers=2))
@@ -275,3 +276,37 @@ def test_no_new_training_episodes_once_the_learner_is_done() -> None:
     core.on_step("train_0", record(0, 0).to_msg(), 0.0)
     core.on_step("eval_0", record(0, 0).to_msg(), 0.0)
     assert [sim for sim, _, _ in core.act_pending()] == ["eval_0"]  # the last evaluation still runs
+
+
+def _with_incarnation(payload: WeightsPayload, incarnation_ns: int) -> WeightsPayload:
+    return WeightsPayload(payload.version, payload.tensors, {**payload.metadata, INCARNATION_KEY: incarnation_ns})
+
+
+def test_a_replayed_or_older_payload_is_rejected_as_stale_and_a_respawned_learner_is_not() -> None:
+    """Regression (noted since session 5): the policy loaded any validly signed payload, so a replayed one
+    (or a late one) rolled its actor back. Payloads now order by (incarnation_ns, version)."""
+    core = make_core(train=1)
+    first = _with_incarnation(trained_payload(5, seed=3), 1_000)
+    assert core.load_payload(first)
+    loaded = core.train_actor
+    replayed = _with_incarnation(trained_payload(3, seed=4), 1_000)
+    assert not core.load_payload(replayed)
+    assert core.counters.rejected[RejectReason.STALE_WEIGHTS] == 1 and core.counters.weights_version == 5
+    assert core.train_actor is loaded  # the loaded actor is kept
+    assert core.load_payload(first)  # the same payload again (a latched re-read) still loads
+    # a respawned learner resumes an older checkpoint's version, but its incarnation is newer
+    respawned = _with_incarnation(trained_payload(2, seed=5), 2_000)
+    assert core.load_payload(respawned) and core.counters.weights_version == 2
+    assert not core.load_payload(_with_incarnation(trained_payload(9, seed=6), 1_000))  # the dead learner's
+    assert not core.load_payload(trained_payload(50, seed=6))  # no incarnation: orders as 0
+    assert core.counters.rejected[RejectReason.STALE_WEIGHTS] == 3 and core.counters.weights_rejected == 3
+
+
+def test_payload_order_reads_the_incarnation_and_ignores_a_malformed_one() -> None:
+    payload = trained_payload(7)
+    assert payload.order == (0, 7)
+    assert _with_incarnation(payload, 123).order == (123, 7)
+    assert WeightsPayload(7, payload.tensors, {INCARNATION_KEY: "123"}).order == (0, 7)
+    assert WeightsPayload(7, payload.tensors, {INCARNATION_KEY: 1.5}).order == (0, 7)
+    message = _with_incarnation(payload, 1_765_000_000_000_000_000).to_msg()
+    assert WeightsPayload.from_msg(message).order == (1_765_000_000_000_000_000, 7)  # survives the wire
