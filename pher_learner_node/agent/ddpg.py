@@ -17,6 +17,7 @@ or the hand-written gradients of :mod:`pher_learner_node.agent.fused_update` (sa
 from __future__ import annotations
 
 import copy
+import warnings
 from collections.abc import Mapping
 from typing import Any
 
@@ -27,7 +28,7 @@ import torch
 from pher_learner_node.agent import fused_update
 from pher_learner_node.agent.networks import Actor, Critic
 from pher_learner_node.agent.normalizer import Normalizer
-from pher_learner_node.agent.precision import update_precision
+from pher_learner_node.agent.precision import bf16_supported, emulation_warning, update_precision
 from pher_learner_node.config import DDPGConfig, MatmulPrecision, NetworkConfig, UpdatePath
 from pher_learner_node.episode import EpisodeDims
 from pher_learner_node.replay.her import TransitionBatch
@@ -39,6 +40,9 @@ class DDPG:
     """Actor, critic, their targets, optimizers and the observation/goal normalizers."""
 
     def __init__(self, config: DDPGConfig, network: NetworkConfig, dims: EpisodeDims) -> None:
+        warning = emulation_warning(config.matmul_precision, bf16_supported())
+        if warning is not None:
+            warnings.warn(warning, RuntimeWarning, stacklevel=2)
         self.config = config
         self.dims = dims
         self.actor = Actor(dims, network)

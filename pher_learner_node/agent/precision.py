@@ -35,6 +35,19 @@ def bf16_supported() -> bool:
     return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
 
 
+def emulation_warning(precision: MatmulPrecision, native_bf16: bool) -> str | None:
+    """The warning for a bf16/bf32 setting on a CPU without native bf16 (None where there is nothing to say).
+
+    Without AVX512-BF16 or AMX, oneDNN emulates bf16 through float32 conversions, so the default
+    ``bf16`` update is slower than ``fp32`` there (its speed-up was measured on AMX; docs/performance.md).
+    """
+    if precision is MatmulPrecision.FP32 or native_bf16:
+        return None
+    return (f"ddpg.matmul_precision {precision.value}: this CPU has no native bf16 (AVX512-BF16 or AMX), so "
+            f"bf16 GEMMs are emulated and slower than fp32; pass --ddpg.matmul_precision fp32 "
+            f"(-p ddpg.matmul_precision:=fp32 on the learner node) for speed")  # fmt: skip
+
+
 @contextlib.contextmanager
 def _bf32() -> Iterator[None]:
     matmul: Any = torch.backends.mkldnn.matmul  # type: ignore[attr-defined]  # torch >= 2.9, untyped

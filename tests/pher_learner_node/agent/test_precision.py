@@ -11,7 +11,7 @@ import pytest
 import torch
 
 from pher_learner_node.agent.ddpg import DDPG
-from pher_learner_node.agent.precision import bf16_supported, update_precision
+from pher_learner_node.agent.precision import bf16_supported, emulation_warning, update_precision
 from pher_learner_node.config import DDPGConfig, LearnerConfig, MatmulPrecision, NetworkConfig, UpdatePath
 from pher_learner_node.episode import EpisodeDims
 from pher_learner_node.params import add_arguments, flatten, overrides_from_args, unflatten, unflatten_recorded
@@ -99,6 +99,31 @@ def test_this_cpu_runs_bf16_natively() -> None:
     """The default is bf16 because this machine has AMX / AVX512-BF16 (facts.md); on a CPU without
     native bf16 the default would be the slow choice, so say so loudly here."""
     assert bf16_supported()
+
+
+def test_a_bf16_setting_without_native_bf16_is_warned_about_with_the_fix() -> None:
+    """Noted since session 8: the default (bf16) is slower than fp32 on a CPU without native bf16, silently."""
+    for precision in MatmulPrecision:
+        assert emulation_warning(precision, native_bf16=True) is None
+    assert emulation_warning(MatmulPrecision.FP32, native_bf16=False) is None
+    for precision in (MatmulPrecision.BF16, MatmulPrecision.BF32):
+        message = emulation_warning(precision, native_bf16=False)
+        assert message is not None and f"matmul_precision {precision.value}" in message
+        assert "--ddpg.matmul_precision fp32" in message and "ddpg.matmul_precision:=fp32" in message
+
+
+def test_the_agent_warns_only_where_bf16_is_emulated() -> None:
+    import warnings
+
+    from pher_learner_node.agent.ddpg import DDPG
+    from pher_learner_node.episode import EpisodeDims
+
+    config = LearnerConfig()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        DDPG(config.ddpg, config.network, EpisodeDims(10, 3, 4))
+    emulated = [w for w in caught if issubclass(w.category, RuntimeWarning) and "no native bf16" in str(w.message)]
+    assert len(emulated) == (0 if bf16_supported() else 1)
 
 
 SETTINGS = [("ddpg.matmul_precision", p) for p in MatmulPrecision] + [("ddpg.update_path", u) for u in UpdatePath]
