@@ -25,7 +25,7 @@ import numpy as np
 import yaml
 
 from pher_learner_node.experiments.aggregate import Band, ResultsError, RunCurve, band, group_by_mode
-from pher_learner_node.experiments.figures import MODE_COLOURS
+from pher_learner_node.experiments.figures import MODE_COLOURS, draw_band, panel_grid
 from pher_learner_node.experiments.report import RUNS, load_runs
 from pher_learner_node.plotting import save_figure
 
@@ -105,19 +105,10 @@ def plot_figure6(panels: Sequence[TaskPanel], out_png: str | Path, window: int, 
     """One panel per task, side by side (two per row beyond two tasks); returns the PNG's path."""
     if not panels:
         raise ResultsError("no task to plot")
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    columns = min(2, len(panels))
-    rows = (len(panels) + columns - 1) // columns
-    figure, axes = plt.subplots(rows, columns, figsize=(6.4 * columns, 4.2 * rows), squeeze=False)
-    for axis, panel in zip(axes.flat, panels, strict=False):
+    figure, axes = panel_grid(len(panels), 4.2)
+    for axis, panel in zip(axes, panels, strict=True):
         for item in panel.bands:
-            colour = MODE_COLOURS.get(item.mode)
-            axis.plot(item.env_steps, item.median, color=colour, label=f"{item.mode} (n={item.seeds})", linewidth=1.8)
-            axis.fill_between(item.env_steps, item.lower, item.upper, color=colour, alpha=0.18, linewidth=0)
+            draw_band(axis, item.mode, item.seeds, item.env_steps, item.median, item.lower, item.upper)
         axis.set_title(panel.title, fontsize="medium")
         axis.set_xlabel("env steps")
         axis.set_ylabel(f"test success, {window}-epoch mean (median, 25-75 %)")
@@ -126,6 +117,4 @@ def plot_figure6(panels: Sequence[TaskPanel], out_png: str | Path, window: int, 
         axis.ticklabel_format(axis="x", style="sci", scilimits=(3, 3))
         axis.grid(alpha=0.3)
         axis.legend(loc="upper left", fontsize="small")
-    for axis in list(axes.flat)[len(panels) :]:
-        axis.set_visible(False)
     return save_figure(figure, out_png, title)

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 from pher_learner_node.experiments.aggregate import Band, RunCurve
 from pher_learner_node.plotting import save_figure
@@ -20,6 +21,29 @@ MODE_COLOURS = {
     "pher_weighted_pairs": "tab:brown",
     "none": "tab:gray",
 }
+
+
+def panel_grid(count: int, height: float) -> tuple[Any, list[Any]]:
+    """A figure of ``count`` panels, two per row (one row for one or two), the unused cell hidden."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    columns = min(2, count)
+    rows = (count + columns - 1) // columns
+    figure, axes = plt.subplots(rows, columns, figsize=(6.4 * columns, height * rows), squeeze=False)
+    cells = list(axes.flat)
+    for axis in cells[count:]:
+        axis.set_visible(False)
+    return figure, cells[:count]
+
+
+def draw_band(axis: Any, mode: str, seeds: int, x: Any, median: Any, lower: Any, upper: Any) -> None:
+    """One mode's median line and 25-75 % band in its colour, labelled with its number of seeds."""
+    colour = MODE_COLOURS.get(mode)
+    axis.plot(x, median, color=colour, label=f"{mode} (n={seeds})", linewidth=1.8)
+    axis.fill_between(x, lower, upper, color=colour, alpha=0.18, linewidth=0)
 
 
 def plot_bands(bands: Sequence[Band], out_png: str | Path, title: str) -> Path:

@@ -29,7 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pher_learner_node.experiments.aggregate import ResultsError
-from pher_learner_node.experiments.figures import MODE_COLOURS
+from pher_learner_node.experiments.figures import MODE_COLOURS, draw_band, panel_grid
 from pher_learner_node.experiments.report import RUNS
 from pher_learner_node.plotting import save_figure
 
@@ -161,25 +161,14 @@ def plot_learner_stats(
     """One panel per statistic (two per row), every mode's band; returns the PNG's path."""
     if not statistics:
         raise ResultsError("no statistic to plot")
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    columns = min(2, len(statistics))
-    rows = (len(statistics) + columns - 1) // columns
-    figure, axes = plt.subplots(rows, columns, figsize=(6.4 * columns, 4.0 * rows), squeeze=False)
-    for axis, statistic in zip(axes.flat, statistics, strict=False):
+    figure, axes = panel_grid(len(statistics), 4.0)
+    for axis, statistic in zip(axes, statistics, strict=True):
         for item in stat_bands(results_dir, statistic, window, modes):
-            colour = MODE_COLOURS.get(item.mode)
-            axis.plot(item.env_steps, item.median, color=colour, label=f"{item.mode} (n={item.seeds})", linewidth=1.6)
-            axis.fill_between(item.env_steps, item.lower, item.upper, color=colour, alpha=0.18, linewidth=0)
+            draw_band(axis, item.mode, item.seeds, item.env_steps, item.median, item.lower, item.upper)
         axis.set_title(statistic.label, fontsize="medium")
         axis.set_xlabel("env steps")
         axis.ticklabel_format(axis="x", style="sci", scilimits=(3, 3))
         axis.grid(alpha=0.3)
         axis.legend(loc="best", fontsize="small")
-    for axis in list(axes.flat)[len(statistics) :]:
-        axis.set_visible(False)
     heading = title or f"{results_dir.name}: learner statistics, {window}-epoch mean (median, 25-75 % over seeds)"
     return save_figure(figure, out_png, heading)

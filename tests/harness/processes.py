@@ -19,6 +19,15 @@ MARKER = "PHER_TEST_PROCESS"
 _markers = itertools.count()
 
 
+def alive(pid: int) -> bool:
+    """True while ``pid`` exists and is not a zombie (the state field of /proc/<pid>/stat, after the name)."""
+    try:
+        with open(f"/proc/{pid}/stat") as handle:
+            return handle.read().rsplit(")", 1)[-1].split()[0] != "Z"
+    except (FileNotFoundError, ProcessLookupError):
+        return False
+
+
 def marked_processes(value: str) -> list[int]:
     """Pids of the live processes whose environment has ``PHER_TEST_PROCESS=value``."""
     needle = f"{MARKER}={value}".encode()

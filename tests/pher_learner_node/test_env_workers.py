@@ -15,6 +15,7 @@ import pytest
 from pher_learner_node.env_workers import EnvWorker, EnvWorkerError
 from pher_learner_node.episode import Episode
 from pher_learner_node.rollout import LockstepEnvs
+from tests.harness.processes import alive
 
 SEEDS = [5, 6, 7]
 
@@ -123,17 +124,8 @@ def test_workers_do_not_outlive_a_killed_trainer() -> None:
         os.kill(trainer.pid, signal.SIGKILL)
         trainer.wait(timeout=10)
         deadline = time.monotonic() + 20.0
-        while time.monotonic() < deadline and _alive(worker_pid):
+        while time.monotonic() < deadline and alive(worker_pid):
             time.sleep(0.1)
-        assert not _alive(worker_pid), f"env worker {worker_pid} outlived its trainer"
+        assert not alive(worker_pid), f"env worker {worker_pid} outlived its trainer"
     finally:
         trainer.kill()
-
-
-def _alive(pid: int) -> bool:
-    """True while ``pid`` exists and is not a zombie."""
-    try:
-        with open(f"/proc/{pid}/stat") as handle:
-            return handle.read().split(")")[-1].split()[0] != "Z"
-    except FileNotFoundError:
-        return False

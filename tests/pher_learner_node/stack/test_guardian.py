@@ -13,6 +13,7 @@ from pathlib import Path
 import pytest
 
 from pher_learner_node.stack.guardian import ABORT_GRACE_S, Watched, finish_stop, parse_line
+from tests.harness.processes import alive
 
 # Installs a Python SIGTERM handler, as every node does, then blocks on a futex with the GIL held
 # (ctypes.PyDLL keeps the GIL across the call; relocking a normal pthread mutex never returns): the
@@ -120,15 +121,15 @@ def test_a_killed_supervisor_leaves_no_child_hung_with_the_gil(tmp_path: Path) -
         parent.kill()
         parent.wait()
         began = time.monotonic()
-        while time.monotonic() - began < 1.0 + ABORT_GRACE_S + 5 and _alive(child):
+        while time.monotonic() - began < 1.0 + ABORT_GRACE_S + 5 and alive(child):
             time.sleep(0.05)
-        assert not _alive(child), "the hung child outlived its supervisor"
+        assert not alive(child), "the hung child outlived its supervisor"
         assert time.monotonic() - began >= 0.9  # it had its stop timeout first
         log = _text(tmp_path / "guardian.log")
         assert "SIGTERM" in log and "SIGABRT" in log, log
     finally:
         parent.kill()
-        if child is not None and _alive(child):
+        if child is not None and alive(child):
             os.kill(child, signal.SIGKILL)
 
 
@@ -149,11 +150,3 @@ def test_a_normal_stop_ends_the_guardian_silently(tmp_path: Path) -> None:
 
 def _text(path: Path) -> str:
     return path.read_text(errors="replace") if path.is_file() else ""
-
-
-def _alive(pid: int) -> bool:
-    try:
-        with open(f"/proc/{pid}/stat") as handle:
-            return handle.read().split(")")[-1].split()[0] != "Z"
-    except FileNotFoundError:
-        return False

@@ -24,19 +24,11 @@ from pher_learner_node.bag_ingest import episodes_from_bags
 from pher_learner_node.checkpoint import load_checkpoint
 from pher_msgs_py import LearnerStats, StepRecord
 from pher_msgs_py.topics import LEARNER_STATS_TOPIC, STATS_QOS, STEP_QOS, step_topic
-from tests.harness.processes import spin_until
+from tests.harness.processes import alive, spin_until
 
 pytestmark = pytest.mark.dds
 ROOT = Path(__file__).resolve().parents[3]
 RUN_STACK = str(ROOT / "scripts" / "run_stack.py")
-
-
-def alive(pid: int) -> bool:
-    try:
-        with open(f"/proc/{pid}/stat") as handle:
-            return handle.read().split()[2] != "Z"
-    except (FileNotFoundError, ProcessLookupError):
-        return False
 
 
 def children(run_dir: Path) -> dict:

@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 
 from pher_learner_node.stack.supervisor import ChildRole, ChildSpec, EventKind, Supervisor
+from tests.harness.processes import alive
 
 SLEEPER = "import signal, sys, time; signal.signal(signal.SIGINT, lambda *a: sys.exit(0)); print('up', flush=True); time.sleep(60)"
 CRASHER = "import sys; print('crash', sys.argv[1], flush=True); sys.exit(3)"
@@ -34,18 +35,6 @@ def wait_for(predicate, timeout: float = 10.0) -> bool:
             return True
         time.sleep(0.05)
     return predicate()
-
-
-def alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    try:  # a zombie is not alive
-        with open(f"/proc/{pid}/stat") as handle:
-            return handle.read().split()[2] != "Z"
-    except FileNotFoundError:
-        return False
 
 
 def test_crashing_sim_is_respawned_with_new_argv_until_the_limit(tmp_path: Path) -> None:
