@@ -3,6 +3,7 @@ modes:
 - uniform
 - pher
 - pher_weighted
+- pher_weighted_per_tree
 seeds:
 - 0
 - 1
