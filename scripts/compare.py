@@ -67,7 +67,15 @@ def build_parser() -> argparse.ArgumentParser:
                         "in --results-dir (no training, no grid folder needed)")  # fmt: skip
     parser.add_argument("--no-export", action="store_true", help="train only; do not copy CSVs or plot")
     parser.add_argument("--thresholds", nargs="+", type=float, default=[0.5, 0.9], help="success levels")
+    parser.add_argument("--progress-every", type=float, default=600.0, metavar="SECONDS",
+                        help="print the grid's progress (epochs done, rate, time left) this often; 0: never "
+                             "(default 600; local runs only)")  # fmt: skip
     return parser
+
+
+def report(line: str) -> None:
+    """A grid's progress lines, flushed (hours apart, to a log file as often as to a terminal)."""
+    print(line, flush=True)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -76,6 +84,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     grid_dir: Path = args.grid_dir or REPOSITORY / "runs" / "compare" / args.env
     results_dir: Path = args.results_dir or REPOSITORY / "docs" / "results" / args.env
     status = 0
+    if not args.progress_every >= 0:
+        print(f"compare.py: error: --progress-every must be >= 0 seconds, got {args.progress_every}", file=sys.stderr)
+        return 2
     try:
         check_env_id(args.env)
         if not args.plot_only:
@@ -95,7 +106,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 print(f"{args.env}: {per_epoch} env steps per epoch -> {epochs} epochs for {args.env_steps} steps")
             spec = GridSpec(args.env, tuple(args.modes), tuple(args.seeds), epochs, tuple(extra))
             interrupt_on_sigterm()
-            failed = run_grid(spec, grid_dir, jobs=args.jobs, runner=executor_runner(args))
+            failed = run_grid(spec, grid_dir, jobs=args.jobs, report=report, runner=executor_runner(args),
+                              progress_period_s=args.progress_every)  # fmt: skip
             if failed:
                 print(f"{len(failed)} run(s) failed: {[(c.mode, c.seed) for c in failed]}", file=sys.stderr)
                 status = 1

@@ -40,6 +40,7 @@ from pher_learner_node.config import SPEED_ONLY_FIELDS
 
 if TYPE_CHECKING:
     from pher_learner_node.config import LearnerConfig
+    from pher_learner_node.experiments.grid_progress import GridProgress
 
 REPOSITORY = Path(__file__).resolve().parents[2]
 GRID_FILE = "grid.yaml"
@@ -279,14 +280,20 @@ JobRunner = Callable[[Sequence[Job], Reporter, StopRule | None], list[Job]]
 
 
 def run_grid(spec: GridSpec, grid_dir: Path, jobs: int = 1, report: Reporter = print,
-             environment: dict[str, str] | None = None, runner: JobRunner | None = None) -> list[Cell]:  # fmt: skip
+             environment: dict[str, str] | None = None, runner: JobRunner | None = None,
+             progress_period_s: float = 0.0) -> list[Cell]:  # fmt: skip
     """Bring every cell to ``spec.epochs`` epochs, ``jobs`` train_local processes at a time (or ``runner``'s).
 
-    See :func:`run_jobs` for logs and interruption. Returns the cells that failed (non-zero exit);
-    the others are done.
+    See :func:`run_jobs` for logs and interruption. With ``progress_period_s > 0`` a progress line
+    (:mod:`~pher_learner_node.experiments.grid_progress`) is reported that often. Returns the cells
+    that failed (non-zero exit); the others are done.
     """
+    from pher_learner_node.experiments.grid_progress import GridProgress
+
     if jobs < 1:
         raise GridError(f"jobs must be >= 1, got {jobs}")
+    if progress_period_s < 0:
+        raise GridError(f"progress_period_s must be >= 0, got {progress_period_s}")
     check_or_write_grid_file(spec, grid_dir)
     pending: list[Job] = []
     by_folder: dict[Path, Cell] = {}
@@ -303,20 +310,25 @@ def run_grid(spec: GridSpec, grid_dir: Path, jobs: int = 1, report: Reporter = p
         if state is RunState.NEW:
             new_folders.append(cell.folder)
     check_new_runs_share_the_config(spec, grid_dir, new_folders)
-    failed = run_jobs(pending, jobs, report, environment) if runner is None else runner(pending, report, None)
+    progress = (GridProgress({job.folder: (job.label, spec.epochs) for job in pending}, progress_period_s,
+                             time.monotonic()) if progress_period_s > 0 and pending else None)  # fmt: skip
+    if runner is not None:
+        return [by_folder[job.folder] for job in runner(pending, report, None)]
+    failed = run_jobs(pending, jobs, report, environment, progress=progress)
     return [by_folder[job.folder] for job in failed]
 
 
 def run_jobs(jobs: Sequence[Job], parallel: int = 1, report: Reporter = print,
              environment: dict[str, str] | None = None, stop: StopRule | None = None,
-             poll_s: float = 0.2) -> list[Job]:  # fmt: skip
+             poll_s: float = 0.2, progress: GridProgress | None = None) -> list[Job]:  # fmt: skip
     """Run ``jobs`` in order, ``parallel`` processes at a time, from the repository root.
 
     Each job's output is appended to ``<folder>/train.log``. With ``stop``, a running job whose
     folder satisfies it (checked about once a second) is sent SIGTERM and counts as finished:
     train_local writes its checkpoint atomically after every epoch, so the run keeps every finished
     epoch and can be resumed. On KeyboardInterrupt the running children are terminated the same way
-    and the interrupt propagates. Returns the jobs that failed (non-zero exit, not stopped by us).
+    and the interrupt propagates. With ``progress``, its due lines are reported between polls.
+    Returns the jobs that failed (non-zero exit, not stopped by us).
     """
     if parallel < 1:
         raise GridError(f"parallel jobs must be >= 1, got {parallel}")
@@ -353,6 +365,8 @@ def run_jobs(jobs: Sequence[Job], parallel: int = 1, report: Reporter = print,
                 if not report_outcome(job, code, job.folder in stopped, time.monotonic() - started, report):
                     failed.append(job)
             running = still
+            if progress is not None and (line := progress.due(time.monotonic(), [r[0].folder for r in running])):
+                report(line)
     finally:
         for _job, child, log, _started in running:
             _terminate(child)

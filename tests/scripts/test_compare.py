@@ -106,6 +106,15 @@ def test_plot_only_without_csvs_fails_clearly(tmp_path: Path) -> None:
     assert "nothing to plot" in result.stderr
 
 
+def test_a_negative_progress_period_is_refused_before_anything_runs(tmp_path: Path) -> None:
+    result = subprocess.run([sys.executable, str(COMPARE), "--env", "FetchReach-v4", "--epochs", "1",
+                             "--grid-dir", str(tmp_path / "grid"), "--progress-every", "-5"], cwd=ROOT,
+                            capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert result.returncode == 2
+    assert "--progress-every must be >= 0 seconds, got -5.0" in result.stderr
+    assert not (tmp_path / "grid").exists()
+
+
 @pytest.mark.timeout(200)
 def test_the_results_grid_file_lists_what_was_exported_not_the_grid_folders_union(tmp_path: Path) -> None:
     """Regression: compare.py copied the grid folder's grid.yaml into the results folder. That file is
