@@ -4,6 +4,7 @@
     python scripts/figure6_grids.py --print                 # the exact compare.py commands
     python scripts/figure6_grids.py pickandplace            # run one grid (2 runs at a time)
     python scripts/figure6_grids.py slide-best --best pher_weighted_per_tree
+    python scripts/figure6_grids.py --status                # every grid's runs: epochs done of the budget
 
 Each grid is one ``scripts/compare.py`` command: 2 train_local runs at a time, ``--torch-threads 1``,
 the task's overlay ``config/env/<env>.yaml`` for every mode (``--params-file``), the paper's β schedule
@@ -99,7 +100,39 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--best", choices=[*VARIANTS, PAIRS], help="the ablation's best variant (for slide-best)")
     parser.add_argument("--jobs", type=int, default=2, help="train_local runs at a time (default 2)")
     parser.add_argument("--print", action="store_true", help="print the commands instead of running them")
+    parser.add_argument("--status", action="store_true",
+                        help="print each grid's runs (epochs done of its budget, from their progress.csv) and exit")  # fmt: skip
+    parser.add_argument("--runs-root", type=Path, default=REPOSITORY / "runs" / "figure6",
+                        help="where --status looks for the run folders (default runs/figure6)")  # fmt: skip
     return parser
+
+
+def status_lines(name: str, grid: Grid, runs_root: Path) -> list[str]:
+    """One grid's state: a line per run (epochs done of the budget, done / resume / new), then the total."""
+    from pher_learner_node.experiments.grid import (
+        GridSpec,
+        cells,
+        epochs_for_budget,
+        finished_epochs,
+        run_state,
+        split_passthrough,
+        steps_per_epoch,
+    )
+
+    extra = split_passthrough(grid.compare_args())[1]
+    per_epoch, warmup = steps_per_epoch(grid.env_id, extra)
+    epochs = epochs_for_budget(grid.env_steps, per_epoch, warmup)
+    spec = GridSpec(grid.env_id, grid.modes, grid.seeds, epochs, tuple(extra))
+    folder = runs_root / grid.env_id
+    lines = [f"# {name}: {grid.env_id}, {grid.env_steps:,} env steps = {epochs} epochs per run, in {folder}"]
+    done = 0
+    for cell in cells(spec, folder):
+        finished = min(finished_epochs(cell.folder), epochs)
+        done += finished
+        lines.append(f"  {cell.mode:32s} seed {cell.seed}: {finished:4d}/{epochs}  {run_state(cell, epochs).value}")
+    total = epochs * len(spec.modes) * len(spec.seeds)
+    lines.append(f"  total {done}/{total} epochs ({100.0 * done / total:.1f} %)")
+    return lines
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -109,7 +142,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if unknown:
         print(f"unknown grid(s) {unknown}; choose from {', '.join(ORDER)}", file=sys.stderr)
         return 2
-    names = list(args.grids) or ([name for name in ORDER if name in table] if args.print else [])
+    names = list(args.grids) or ([name for name in ORDER if name in table] if args.print or args.status else [])
     if not names:
         print("name the grid(s) to run, or --print", file=sys.stderr)
         return 2
@@ -117,6 +150,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("slide-best needs --best VARIANT (the ablation's best, see docs/results/FetchSlide-v4-ablation)",
               file=sys.stderr)  # fmt: skip
         return 2
+    if args.status:
+        for name in names:
+            if name in table:
+                print("\n".join(status_lines(name, table[name], args.runs_root)))
+        return 0
     for name in names:
         grid = table[name]
         command = ["python", "scripts/compare.py", *grid.compare_args(args.jobs)]

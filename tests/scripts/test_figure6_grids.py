@@ -86,3 +86,30 @@ def test_cli_prints_and_refuses_bad_requests() -> None:
     for bad in (["slide-best"], ["nosuchgrid"], []):
         result = subprocess.run([sys.executable, str(script), *bad], capture_output=True, text=True)
         assert result.returncode == 2 and result.stderr.strip()
+
+
+def test_status_counts_each_run_from_its_progress_csv(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    def run_folder(mode: str, seed: int, epochs: int, checkpoint: bool) -> None:
+        folder = tmp_path / "HandManipulateBlock-v1" / mode / f"seed{seed}"
+        folder.mkdir(parents=True)
+        rows = "".join(f"{e},{e * 10000}\n" for e in range(1, epochs + 1))
+        (folder / "progress.csv").write_text("epoch,env_steps\n" + rows)
+        if checkpoint:
+            (folder / "checkpoint.pt").write_bytes(b"")
+
+    run_folder("uniform", 0, 100, True)
+    run_folder("pher", 0, 40, True)
+    run_folder("pher_weighted", 1, 130, True)  # beyond the budget (a longer grid): counted as 100
+    assert figure6_grids.main(["--status", "hand", "--runs-root", str(tmp_path)]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert (
+        out[0]
+        == f"# hand: HandManipulateBlock-v1, 1,000,000 env steps = 100 epochs per run, in {tmp_path / 'HandManipulateBlock-v1'}"
+    )
+    rows = {" ".join(line.split()[:3]): line.split()[3:] for line in out[1:-1]}
+    assert rows["uniform seed 0:"] == ["100/100", "done"]
+    assert rows["pher seed 0:"] == ["40/100", "resume"]
+    assert rows["pher_weighted seed 0:"] == ["0/100", "new"]
+    assert rows["pher_weighted seed 1:"] == ["100/100", "done"]
+    assert len(rows) == 6
+    assert out[-1] == "  total 240/600 epochs (40.0 %)"
