@@ -118,11 +118,22 @@ def trailing_mean(values: FloatArray, window: int) -> FloatArray:
         return np.where(count > 0, (sums[ends] - sums[starts]) / np.maximum(count, 1), np.nan)
 
 
-def stat_bands(
-    results_dir: Path, statistic: Statistic, window: int, modes: Sequence[str] | None = None
-) -> list[StatBand]:
-    """Per mode (in ``MODE_COLOURS`` order), the band of ``statistic`` over the epochs every run has."""
-    root = results_dir / RUNS
+def runs_root(results_dir: Path | None = None, grid_dir: Path | None = None) -> Path:
+    """The folder holding ``<mode>/seed<k>/progress.csv``: a results folder's ``runs/`` (committed
+    grids) or a grid folder itself (runs still training, e.g. ``runs/figure6/<env>``)."""
+    if (results_dir is None) == (grid_dir is None):
+        raise ResultsError("give a results folder or a grid folder, not both")
+    return results_dir / RUNS if results_dir is not None else grid_dir  # type: ignore[return-value]
+
+
+def grid_name(root: Path) -> str:
+    """The name a figure gives the grid: the results folder's (``.../<name>/runs``) or the grid folder's."""
+    return root.parent.name if root.name == RUNS else root.name
+
+
+def stat_bands(root: Path, statistic: Statistic, window: int, modes: Sequence[str] | None = None) -> list[StatBand]:
+    """Per mode (in ``MODE_COLOURS`` order), the band of ``statistic`` over the epochs every run of
+    ``root`` (:func:`runs_root`) has."""
     if not root.is_dir():
         raise ResultsError(f"no {root} folder: nothing to plot")
     found = sorted(path.name for path in root.iterdir() if path.is_dir())
@@ -135,7 +146,7 @@ def stat_bands(
     ]
     series = [item for item in series if len(item.values)]
     if not series:
-        raise ResultsError(f"{results_dir}: no run with a finished epoch")
+        raise ResultsError(f"{root}: no run with a finished epoch")
     shortest = min(len(item.values) for item in series)
     order = sorted({item.mode for item in series},
                    key=lambda mode: (list(MODE_COLOURS).index(mode) if mode in MODE_COLOURS else len(MODE_COLOURS), mode))  # fmt: skip
@@ -151,7 +162,7 @@ def stat_bands(
 
 
 def plot_learner_stats(
-    results_dir: Path,
+    root: Path,
     out_png: str | Path,
     window: int,
     statistics: Sequence[Statistic] = DEFAULT_STATISTICS,
@@ -163,12 +174,12 @@ def plot_learner_stats(
         raise ResultsError("no statistic to plot")
     figure, axes = panel_grid(len(statistics), 4.0)
     for axis, statistic in zip(axes, statistics, strict=True):
-        for item in stat_bands(results_dir, statistic, window, modes):
+        for item in stat_bands(root, statistic, window, modes):
             draw_band(axis, item.mode, item.seeds, item.env_steps, item.median, item.lower, item.upper)
         axis.set_title(statistic.label, fontsize="medium")
         axis.set_xlabel("env steps")
         axis.ticklabel_format(axis="x", style="sci", scilimits=(3, 3))
         axis.grid(alpha=0.3)
         axis.legend(loc="best", fontsize="small")
-    heading = title or f"{results_dir.name}: learner statistics, {window}-epoch mean (median, 25-75 % over seeds)"
+    heading = title or f"{grid_name(root)}: learner statistics, {window}-epoch mean (median, 25-75 % over seeds)"
     return save_figure(figure, out_png, heading)

@@ -28,3 +28,7 @@ def test_the_script_writes_the_figure_and_prints_the_last_window(
     assert (tmp_path / "learner_stats.png").read_bytes().startswith(PNG_SIGNATURE)
     assert plot_main(["--results-dir", str(tmp_path / "missing")]) == 2
     assert "nothing to plot" in capsys.readouterr().err
+    # a grid folder (runs still training) holds the <mode>/seed<k> folders itself
+    assert plot_main(["--grid-dir", str(tmp_path / "runs"), "--statistics", "mean_q", "--window", "2"]) == 0
+    assert "-3.5000 [-4.0000, -3.0000]" in capsys.readouterr().out
+    assert (tmp_path / "runs" / "learner_stats.png").read_bytes().startswith(PNG_SIGNATURE)
