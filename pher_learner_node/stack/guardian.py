@@ -9,8 +9,9 @@ a domain id the next run then reused, so that run heard a sim that was not its o
 
 What it does. :class:`Guardian` (the supervisor's side) starts ``python -m pher_learner_node.stack.guardian``
 in its own session, so neither a terminal's Ctrl-C nor a ``killpg`` of run_stack reaches it, with a pipe
-on its stdin. The supervisor writes one line per child it starts, ``"<pid> <stop_timeout_s>"``. The
-guardian only reads. At end of file it looks at which of those children are still running:
+on its stdin. The supervisor writes one line per child it starts, ``"<pid> <stop_timeout_s> <start>"``,
+``start`` being the child's start time from ``/proc/<pid>/stat`` (clock ticks since boot), read before the
+supervisor reaps it, so while the pid still names that child. The guardian only reads. At end of file it looks at which of those children are still running:
 
 * none (run_stack stopped them and closed the pipe, the normal end): it exits at once, silently;
 * some (run_stack died, and the kernel closed the pipe): it does what :meth:`Supervisor.stop` would have
@@ -19,8 +20,9 @@ guardian only reads. At end of file it looks at which of those children are stil
   still running then gets SIGABRT: faulthandler, which needs no GIL, writes every thread's stack to the
   child's log and the process dies. After :data:`ABORT_GRACE_S` more, its process group is SIGKILLed.
 
-Each step is one line in the guardian's log (``<log_dir>/guardian.log``). Children are held as pidfds
-(Linux >= 5.3), so a recycled pid is never signalled; without pidfds it falls back to the pid.
+Each step is one line in the guardian's log (``<log_dir>/guardian.log``). A child is held as a pidfd
+(Linux >= 5.3) whose process has the start time of the line, so a pid that a dead child left and another
+process took before the guardian read the line is never signalled; without pidfds it falls back to the pid.
 """
 
 from __future__ import annotations
@@ -51,14 +53,19 @@ class Watched:
     pidfd: int | None
 
     @classmethod
-    def open(cls, pid: int, stop_timeout_s: float) -> Watched | None:
-        """None if the process is already gone."""
+    def open(cls, pid: int, stop_timeout_s: float, start: int = 0) -> Watched | None:
+        """None if the process is gone, or if ``pid`` now names a process with another start time
+        (``start`` 0: not checked)."""
         try:
-            return cls(pid, stop_timeout_s, os.pidfd_open(pid))
+            pidfd = os.pidfd_open(pid)
         except ProcessLookupError:
             return None
         except (AttributeError, OSError):
             return cls(pid, stop_timeout_s, None)  # no pidfds here: the pid itself
+        if start and start_ticks(pid) != start:  # checked after the pidfd pins the process
+            os.close(pidfd)
+            return None
+        return cls(pid, stop_timeout_s, pidfd)
 
     def alive(self) -> bool:
         if self.pidfd is not None:
@@ -85,15 +92,24 @@ class Watched:
                 os.killpg(self.pid, signal.SIGKILL)
 
 
-def parse_line(line: str) -> tuple[int, float]:
-    """``"<pid> <stop_timeout_s>"`` -> ``(pid, stop_timeout_s)``; ValueError for anything else."""
+def start_ticks(pid: int) -> int:
+    """The process's start time, clock ticks after boot (field 22 of ``/proc/<pid>/stat``); 0 if unknown."""
+    try:
+        with open(f"/proc/{pid}/stat") as handle:
+            return int(handle.read().rsplit(")", 1)[1].split()[19])
+    except (OSError, IndexError, ValueError):
+        return 0
+
+
+def parse_line(line: str) -> tuple[int, float, int]:
+    """``"<pid> <stop_timeout_s> <start>"`` -> ``(pid, stop_timeout_s, start)``; ValueError for anything else."""
     fields = line.split()
-    if len(fields) != 2:
-        raise ValueError(f"expected '<pid> <stop_timeout_s>', got {line!r}")
-    pid, timeout = int(fields[0]), float(fields[1])
-    if pid <= 0 or not timeout >= 0:
-        raise ValueError(f"bad pid or timeout in {line!r}")
-    return pid, timeout
+    if len(fields) != 3:
+        raise ValueError(f"expected '<pid> <stop_timeout_s> <start>', got {line!r}")
+    pid, timeout, start = int(fields[0]), float(fields[1]), int(fields[2])
+    if pid <= 0 or not timeout >= 0 or start < 0:
+        raise ValueError(f"bad pid, timeout or start in {line!r}")
+    return pid, timeout, start
 
 
 def finish_stop(children: list[Watched], log: IO[str]) -> int:
@@ -136,11 +152,11 @@ def main() -> int:
     children: list[Watched] = []
     for line in sys.stdin:
         try:
-            pid, timeout = parse_line(line)
+            pid, timeout, start = parse_line(line)
         except ValueError as error:
             print(f"guardian: error: {error}", file=sys.stderr, flush=True)
             continue
-        watched = Watched.open(pid, timeout)
+        watched = Watched.open(pid, timeout, start)
         if watched is not None:
             children = [child for child in children if child.alive()] + [watched]
     finish_stop(children, sys.stdout)
@@ -165,9 +181,12 @@ class Guardian:
         self._pipe = self.process.stdin
 
     def watch(self, pid: int, stop_timeout_s: float) -> None:
-        """Have the guardian stop ``pid`` (within ``stop_timeout_s`` + grace) should the supervisor die."""
+        """Have the guardian stop ``pid`` (within ``stop_timeout_s`` + grace) should the supervisor die.
+
+        Call it before reaping ``pid`` (before any ``wait``/``poll`` that could see it exit), so that
+        ``pid`` still names the child when its start time is read."""
         with contextlib.suppress(BrokenPipeError, ValueError):
-            self._pipe.write(f"{pid} {stop_timeout_s}\n".encode())
+            self._pipe.write(f"{pid} {stop_timeout_s} {start_ticks(pid)}\n".encode())
             self._pipe.flush()
 
     def close(self, timeout_s: float = 5.0) -> None:

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from pher_learner_node.stack.guardian import ABORT_GRACE_S, Watched, finish_stop, parse_line
+from pher_learner_node.stack.guardian import ABORT_GRACE_S, Watched, finish_stop, parse_line, start_ticks
 from tests.harness.processes import alive
 
 # Installs a Python SIGTERM handler, as every node does, then blocks on a futex with the GIL held
@@ -40,11 +40,27 @@ def start(code: str) -> subprocess.Popen[bytes]:
     return process
 
 
-def test_parse_line_accepts_pid_and_timeout_and_rejects_the_rest() -> None:
-    assert parse_line("123 10.0\n") == (123, 10.0)
-    for bad in ("", "123", "123 1 2", "x 1", "0 1", "5 -1", "5 nan"):
+def test_parse_line_accepts_pid_timeout_and_start_and_rejects_the_rest() -> None:
+    assert parse_line("123 10.0 4567\n") == (123, 10.0, 4567)
+    for bad in ("", "123", "123 1", "123 1 2 3", "x 1 2", "0 1 2", "5 -1 2", "5 nan 2", "5 1 -2", "5 1 x"):
         with pytest.raises(ValueError):
             parse_line(bad)
+
+
+def test_a_pid_that_now_names_another_process_is_not_watched() -> None:
+    """A line read after its child died and its pid went to another process must not make the guardian
+    signal that process: the start time in the line must match."""
+    process = start(POLITE)
+    try:
+        ticks = start_ticks(process.pid)
+        assert ticks > 0
+        assert Watched.open(process.pid, 1.0, ticks) is not None
+        assert Watched.open(process.pid, 1.0, ticks + 1) is None  # the same pid, another start: not ours
+        assert Watched.open(process.pid, 1.0, 0) is not None  # 0: start time unknown, not checked
+    finally:
+        process.kill()
+        process.wait()
+    assert Watched.open(process.pid, 1.0, ticks) is None  # gone
 
 
 def test_a_child_that_stops_on_sigterm_gets_nothing_more() -> None:
