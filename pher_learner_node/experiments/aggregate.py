@@ -124,6 +124,20 @@ class Band:
     """75th percentile."""
 
 
+def trailing_mean(values: FloatArray, window: int) -> FloatArray:
+    """``mean(v[e-W+1..e])`` per epoch ``e`` (fewer at the start); NaN epochs (no update yet) are skipped."""
+    if window < 1:
+        raise ResultsError(f"window must be >= 1 epoch, got {window}")
+    finite = np.isfinite(values)
+    sums = np.concatenate(([0.0], np.cumsum(np.where(finite, values, 0.0))))
+    counts = np.concatenate(([0], np.cumsum(finite)))
+    ends = np.arange(1, len(values) + 1)
+    starts = np.maximum(0, ends - window)
+    count = counts[ends] - counts[starts]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(count > 0, (sums[ends] - sums[starts]) / np.maximum(count, 1), np.nan)
+
+
 def common_length(curves: Sequence[RunCurve]) -> int:
     """``min`` over the curves of their number of epochs (0 for no curves)."""
     return min((len(curve) for curve in curves), default=0)

@@ -24,20 +24,15 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from pher_learner_node.experiments.aggregate import Band, ResultsError, RunCurve, band, group_by_mode
-from pher_learner_node.experiments.figures import MODE_COLOURS, draw_band, panel_grid
+from pher_learner_node.experiments.aggregate import Band, ResultsError, RunCurve, band, group_by_mode, trailing_mean
+from pher_learner_node.experiments.figures import draw_band, mode_order, panel_grid
 from pher_learner_node.experiments.report import RUNS, load_runs
 from pher_learner_node.plotting import save_figure
 
 
 def smoothed(curve: RunCurve, window: int) -> RunCurve:
     """``curve`` with ``test_success`` replaced by its trailing ``window``-epoch mean ȳ (module docstring)."""
-    if window < 1:
-        raise ResultsError(f"window must be >= 1 epoch, got {window}")
-    sums = np.concatenate(([0.0], np.cumsum(curve.test_success)))
-    ends = np.arange(1, len(curve) + 1)
-    starts = np.maximum(0, ends - window)
-    mean = (sums[ends] - sums[starts]) / (ends - starts)
+    mean = trailing_mean(curve.test_success, window)  # test_success is finite (RunCurve checks it)
     return RunCurve(curve.mode, curve.seed, curve.epoch, curve.env_steps, np.clip(mean, 0.0, 1.0), curve.wall_s)
 
 
@@ -87,9 +82,7 @@ def task_panel(
     every = [curve for group in groups.values() for curve in group]
     shortest = min(len(curve) for curve in every)
     common = [curve.truncated(shortest) for curve in every]
-    order = sorted(
-        groups, key=lambda mode: (list(MODE_COLOURS).index(mode) if mode in MODE_COLOURS else len(MODE_COLOURS), mode)
-    )
+    order = mode_order(groups)
     bands = [band([smoothed(c, window) for c in common if c.mode == mode]) for mode in order]
     seeds = {len(group) for group in groups.values()}
     return TaskPanel(

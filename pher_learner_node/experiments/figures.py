@@ -4,7 +4,7 @@ matplotlib with the Agg backend (no display)."""
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -21,6 +21,12 @@ MODE_COLOURS = {
     "pher_weighted_pairs": "tab:brown",
     "none": "tab:gray",
 }
+
+
+def mode_order(modes: Iterable[str]) -> list[str]:
+    """``modes`` in the figures' order (that of :data:`MODE_COLOURS`), unknown ones after, alphabetically."""
+    known = list(MODE_COLOURS)
+    return sorted(set(modes), key=lambda mode: (known.index(mode) if mode in known else len(known), mode))
 
 
 def panel_grid(count: int, height: float) -> tuple[Any, list[Any]]:

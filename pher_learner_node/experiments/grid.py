@@ -310,10 +310,10 @@ def run_grid(spec: GridSpec, grid_dir: Path, jobs: int = 1, report: Reporter = p
         if state is RunState.NEW:
             new_folders.append(cell.folder)
     check_new_runs_share_the_config(spec, grid_dir, new_folders)
-    progress = (GridProgress({job.folder: (job.label, spec.epochs) for job in pending}, progress_period_s,
-                             time.monotonic()) if progress_period_s > 0 and pending else None)  # fmt: skip
     if runner is not None:
         return [by_folder[job.folder] for job in runner(pending, report, None)]
+    progress = (GridProgress({job.folder: (job.label, spec.epochs) for job in pending}, progress_period_s,
+                             time.monotonic()) if progress_period_s > 0 and pending else None)  # fmt: skip
     failed = run_jobs(pending, jobs, report, environment, progress=progress)
     return [by_folder[job.folder] for job in failed]
 

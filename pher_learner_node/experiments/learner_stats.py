@@ -19,7 +19,6 @@ smoothing of :mod:`pher_learner_node.experiments.figure6`).
 from __future__ import annotations
 
 import csv
-import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import Enum
@@ -28,13 +27,12 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from pher_learner_node.experiments.aggregate import ResultsError
-from pher_learner_node.experiments.figures import MODE_COLOURS, draw_band, panel_grid
-from pher_learner_node.experiments.report import RUNS
+from pher_learner_node.experiments.aggregate import ResultsError, trailing_mean
+from pher_learner_node.experiments.figures import draw_band, mode_order, panel_grid
+from pher_learner_node.experiments.report import RUNS, SEED_FOLDER
 from pher_learner_node.plotting import save_figure
 
 FloatArray = NDArray[np.float64]
-SEED_FOLDER = re.compile(r"^seed(\d+)$")
 
 
 class Statistic(Enum):
@@ -104,26 +102,14 @@ def read_series(path: Path, mode: str, seed: int, statistic: Statistic) -> SeedS
     return SeedSeries(mode, seed, steps, values)
 
 
-def trailing_mean(values: FloatArray, window: int) -> FloatArray:
-    """``mean(v[e-W+1..e])`` per epoch ``e`` (fewer at the start); NaN epochs (no update yet) are skipped."""
-    if window < 1:
-        raise ResultsError(f"window must be >= 1 epoch, got {window}")
-    finite = np.isfinite(values)
-    sums = np.concatenate(([0.0], np.cumsum(np.where(finite, values, 0.0))))
-    counts = np.concatenate(([0], np.cumsum(finite)))
-    ends = np.arange(1, len(values) + 1)
-    starts = np.maximum(0, ends - window)
-    count = counts[ends] - counts[starts]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(count > 0, (sums[ends] - sums[starts]) / np.maximum(count, 1), np.nan)
-
-
 def runs_root(results_dir: Path | None = None, grid_dir: Path | None = None) -> Path:
     """The folder holding ``<mode>/seed<k>/progress.csv``: a results folder's ``runs/`` (committed
     grids) or a grid folder itself (runs still training, e.g. ``runs/figure6/<env>``)."""
-    if (results_dir is None) == (grid_dir is None):
-        raise ResultsError("give a results folder or a grid folder, not both")
-    return results_dir / RUNS if results_dir is not None else grid_dir  # type: ignore[return-value]
+    if results_dir is not None and grid_dir is None:
+        return results_dir / RUNS
+    if grid_dir is not None and results_dir is None:
+        return grid_dir
+    raise ResultsError("give a results folder or a grid folder, not both")
 
 
 def grid_name(root: Path) -> str:
@@ -132,7 +118,7 @@ def grid_name(root: Path) -> str:
 
 
 def stat_bands(root: Path, statistic: Statistic, window: int, modes: Sequence[str] | None = None) -> list[StatBand]:
-    """Per mode (in ``MODE_COLOURS`` order), the band of ``statistic`` over the epochs every run of
+    """Per mode (in ``figures.mode_order``), the band of ``statistic`` over the epochs every run of
     ``root`` (:func:`runs_root`) has."""
     if not root.is_dir():
         raise ResultsError(f"no {root} folder: nothing to plot")
@@ -148,8 +134,7 @@ def stat_bands(root: Path, statistic: Statistic, window: int, modes: Sequence[st
     if not series:
         raise ResultsError(f"{root}: no run with a finished epoch")
     shortest = min(len(item.values) for item in series)
-    order = sorted({item.mode for item in series},
-                   key=lambda mode: (list(MODE_COLOURS).index(mode) if mode in MODE_COLOURS else len(MODE_COLOURS), mode))  # fmt: skip
+    order = mode_order(item.mode for item in series)
     bands = []
     for mode in order:
         runs = [item for item in series if item.mode == mode]

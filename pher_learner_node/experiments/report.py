@@ -30,7 +30,7 @@ from pher_learner_node.experiments.figures import plot_bands
 
 RUNS = "runs"
 TABLE_NAME = "table.md"
-_SEED_FOLDER = re.compile(r"^seed(\d+)$")
+SEED_FOLDER = re.compile(r"^seed(\d+)$")
 
 
 def export_runs(
@@ -45,7 +45,7 @@ def export_runs(
     for progress in sorted(grid_dir.glob("*/seed*/progress.csv")):
         run = progress.parent
         mode = run.parent.name
-        if (wanted is not None and mode not in wanted) or not _SEED_FOLDER.match(run.name):
+        if (wanted is not None and mode not in wanted) or not SEED_FOLDER.match(run.name):
             continue
         target = results_dir / RUNS / mode / run.name
         target.mkdir(parents=True, exist_ok=True)
@@ -71,7 +71,7 @@ def load_runs(results_dir: Path, modes: Sequence[str] | None = None) -> list[Run
     curves = []
     for mode in order:
         for run in sorted((root / mode).iterdir()):
-            match = _SEED_FOLDER.match(run.name)
+            match = SEED_FOLDER.match(run.name)
             if match and (run / "progress.csv").is_file():
                 curve = read_run_csv(run / "progress.csv", mode, int(match.group(1)))
                 if len(curve):

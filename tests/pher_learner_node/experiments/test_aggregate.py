@@ -22,6 +22,7 @@ from pher_learner_node.experiments.aggregate import (
     normalized_auc,
     read_run_csv,
     summarize,
+    trailing_mean,
 )
 
 
@@ -161,3 +162,13 @@ def test_band_is_ordered_and_auc_bounded(rows: list[list[float]]) -> None:
     for run in runs:
         auc = normalized_auc(run.env_steps, run.test_success)
         assert run.test_success.min() - 1e-12 <= auc <= run.test_success.max() + 1e-12
+
+
+def test_trailing_mean_by_hand_skips_nan_epochs() -> None:
+    np.testing.assert_allclose(trailing_mean(np.array([1.0, 2.0, 3.0, 5.0]), 2), [1.0, 1.5, 2.5, 4.0])
+    # an epoch without updates (NaN) counts as missing, not as zero; a window of NaNs only stays NaN
+    result = trailing_mean(np.array([math.nan, 2.0, math.nan, 4.0]), 2)
+    assert math.isnan(result[0])
+    np.testing.assert_allclose(result[1:], [2.0, 2.0, 4.0])
+    with pytest.raises(ResultsError, match="window must be >= 1"):
+        trailing_mean(np.ones(3), 0)

@@ -1,9 +1,7 @@
-"""learner_stats: trailing means that skip the epochs before the first update, bands over seeds from
-real results folders, clear errors, and the PNG (matplotlib, real files)."""
+"""learner_stats: bands over seeds from real results folders, clear errors, and the PNG (matplotlib, real files)."""
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import numpy as np
@@ -16,7 +14,6 @@ from pher_learner_node.experiments.learner_stats import (
     read_series,
     runs_root,
     stat_bands,
-    trailing_mean,
 )
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
@@ -33,16 +30,6 @@ def write_stats(results: Path, mode: str, seed: int, mean_q: list[float], mean_a
     path = folder / "progress.csv"
     path.write_text(",".join(COLUMNS) + "\n" + "\n".join(rows) + "\n")
     return path
-
-
-def test_trailing_mean_by_hand_skips_nan_epochs() -> None:
-    np.testing.assert_allclose(trailing_mean(np.array([1.0, 2.0, 3.0, 5.0]), 2), [1.0, 1.5, 2.5, 4.0])
-    # an epoch without updates (NaN) counts as missing, not as zero; a window of NaNs only stays NaN
-    result = trailing_mean(np.array([math.nan, 2.0, math.nan, 4.0]), 2)
-    assert math.isnan(result[0])
-    np.testing.assert_allclose(result[1:], [2.0, 2.0, 4.0])
-    with pytest.raises(ResultsError, match="window must be >= 1"):
-        trailing_mean(np.ones(3), 0)
 
 
 def test_bands_are_median_and_quartiles_over_seeds_cut_to_the_shortest_run(tmp_path: Path) -> None:
