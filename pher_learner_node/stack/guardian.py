@@ -40,7 +40,7 @@ from pathlib import Path
 from typing import IO
 
 ABORT_GRACE_S = 5.0
-"""Seconds between a child's SIGABRT and the SIGKILL of its process group (the supervisor's own grace)."""
+"""Seconds between a child's SIGABRT and the SIGKILL of its process group, here and in the supervisor."""
 POLL_S = 0.05
 
 

@@ -33,7 +33,7 @@ from dataclasses import dataclass, field
 from enum import Enum
 from pathlib import Path
 
-from pher_learner_node.stack.guardian import Guardian
+from pher_learner_node.stack.guardian import ABORT_GRACE_S, Guardian
 
 ArgvFactory = Callable[[int], Sequence[str]]
 EXIT_CONFIG_ERROR = 2
@@ -252,9 +252,6 @@ PR_SET_PDEATHSIG = 1
 def _signal(pid: int, sig: int) -> None:
     with contextlib.suppress(ProcessLookupError):
         os.kill(pid, sig)
-
-
-ABORT_GRACE_S = 5.0
 
 
 def _abort(process: subprocess.Popen[bytes]) -> int:
