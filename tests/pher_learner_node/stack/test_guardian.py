@@ -14,6 +14,7 @@ import pytest
 
 from pher_learner_node.stack.guardian import ABORT_GRACE_S, Watched, finish_stop, parse_line, start_ticks
 from tests.harness.processes import alive
+from tests.pher_learner_node.stack.test_supervisor import supervise_in_a_process
 
 # Installs a Python SIGTERM handler, as every node does, then blocks on a futex with the GIL held
 # (ctypes.PyDLL keeps the GIL across the call; relocking a normal pthread mutex never returns): the
@@ -115,19 +116,7 @@ def test_children_already_gone_need_no_stop() -> None:
 def test_a_killed_supervisor_leaves_no_child_hung_with_the_gil(tmp_path: Path) -> None:
     """Regression (session 9): run_stack SIGKILLed, its sim hung with the GIL held; the kernel's SIGTERM
     (PR_SET_PDEATHSIG) did nothing and the orphan lived on. The guardian aborts it after its stop timeout."""
-    pid_file = tmp_path / "child.pid"
-    script = tmp_path / "supervise.py"
-    script.write_text(
-        "import os, sys, time\n"
-        "from pathlib import Path\n"
-        "from pher_learner_node.stack.supervisor import ChildRole, ChildSpec, Supervisor\n"
-        f"spec = ChildSpec('sim', ChildRole.SIM, lambda r: [sys.executable, '-c', {HUNG_WITH_GIL!r}], stop_timeout_s=1.0)\n"
-        f"s = Supervisor([spec], Path({str(tmp_path)!r}), dict(os.environ))\n"
-        "s.start()\n"
-        f"Path({str(pid_file)!r}).write_text(str(s.pid('sim')))\n"
-        "time.sleep(60)\n"
-    )
-    parent = subprocess.Popen([sys.executable, str(script)], env=dict(os.environ))
+    parent, pid_file = supervise_in_a_process(tmp_path, HUNG_WITH_GIL, stop_timeout_s=1.0)
     child = None
     try:
         deadline = time.monotonic() + 20

@@ -8,6 +8,7 @@ import signal
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -132,22 +133,29 @@ def test_names_must_be_unique(tmp_path: Path) -> None:
         Supervisor([spec, spec], tmp_path, {})
 
 
-def test_children_die_with_a_killed_supervisor(tmp_path: Path) -> None:
-    """Even SIGKILL of run_stack (no chance to stop anyone) leaves no orphan: PR_SET_PDEATHSIG."""
+def supervise_in_a_process(tmp_path: Path, child_code: str, stop_timeout_s: float = 10.0) -> tuple[Any, Path]:
+    """A Python process that supervises one child 'sim' (``python -c child_code``, logs in ``tmp_path``) and
+    then sleeps, so a test can SIGKILL the supervisor; returns the process and the file it writes the child's pid to."""
+    import subprocess
+
     pid_file = tmp_path / "child.pid"
     script = tmp_path / "supervise.py"
     script.write_text(
         "import os, sys, time\n"
         "from pathlib import Path\n"
         "from pher_learner_node.stack.supervisor import ChildRole, ChildSpec, Supervisor\n"
-        f"s = Supervisor([ChildSpec('sim', ChildRole.SIM, lambda r: [sys.executable, '-c', {SLEEPER!r}])], Path({str(tmp_path)!r}), dict(os.environ))\n"
+        f"spec = ChildSpec('sim', ChildRole.SIM, lambda r: [sys.executable, '-c', {child_code!r}], stop_timeout_s={stop_timeout_s!r})\n"
+        f"s = Supervisor([spec], Path({str(tmp_path)!r}), dict(os.environ))\n"
         "s.start()\n"
         f"Path({str(pid_file)!r}).write_text(str(s.pid('sim')))\n"
         "time.sleep(60)\n"
     )
-    import subprocess
+    return subprocess.Popen([sys.executable, str(script)], env=dict(os.environ)), pid_file
 
-    parent = subprocess.Popen([sys.executable, str(script)], env=dict(os.environ))
+
+def test_children_die_with_a_killed_supervisor(tmp_path: Path) -> None:
+    """Even SIGKILL of run_stack (no chance to stop anyone) leaves no orphan: PR_SET_PDEATHSIG."""
+    parent, pid_file = supervise_in_a_process(tmp_path, SLEEPER)
     try:
         assert wait_for(lambda: pid_file.is_file() and pid_file.read_text() != "")
         child = int(pid_file.read_text())
