@@ -41,6 +41,15 @@ def start(code: str) -> subprocess.Popen[bytes]:
     return process
 
 
+def wait_until_hung(pid: int, timeout_s: float = 20.0) -> None:
+    """Until the HUNG_WITH_GIL child's main thread sleeps in the futex: its "up" comes before the lock, and
+    a SIGTERM in between runs its Python handler (a clean exit; a CI run once hit that window)."""
+    deadline = time.monotonic() + timeout_s
+    while "futex" not in _text(Path(f"/proc/{pid}/wchan")):
+        assert time.monotonic() < deadline, f"pid {pid} never blocked on its futex"
+        time.sleep(0.02)
+
+
 def test_parse_line_accepts_pid_timeout_and_start_and_rejects_the_rest() -> None:
     assert parse_line("123 10.0 4567\n") == (123, 10.0, 4567)
     for bad in ("", "123", "123 1", "123 1 2 3", "x 1 2", "0 1 2", "5 -1 2", "5 nan 2", "5 1 -2", "5 1 x"):
@@ -80,6 +89,7 @@ def test_a_child_hung_with_the_gil_held_is_aborted_after_its_stop_timeout() -> N
     """Regression (session 9): an orphaned sim blocked on a futex with the GIL held ignored SIGTERM for good;
     nothing escalated, and it went on publishing on a domain id the next test reused."""
     process = start(HUNG_WITH_GIL)
+    wait_until_hung(process.pid)
     os.kill(process.pid, signal.SIGTERM)
     with pytest.raises(subprocess.TimeoutExpired):
         process.wait(timeout=1.0)  # the hang is real: SIGTERM alone does not end it
@@ -123,6 +133,7 @@ def test_a_killed_supervisor_leaves_no_child_hung_with_the_gil(tmp_path: Path) -
         while time.monotonic() < deadline and "up" not in _text(tmp_path / "sim.log"):
             time.sleep(0.05)
         child = int(pid_file.read_text())
+        wait_until_hung(child)
         parent.kill()
         parent.wait()
         began = time.monotonic()
