@@ -160,6 +160,19 @@ class UpdatePath(Enum):
     autograd graph, bf16 ReLU as an int16 clamp, oneDNN linear for the bf16 hidden layers."""
 
 
+def fastest_matmul_precision() -> MatmulPrecision:
+    """``ddpg.matmul_precision``'s default on this CPU: BF16 where oneDNN has native bf16 kernels
+    (AVX512-BF16 or AMX), FP32 elsewhere.
+
+    Without native bf16, oneDNN emulates it: a 1024×256×256 bf16 GEMM took 17.5 ms against 1.8 ms
+    in fp32 on an AVX2-only AMD EPYC (docs/performance.md), so bf16 would make every update ~10×
+    slower there. A recorded config keeps the value it ran with, whatever CPU resumes it.
+    """
+    from pher_learner_node.agent.precision import bf16_supported  # torch, imported only when needed
+
+    return MatmulPrecision.BF16 if bf16_supported() else MatmulPrecision.FP32
+
+
 def _require(condition: bool, where: str, message: str) -> None:
     if not condition:
         raise ConfigError(f"{where}: {message}")
@@ -261,9 +274,10 @@ class DDPGConfig:
     """Polyak-update the target networks every this many updates (baselines: once per cycle)."""
     clip_target: bool = True
     """Clip the TD target to ``[-1/(1-γ), 0]``."""
-    matmul_precision: MatmulPrecision = MatmulPrecision.BF16
-    """Arithmetic of the update's matrix products: fp32, bf32 or bf16 (see :class:`MatmulPrecision`;
-    bf16 is the fastest and reproduced the fp32 FetchPush curves, docs/performance.md)."""
+    matmul_precision: MatmulPrecision = field(default_factory=fastest_matmul_precision)
+    """Arithmetic of the update's matrix products: fp32, bf32 or bf16 (see :class:`MatmulPrecision`).
+    The default is this CPU's fastest (:func:`fastest_matmul_precision`): bf16 where the CPU has
+    native bf16 (it reproduced the fp32 FetchPush curves, docs/performance.md), fp32 elsewhere."""
     update_path: UpdatePath = UpdatePath.FUSED
     """How the gradients are formed: autograd or fused (see :class:`UpdatePath`; fused is the
     faster and passed the FetchPush learning check, docs/results/FetchPush-v4-bf16-fused)."""

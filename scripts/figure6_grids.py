@@ -40,6 +40,11 @@ PINNED = ("--ddpg.update_path", "fused", "--train.overlap_updates", "false")
 """The fused update (the default since session 7, after its learning check) and the sequential
 loop (three runs at a time already fill both cores, so overlapping a run's rollouts gains nothing)."""
 
+FP32 = ("--ddpg.matmul_precision", "fp32")
+"""The Hand grid's arithmetic: its runs were started on a CPU without native bf16 (AVX2 AMD EPYC,
+session 11), where fp32 is the default and bf16 ~10x slower; pinned so the grid resumes in fp32 on
+any CPU (an AMX machine would otherwise default to bf16 and compare.py would refuse the new config)."""
+
 
 @dataclass(frozen=True)
 class Grid:
@@ -81,7 +86,7 @@ def grids(best: str | None = None) -> dict[str, Grid]:
         "slide": Grid("FetchSlide-v4", REFERENCE_MODES, (0, 1, 2), 1_000_000, "FetchSlide-v4",
                       "PHER is worse than HER; continues the ablation's runs", PINNED),
         "hand": Grid("HandManipulateBlock-v1", REFERENCE_MODES, (0, 1), 1_000_000, "HandManipulateBlock-v1",
-                     "PHER is worse than HER (1M of the published ~40M env steps)", PINNED),
+                     "PHER is worse than HER (1M of the published ~40M env steps)", (*PINNED, *FP32)),
     }  # fmt: skip
     if best is not None:
         table["slide-best"] = Grid("FetchSlide-v4", (*REFERENCE_MODES, best), (0, 1, 2), 1_000_000, "FetchSlide-v4",

@@ -30,6 +30,8 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
+from pher_learner_node.agent.precision import bf16_supported
+
 
 @dataclass(frozen=True)
 class Gradients:
@@ -74,8 +76,10 @@ def _linear(inputs: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor) -> t
     return torch.addmm(bias, inputs, weight.t())
 
 
-_ONEDNN_LINEAR = getattr(getattr(torch.ops, "mkldnn", None), "_linear_pointwise", None)
-"""oneDNN's fused linear (torch's own, used by inductor on CPU); absent in builds without mkldnn."""
+_ONEDNN_LINEAR = getattr(getattr(torch.ops, "mkldnn", None), "_linear_pointwise", None) if bf16_supported() else None
+"""oneDNN's fused linear (torch's own, used by inductor on CPU); None in builds without mkldnn and
+on CPUs without native bf16, where it cannot build a bf16 primitive ("could not create a primitive
+descriptor for the inner product forward propagation primitive") and addmm's emulation is used."""
 
 
 def _relu_(hidden: torch.Tensor) -> torch.Tensor:

@@ -38,14 +38,17 @@ def bf16_supported() -> bool:
 def emulation_warning(precision: MatmulPrecision, native_bf16: bool) -> str | None:
     """The warning for a bf16/bf32 setting on a CPU without native bf16 (None where there is nothing to say).
 
-    Without AVX512-BF16 or AMX, oneDNN emulates bf16 through float32 conversions, so the default
-    ``bf16`` update is slower than ``fp32`` there (its speed-up was measured on AMX; docs/performance.md).
+    Without AVX512-BF16 or AMX, oneDNN emulates bf16 through float32 conversions, so a ``bf16``
+    update is ~10x slower than ``fp32`` there, and ``bf32`` is plain fp32 (its speed-up was measured
+    on AMX; docs/performance.md). There the default is fp32 (:func:`~pher_learner_node.config.fastest_matmul_precision`).
     """
     if precision is MatmulPrecision.FP32 or native_bf16:
         return None
+    effect = ("oneDNN runs the bf32 GEMMs in plain fp32 (the same numbers as fp32)" if precision is MatmulPrecision.BF32
+              else "bf16 GEMMs are emulated, ~10x slower than fp32")  # fmt: skip
     return (f"ddpg.matmul_precision {precision.value}: this CPU has no native bf16 (AVX512-BF16 or AMX), so "
-            f"bf16 GEMMs are emulated and slower than fp32; pass --ddpg.matmul_precision fp32 "
-            f"(-p ddpg.matmul_precision:=fp32 on the learner node) for speed")  # fmt: skip
+            f"{effect}; pass --ddpg.matmul_precision fp32 (-p ddpg.matmul_precision:=fp32 on the learner "
+            f"node), the default on this CPU")  # fmt: skip
 
 
 @contextlib.contextmanager

@@ -12,7 +12,14 @@ import torch
 
 from pher_learner_node.agent.ddpg import DDPG
 from pher_learner_node.agent.precision import bf16_supported, emulation_warning, update_precision
-from pher_learner_node.config import DDPGConfig, LearnerConfig, MatmulPrecision, NetworkConfig, UpdatePath
+from pher_learner_node.config import (
+    DDPGConfig,
+    LearnerConfig,
+    MatmulPrecision,
+    NetworkConfig,
+    UpdatePath,
+    fastest_matmul_precision,
+)
 from pher_learner_node.episode import EpisodeDims
 from pher_learner_node.params import add_arguments, flatten, overrides_from_args, unflatten, unflatten_recorded
 from pher_learner_node.replay.her import TransitionBatch
@@ -40,7 +47,16 @@ def one_update(precision: MatmulPrecision) -> tuple[dict[str, float], np.ndarray
     return metrics, td, step, agent
 
 
-@pytest.mark.parametrize("precision", [MatmulPrecision.BF32, MatmulPrecision.BF16])
+@pytest.mark.parametrize(
+    "precision",
+    [
+        pytest.param(
+            MatmulPrecision.BF32,
+            marks=pytest.mark.skipif(not bf16_supported(), reason="bf32 is plain fp32 without native bf16"),
+        ),
+        MatmulPrecision.BF16,
+    ],
+)
 def test_fast_update_matches_the_fp32_reference_on_a_fixed_batch(precision: MatmulPrecision) -> None:
     """Tolerances (measured 3-4e-4 relative TD error, 1e-5 on the losses, step cosine 0.995):
     ‖δ - δ_fp32‖ / ‖δ_fp32‖ ≤ 5e-3, |δ - δ_fp32| ≤ 1e-2, each loss within 1e-3 relative, and the
@@ -95,10 +111,32 @@ def test_bf32_switch_is_restored_after_the_update_even_on_error() -> None:
     assert matmul.fp32_precision == before
 
 
-def test_this_cpu_runs_bf16_natively() -> None:
-    """The default is bf16 because this machine has AMX / AVX512-BF16 (facts.md); on a CPU without
-    native bf16 the default would be the slow choice, so say so loudly here."""
-    assert bf16_supported()
+def test_the_default_precision_is_this_cpus_fastest() -> None:
+    """Bug (session 11): the default was bf16 on every CPU, and on one without native bf16 (an AVX2
+    AMD EPYC) the fused update died in its first step ("could not create a primitive descriptor for
+    the inner product forward propagation primitive"). The default is now bf16 only where it is native."""
+    expected = MatmulPrecision.BF16 if bf16_supported() else MatmulPrecision.FP32
+    assert fastest_matmul_precision() is expected
+    assert DDPGConfig().matmul_precision is expected and LearnerConfig().ddpg.matmul_precision is expected
+    assert flatten(LearnerConfig())["ddpg.matmul_precision"] == expected.value
+
+
+def test_a_recorded_precision_is_kept_whatever_this_cpus_default() -> None:
+    """A run's config.yaml names its precision, so a resume elsewhere keeps the arithmetic it ran with."""
+    for precision in MatmulPrecision:
+        recorded = {"ddpg.matmul_precision": precision.value}
+        assert unflatten_recorded(LearnerConfig, recorded).ddpg.matmul_precision is precision
+
+
+def test_the_fused_bf16_update_runs_on_any_cpu() -> None:
+    """Regression (session 11): on a CPU without native bf16 the fused bf16 path called oneDNN's
+    linear, which cannot build a bf16 primitive there; it now falls back to addmm's emulation."""
+    torch.manual_seed(0)
+    agent = DDPG(DDPGConfig(matmul_precision=MatmulPrecision.BF16, update_path=UpdatePath.FUSED),
+                 NetworkConfig(hidden_size=32), DIMS)  # fmt: skip
+    metrics, td = agent.update(random_batch(DIMS, size=64))
+    assert td.shape == (64,) and np.isfinite(td).all()
+    assert all(np.isfinite(value) for value in metrics.values())
 
 
 def test_a_bf16_setting_without_native_bf16_is_warned_about_with_the_fix() -> None:
@@ -118,12 +156,12 @@ def test_the_agent_warns_only_where_bf16_is_emulated() -> None:
     from pher_learner_node.agent.ddpg import DDPG
     from pher_learner_node.episode import EpisodeDims
 
-    config = LearnerConfig()
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        DDPG(config.ddpg, config.network, EpisodeDims(10, 3, 4))
-    emulated = [w for w in caught if issubclass(w.category, RuntimeWarning) and "no native bf16" in str(w.message)]
-    assert len(emulated) == (0 if bf16_supported() else 1)
+    for precision in MatmulPrecision:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            DDPG(DDPGConfig(matmul_precision=precision), NetworkConfig(), EpisodeDims(10, 3, 4))
+        emulated = [w for w in caught if issubclass(w.category, RuntimeWarning) and "no native bf16" in str(w.message)]
+        assert len(emulated) == (0 if bf16_supported() or precision is MatmulPrecision.FP32 else 1), precision
 
 
 SETTINGS = [("ddpg.matmul_precision", p) for p in MatmulPrecision] + [("ddpg.update_path", u) for u in UpdatePath]
