@@ -164,9 +164,9 @@ def fastest_matmul_precision() -> MatmulPrecision:
     """``ddpg.matmul_precision``'s default on this CPU: BF16 where oneDNN has native bf16 kernels
     (AVX512-BF16 or AMX), FP32 elsewhere.
 
-    Without native bf16, oneDNN emulates it: a 1024×256×256 bf16 GEMM took 17.5 ms against 1.8 ms
-    in fp32 on an AVX2-only AMD EPYC (docs/performance.md), so bf16 would make every update ~10×
-    slower there. A recorded config keeps the value it ran with, whatever CPU resumes it.
+    Without native bf16, torch emulates it: on an AVX2-only AMD EPYC (2 threads, docs/performance.md)
+    a 1024×256×256 GEMM on bf16 tensors took 112 ms against 1.8 ms in fp32, and the fused FetchPush
+    update 835 ms against 27 ms. A recorded config keeps the value it ran with, whatever CPU resumes it.
     """
     from pher_learner_node.agent.precision import bf16_supported  # torch, imported only when needed
 

@@ -42,7 +42,7 @@ loop (three runs at a time already fill both cores, so overlapping a run's rollo
 
 FP32 = ("--ddpg.matmul_precision", "fp32")
 """The Hand grid's arithmetic: its runs were started on a CPU without native bf16 (AVX2 AMD EPYC,
-session 11), where fp32 is the default and bf16 ~10x slower; pinned so the grid resumes in fp32 on
+session 11), where fp32 is the default and bf16 30x slower; pinned so the grid resumes in fp32 on
 any CPU (an AMX machine would otherwise default to bf16 and compare.py would refuse the new config)."""
 
 

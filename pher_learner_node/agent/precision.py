@@ -39,13 +39,13 @@ def emulation_warning(precision: MatmulPrecision, native_bf16: bool) -> str | No
     """The warning for a bf16/bf32 setting on a CPU without native bf16 (None where there is nothing to say).
 
     Without AVX512-BF16 or AMX, oneDNN emulates bf16 through float32 conversions, so a ``bf16``
-    update is ~10x slower than ``fp32`` there, and ``bf32`` is plain fp32 (its speed-up was measured
+    update is 30-60x slower than ``fp32`` there, and ``bf32`` is plain fp32 (its speed-up was measured
     on AMX; docs/performance.md). There the default is fp32 (:func:`~pher_learner_node.config.fastest_matmul_precision`).
     """
     if precision is MatmulPrecision.FP32 or native_bf16:
         return None
     effect = ("oneDNN runs the bf32 GEMMs in plain fp32 (the same numbers as fp32)" if precision is MatmulPrecision.BF32
-              else "bf16 GEMMs are emulated, ~10x slower than fp32")  # fmt: skip
+              else "bf16 GEMMs are emulated, 30-60x slower than fp32")  # fmt: skip
     return (f"ddpg.matmul_precision {precision.value}: this CPU has no native bf16 (AVX512-BF16 or AMX), so "
             f"{effect}; pass --ddpg.matmul_precision fp32 (-p ddpg.matmul_precision:=fp32 on the learner "
             f"node), the default on this CPU")  # fmt: skip
