@@ -25,7 +25,8 @@
       batch_size: 1024
       target_update_interval: 20
       clip_target: true
-      matmul_precision: bf16
+      # matmul_precision is not set here: its default is this CPU's fastest (bf16 where the CPU has
+      # native bf16, AVX512-BF16 or AMX; fp32 elsewhere: config.fastest_matmul_precision).
       update_path: fused
     exploration:
       random_eps: 0.3

@@ -14,7 +14,9 @@ It also measures a *GEMM floor* per ``ddpg.matmul_precision``: the matrix produc
 run back to back as bare ``torch.mm`` calls into preallocated outputs at the same thread count, in
 fp32, in bf32 (fp32 tensors, oneDNN bf16 GEMMs) and on bf16 tensors (AMX). No implementation of the
 update in that arithmetic can be faster; ``x gemm`` is the update time over its own precision's floor
-and ``x amx`` over the bf16 floor (what this CPU can do). ``--shapes`` prints GFLOP/s of the update's
+and ``x amx`` over the bf16 floor (what this CPU can do). On a CPU without native bf16 (no
+AVX512-BF16 or AMX) only the fp32 floor is measured (bf16 is emulated there, ~60x slower, and bf32
+is fp32), and both ratios are against it (the column reads ``x fp32``). ``--shapes`` prints GFLOP/s of the update's
 main shapes per precision. Every (mode, precision) pair is timed in the same process, interleaved in
 rounds, so old (fp32) and new (bf16) paths see the same machine load.
 
@@ -41,7 +43,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import numpy as np
 import torch
 
-from pher_learner_node.agent.precision import update_precision
+from pher_learner_node.agent.precision import bf16_supported, update_precision
 from pher_learner_node.config import (
     DDPGConfig,
     LearnerConfig,
@@ -138,7 +140,9 @@ def print_shapes(network: NetworkConfig, batch: int) -> None:
               (batch, network.hidden_size, 1)]  # fmt: skip
     print(f"{'GEMM m x k x n':<20}" + "".join(f"{p + ' GFLOP/s':>15}" for p in PRECISIONS))
     for m, k, n in shapes:
-        rates = [2 * m * k * n / gemm_ms([(m, k, n)], MatmulPrecision(p), repeats=300) / 1e6 for p in PRECISIONS]
+        # emulated bf16 (no native bf16) takes ~0.1 s per product: a few repeats tell its rate
+        repeats = {p: 300 if bf16_supported() or p == MatmulPrecision.FP32.value else 5 for p in PRECISIONS}
+        rates = [2 * m * k * n / gemm_ms([(m, k, n)], MatmulPrecision(p), repeats[p]) / 1e6 for p in PRECISIONS]
         print(f"{f'{m} x {k} x {n}':<20}" + "".join(f"{rate:>15.0f}" for rate in rates))
 
 
@@ -317,26 +321,32 @@ def main() -> int:
         return 0
     floor = flop_floor_ms(network, args.batch_size, args.peak_gflops)
     flops = sum(2 * m * k * n for m, k, n in gemm_shapes(network, args.batch_size))
-    gemm = {p: gemm_floor_ms(network, args.batch_size, MatmulPrecision(p)) for p in PRECISIONS}
+    native = bf16_supported()
+    measured = [p for p in PRECISIONS if native or p == MatmulPrecision.FP32.value]
+    gemm = {p: gemm_floor_ms(network, args.batch_size, MatmulPrecision(p)) for p in measured}
+    best = gemm["bf16"] if native else gemm["fp32"]
     print(f"batch {args.batch_size}, {args.hidden_layers}x{args.hidden_size}, buffer {args.capacity:.0e}, "
           f"{args.threads} torch threads; FLOP floor {floor:.2f} ms/update at {args.peak_gflops:.0f} GFLOP/s; "
           f"{flops / 1e9:.2f} GFLOP of products per update")  # fmt: skip
     for p, ms in gemm.items():
         print(f"  GEMM floor {p:<5} {ms:6.2f} ms ({flops / ms / 1e6:4.0f} GFLOP/s)")
+    if not native:
+        print("  no native bf16 on this CPU: bf32 and bf16 floors not measured (bf32 is fp32, bf16 emulated); "
+              "x gemm and x fp32 are against the fp32 floor")  # fmt: skip
     if args.shapes:
         print_shapes(network, args.batch_size)
     cases = {(m, p, u): Case(ReplayMode(m), MatmulPrecision(p), args, compute_reward, UpdatePath(u))
              for m in args.modes for p in args.precisions for u in args.update_paths}  # fmt: skip
     results = bench_all(cases, args)
     header = (
-        f"{'mode':<14}{'precision':>10}{'path':>9}{'updates/s':>10}{'update ms':>11}{'x floor':>9}{'x gemm':>8}{'x amx':>7}"
+        f"{'mode':<14}{'precision':>10}{'path':>9}{'updates/s':>10}{'update ms':>11}{'x floor':>9}{'x gemm':>8}{'x amx' if native else 'x fp32':>7}"
         f"{'sample ms':>11}{'ddpg ms':>9}{'prio ms':>9}{'sample %':>10}{'prio %':>8}"
     )
     print(header)
     for (name, precision, path), r in results.items():
         print(
             f"{name:<14}{precision:>10}{path:>9}{r['updates_per_s']:>10.1f}{r['update_ms']:>11.2f}{r['update_ms'] / floor:>9.2f}"
-            f"{r['update_ms'] / gemm[precision]:>8.2f}{r['update_ms'] / gemm['bf16']:>7.2f}"
+            f"{r['update_ms'] / gemm.get(precision, gemm['fp32']):>8.2f}{r['update_ms'] / best:>7.2f}"
             f"{r['sample_ms']:>11.2f}{r['ddpg_ms']:>9.2f}{r['priority_ms']:>9.3f}"
             f"{100 * r['sample_ms'] / r['update_ms']:>9.1f}%{100 * r['priority_ms'] / r['update_ms']:>7.1f}%"
         )

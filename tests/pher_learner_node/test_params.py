@@ -72,4 +72,8 @@ def test_learner_yaml_mirrors_the_dataclasses() -> None:
     document = yaml.safe_load((ROOT / "config" / "learner.yaml").read_text())
     params = document["/**"]["ros__parameters"]
     flat = {f"{section}.{name}": value for section, fields in params.items() for name, value in fields.items()}
-    assert flat == flatten(LearnerConfig())
+    expected = flatten(LearnerConfig())
+    # the one default that depends on the CPU is left out of the file, and said so in a comment
+    del expected["ddpg.matmul_precision"]
+    assert flat == expected
+    assert "# matmul_precision is not set here" in (ROOT / "config" / "learner.yaml").read_text()
