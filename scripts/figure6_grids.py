@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import shlex
+import shutil
 import subprocess
 import sys
 from collections.abc import Sequence
@@ -108,8 +109,67 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--status", action="store_true",
                         help="print each grid's runs (epochs done of its budget, from their progress.csv) and exit")  # fmt: skip
     parser.add_argument("--runs-root", type=Path, default=REPOSITORY / "runs" / "figure6",
-                        help="where --status looks for the run folders (default runs/figure6)")  # fmt: skip
+                        help="where --status and --interim look for the run folders (default runs/figure6)")  # fmt: skip
+    parser.add_argument("--interim", action="store_true",
+                        help="commit what an unfinished grid has so far: copy its started runs, cut to the epochs "
+                             "all of them reached, to docs/results/<results folder>-interim with a figure and table")  # fmt: skip
+    parser.add_argument("--results-root", type=Path, default=REPOSITORY / "docs" / "results",
+                        help="where --interim writes (default docs/results)")  # fmt: skip
     return parser
+
+
+def interim_selection(reached: dict[tuple[str, int], int], modes: Sequence[str],
+                      seeds: Sequence[int]) -> tuple[list[str], list[int], int]:  # fmt: skip
+    """The largest complete (modes x seeds) block of started runs (``reached``: epochs done per
+    (mode, seed), 0 for none) and the epochs every run in it reached: (modes, seeds, epochs).
+
+    A results folder holds every mode for every seed at one length (what ``compare.py --plot-only``
+    and the committed-results test expect). Seeds are taken in order, the first ``k`` of them for
+    the ``k`` that covers the most runs; ties go to fewer seeds (more modes to compare)."""
+    best: tuple[list[str], list[int]] = ([], [])
+    for count in range(1, len(seeds) + 1):
+        chosen = list(seeds[:count])
+        complete = [mode for mode in modes if all(reached.get((mode, seed), 0) > 0 for seed in chosen)]
+        if complete and len(complete) * count > len(best[0]) * len(best[1]):
+            best = (complete, chosen)
+    if not best[0]:
+        return [], [], 0
+    return best[0], best[1], min(reached[mode, seed] for mode in best[0] for seed in best[1])
+
+
+def export_interim(name: str, grid: Grid, runs_root: Path, results_root: Path) -> Path:
+    """Copy the started runs of ``grid`` (the largest complete block, cut to a common length) to
+    ``<results_root>/<results_name>-interim`` with grid.yaml, command.txt, figure and table."""
+    from pher_learner_node.experiments.grid import (
+        GRID_FILE,
+        GridSpec,
+        finished_epochs,
+        relative_to_repository,
+        split_passthrough,
+        write_grid_file,
+    )
+    from pher_learner_node.experiments.report import export_runs, load_runs, write_report
+
+    folder = runs_root / grid.env_id
+    reached = {
+        (mode, seed): finished_epochs(folder / mode / f"seed{seed}") for mode in grid.modes for seed in grid.seeds
+    }
+    modes, seeds, epochs = interim_selection(reached, grid.modes, grid.seeds)
+    if not modes:
+        raise ValueError(f"{name}: no run in {folder} has finished an epoch yet")
+    results_dir = results_root / f"{grid.results_name}-interim"
+    if results_dir.exists():
+        shutil.rmtree(results_dir)  # an interim folder is replaced whole, never merged
+    results_dir.mkdir(parents=True)
+    export_runs(folder, results_dir, modes, epochs, seeds)
+    extra = split_passthrough(grid.compare_args())[1]
+    write_grid_file(results_dir / GRID_FILE, GridSpec(grid.env_id, tuple(modes), tuple(seeds), epochs, tuple(extra)))
+    (results_dir / "command.txt").write_text(f"python scripts/figure6_grids.py --interim {name}\n")
+    header = (f"# {grid.env_id}, interim ({epochs} of the grid's epochs; the grid is not finished)\n\n"
+              f"Regenerate: `python scripts/compare.py --env {grid.env_id} --results-dir {relative_to_repository(results_dir)} --plot-only`\n\n")  # fmt: skip
+    title = f"{grid.env_id} (interim, {epochs} epochs): median test success, band = IQR over seeds"
+    write_report(load_runs(results_dir, modes), results_dir, title, f"{grid.env_id}.png", header=header)
+    return results_dir
 
 
 def status_lines(name: str, grid: Grid, runs_root: Path) -> list[str]:
@@ -155,6 +215,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("slide-best needs --best VARIANT (the ablation's best, see docs/results/FetchSlide-v4-ablation)",
               file=sys.stderr)  # fmt: skip
         return 2
+    if args.interim:
+        for name in names:
+            try:
+                print(f"wrote {export_interim(name, table[name], args.runs_root, args.results_root)}")
+            except ValueError as error:
+                print(f"figure6_grids.py: {error}", file=sys.stderr)
+                return 2
+        return 0
     if args.status:
         for name in names:
             if name in table:

@@ -34,18 +34,26 @@ SEED_FOLDER = re.compile(r"^seed(\d+)$")
 
 
 def export_runs(
-    grid_dir: Path, results_dir: Path, modes: Iterable[str] | None = None, epochs: int | None = None
+    grid_dir: Path,
+    results_dir: Path,
+    modes: Iterable[str] | None = None,
+    epochs: int | None = None,
+    seeds: Iterable[int] | None = None,
 ) -> int:
     """Copy ``<mode>/seed<k>/{progress.csv,config.yaml}`` from the grid; returns runs copied.
 
     With ``epochs``, only the first ``epochs`` rows of each CSV are kept, so every mode is
-    committed at the grid's budget even if some run was trained further before."""
+    committed at the grid's budget even if some run was trained further before; with ``seeds``,
+    only those seeds' runs."""
     wanted = set(modes) if modes is not None else None
+    wanted_seeds = {f"seed{seed}" for seed in seeds} if seeds is not None else None
     copied = 0
     for progress in sorted(grid_dir.glob("*/seed*/progress.csv")):
         run = progress.parent
         mode = run.parent.name
         if (wanted is not None and mode not in wanted) or not SEED_FOLDER.match(run.name):
+            continue
+        if wanted_seeds is not None and run.name not in wanted_seeds:
             continue
         target = results_dir / RUNS / mode / run.name
         target.mkdir(parents=True, exist_ok=True)

@@ -113,3 +113,56 @@ def test_status_counts_each_run_from_its_progress_csv(tmp_path: Path, capsys: py
     assert rows["pher_weighted seed 1:"] == ["100/100", "done"]
     assert len(rows) == 6
     assert out[-1] == "  total 240/600 epochs (40.0 %)"
+
+
+def test_interim_selection_takes_the_largest_complete_block() -> None:
+    modes, seeds = ("uniform", "pher", "pher_weighted"), (0, 1)
+    reached = {("uniform", 0): 80, ("pher", 0): 78, ("pher_weighted", 0): 0, ("uniform", 1): 3}
+    assert figure6_grids.interim_selection(reached, modes, seeds) == (["uniform", "pher"], [0], 78)
+    reached.update({("pher_weighted", 0): 5, ("pher", 1): 2, ("pher_weighted", 1): 1})
+    assert figure6_grids.interim_selection(reached, modes, seeds) == (list(modes), [0, 1], 1)
+    assert figure6_grids.interim_selection({}, modes, seeds) == ([], [], 0)
+
+
+def test_interim_commits_the_started_runs_as_a_folder_that_regenerates(tmp_path: Path) -> None:
+    """An unfinished grid's runs, cut to a common length, in the layout the committed-results test
+    checks (every mode x seed at grid.yaml's epochs, each with its config.yaml, table.md regenerating)."""
+    import yaml
+
+    from pher_learner_node.experiments.aggregate import (
+        DEFAULT_THRESHOLDS,
+        format_table,
+        group_by_mode,
+        summaries_by_mode,
+    )
+    from pher_learner_node.experiments.report import load_runs
+
+    smoke = ROOT / "docs" / "results" / "HandManipulateBlock-v1" / "runs"
+    runs = tmp_path / "runs" / "HandManipulateBlock-v1"
+    for mode, seed, epochs in (("uniform", 0, 3), ("pher", 0, 2), ("uniform", 1, 1)):
+        folder = runs / mode / f"seed{seed}"
+        folder.mkdir(parents=True)
+        lines = (smoke / mode / "seed0" / "progress.csv").read_text().splitlines(keepends=True)
+        (folder / "progress.csv").write_text("".join(lines[: epochs + 1]))
+        (folder / "config.yaml").write_text((smoke / mode / "seed0" / "config.yaml").read_text())
+    results = tmp_path / "results"
+    assert figure6_grids.main(["--interim", "hand", "--runs-root", str(tmp_path / "runs"),
+                               "--results-root", str(results)]) == 0  # fmt: skip
+    folder = results / "HandManipulateBlock-v1-interim"
+    grid = yaml.safe_load((folder / "grid.yaml").read_text())
+    assert (grid["modes"], grid["seeds"], grid["epochs"]) == (["uniform", "pher"], [0], 2)
+    assert "--ddpg.matmul_precision" in grid["extra_args"]
+    curves = load_runs(folder, grid["modes"])
+    assert sorted((c.mode, c.seed, len(c)) for c in curves) == [("pher", 0, 2), ("uniform", 0, 2)]
+    assert all((folder / "runs" / c.mode / "seed0" / "config.yaml").is_file() for c in curves)
+    table = format_table(summaries_by_mode(group_by_mode(curves), DEFAULT_THRESHOLDS))
+    assert (folder / "table.md").read_text().endswith(table)
+    assert (folder / "HandManipulateBlock-v1.png").stat().st_size > 0
+    assert (folder / "command.txt").read_text() == "python scripts/figure6_grids.py --interim hand\n"
+    # a second export replaces the folder whole; a grid with no finished epoch is refused
+    (folder / "stale.txt").write_text("")
+    assert figure6_grids.main(["--interim", "hand", "--runs-root", str(tmp_path / "runs"),
+                               "--results-root", str(results)]) == 0  # fmt: skip
+    assert not (folder / "stale.txt").exists()
+    assert figure6_grids.main(["--interim", "pickandplace", "--runs-root", str(tmp_path / "runs"),
+                               "--results-root", str(results)]) == 2  # fmt: skip
