@@ -166,7 +166,7 @@ def fastest_matmul_precision() -> MatmulPrecision:
 
     Without native bf16, torch emulates it: on an AVX2-only AMD EPYC (2 threads, docs/performance.md)
     a 1024×256×256 GEMM on bf16 tensors took 112 ms against 1.8 ms in fp32, and the fused FetchPush
-    update 835 ms against 27 ms. A recorded config keeps the value it ran with, whatever CPU resumes it.
+    update 903 ms against 28.5 ms. A recorded config keeps the value it ran with, whatever CPU resumes it.
     """
     from pher_learner_node.agent.precision import bf16_supported  # torch, imported only when needed
 

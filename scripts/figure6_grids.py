@@ -37,6 +37,9 @@ PAPER_BETA0 = 0.0
 REFERENCE_MODES = ("uniform", "pher", "pher_weighted")
 VARIANTS = ("pher_weighted_per_tree", "pher_weighted_hindsight_beta0")
 PAIRS = "pher_weighted_pairs"
+ABLATION_BEST = "pher_weighted_per_tree"
+"""The slide-ablation's best variant (docs/results/FetchSlide-v4-ablation), which slide-best ran at 1M;
+``--status`` shows slide-best with it when no ``--best`` is given."""
 PINNED = ("--ddpg.update_path", "fused", "--train.overlap_updates", "false")
 """The fused update (the default since session 7, after its learning check) and the sequential
 loop (three runs at a time already fill both cores, so overlapping a run's rollouts gains nothing)."""
@@ -202,7 +205,7 @@ def status_lines(name: str, grid: Grid, runs_root: Path) -> list[str]:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    table = grids(args.best)
+    table = grids(args.best or (ABLATION_BEST if args.status else None))
     unknown = [name for name in args.grids if name not in ORDER]
     if unknown:
         print(f"unknown grid(s) {unknown}; choose from {', '.join(ORDER)}", file=sys.stderr)
@@ -211,7 +214,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not names:
         print("name the grid(s) to run, or --print", file=sys.stderr)
         return 2
-    if "slide-best" in names and args.best is None:
+    if "slide-best" in names and "slide-best" not in table:
         print("slide-best needs --best VARIANT (the ablation's best, see docs/results/FetchSlide-v4-ablation)",
               file=sys.stderr)  # fmt: skip
         return 2

@@ -166,3 +166,13 @@ def test_interim_commits_the_started_runs_as_a_folder_that_regenerates(tmp_path:
     assert not (folder / "stale.txt").exists()
     assert figure6_grids.main(["--interim", "pickandplace", "--runs-root", str(tmp_path / "runs"),
                                "--results-root", str(results)]) == 2  # fmt: skip
+
+
+def test_status_without_best_includes_the_committed_slide_best(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Noticed in session 10: ``--status`` without ``--best`` left slide-best out of the listing."""
+    assert figure6_grids.main(["--status", "--runs-root", str(tmp_path)]) == 0
+    headers = [line for line in capsys.readouterr().out.splitlines() if line.startswith("# ")]
+    assert [line.split(":")[0] for line in headers] == [f"# {name}" for name in figure6_grids.ORDER]
+    assert figure6_grids.ABLATION_BEST in figure6_grids.grids(figure6_grids.ABLATION_BEST)["slide-best"].modes
