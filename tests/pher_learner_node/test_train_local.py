@@ -27,11 +27,12 @@ def rows(run: Path) -> list[dict[str, str]]:
 
 @pytest.mark.parametrize(
     ("precision", "path"),
-    [*((p, UpdatePath.AUTOGRAD) for p in MatmulPrecision), (MatmulPrecision.BF16, UpdatePath.FUSED)],
+    [*((p, UpdatePath.AUTOGRAD) for p in MatmulPrecision), *((p, UpdatePath.FUSED) for p in MatmulPrecision)],
 )
 def test_resume_continues_bit_for_bit(tmp_path: Path, precision: MatmulPrecision, path: UpdatePath) -> None:
     """Within one ``ddpg.matmul_precision`` and ``ddpg.update_path`` a resumed run equals the
-    straight one bit for bit (the fused path's cached target casts are rebuilt after the load)."""
+    straight one bit for bit (the fused path's cached target casts are rebuilt after the load).
+    fp32 fused is the default on a CPU without native bf16 (session 11) and was not covered before."""
     straight, resumed = tmp_path / "straight", tmp_path / "resumed"
     tiny = [*TINY, "--ddpg.matmul_precision", precision.value, "--ddpg.update_path", path.value]
     assert main([*tiny, "--epochs", "2", "--out", str(straight)]) == 0
