@@ -4,7 +4,7 @@ modes:
 - pher
 seeds:
 - 0
-epochs: 44
+epochs: 90
 extra_args:
 - --params-file
 - config/env/HandManipulateBlock-v1.yaml
