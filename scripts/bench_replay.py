@@ -139,9 +139,9 @@ def print_shapes(network: NetworkConfig, batch: int) -> None:
               (batch, first_critic, network.hidden_size), (batch, network.hidden_size, DIMS.action),
               (batch, network.hidden_size, 1)]  # fmt: skip
     print(f"{'GEMM m x k x n':<20}" + "".join(f"{p + ' GFLOP/s':>15}" for p in PRECISIONS))
+    # emulated bf16 (no native bf16) takes ~0.1 s per product: a few repeats tell its rate
+    repeats = {p: 300 if bf16_supported() or p == MatmulPrecision.FP32.value else 5 for p in PRECISIONS}
     for m, k, n in shapes:
-        # emulated bf16 (no native bf16) takes ~0.1 s per product: a few repeats tell its rate
-        repeats = {p: 300 if bf16_supported() or p == MatmulPrecision.FP32.value else 5 for p in PRECISIONS}
         rates = [2 * m * k * n / gemm_ms([(m, k, n)], MatmulPrecision(p), repeats[p]) / 1e6 for p in PRECISIONS]
         print(f"{f'{m} x {k} x {n}':<20}" + "".join(f"{rate:>15.0f}" for rate in rates))
 
