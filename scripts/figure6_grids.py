@@ -168,9 +168,11 @@ def export_interim(name: str, grid: Grid, runs_root: Path, results_root: Path) -
     extra = split_passthrough(grid.compare_args())[1]
     write_grid_file(results_dir / GRID_FILE, GridSpec(grid.env_id, tuple(modes), tuple(seeds), epochs, tuple(extra)))
     (results_dir / "command.txt").write_text(f"python scripts/figure6_grids.py --interim {name}\n")
-    header = (f"# {grid.env_id}, interim ({epochs} of the grid's epochs; the grid is not finished)\n\n"
+    label = f"{grid.env_id} (interim, {epochs} epochs)"
+    header = (f"# {label}\n\nThe grid is not finished: these are the first {epochs} epochs of its "
+              f"{grid.env_steps:,}-env-step runs, as far as every listed mode and seed got.\n\n"
               f"Regenerate: `python scripts/compare.py --env {grid.env_id} --results-dir {relative_to_repository(results_dir)} --plot-only`\n\n")  # fmt: skip
-    title = f"{grid.env_id} (interim, {epochs} epochs): median test success, band = IQR over seeds"
+    title = f"{label}: median test success, band = interquartile range over seeds"
     write_report(load_runs(results_dir, modes), results_dir, title, f"{grid.env_id}.png", header=header)
     return results_dir
 

@@ -10,7 +10,8 @@ Each panel is one results folder (``compare.py --results-dir``): every mode in i
 (pher_learner_node/experiments/figure6.py has the maths). Its title gives the budget every seed
 reached, the seeds and the β schedule read from the runs' config.yaml. It also prints, per task and
 mode, the last window's median [IQR], so the figure's end points can be checked against the tables.
-A task whose folder is missing is skipped with a line saying so.
+A task whose folder is missing is skipped with a line saying so; a default task with an interim
+folder (an unfinished grid) is drawn from it, and its panel's title names it.
 """
 
 from __future__ import annotations
@@ -32,8 +33,17 @@ DEFAULT_TASKS = (
     RESULTS / "FetchSlide-v4",
     RESULTS / "HandManipulateBlock-v1",
 )
-"""The Figure 6 grids: Push (issue 8's grid), PickAndPlace and Slide (issue 13's); Hand's folder holds
-the 30k smoke runs until its 1M grid is committed (its panel's title then says 30k and 1 seed)."""
+"""The Figure 6 grids: Push (issue 8's grid), PickAndPlace and Slide (issue 13's), Hand. A task whose
+grid is unfinished is drawn from its ``<folder>-interim`` (``figure6_grids.py --interim``) while that
+exists: Hand's own folder holds the 30k smoke runs until its 1M grid is committed."""
+INTERIM_SUFFIX = "-interim"
+
+
+def drawn_folder(folder: Path) -> Path:
+    """``folder``'s interim sibling when that has runs (the newer curves of an unfinished grid), else
+    ``folder``. Only for the default tasks: a ``--task`` folder is drawn as given."""
+    interim = folder.with_name(folder.name + INTERIM_SUFFIX)
+    return interim if (interim / "runs").is_dir() else folder
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -45,7 +55,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=RESULTS / "figure6.png")
     args = parser.parse_args(argv)
     panels = []
-    for folder in args.tasks or DEFAULT_TASKS:
+    for folder in args.tasks or [drawn_folder(task) for task in DEFAULT_TASKS]:
         if not (folder / "runs").is_dir():
             print(f"{folder}: no runs folder, skipped", file=sys.stderr)
             continue

@@ -103,3 +103,21 @@ def write_report(
     table = format_table(summaries_by_mode(groups, thresholds))
     (results_dir / TABLE_NAME).write_text(header + table)
     return png, table
+
+
+def table_heading(results_dir: Path) -> tuple[str, str] | None:
+    """The heading and notes ``results_dir/table.md`` has above its table, as (heading text, preamble).
+
+    ``compare.py --plot-only`` keeps them, so a folder that names itself (an interim grid:
+    "HandManipulateBlock-v1 (interim, 90 epochs)") is not renamed to its env id when it is replotted.
+    None when there is no table.md, or it does not open with a ``# `` heading line.
+    """
+    path = results_dir / TABLE_NAME
+    if not path.is_file():
+        return None
+    text = path.read_text()
+    if not text.startswith("# "):
+        return None
+    table_at = text.find("\n| ")
+    preamble = text if table_at < 0 else text[: table_at + 1]
+    return preamble.splitlines()[0][2:].strip(), preamble

@@ -159,6 +159,14 @@ def test_interim_commits_the_started_runs_as_a_folder_that_regenerates(tmp_path:
     assert (folder / "table.md").read_text().endswith(table)
     assert (folder / "HandManipulateBlock-v1.png").stat().st_size > 0
     assert (folder / "command.txt").read_text() == "python scripts/figure6_grids.py --interim hand\n"
+    heading = "# HandManipulateBlock-v1 (interim, 2 epochs)\n\nThe grid is not finished"
+    assert (folder / "table.md").read_text().startswith(heading)
+    # Noticed in session 11: compare.py --plot-only (the folder's own Regenerate line) rewrote the
+    # heading as "# HandManipulateBlock-v1", dropping "interim"; it now keeps the folder's heading.
+    (folder / "table.md").write_text((folder / "table.md").read_text().replace(table, ""))
+    assert compare.main(["--env", "HandManipulateBlock-v1", "--results-dir", str(folder), "--plot-only"]) == 0
+    assert (folder / "table.md").read_text().startswith(heading)
+    assert (folder / "table.md").read_text().endswith(table)
     # a second export replaces the folder whole; a grid with no finished epoch is refused
     (folder / "stale.txt").write_text("")
     assert figure6_grids.main(["--interim", "hand", "--runs-root", str(tmp_path / "runs"),

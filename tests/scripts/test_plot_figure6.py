@@ -10,6 +10,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "scripts"))
 
+from plot_figure6 import drawn_folder  # noqa: E402
 from plot_figure6 import main as plot_main  # noqa: E402
 
 from tests.pher_learner_node.experiments.test_figure6 import PNG_SIGNATURE, write_run  # noqa: E402
@@ -28,3 +29,14 @@ def test_the_script_skips_a_missing_task_and_fails_clearly_on_a_broken_one(
     (tmp_path / "A" / "runs" / "uniform" / "seed0" / "config.yaml").unlink()
     assert plot_main(["--task", str(tmp_path / "A"), "--out", str(out)]) == 2
     assert "cannot read replay.beta0" in capsys.readouterr().err
+
+
+def test_a_default_task_is_drawn_from_its_interim_folder_while_that_exists(tmp_path: Path) -> None:
+    """Noticed in session 11: the default figure drew Hand's 30k smoke runs although its grid's
+    interim (900k) was committed next to them."""
+    write_run(tmp_path / "Hand", "uniform", 0, [0.0])
+    assert drawn_folder(tmp_path / "Hand") == tmp_path / "Hand"
+    (tmp_path / "Hand-interim").mkdir()  # an interim folder without runs is not drawn
+    assert drawn_folder(tmp_path / "Hand") == tmp_path / "Hand"
+    write_run(tmp_path / "Hand-interim", "uniform", 0, [0.0, 0.1])
+    assert drawn_folder(tmp_path / "Hand") == tmp_path / "Hand-interim"

@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from pher_learner_node.experiments.aggregate import ResultsError
-from pher_learner_node.experiments.report import export_runs, load_runs, write_report
+from pher_learner_node.experiments.report import export_runs, load_runs, table_heading, write_report
 
 
 def make_run(grid: Path, mode: str, seed: int, epochs: int) -> None:
@@ -39,3 +39,14 @@ def test_export_truncates_to_the_budget_and_skips_checkpoints(tmp_path: Path) ->
 def test_load_runs_without_results_fails(tmp_path: Path) -> None:
     with pytest.raises(ResultsError, match="nothing to plot"):
         load_runs(tmp_path)
+
+
+def test_table_heading_is_the_text_above_the_table(tmp_path: Path) -> None:
+    assert table_heading(tmp_path) is None  # no table.md
+    (tmp_path / "table.md").write_text("| mode | seeds |\n|---|---|\n")
+    assert table_heading(tmp_path) is None  # no heading line
+    preamble = "# Hand (interim, 9 epochs)\n\nNot finished.\n\n"
+    (tmp_path / "table.md").write_text(preamble + "| mode | seeds |\n|---|---|\n")
+    assert table_heading(tmp_path) == ("Hand (interim, 9 epochs)", preamble)
+    (tmp_path / "table.md").write_text("# Only a heading\n")
+    assert table_heading(tmp_path) == ("Only a heading", "# Only a heading\n")
