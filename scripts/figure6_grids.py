@@ -117,7 +117,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help="commit what an unfinished grid has so far: copy its started runs, cut to the epochs "
                              "all of them reached, to docs/results/<results folder>-interim with a figure and table")  # fmt: skip
     parser.add_argument("--results-root", type=Path, default=REPOSITORY / "docs" / "results",
-                        help="where --interim writes (default docs/results)")  # fmt: skip
+                        help="where --interim writes and --status reads the committed grids (default docs/results)")  # fmt: skip
     return parser
 
 
@@ -177,8 +177,27 @@ def export_interim(name: str, grid: Grid, runs_root: Path, results_root: Path) -
     return results_dir
 
 
-def status_lines(name: str, grid: Grid, runs_root: Path) -> list[str]:
-    """One grid's state: a line per run (epochs done of the budget, done / resume / new), then the total."""
+def committed_line(grid: Grid, epochs: int, results_root: Path) -> str:
+    """What ``<results_root>/<results_name>/grid.yaml`` says was committed, and whether it covers
+    ``grid`` at ``epochs`` (run folders are not committed: on a new machine a finished grid's runs read 0)."""
+    import yaml
+
+    from pher_learner_node.experiments.grid import GRID_FILE
+
+    path = results_root / grid.results_name / GRID_FILE
+    if not path.is_file():
+        return f"  committed: nothing ({path} does not exist)"
+    recorded = yaml.safe_load(path.read_text()) or {}
+    modes, seeds = list(recorded.get("modes", [])), list(recorded.get("seeds", []))
+    reached = int(recorded.get("epochs", 0))
+    covers = set(grid.modes) <= set(modes) and set(grid.seeds) <= set(seeds) and reached >= epochs
+    verdict = "the whole grid" if covers else "not yet the whole grid"
+    return f"  committed: {len(modes)} modes x {len(seeds)} seeds at {reached} epochs in {path.parent} ({verdict})"
+
+
+def status_lines(name: str, grid: Grid, runs_root: Path, results_root: Path) -> list[str]:
+    """One grid's state: a line per run (epochs done of the budget, done / resume / new), the total,
+    then what is committed under ``results_root``."""
     from pher_learner_node.experiments.grid import (
         GridSpec,
         cells,
@@ -202,6 +221,7 @@ def status_lines(name: str, grid: Grid, runs_root: Path) -> list[str]:
         lines.append(f"  {cell.mode:32s} seed {cell.seed}: {finished:4d}/{epochs}  {run_state(cell, epochs).value}")
     total = epochs * len(spec.modes) * len(spec.seeds)
     lines.append(f"  total {done}/{total} epochs ({100.0 * done / total:.1f} %)")
+    lines.append(committed_line(grid, epochs, results_root))
     return lines
 
 
@@ -231,7 +251,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.status:
         for name in names:
             if name in table:
-                print("\n".join(status_lines(name, table[name], args.runs_root)))
+                print("\n".join(status_lines(name, table[name], args.runs_root, args.results_root)))
         return 0
     for name in names:
         grid = table[name]

@@ -19,10 +19,12 @@ import figure6_grids  # noqa: E402
 
 from pher_learner_node.config import UpdatePath  # noqa: E402
 from pher_learner_node.experiments.grid import (  # noqa: E402
+    GridSpec,
     epochs_for_budget,
     split_passthrough,
     steps_per_epoch,
     train_local_config,
+    write_grid_file,
 )
 from pher_learner_node.stack.settings import resolve  # noqa: E402
 
@@ -100,8 +102,10 @@ def test_status_counts_each_run_from_its_progress_csv(tmp_path: Path, capsys: py
     run_folder("uniform", 0, 100, True)
     run_folder("pher", 0, 40, True)
     run_folder("pher_weighted", 1, 130, True)  # beyond the budget (a longer grid): counted as 100
-    assert figure6_grids.main(["--status", "hand", "--runs-root", str(tmp_path)]) == 0
+    results = tmp_path / "results"
+    assert figure6_grids.main(["--status", "hand", "--runs-root", str(tmp_path), "--results-root", str(results)]) == 0
     out = capsys.readouterr().out.splitlines()
+    assert out.pop() == f"  committed: nothing ({results / 'HandManipulateBlock-v1' / 'grid.yaml'} does not exist)"
     assert (
         out[0]
         == f"# hand: HandManipulateBlock-v1, 1,000,000 env steps = 100 epochs per run, in {tmp_path / 'HandManipulateBlock-v1'}"
@@ -113,6 +117,24 @@ def test_status_counts_each_run_from_its_progress_csv(tmp_path: Path, capsys: py
     assert rows["pher_weighted seed 1:"] == ["100/100", "done"]
     assert len(rows) == 6
     assert out[-1] == "  total 240/600 epochs (40.0 %)"
+
+
+def test_status_says_what_is_committed(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Noticed in session 11: ``--status`` read only the run folders, which are not committed, so on a
+    new machine every finished grid read 0 epochs; it now also says what docs/results holds."""
+    assert figure6_grids.main(["--status", "pickandplace", "--runs-root", str(tmp_path)]) == 0
+    folder = ROOT / "docs" / "results" / "FetchPickAndPlace-v4"
+    assert capsys.readouterr().out.splitlines()[-1] == (
+        f"  committed: 3 modes x 3 seeds at 100 epochs in {folder} (the whole grid)"
+    )
+    short = tmp_path / "results" / "HandManipulateBlock-v1"  # like the 30k smoke runs: 1 seed, 3 epochs
+    short.mkdir(parents=True)
+    write_grid_file(short / "grid.yaml", GridSpec("HandManipulateBlock-v1", ("uniform", "pher"), (0,), 3, ()))
+    assert figure6_grids.main(["--status", "hand", "--runs-root", str(tmp_path),
+                               "--results-root", str(tmp_path / "results")]) == 0  # fmt: skip
+    assert capsys.readouterr().out.splitlines()[-1] == (
+        f"  committed: 2 modes x 1 seeds at 3 epochs in {short} (not yet the whole grid)"
+    )
 
 
 def test_interim_selection_takes_the_largest_complete_block() -> None:
