@@ -164,9 +164,9 @@ def fastest_matmul_precision() -> MatmulPrecision:
     """``ddpg.matmul_precision``'s default on this CPU: BF16 where oneDNN has native bf16 kernels
     (AVX512-BF16 or AMX), FP32 elsewhere.
 
-    Without native bf16, torch emulates it: on an AVX2-only AMD EPYC (2 threads, docs/performance.md)
-    a 1024×256×256 GEMM on bf16 tensors took 112 ms against 1.8 ms in fp32, and the fused FetchPush
-    update 903 ms against 28.5 ms. A recorded config keeps the value it ran with, whatever CPU resumes it.
+    Without native bf16, torch emulates it: on an AVX2-only AMD EPYC (2 threads; docs/performance.md,
+    ``bench_replay.py --shapes``) a 1024×256×256 GEMM ran at 1 GFLOP/s on bf16 tensors against 159 in
+    fp32, and the fused FetchPush update took 903 ms against 28.5-32.4 ms. A recorded config keeps the value it ran with, whatever CPU resumes it.
     """
     from pher_learner_node.agent.precision import bf16_supported  # torch, imported only when needed
 
