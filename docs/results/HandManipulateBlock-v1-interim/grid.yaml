@@ -4,7 +4,7 @@ modes:
 - pher
 seeds:
 - 0
-epochs: 90
+epochs: 100
 extra_args:
 - --params-file
 - config/env/HandManipulateBlock-v1.yaml
