@@ -121,6 +121,12 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+INTERIM_WINDOW = 10
+"""Epochs in each trailing mean of an interim's learner_stats.png (``plot_learner_stats.py --window``)."""
+INTERIM_STATISTICS = ("test_success", "train_success", "mean_q", "mean_abs_td")
+"""Its panels (``plot_learner_stats.py --statistics``)."""
+
+
 def interim_selection(reached: dict[tuple[str, int], int], modes: Sequence[str],
                       seeds: Sequence[int]) -> tuple[list[str], list[int], int]:  # fmt: skip
     """The largest complete (modes x seeds) block of started runs (``reached``: epochs done per
@@ -142,7 +148,8 @@ def interim_selection(reached: dict[tuple[str, int], int], modes: Sequence[str],
 
 def export_interim(name: str, grid: Grid, runs_root: Path, results_root: Path) -> Path:
     """Copy the started runs of ``grid`` (the largest complete block, cut to a common length) to
-    ``<results_root>/<results_name>-interim`` with grid.yaml, command.txt, figure and table."""
+    ``<results_root>/<results_name>-interim`` with grid.yaml, command.txt, figure, table and
+    learner_stats.png (where success has not separated yet, the critic's statistics may have)."""
     from pher_learner_node.experiments.grid import (
         GRID_FILE,
         GridSpec,
@@ -151,6 +158,8 @@ def export_interim(name: str, grid: Grid, runs_root: Path, results_root: Path) -
         split_passthrough,
         write_grid_file,
     )
+    from pher_learner_node.experiments.learner_stats import Statistic, plot_learner_stats
+    from pher_learner_node.experiments.learner_stats import runs_root as runs_root_of
     from pher_learner_node.experiments.report import export_runs, load_runs, write_report
 
     folder = runs_root / grid.env_id
@@ -174,6 +183,8 @@ def export_interim(name: str, grid: Grid, runs_root: Path, results_root: Path) -
               f"Regenerate: `python scripts/compare.py --env {grid.env_id} --results-dir {relative_to_repository(results_dir)} --plot-only`\n\n")  # fmt: skip
     title = f"{label}: median test success, band = interquartile range over seeds"
     write_report(load_runs(results_dir, modes), results_dir, title, f"{grid.env_id}.png", header=header)
+    statistics = [Statistic(name) for name in INTERIM_STATISTICS]
+    plot_learner_stats(runs_root_of(results_dir), results_dir / "learner_stats.png", INTERIM_WINDOW, statistics, modes)
     return results_dir
 
 

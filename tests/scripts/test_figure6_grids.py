@@ -180,6 +180,7 @@ def test_interim_commits_the_started_runs_as_a_folder_that_regenerates(tmp_path:
     table = format_table(summaries_by_mode(group_by_mode(curves), DEFAULT_THRESHOLDS))
     assert (folder / "table.md").read_text().endswith(table)
     assert (folder / "HandManipulateBlock-v1.png").stat().st_size > 0
+    assert (folder / "learner_stats.png").read_bytes().startswith(b"\x89PNG")
     assert (folder / "command.txt").read_text() == "python scripts/figure6_grids.py --interim hand\n"
     heading = "# HandManipulateBlock-v1 (interim, 2 epochs)\n\nThe grid is not finished"
     assert (folder / "table.md").read_text().startswith(heading)
