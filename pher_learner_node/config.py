@@ -166,7 +166,8 @@ def fastest_matmul_precision() -> MatmulPrecision:
 
     Without native bf16, torch emulates it: on an AVX2-only AMD EPYC (2 threads; docs/performance.md,
     ``bench_replay.py --shapes``) a 1024×256×256 GEMM ran at 1 GFLOP/s on bf16 tensors against 159 in
-    fp32, and the fused FetchPush update took 903 ms against 28.5-32.4 ms. A recorded config keeps the value it ran with, whatever CPU resumes it.
+    fp32, and the fused FetchPush update took 903 ms against 28.5-32.4 ms. A recorded config keeps
+    the value it ran with, whatever CPU resumes it.
     """
     from pher_learner_node.agent.precision import bf16_supported  # torch, imported only when needed
 
