@@ -2,6 +2,7 @@ env_id: HandManipulateBlock-v1
 modes:
 - uniform
 - pher
+- pher_weighted
 seeds:
 - 0
 epochs: 100
