@@ -42,7 +42,7 @@ from pher_learner_node.experiments.grid import (
     write_grid_file,
 )
 from pher_learner_node.experiments.ray_runner import add_executor_arguments, executor_runner
-from pher_learner_node.experiments.report import export_runs, load_runs, table_heading, write_report
+from pher_learner_node.experiments.report import export_runs, figure_title, load_runs, table_heading, write_report
 from pher_learner_node.front_door import FrontDoorError, check_env_id, check_output_dir
 
 ALL_MODES = tuple(mode.value for mode in ReplayMode)
@@ -123,8 +123,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         kept = table_heading(results_dir) if args.plot_only else None
         if kept is not None:  # a replot keeps the folder's own heading (e.g. an interim grid's)
             label, header = kept
-        title = f"{label}: median test success, band = interquartile range over seeds"
-        png, table = write_report(curves, results_dir, title, f"{args.env}.png", args.thresholds, header)
+        png, table = write_report(curves, results_dir, figure_title(label), f"{args.env}.png", args.thresholds, header)
     except (GridError, ResultsError) as error:
         print(f"compare.py: {error}", file=sys.stderr)
         return 2

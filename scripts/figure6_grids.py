@@ -160,7 +160,13 @@ def export_interim(name: str, grid: Grid, runs_root: Path, results_root: Path) -
     )
     from pher_learner_node.experiments.learner_stats import Statistic, plot_learner_stats
     from pher_learner_node.experiments.learner_stats import runs_root as runs_root_of
-    from pher_learner_node.experiments.report import export_runs, load_runs, write_report
+    from pher_learner_node.experiments.report import (
+        export_runs,
+        figure_title,
+        interim_folder,
+        load_runs,
+        write_report,
+    )
 
     folder = runs_root / grid.env_id
     reached = {
@@ -169,7 +175,7 @@ def export_interim(name: str, grid: Grid, runs_root: Path, results_root: Path) -
     modes, seeds, epochs = interim_selection(reached, grid.modes, grid.seeds)
     if not modes:
         raise ValueError(f"{name}: no run in {folder} has finished an epoch yet")
-    results_dir = results_root / f"{grid.results_name}-interim"
+    results_dir = interim_folder(results_root / grid.results_name)
     if results_dir.exists():
         shutil.rmtree(results_dir)  # an interim folder is replaced whole, never merged
     results_dir.mkdir(parents=True)
@@ -181,8 +187,7 @@ def export_interim(name: str, grid: Grid, runs_root: Path, results_root: Path) -
     header = (f"# {label}\n\nThe grid is not finished: these are the first {epochs} epochs of its "
               f"{grid.env_steps:,}-env-step runs, as far as every listed mode and seed got.\n\n"
               f"Regenerate: `python scripts/compare.py --env {grid.env_id} --results-dir {relative_to_repository(results_dir)} --plot-only`\n\n")  # fmt: skip
-    title = f"{label}: median test success, band = interquartile range over seeds"
-    write_report(load_runs(results_dir, modes), results_dir, title, f"{grid.env_id}.png", header=header)
+    write_report(load_runs(results_dir, modes), results_dir, figure_title(label), f"{grid.env_id}.png", header=header)
     statistics = [Statistic(name) for name in INTERIM_STATISTICS]
     plot_learner_stats(runs_root_of(results_dir), results_dir / "learner_stats.png", INTERIM_WINDOW, statistics, modes)
     return results_dir

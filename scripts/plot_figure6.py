@@ -25,6 +25,7 @@ sys.path.insert(0, str(REPOSITORY))
 
 from pher_learner_node.experiments.aggregate import ResultsError  # noqa: E402
 from pher_learner_node.experiments.figure6 import plot_figure6, task_panel  # noqa: E402
+from pher_learner_node.experiments.report import interim_folder  # noqa: E402
 
 RESULTS = REPOSITORY / "docs" / "results"
 DEFAULT_TASKS = (
@@ -36,13 +37,12 @@ DEFAULT_TASKS = (
 """The Figure 6 grids: Push (issue 8's grid), PickAndPlace and Slide (issue 13's), Hand. A task whose
 grid is unfinished is drawn from its ``<folder>-interim`` (``figure6_grids.py --interim``) while that
 exists: Hand's own folder holds the 30k smoke runs until its 1M grid is committed."""
-INTERIM_SUFFIX = "-interim"
 
 
 def drawn_folder(folder: Path) -> Path:
     """``folder``'s interim sibling when that has runs (the newer curves of an unfinished grid), else
     ``folder``. Only for the default tasks: a ``--task`` folder is drawn as given."""
-    interim = folder.with_name(folder.name + INTERIM_SUFFIX)
+    interim = interim_folder(folder)
     return interim if (interim / "runs").is_dir() else folder
 
 

@@ -30,6 +30,8 @@ from pher_learner_node.experiments.figures import plot_bands
 
 RUNS = "runs"
 TABLE_NAME = "table.md"
+INTERIM_SUFFIX = "-interim"
+"""An unfinished grid's committed folder is ``<results folder><INTERIM_SUFFIX>`` (figure6_grids.py --interim)."""
 SEED_FOLDER = re.compile(r"^seed(\d+)$")
 
 
@@ -103,6 +105,17 @@ def write_report(
     table = format_table(summaries_by_mode(groups, thresholds))
     (results_dir / TABLE_NAME).write_text(header + table)
     return png, table
+
+
+def figure_title(label: str) -> str:
+    """The title of a results folder's figure: ``label`` (its env id, or an interim grid's heading)
+    and what the bands mean."""
+    return f"{label}: median test success, band = interquartile range over seeds"
+
+
+def interim_folder(results_dir: Path) -> Path:
+    """The interim sibling of ``results_dir``: where an unfinished grid's runs so far are committed."""
+    return results_dir.with_name(results_dir.name + INTERIM_SUFFIX)
 
 
 def table_heading(results_dir: Path) -> tuple[str, str] | None:

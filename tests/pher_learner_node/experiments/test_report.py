@@ -7,7 +7,14 @@ from pathlib import Path
 import pytest
 
 from pher_learner_node.experiments.aggregate import ResultsError
-from pher_learner_node.experiments.report import export_runs, load_runs, table_heading, write_report
+from pher_learner_node.experiments.report import (
+    export_runs,
+    figure_title,
+    interim_folder,
+    load_runs,
+    table_heading,
+    write_report,
+)
 
 
 def make_run(grid: Path, mode: str, seed: int, epochs: int) -> None:
@@ -50,3 +57,10 @@ def test_table_heading_is_the_text_above_the_table(tmp_path: Path) -> None:
     assert table_heading(tmp_path) == ("Hand (interim, 9 epochs)", preamble)
     (tmp_path / "table.md").write_text("# Only a heading\n")
     assert table_heading(tmp_path) == ("Only a heading", "# Only a heading\n")
+
+
+def test_interim_folder_and_figure_title_are_spelled_once(tmp_path: Path) -> None:
+    """figure6_grids --interim writes, and plot_figure6 reads, the same sibling folder; compare.py and the
+    interim export title their figures alike (both were spelled out twice before session 13)."""
+    assert interim_folder(tmp_path / "HandManipulateBlock-v1") == tmp_path / "HandManipulateBlock-v1-interim"
+    assert figure_title("FetchSlide-v4").startswith("FetchSlide-v4: median test success")
