@@ -36,7 +36,7 @@ DEFAULT_TASKS = (
 )
 """The Figure 6 grids: Push (issue 8's grid), PickAndPlace and Slide (issue 13's), Hand. A task whose
 grid is unfinished is drawn from its ``<folder>-interim`` (``figure6_grids.py --interim``) while that
-exists: Hand's own folder holds the 30k smoke runs until its 1M grid is committed."""
+exists (Hand's was, until its 1M grid landed in session 13)."""
 
 
 def drawn_folder(folder: Path) -> Path:

@@ -159,14 +159,14 @@ def test_interim_commits_the_started_runs_as_a_folder_that_regenerates(tmp_path:
     )
     from pher_learner_node.experiments.report import load_runs
 
-    smoke = ROOT / "docs" / "results" / "HandManipulateBlock-v1" / "runs"
+    committed = ROOT / "docs" / "results" / "HandManipulateBlock-v1" / "runs"
     runs = tmp_path / "runs" / "HandManipulateBlock-v1"
     for mode, seed, epochs in (("uniform", 0, 3), ("pher", 0, 2), ("uniform", 1, 1)):
         folder = runs / mode / f"seed{seed}"
         folder.mkdir(parents=True)
-        lines = (smoke / mode / "seed0" / "progress.csv").read_text().splitlines(keepends=True)
+        lines = (committed / mode / "seed0" / "progress.csv").read_text().splitlines(keepends=True)
         (folder / "progress.csv").write_text("".join(lines[: epochs + 1]))
-        (folder / "config.yaml").write_text((smoke / mode / "seed0" / "config.yaml").read_text())
+        (folder / "config.yaml").write_text((committed / mode / "seed0" / "config.yaml").read_text())
     results = tmp_path / "results"
     assert figure6_grids.main(["--interim", "hand", "--runs-root", str(tmp_path / "runs"),
                                "--results-root", str(results)]) == 0  # fmt: skip

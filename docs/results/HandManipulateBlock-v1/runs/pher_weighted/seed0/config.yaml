@@ -3,8 +3,8 @@ replay:
   capacity_transitions: 1000000
   replay_k: 4
   alpha: 0.6
-  beta0: 0.4
-  beta_annealing_updates: 25000
+  beta0: 0.0
+  beta_annealing_updates: 100000
   priority_epsilon: 1.0e-06
 network:
   hidden_size: 256
@@ -20,17 +20,21 @@ ddpg:
   batch_size: 1024
   target_update_interval: 20
   clip_target: true
+  matmul_precision: fp32
+  update_path: fused
 exploration:
   random_eps: 0.3
   noise_eps: 0.2
 train:
   env_id: HandManipulateBlock-v1
   seed: 0
-  epochs: 3
+  epochs: 100
   cycles_per_epoch: 25
   episodes_per_cycle: 4
   num_envs: 4
-  updates_per_cycle: 20
+  updates_per_cycle: 40
   test_episodes: 10
   torch_threads: 1
   warmup_episodes: 0
+  overlap_updates: false
+  env_processes: 1

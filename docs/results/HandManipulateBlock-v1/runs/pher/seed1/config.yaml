@@ -1,5 +1,5 @@
 replay:
-  mode: pher_weighted
+  mode: pher
   capacity_transitions: 1000000
   replay_k: 4
   alpha: 0.6
@@ -27,7 +27,7 @@ exploration:
   noise_eps: 0.2
 train:
   env_id: HandManipulateBlock-v1
-  seed: 0
+  seed: 1
   epochs: 100
   cycles_per_epoch: 25
   episodes_per_cycle: 4
