@@ -31,6 +31,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 REPOSITORY = Path(__file__).resolve().parents[1]
+DEFAULT_RUNS_ROOT = REPOSITORY / "runs" / "figure6"
+DEFAULT_RESULTS_ROOT = REPOSITORY / "docs" / "results"
 
 PAPER_BETA0 = 0.0
 """The PHER paper anneals β "from 0 in the beginning to 1"."""
@@ -111,12 +113,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--print", action="store_true", help="print the commands instead of running them")
     parser.add_argument("--status", action="store_true",
                         help="print each grid's runs (epochs done of its budget, from their progress.csv) and exit")  # fmt: skip
-    parser.add_argument("--runs-root", type=Path, default=REPOSITORY / "runs" / "figure6",
+    parser.add_argument("--runs-root", type=Path, default=DEFAULT_RUNS_ROOT,
                         help="where --status and --interim look for the run folders (default runs/figure6)")  # fmt: skip
     parser.add_argument("--interim", action="store_true",
                         help="commit what an unfinished grid has so far: copy its started runs, cut to the epochs "
                              "all of them reached, to docs/results/<results folder>-interim with a figure and table")  # fmt: skip
-    parser.add_argument("--results-root", type=Path, default=REPOSITORY / "docs" / "results",
+    parser.add_argument("--results-root", type=Path, default=DEFAULT_RESULTS_ROOT,
                         help="where --interim writes and --status reads the committed grids (default docs/results)")  # fmt: skip
     return parser
 
@@ -146,7 +148,22 @@ def interim_selection(reached: dict[tuple[str, int], int], modes: Sequence[str],
     return best[0], best[1], min(reached[mode, seed] for mode in best[0] for seed in best[1])
 
 
-def export_interim(name: str, grid: Grid, runs_root: Path, results_root: Path) -> Path:
+def interim_command(name: str, best: str | None, runs_root: Path, results_root: Path) -> str:
+    """The ``figure6_grids.py --interim`` line that rewrites an interim folder: the grid, its ``--best``
+    variant, and each root that is not the default (so command.txt reproduces the export it sits in)."""
+    from pher_learner_node.experiments.grid import relative_to_repository
+
+    words = ["python", "scripts/figure6_grids.py", "--interim", name]
+    if best is not None and name == "slide-best":
+        words += ["--best", best]
+    if runs_root.resolve() != DEFAULT_RUNS_ROOT.resolve():
+        words += ["--runs-root", relative_to_repository(runs_root)]
+    if results_root.resolve() != DEFAULT_RESULTS_ROOT.resolve():
+        words += ["--results-root", relative_to_repository(results_root)]
+    return shlex.join(words)
+
+
+def export_interim(name: str, grid: Grid, runs_root: Path, results_root: Path, command: str) -> Path:
     """Copy the started runs of ``grid`` (the largest complete block, cut to a common length) to
     ``<results_root>/<results_name>-interim`` with grid.yaml, command.txt, figure, table and
     learner_stats.png (where success has not separated yet, the critic's statistics may have)."""
@@ -182,7 +199,7 @@ def export_interim(name: str, grid: Grid, runs_root: Path, results_root: Path) -
     export_runs(folder, results_dir, modes, epochs, seeds)
     extra = split_passthrough(grid.compare_args())[1]
     write_grid_file(results_dir / GRID_FILE, GridSpec(grid.env_id, tuple(modes), tuple(seeds), epochs, tuple(extra)))
-    (results_dir / "command.txt").write_text(f"python scripts/figure6_grids.py --interim {name}\n")
+    (results_dir / "command.txt").write_text(command + "\n")
     label = f"{grid.env_id} (interim, {epochs} epochs)"
     header = (f"# {label}\n\nThe grid is not finished: these are the first {epochs} epochs of its "
               f"{grid.env_steps:,}-env-step runs, as far as every listed mode and seed got.\n\n"
@@ -259,7 +276,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.interim:
         for name in names:
             try:
-                print(f"wrote {export_interim(name, table[name], args.runs_root, args.results_root)}")
+                line = interim_command(name, args.best, args.runs_root, args.results_root)
+                print(f"wrote {export_interim(name, table[name], args.runs_root, args.results_root, line)}")
             except ValueError as error:
                 print(f"figure6_grids.py: {error}", file=sys.stderr)
                 return 2

@@ -181,7 +181,12 @@ def test_interim_commits_the_started_runs_as_a_folder_that_regenerates(tmp_path:
     assert (folder / "table.md").read_text().endswith(table)
     assert (folder / "HandManipulateBlock-v1.png").stat().st_size > 0
     assert (folder / "learner_stats.png").read_bytes().startswith(b"\x89PNG")
-    assert (folder / "command.txt").read_text() == "python scripts/figure6_grids.py --interim hand\n"
+    # Noticed in session 12: command.txt said `--interim hand` without the --runs-root / --results-root the
+    # export was made with, so it did not reproduce the folder it sits in.
+    expected = (
+        f"python scripts/figure6_grids.py --interim hand --runs-root {tmp_path / 'runs'} --results-root {results}"
+    )
+    assert (folder / "command.txt").read_text() == expected + "\n"
     heading = "# HandManipulateBlock-v1 (interim, 2 epochs)\n\nThe grid is not finished"
     assert (folder / "table.md").read_text().startswith(heading)
     # Noticed in session 11: compare.py --plot-only (the folder's own Regenerate line) rewrote the
@@ -207,3 +212,17 @@ def test_status_without_best_includes_the_committed_slide_best(
     headers = [line for line in capsys.readouterr().out.splitlines() if line.startswith("# ")]
     assert [line.split(":")[0] for line in headers] == [f"# {name}" for name in figure6_grids.ORDER]
     assert figure6_grids.ABLATION_BEST in figure6_grids.grids(figure6_grids.ABLATION_BEST)["slide-best"].modes
+
+
+def test_interim_command_names_only_what_differs_from_the_defaults(tmp_path: Path) -> None:
+    """The default roots are left out; slide-best keeps its --best variant (without it the line fails)."""
+    runs, results = figure6_grids.DEFAULT_RUNS_ROOT, figure6_grids.DEFAULT_RESULTS_ROOT
+    assert (
+        figure6_grids.interim_command("hand", None, runs, results) == "python scripts/figure6_grids.py --interim hand"
+    )
+    line = figure6_grids.interim_command("slide-best", "pher_weighted_per_tree", tmp_path / "r", results)
+    assert (
+        line
+        == f"python scripts/figure6_grids.py --interim slide-best --best pher_weighted_per_tree --runs-root {tmp_path / 'r'}"
+    )
+    assert "--best" not in figure6_grids.interim_command("hand", "pher_weighted_per_tree", runs, results)
