@@ -163,10 +163,11 @@ def interim_command(name: str, best: str | None, runs_root: Path, results_root: 
     return shlex.join(words)
 
 
-def export_interim(name: str, grid: Grid, runs_root: Path, results_root: Path, command: str) -> Path:
+def export_interim(name: str, grid: Grid, runs_root: Path, results_root: Path, best: str | None = None) -> Path:
     """Copy the started runs of ``grid`` (the largest complete block, cut to a common length) to
-    ``<results_root>/<results_name>-interim`` with grid.yaml, command.txt, figure, table and
-    learner_stats.png (where success has not separated yet, the critic's statistics may have)."""
+    ``<results_root>/<results_name>-interim`` with grid.yaml, command.txt (``interim_command``: the
+    line that rewrites this folder), figure, table and learner_stats.png (where success has not
+    separated yet, the critic's statistics may have)."""
     from pher_learner_node.experiments.grid import (
         GRID_FILE,
         GridSpec,
@@ -199,7 +200,7 @@ def export_interim(name: str, grid: Grid, runs_root: Path, results_root: Path, c
     export_runs(folder, results_dir, modes, epochs, seeds)
     extra = split_passthrough(grid.compare_args())[1]
     write_grid_file(results_dir / GRID_FILE, GridSpec(grid.env_id, tuple(modes), tuple(seeds), epochs, tuple(extra)))
-    (results_dir / "command.txt").write_text(command + "\n")
+    (results_dir / "command.txt").write_text(interim_command(name, best, runs_root, results_root) + "\n")
     label = f"{grid.env_id} (interim, {epochs} epochs)"
     header = (f"# {label}\n\nThe grid is not finished: these are the first {epochs} epochs of its "
               f"{grid.env_steps:,}-env-step runs, as far as every listed mode and seed got.\n\n"
@@ -276,8 +277,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.interim:
         for name in names:
             try:
-                line = interim_command(name, args.best, args.runs_root, args.results_root)
-                print(f"wrote {export_interim(name, table[name], args.runs_root, args.results_root, line)}")
+                print(f"wrote {export_interim(name, table[name], args.runs_root, args.results_root, args.best)}")
             except ValueError as error:
                 print(f"figure6_grids.py: {error}", file=sys.stderr)
                 return 2
