@@ -87,8 +87,12 @@ class NumpyActor:
     def __init__(self, policy: ActorPolicy) -> None:
         state = policy.actor.state_dict()
         linear = sorted({int(name.split(".")[1]) for name in state if name.startswith("net.")})
-        self.weights = [state[f"net.{i}.weight"].numpy().T.astype(np.float32).copy() for i in linear]
-        self.biases = [state[f"net.{i}.bias"].numpy().astype(np.float32).copy() for i in linear]
+        self.weights: list[npt.NDArray[np.float32]] = [
+            state[f"net.{i}.weight"].numpy().T.astype(np.float32).copy() for i in linear
+        ]
+        self.biases: list[npt.NDArray[np.float32]] = [
+            state[f"net.{i}.bias"].numpy().astype(np.float32).copy() for i in linear
+        ]
         stats = policy.statistics
         self.observation_mean = stats["observation_normalizer.mean"].copy()
         self.observation_std = stats["observation_normalizer.std"].copy()
