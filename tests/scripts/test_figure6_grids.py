@@ -17,7 +17,7 @@ sys.path.insert(0, str(ROOT / "scripts"))
 import compare  # noqa: E402
 import figure6_grids  # noqa: E402
 
-from pher_learner_node.config import UpdatePath  # noqa: E402
+from pher_learner_node.config import MatmulPrecision, UpdatePath, fastest_matmul_precision  # noqa: E402
 from pher_learner_node.experiments.grid import (  # noqa: E402
     GridSpec,
     epochs_for_budget,
@@ -57,6 +57,9 @@ def test_each_grid_is_a_compare_command_with_the_issues_budget(name: str) -> Non
 
 
 def test_the_overlays_budget_is_the_full_grid_and_run_stack_applies_it() -> None:
+    """Regression (session 14, the first CPU with native bf16 since the Hand grid): this test compared the
+    stack's DDPG config with the Hand grid's, which pins fp32, so it failed wherever the stack's default
+    precision (``fastest_matmul_precision``) is bf16. The precision is compared on its own now."""
     for name in ("pickandplace", "slide", "hand"):
         grid = GRIDS[name]
         stack = resolve(grid.env_id, {}, {}).learner_config
@@ -64,7 +67,11 @@ def test_the_overlays_budget_is_the_full_grid_and_run_stack_applies_it() -> None
         assert stack.train.epochs == local.train.epochs == EPOCHS[name]
         # the same task config, except that the grids anneal β from 0 (the paper's schedule)
         assert local.replay.beta0 == 0.0
-        assert stack.replay == dataclasses.replace(local.replay, beta0=stack.replay.beta0) and stack.ddpg == local.ddpg
+        assert stack.replay == dataclasses.replace(local.replay, beta0=stack.replay.beta0)
+        # the same DDPG config, except the precision that a grid may pin (Hand: fp32 on every CPU)
+        assert stack.ddpg == dataclasses.replace(local.ddpg, matmul_precision=stack.ddpg.matmul_precision)
+        pinned = MatmulPrecision.FP32 if name == "hand" else fastest_matmul_precision()
+        assert local.ddpg.matmul_precision is pinned
 
 
 def test_the_committed_pickandplace_grid_is_rerun_by_the_same_command() -> None:
