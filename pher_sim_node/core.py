@@ -35,6 +35,7 @@ later or another episode ahead ``EARLY``.
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from enum import Enum
@@ -175,6 +176,9 @@ class Counters:
     timeout_truncations: int = 0
     resets_requested: int = 0
     rejected: dict[Reject, int] = field(default_factory=lambda: dict.fromkeys(Reject, 0))
+    physics_cpu_s: float = 0.0
+    """Thread CPU time spent in ``env.step`` and ``env.reset`` (``time.thread_time``), so that a benchmark can
+    subtract the physics from the process's CPU over the same steps. Not a count: not in :meth:`as_dict`."""
 
     def as_dict(self) -> dict[str, int]:
         values = {
@@ -252,7 +256,9 @@ class SimCore:
         seed, self._pending_seed = self._pending_seed, None
         if seed is not None:
             self.spec = replace(self.spec, seed=seed)
+        start = time.thread_time()
         observation, info = self.env.reset(seed=seed)
+        self.counters.physics_cpu_s += time.thread_time() - start
         self._episode += 1
         self.counters.episodes += 1
         self._consecutive_timeouts = 0
@@ -285,7 +291,9 @@ class SimCore:
         )
 
     def _apply(self, action: FloatArray) -> tuple[StepRecord, ...]:
+        start = time.thread_time()
         observation, reward, terminated, truncated, info = self.env.step(action)
+        self.counters.physics_cpu_s += time.thread_time() - start
         self.sim_time_s += self.spec.dt
         self.counters.applied += 1
         self._last_applied = (self._episode, self.current.step)

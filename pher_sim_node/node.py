@@ -217,6 +217,7 @@ class SimNode:
         values = dict(core.counters.as_dict())
         values.update(episode=core.current.episode, step=core.current.step)
         status.values = [KeyValue(key=key, value=str(value)) for key, value in values.items()]
+        status.values.append(KeyValue(key="physics_cpu_s", value=repr(core.counters.physics_cpu_s)))
         drops = self.reader.drops.status(f"sim_{self.config.sim_id}", str(os.getpid()))  # command messages never taken
         array = DiagnosticArray(status=[status, drops])
         array.header.stamp = self.node.get_clock().now().to_msg()

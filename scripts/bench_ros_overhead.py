@@ -6,24 +6,30 @@ It starts what the stack runs for one training sim: a lockstep ``pher_sim_node``
 subscribes to the step stream too (``--no-learner-reader`` drops it). It publishes actor weights of the
 default network, so the policy acts with its actor (exploration noise included), as it does in training.
 
-Per round, once both processes are serving, it reads ``utime + stime`` of each from ``/proc/<pid>/stat``
-at two ``/diagnostics`` messages of the sim, ``--steps`` applied commands apart (``commands_applied``,
-so start-up is excluded). Before each round it times, in this process, ``env.step`` (and the resets at
-episode ends) of the same env, with actions of the same actor and exploration, by thread CPU time. Then,
-per env step:
+Per round, once the processes are serving, it reads ``utime + stime`` of each from ``/proc/<pid>/stat``
+at two ``/diagnostics`` messages of the first sim, ``--steps`` applied commands apart (``commands_applied``
+summed over the sims, so start-up is excluded). Each sim also reports ``physics_cpu_s``, the thread CPU
+of its own ``env.step`` and ``env.reset`` calls over the same steps. Then, per env step:
 
-    sim overhead    = sim process CPU / steps  -  raw env.step CPU / step   (raw: median of all rounds)
+    sim overhead    = (sim processes' CPU - their physics CPU) / steps
     policy          = policy process CPU / steps
     ROS overhead    = sim overhead + policy                   (issue 12's target: <= 0.5 ms)
 
+Before each round it also times, in this process, ``env.step`` (and the resets at episode ends) of the
+same env with actions of the same actor and exploration (the ``raw`` column). That baseline was the
+only one before the sims reported their physics (session 14) and is used for code that does not report it
+(``--baseline-root`` of an older checkout); it varied by 0.3 ms between rounds on one machine (0.91-1.23 ms),
+so the in-node physics is the measure. ``--num-sims N`` runs N sim processes served by the one policy,
+as run_stack does (its default is 2): the policy then acts for the sims' steps in batches.
+
 ``--baseline-root DIR`` runs every round twice, once with the nodes' code from DIR (another checkout,
 e.g. the main branch) and once from this one, alternating, so before and after come from one run on
-the same loaded machine. ``--sim-param name:=value`` (repeatable) passes parameters to the sim node
+the same loaded machine. ``--sim-param name:=value`` (repeatable) passes parameters to the sim nodes
 (a node ignores parameters it does not declare); ``--tools-reader`` also subscribes joint_states and clock.
 Medians over ``--rounds`` are printed. Process CPU counts every thread (DDS threads included); /proc
 ticks are 10 ms, so use a few thousand steps.
 
-    python scripts/bench_ros_overhead.py [--env-id FetchPush-v4] [--steps 3000] [--rounds 3]
+    python scripts/bench_ros_overhead.py [--env-id FetchPush-v4] [--steps 3000] [--rounds 3] [--num-sims 2]
     python scripts/bench_ros_overhead.py --baseline-root /work/main --rounds 3
 """
 
@@ -46,6 +52,8 @@ sys.path.insert(0, str(ROOT))
 
 CLOCK_TICKS_PER_S = os.sysconf("SC_CLK_TCK")
 READY_TIMEOUT_S = 90.0
+DIAGNOSTICS_PERIOD_S = 0.1
+"""The sims' diagnostics period in the benchmark: the other sims' counters are at most this old at a sample."""
 
 
 def process_cpu_s(pid: int) -> float:
@@ -65,6 +73,14 @@ class Round:
     raw_ms: float
     """raw env.step CPU, measured in this process just before the nodes ran"""
     steps_per_s: float
+    physics_ms: float
+    """the sims' own env.step/env.reset thread CPU over the same steps (NaN: code that does not report it)"""
+
+    @property
+    def overhead_ms(self) -> float:
+        """Sim CPU beyond the physics (the in-node physics where reported, else the raw baseline) + policy."""
+        physics = self.raw_ms if math.isnan(self.physics_ms) else self.physics_ms
+        return self.sim_ms - physics + self.policy_ms
 
 
 def default_actor_tensors(sizes: tuple[int, int, int], seed: int) -> dict[str, Any]:
@@ -119,7 +135,7 @@ def raw_step_cpu_s(env_id: str, steps: int, tensors: dict[str, Any], seed: int) 
 class Harness:
     """This process's node: publishes the weights, reads the sim's diagnostics, and reads the steps."""
 
-    def __init__(self, sim_id: str, tensors: dict[str, Any], learner_reader: bool, tools_reader: bool) -> None:
+    def __init__(self, sim_ids: list[str], tensors: dict[str, Any], learner_reader: bool, tools_reader: bool) -> None:
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.context import Context
@@ -132,7 +148,7 @@ class Harness:
         from pher_learner_node.learner_node import LEARNER_STEP_QOS
         from pher_msgs_py import WeightsPayload, topics
 
-        self.sim_id = sim_id
+        self.sim_ids = sim_ids
         self.context = Context()
         rclpy.init(context=self.context)
         self.node = Node("bench_ros_overhead", context=self.context)
@@ -141,15 +157,17 @@ class Harness:
         self.weights = WeightsPayload(1, tensors).to_msg()
         self.weights_pub = self.node.create_publisher(UInt8MultiArray, topics.POLICY_WEIGHTS_TOPIC, topics.LATCHED_QOS)
         self.weights_pub.publish(self.weights)
-        self.samples: list[tuple[int, dict[str, float]]] = []
+        self.samples: list[tuple[int, float, dict[str, float]]] = []
+        """(commands applied, physics CPU s) summed over the sims' latest diagnostics, and the processes' CPU"""
+        self._latest: dict[str, tuple[int, float]] = {}
         self._pids: dict[str, int] = {}
         self.node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS_TOPIC, self._on_diagnostics, 10)
         self.steps_read = 0
-        if learner_reader:
+        for sim_id in sim_ids if learner_reader else ():
             self.node.create_subscription(
                 Float64MultiArray, topics.step_topic(sim_id), self._on_step, LEARNER_STEP_QOS, raw=True
             )
-        if tools_reader:  # a visualizer or `run_stack --record`: joint_states and clock have a reader
+        for sim_id in sim_ids if tools_reader else ():  # a visualizer or `run_stack --record`: tools' topics read
             for topic, qos in ((topics.joint_states_topic(sim_id), topics.SENSOR_QOS),
                                (topics.clock_topic(sim_id), topics.CLOCK_QOS)):  # fmt: skip
                 self.node.create_subscription(JointState if "joint" in topic else Clock, topic, self._on_step, qos,
@@ -159,24 +177,30 @@ class Harness:
         self.steps_read += 1
 
     def _on_diagnostics(self, message: Any) -> None:
+        """The latest counters of every sim; a sample (their sums and every process's CPU) at the first sim's."""
         for status in message.status:
-            if status.hardware_id == self.sim_id and self._pids:
-                values = {kv.key: kv.value for kv in status.values}
+            if status.hardware_id not in self.sim_ids or not self._pids:
+                continue
+            values = {kv.key: kv.value for kv in status.values}
+            self._latest[status.hardware_id] = (int(values["commands_applied"]),
+                                                float(values.get("physics_cpu_s", "nan")))  # fmt: skip
+            if status.hardware_id == self.sim_ids[0] and len(self._latest) == len(self.sim_ids):
                 cpu = {name: process_cpu_s(pid) for name, pid in self._pids.items()}
                 cpu["wall"] = time.monotonic()
-                self.samples.append((int(values["commands_applied"]), cpu))
+                latest = self._latest.values()
+                self.samples.append((sum(a for a, _ in latest), sum(p for _, p in latest), cpu))
 
     def measure(self, pids: dict[str, int], steps: int, processes: list[subprocess.Popen[bytes]]) -> Round:
-        """Wait until the sim applies commands, then sample CPU between two diagnostics ``steps`` apart."""
-        self._pids, self.samples = pids, []
+        """Wait until the sims apply commands, then sample CPU between two diagnostics ``steps`` apart."""
+        self._pids, self.samples, self._latest = pids, [], {}
         deadline = time.monotonic() + READY_TIMEOUT_S
-        first: tuple[int, dict[str, float]] | None = None
+        first: tuple[int, float, dict[str, float]] | None = None
         while True:
             self.executor.spin_once(timeout_sec=0.1)
             if any(process.poll() is not None for process in processes):
                 raise RuntimeError("a node process exited early")
             if time.monotonic() > deadline:
-                raise TimeoutError(f"the sim applied too few commands: {self.samples[-1:] or 'no diagnostics'}")
+                raise TimeoutError(f"the sims applied too few commands: {self.samples[-1:] or 'no diagnostics'}")
             if first is None:
                 if len(self.samples) >= 2 and self.samples[-1][0] > self.samples[-2][0] > 0:
                     first = self.samples[-1]  # commands flow: start here
@@ -187,9 +211,14 @@ class Harness:
                 break
         self._pids = {}
         steps_measured = last[0] - first[0]
-        per_step_ms = {name: (last[1][name] - first[1][name]) / steps_measured * 1e3 for name in ("sim", "policy")}
-        steps_per_s = steps_measured / (last[1]["wall"] - first[1]["wall"])
-        return Round(steps_measured, per_step_ms["sim"], per_step_ms["policy"], math.nan, steps_per_s)
+
+        def per_step_ms(prefix: str) -> float:
+            names = [name for name in last[2] if name.startswith(prefix)]
+            return sum(last[2][name] - first[2][name] for name in names) / steps_measured * 1e3
+
+        steps_per_s = steps_measured / (last[2]["wall"] - first[2]["wall"])
+        physics_ms = (last[1] - first[1]) / steps_measured * 1e3
+        return Round(steps_measured, per_step_ms("sim"), per_step_ms("policy"), math.nan, steps_per_s, physics_ms)
 
     def close(self) -> None:
         self.executor.shutdown(timeout_sec=1.0)
@@ -197,17 +226,22 @@ class Harness:
         self.context.try_shutdown()
 
 
-def start_nodes(code_root: Path, env_id: str, sim_id: str, seed: int, sim_params: list[str], log_dir: Path,
+def start_nodes(code_root: Path, env_id: str, sim_ids: list[str], seed: int, sim_params: list[str], log_dir: Path,
                 tag: str) -> dict[str, subprocess.Popen[bytes]]:  # fmt: skip
+    """One sim process per id (seeds ``seed``, ``seed + 1``, ...) and one policy serving them all."""
     env = dict(os.environ, PYTHONPATH=str(code_root), OPENBLAS_NUM_THREADS="1")  # as run_stack gives its nodes
-    sim_argv = [sys.executable, "-m", "pher_sim_node", "--ros-args", "-r", f"__node:=sim_{sim_id}",
-                "-p", f"env_id:={env_id}", "-p", f"sim_id:={sim_id}", "-p", f"seed:={seed}"]  # fmt: skip
-    for param in sim_params:
-        sim_argv += ["-p", param]
-    policy_argv = [sys.executable, "-m", "pher_learner_node.policy_node", "--ros-args",
-                   "-p", f"sim_ids:=[{sim_id}]", "-p", "eval_sim_ids:=[bench_overhead_eval]", "-p", f"seed:={seed}"]  # fmt: skip
+    argvs = {}
+    for index, sim_id in enumerate(sim_ids):
+        argvs[f"sim{index}"] = [
+            sys.executable, "-m", "pher_sim_node", "--ros-args", "-r", f"__node:=sim_{sim_id}",
+            "-p", f"env_id:={env_id}", "-p", f"sim_id:={sim_id}", "-p", f"seed:={seed + index}",
+            "-p", f"diagnostics_period_s:={DIAGNOSTICS_PERIOD_S}",  # the samples pair the sims' counters closely
+        ] + [item for param in sim_params for item in ("-p", param)]  # fmt: skip
+    argvs["policy"] = [sys.executable, "-m", "pher_learner_node.policy_node", "--ros-args",
+                       "-p", f"sim_ids:=[{','.join(sim_ids)}]", "-p", "eval_sim_ids:=[bench_overhead_eval]",
+                       "-p", f"seed:={seed}"]  # fmt: skip
     processes = {}
-    for name, argv in (("sim", sim_argv), ("policy", policy_argv)):
+    for name, argv in argvs.items():
         with open(log_dir / f"{tag}_{name}.log", "wb") as log:
             processes[name] = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                                                cwd=code_root, env=env)  # fmt: skip
@@ -235,8 +269,8 @@ def run(args: argparse.Namespace) -> dict[str, list[Round]]:
     sizes = (int(space["observation"].shape[0]), int(space["desired_goal"].shape[0]), int(action_space.shape[0]))
     probe.close()
     tensors = default_actor_tensors(sizes, args.seed)
-    sim_id = "bench_overhead_0"
-    harness = Harness(sim_id, tensors, not args.no_learner_reader, args.tools_reader)
+    sim_ids = [f"bench_overhead_{index}" for index in range(args.num_sims)]
+    harness = Harness(sim_ids, tensors, not args.no_learner_reader, args.tools_reader)
     roots = {"this": ROOT} if args.baseline_root is None else {"baseline": args.baseline_root, "this": ROOT}
     results: dict[str, list[Round]] = {name: [] for name in roots}
     log_dir = Path(tempfile.mkdtemp(prefix="bench_ros_overhead_"))
@@ -244,7 +278,7 @@ def run(args: argparse.Namespace) -> dict[str, list[Round]]:
         for index in range(args.rounds):
             for name, code_root in roots.items():
                 raw = raw_step_cpu_s(args.env_id, args.steps, tensors, args.seed + index)
-                processes = start_nodes(code_root, args.env_id, sim_id, args.seed + index, args.sim_param, log_dir,
+                processes = start_nodes(code_root, args.env_id, sim_ids, args.seed + index, args.sim_param, log_dir,
                                         f"{name}{index}")  # fmt: skip
                 try:
                     measured = harness.measure({k: p.pid for k, p in processes.items()}, args.steps,
@@ -254,8 +288,8 @@ def run(args: argparse.Namespace) -> dict[str, list[Round]]:
                 result = replace(measured, raw_ms=raw / args.steps * 1e3)
                 results[name].append(result)
                 print(f"  round {index} {name:8s} {result.steps:5d} steps  raw env.step {result.raw_ms:.3f}  "
-                      f"sim {result.sim_ms:.3f}  policy {result.policy_ms:.3f} ms CPU/step  "
-                      f"({result.steps_per_s:.0f} steps/s)", flush=True)  # fmt: skip
+                      f"sim {result.sim_ms:.3f} (physics {result.physics_ms:.3f})  policy {result.policy_ms:.3f} "
+                      f"ms CPU/step  ({result.steps_per_s:.0f} steps/s)", flush=True)  # fmt: skip
     finally:
         harness.close()
     return results
@@ -269,11 +303,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--baseline-root", type=Path, default=None, help="another checkout to compare against")
     parser.add_argument("--sim-param", action="append", default=[], metavar="NAME:=VALUE")
+    parser.add_argument("--num-sims", type=int, default=1, help="sim processes served by the one policy")
     parser.add_argument("--no-learner-reader", action="store_true", help="no second reader of the step stream")
     parser.add_argument("--tools-reader", action="store_true", help="also read joint_states and clock (as tools do)")
     args = parser.parse_args(argv)
-    if args.steps < 1 or args.rounds < 1:
-        parser.error("--steps and --rounds must be >= 1")
+    if args.steps < 1 or args.rounds < 1 or args.num_sims < 1:
+        parser.error("--steps, --rounds and --num-sims must be >= 1")
     if args.baseline_root is not None and not (args.baseline_root / "pher_sim_node").is_dir():
         parser.error(f"--baseline-root {args.baseline_root} has no pher_sim_node package")
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
@@ -281,20 +316,27 @@ def main(argv: list[str] | None = None) -> int:
         from tests.harness.domain import reserve_domain_id
 
         os.environ["ROS_DOMAIN_ID"] = str(reserve_domain_id())
-    print(f"bench_ros_overhead: {args.env_id}, {args.steps} steps x {args.rounds} rounds, "
+    print(f"bench_ros_overhead: {args.env_id}, {args.num_sims} sim(s), {args.steps} steps x {args.rounds} rounds, "
           f"learner reader {'off' if args.no_learner_reader else 'on'}, tools reader {'on' if args.tools_reader else 'off'}, "
           f"sim params {args.sim_param or 'default'}, load average {os.getloadavg()[0]:.1f}")  # fmt: skip
     results = run(args)
     raw = statistics.median(r.raw_ms for rounds in results.values() for r in rounds)
-    print(f"raw env.step: {raw:.3f} ms CPU (median of every round: the physics does not depend on the nodes' code)")
-    print(f"{'code':<10}{'sim':>9}{'sim - raw':>11}{'policy':>9}{'ROS overhead':>14}{'steps/s':>9}"
+    print(f"raw env.step in this process: {raw:.3f} ms CPU (median of every round; reference only)")
+    print(f"{'code':<10}{'sim':>9}{'physics':>9}{'sim - physics':>15}{'policy':>9}{'ROS overhead':>14}{'steps/s':>9}"
           "   (ms CPU per env step, medians)")  # fmt: skip
     for name, rounds in results.items():
         sim = statistics.median(r.sim_ms for r in rounds)
+        physics = statistics.median(r.physics_ms for r in rounds)
         policy = statistics.median(r.policy_ms for r in rounds)
+        overhead = statistics.median(r.overhead_ms for r in rounds)
         rate = statistics.median(r.steps_per_s for r in rounds)
-        print(f"{name:<10}{sim:>9.3f}{sim - raw:>11.3f}{policy:>9.3f}{sim - raw + policy:>14.3f}{rate:>9.0f}")
-    print("ROS overhead = (sim process CPU - raw env.step CPU) + policy process CPU, per env step (target <= 0.5 ms)")
+        beyond = sim - (raw if math.isnan(physics) else physics)
+        note = "  (no physics reported: sim - raw)" if math.isnan(physics) else ""
+        print(f"{name:<10}{sim:>9.3f}{physics:>9.3f}{beyond:>15.3f}{policy:>9.3f}{overhead:>14.3f}{rate:>9.0f}{note}")
+    print(
+        "ROS overhead = (sim processes' CPU - their own env.step/reset CPU) + policy process CPU, per env step "
+        "(target <= 0.5 ms)"
+    )
     return 0
 
 

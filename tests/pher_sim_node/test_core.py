@@ -345,3 +345,18 @@ def test_config_validation(overrides: dict[str, object], match: str) -> None:
     settings.update(overrides)
     with pytest.raises(ValueError, match=match):
         SimConfig(**settings)  # type: ignore[arg-type]
+
+
+def test_physics_cpu_counts_env_steps_and_resets_only() -> None:
+    """``physics_cpu_s`` (benchmarks subtract it from the sim process's CPU) grows with every applied
+    command and reset, and not with a rejected command or a timeout republish."""
+    core = make_core(timeout_policy=TimeoutPolicy.REPUBLISH)
+    after_first_reset = core.counters.physics_cpu_s
+    assert after_first_reset > 0.0
+    answer(core, EPISODE_STEPS)  # the last one closes the episode and resets
+    after_episode = core.counters.physics_cpu_s
+    assert after_episode > after_first_reset
+    assert core.handle_command(JointCommand(core.current.episode, 7, valid_action(core))).reject is Reject.EARLY
+    core.on_timeout()
+    assert core.counters.physics_cpu_s == after_episode
+    assert "physics_cpu_s" not in core.counters.as_dict(), "as_dict holds counts, compared across runs"

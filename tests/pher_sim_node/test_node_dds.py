@@ -196,6 +196,7 @@ def test_bad_commands_are_never_applied_and_counted_on_diagnostics(
     )
     assert listener.count("commands_applied") == 2
     assert [r.step for r in listener.records if r.step > 0] == [1, 2]
+    assert float(listener.diagnostics["physics_cpu_s"]) > 0.0  # the first reset and two env steps
     assert process.returncode is None, "the node must survive every input"
 
 

@@ -34,14 +34,27 @@ def test_process_cpu_counts_this_process_busy_time() -> None:
     assert 0.1 <= bench.process_cpu_s(os.getpid()) - before < 5.0
 
 
-@pytest.mark.dds
-@pytest.mark.timeout(150)
-def test_a_tiny_run_prints_finite_per_step_figures(capsys: pytest.CaptureFixture[str]) -> None:
+def test_the_overhead_subtracts_the_in_node_physics_and_falls_back_to_the_raw_baseline() -> None:
+    """Code that reports no physics (an older checkout's sim) is measured against the raw baseline."""
     bench = load_bench()
-    assert bench.main(["--env-id", "FetchReach-v4", "--steps", "40", "--rounds", "1"]) == 0
+    reported = bench.Round(steps=100, sim_ms=1.6, policy_ms=0.4, raw_ms=1.0, steps_per_s=400.0, physics_ms=1.3)
+    assert reported.overhead_ms == pytest.approx(1.6 - 1.3 + 0.4)
+    older = bench.Round(steps=100, sim_ms=1.6, policy_ms=0.4, raw_ms=1.0, steps_per_s=400.0, physics_ms=math.nan)
+    assert older.overhead_ms == pytest.approx(1.6 - 1.0 + 0.4)
+
+
+@pytest.mark.dds
+@pytest.mark.timeout(240)
+@pytest.mark.parametrize("num_sims", [1, 2])
+def test_a_tiny_run_prints_finite_per_step_figures(capsys: pytest.CaptureFixture[str], num_sims: int) -> None:
+    bench = load_bench()
+    argv = ["--env-id", "FetchReach-v4", "--steps", "40", "--rounds", "1", "--num-sims", str(num_sims)]
+    assert bench.main(argv) == 0
     out = capsys.readouterr().out
-    row = re.search(r"^this\s+(\S+)\s+(\S+)\s+(\S+)\s+(\S+)\s+(\S+)$", out, re.MULTILINE)
+    assert f"{num_sims} sim(s)" in out
+    row = re.search(r"^this" + r"\s+(\S+)" * 6 + "$", out, re.MULTILINE)
     assert row is not None, out
-    sim, sim_over_raw, policy, total, rate = (float(v) for v in row.groups())
-    assert all(math.isfinite(v) for v in (sim, sim_over_raw, policy, total, rate)), out
-    assert sim > 0 and policy > 0 and rate > 0 and total == pytest.approx(sim_over_raw + policy, abs=2e-3), out
+    sim, physics, beyond, policy, total, rate = (float(v) for v in row.groups())
+    assert all(math.isfinite(v) for v in (sim, physics, beyond, policy, total, rate)), out
+    assert sim > physics > 0 and policy > 0 and rate > 0, out
+    assert beyond == pytest.approx(sim - physics, abs=2e-3) and total == pytest.approx(beyond + policy, abs=2e-3), out
