@@ -68,6 +68,8 @@ class Grid:
     runs (a grid folder's runs must share one config; compare.py refuses a new run whose config
     differs from the grid's existing runs, so a later default change would otherwise stop the grid).
     Empty for the PickAndPlace grid, created before there was anything to pin."""
+    optional: bool = False
+    """Run only if its ``purpose`` says so (``--status`` says so instead of "not yet the whole grid")."""
 
     def compare_args(self, jobs: int = 2) -> list[str]:
         """The compare.py arguments (after ``python scripts/compare.py``)."""
@@ -88,7 +90,7 @@ def grids(best: str | None = None) -> dict[str, Grid]:
         "slide-ablation": Grid("FetchSlide-v4", (*REFERENCE_MODES, *VARIANTS), (0, 1, 2), 500_000,
                                "FetchSlide-v4-ablation", "which hindsight weighting removes PHER's deficit", PINNED),
         "slide-pairs": Grid("FetchSlide-v4", (*REFERENCE_MODES, *VARIANTS, PAIRS), (0, 1, 2), 500_000,
-                            "FetchSlide-v4-ablation", "only if the first variants do not separate", PINNED),
+                            "FetchSlide-v4-ablation", "only if the first variants do not separate", PINNED, optional=True),
         "slide": Grid("FetchSlide-v4", REFERENCE_MODES, (0, 1, 2), 1_000_000, "FetchSlide-v4",
                       "PHER is worse than HER; continues the ablation's runs", PINNED),
         "hand": Grid("HandManipulateBlock-v1", REFERENCE_MODES, (0, 1), 1_000_000, "HandManipulateBlock-v1",
@@ -225,7 +227,9 @@ def committed_line(grid: Grid, epochs: int, results_root: Path) -> str:
     modes, seeds = list(recorded.get("modes", [])), list(recorded.get("seeds", []))
     reached = int(recorded.get("epochs", 0))
     covers = set(grid.modes) <= set(modes) and set(grid.seeds) <= set(seeds) and reached >= epochs
-    verdict = "the whole grid" if covers else "not yet the whole grid"
+    verdict = (
+        "the whole grid" if covers else (f"optional, {grid.purpose}" if grid.optional else "not yet the whole grid")
+    )
     return f"  committed: {len(modes)} modes x {len(seeds)} seeds at {reached} epochs in {path.parent} ({verdict})"
 
 

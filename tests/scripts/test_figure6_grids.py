@@ -144,6 +144,18 @@ def test_status_says_what_is_committed(tmp_path: Path, capsys: pytest.CaptureFix
     )
 
 
+def test_status_marks_an_optional_grid_as_optional(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Noticed in session 13: slide-pairs, run only if the ablation's variants do not separate (they did),
+    read "not yet the whole grid" as if it were owed."""
+    assert figure6_grids.main(["--status", "slide-pairs", "--runs-root", str(tmp_path)]) == 0
+    folder = ROOT / "docs" / "results" / "FetchSlide-v4-ablation"
+    last = capsys.readouterr().out.splitlines()[-1]
+    assert last.startswith("  committed: ") and last.endswith(
+        f"in {folder} (optional, only if the first variants do not separate)"
+    ), last
+    assert [name for name, grid in GRIDS.items() if grid.optional] == ["slide-pairs"]
+
+
 def test_interim_selection_takes_the_largest_complete_block() -> None:
     modes, seeds = ("uniform", "pher", "pher_weighted"), (0, 1)
     reached = {("uniform", 0): 80, ("pher", 0): 78, ("pher_weighted", 0): 0, ("uniform", 1): 3}
