@@ -134,6 +134,10 @@ class LearnerLoop:
         self._training_inbox: deque[Episode] = deque()
         self._eval_inbox: deque[float] = deque()
         # counters (written by the training thread, read by the stats timer)
+        self._store_lock = threading.Lock()
+        """Held while an episode goes into the replay and its counters move, and while ``stats`` reads them,
+        so that a snapshot never has the new transitions without the new episode (regression: the stats
+        timer once read 1,000 transitions with 19 episodes of 50 steps, between the two writes)."""
         self.episodes_stored = 0
         self.env_steps = 0
         self.epoch = 0
@@ -205,9 +209,10 @@ class LearnerLoop:
         if self.training_done:
             self.episodes_ignored += 1
             return True
-        self.core.add_episode(episode)
-        self.episodes_stored += 1
-        self.env_steps += episode.steps
+        with self._store_lock:
+            self.core.add_episode(episode)
+            self.episodes_stored += 1
+            self.env_steps += episode.steps
         self._epoch_train_success.append(float(episode.is_success[-1]))
         self._check_boundary()
         return True
@@ -344,12 +349,18 @@ class LearnerLoop:
     def stats(self, dropped: Mapping[str, int]) -> LearnerStats:
         core = self.core
         capacity = self.config.replay.capacity_transitions
+        with self._store_lock:  # one consistent snapshot of the buffer and its counters
+            env_steps, episodes_stored, transitions_stored = (
+                self.env_steps,
+                self.episodes_stored,
+                core.transitions_stored,
+            )
         return LearnerStats(
             updates=core.updates,
-            env_steps=self.env_steps,
-            episodes_stored=self.episodes_stored,
-            transitions_stored=core.transitions_stored,
-            buffer_fill=min(1.0, core.transitions_stored / capacity),
+            env_steps=env_steps,
+            episodes_stored=episodes_stored,
+            transitions_stored=transitions_stored,
+            buffer_fill=min(1.0, transitions_stored / capacity),
             mean_abs_td=self.last_metrics.get("mean_abs_td", math.nan),
             mean_q=self.last_metrics.get("mean_q", math.nan),
             epoch=self.epoch,

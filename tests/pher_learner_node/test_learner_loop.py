@@ -208,3 +208,40 @@ def test_checkpoint_resume_continues_counters_rows_and_the_core(episodes: list, 
     drain(resumed)
     for name, tensor in loop.core.policy_tensors().items():
         assert np.array_equal(resumed.core.policy_tensors()[name], tensor), name
+
+
+def test_stats_never_see_an_episode_half_stored(episodes: list) -> None:
+    """Regression (session 14, a flaky two-hosts test): the stats timer read ``transitions_stored`` after
+    an episode went into the replay but ``episodes_stored`` before it was counted (1,000 transitions with
+    19 episodes of 50 steps). Storing and the snapshot now share a lock; a reader thread races the store
+    with a tiny GIL switch interval, and every snapshot must be consistent."""
+    import sys
+    import threading
+
+    cfg = config(epochs=1000)
+    loop, _published = make_loop(cfg, None)
+    steps = episodes[0].steps
+    assert all(episode.steps == steps for episode in episodes)
+    torn: list[tuple[int, int]] = []
+    done = threading.Event()
+
+    def read() -> None:
+        while not done.is_set():
+            stats = loop.stats({})
+            if stats.transitions_stored != steps * stats.episodes_stored or stats.env_steps != stats.transitions_stored:
+                torn.append((stats.episodes_stored, stats.transitions_stored))
+
+    interval = sys.getswitchinterval()
+    sys.setswitchinterval(1e-6)
+    reader = threading.Thread(target=read)
+    reader.start()
+    try:
+        for index in range(150):
+            loop.submit_training(episodes[index % len(episodes)])
+            drain(loop)
+    finally:
+        done.set()
+        reader.join()
+        sys.setswitchinterval(interval)
+    assert loop.episodes_stored == 150
+    assert torn == [], f"{len(torn)} torn snapshots, e.g. {torn[:3]}"
