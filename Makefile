@@ -30,10 +30,10 @@ lint: setup
 
 # Fast tests in parallel, then the learning / end-to-end tests one at a time (they assert wall-clock budgets).
 unit: setup
-	$(PY) -m pytest -m "not slow" -n $(PYTEST_WORKERS) --timeout 600
+	$(PY) -m pytest -m "not slow" -n $(PYTEST_WORKERS) --timeout 600 --durations 25
 
 slow: setup
-	$(PY) -m pytest -m slow --timeout 900; rc=$$?; [ $$rc -eq 5 ] && rc=0; exit $$rc
+	$(PY) -m pytest -m slow --timeout 900 --durations 0; rc=$$?; [ $$rc -eq 5 ] && rc=0; exit $$rc
 
 test: lint unit slow
 

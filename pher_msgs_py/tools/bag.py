@@ -1,17 +1,17 @@
-"""``pher-bag``: ``info``, ``episodes`` and ``reindex`` of a recorded directory (or of one rosbag2 bag).
+"""``pher-bag``: ``info`` and ``reindex`` of a recorded directory (or of one rosbag2 bag).
 
 ``info DIR`` prints, like ``ros2 bag info``, the duration, start and end, message count, each topic
 with its type and count, and the episodes per sim, summed over all splits, then one line per split
 (``closed``, or why it cannot be read: ``split_0003: not closed (recorder killed?)``).
 
-``episodes DIR`` assembles the step records through the learner's
-:class:`~pher_learner_node.episode_assembly.EpisodeAssembler` (exactly as training from the bag does)
-and lists every stored episode per sim with its length, return and final success, then the drop counts.
-
 ``reindex DIR`` (like ``ros2 bag reindex``) recovers every split that is unclosed (recorder killed),
 truncated or damaged: it keeps the intact chunks, writes the split's ``metadata.yaml`` and checksums, keeps
 the original files as ``*.orig``, and reports the bytes, messages and episodes lost. Intact splits are not
 touched (see :mod:`pher_msgs_py.bag.reindex`). Afterwards ``info``, ``episodes`` and ``--from-bag`` use them.
+
+The installed ``pher-bag`` adds ``episodes DIR``, which assembles the step records as training does; it is
+the learner's (:mod:`pher_learner_node.bag_cli`), given to :func:`main` as a :class:`BagVerb`, because this
+package must not import the learner.
 
 Exit status: 0 when every split is readable (``reindex``: is, or was recovered), 1 when some split is not
 (the others are still reported), 2 when DIR is not a bag at all.
@@ -21,6 +21,8 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
 
@@ -36,6 +38,16 @@ from pher_msgs_py.topics import sim_id_from_topic
 
 EXIT_PROBLEMS = 1
 EXIT_NOT_A_BAG = 2
+
+
+@dataclass(frozen=True)
+class BagVerb:
+    """A verb another package adds to ``pher-bag``: ``run`` gets the opened bag set and the parsed arguments."""
+
+    name: str
+    help: str
+    add_arguments: Callable[[argparse.ArgumentParser], None]
+    run: Callable[[BagSet, argparse.Namespace], None]
 
 
 def _time(t_ns: int) -> str:
@@ -106,33 +118,6 @@ def cmd_info(bag_set: BagSet) -> None:
         print(f"  {problem}")
 
 
-def cmd_episodes(bag_set: BagSet, expected_steps: int | None) -> None:
-    from pher_learner_node.bag_ingest import BagIngestError, episodes_from_bags
-
-    try:
-        result = episodes_from_bags([bag_set.path], expected_steps=expected_steps)
-    except BagIngestError as error:
-        print(f"pher-bag: {error}", file=sys.stderr)
-        return
-    by_sim: dict[str, list[str]] = {}
-    for item in result.episodes:
-        episode = item.episode
-        by_sim.setdefault(item.sim_id, []).append(
-            f"  episode {item.episode_id:>6}: steps {episode.steps:>4}  return {float(episode.reward.sum()):>10.4f}  "
-            f"success {bool(episode.is_success[-1])}"
-        )
-    for sim in sorted(by_sim):
-        print(f"{sim}: {len(by_sim[sim])} episodes")
-        print("\n".join(by_sim[sim]))
-    counters = result.counters
-    dropped = ", ".join(f"{reason.value} {n}" for reason, n in counters.dropped.items())
-    print(
-        f"stored {counters.stored} episodes from {result.step_records} step records; dropped {dropped}; "
-        f"republished records ignored {result.republished_ignored + counters.republished_ignored}; "
-        f"malformed records {result.malformed_records}; sim restarts (respawn or re-seed) {result.sim_restarts}"
-    )
-
-
 def cmd_reindex(directory: Path) -> int:
     from pher_msgs_py.bag.reindex import RecoveryStatus, reindex
 
@@ -152,16 +137,15 @@ def cmd_reindex(directory: Path) -> int:
     return EXIT_PROBLEMS if unrecoverable else 0
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(extra_verbs: Sequence[BagVerb] = ()) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="pher-bag", description=__doc__.split("\n")[0])
     verbs = parser.add_subparsers(dest="verb", required=True)
     info = verbs.add_parser("info", help="duration, topics, types, counts, episodes per sim, splits")
     info.add_argument("directory", type=Path)
-    episodes = verbs.add_parser("episodes", help="list and validate the episodes, as training would")
-    episodes.add_argument("directory", type=Path)
-    episodes.add_argument(
-        "--expected-steps", type=int, default=None, help="episode length to require (default: the spec's, as live)"
-    )
+    for verb in extra_verbs:
+        extra = verbs.add_parser(verb.name, help=verb.help)
+        extra.add_argument("directory", type=Path)
+        verb.add_arguments(extra)
     reindex = verbs.add_parser(
         "reindex", help="recover unclosed, truncated or damaged splits (never touches intact ones)"
     )
@@ -169,8 +153,9 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+def main(argv: list[str] | None = None, extra_verbs: Sequence[BagVerb] = ()) -> int:
+    """Run ``pher-bag``; ``extra_verbs`` are verbs of packages above this one (the learner's ``episodes``)."""
+    args = build_parser(extra_verbs).parse_args(argv)
     if args.verb == "reindex":
         try:
             return cmd_reindex(args.directory)
@@ -185,7 +170,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.verb == "info":
         cmd_info(bag_set)
     else:
-        cmd_episodes(bag_set, args.expected_steps)
+        next(verb for verb in extra_verbs if verb.name == args.verb).run(bag_set, args)
     for problem in bag_set.problems:
         print(f"pher-bag: warning: {problem}", file=sys.stderr)
     return EXIT_PROBLEMS if bag_set.problems else 0

@@ -1,7 +1,9 @@
-"""CI learning test: FetchReach-v4 reaches test success >= 0.9 in-process, within 3 minutes.
+"""CI learning test: FetchReach-v4 reaches test success >= 0.9 in-process within its 4 epochs.
 
-Real MuJoCo, real DDPG; 1 torch thread (the 2 cores are shared with other CI jobs). Normally
-about a minute per mode (measured while other processes loaded the machine).
+Real MuJoCo, real DDPG; 1 torch thread (the 2 cores are shared with other CI jobs). The budget is in
+env steps, not seconds: the run is seeded, so it learns or fails the same way on a slow machine (about a
+minute per mode on an idle one; the time is printed). Regression: a wall-clock budget of 180 s failed
+runs that had learned, on a CI machine 3× slower than the development one.
 """
 
 from __future__ import annotations
@@ -21,11 +23,9 @@ from pher_learner_node.config import (
 )  # fmt: skip
 from pher_learner_node.train_local import LocalTrainer
 
-BUDGET_S = 180.0
-
 
 @pytest.mark.slow
-@pytest.mark.timeout(400)
+@pytest.mark.timeout(600)
 @pytest.mark.parametrize("mode", [ReplayMode.UNIFORM, ReplayMode.PHER])
 def test_fetch_reach_learns(mode: ReplayMode, tmp_path: Path) -> None:
     config = LearnerConfig(
@@ -54,4 +54,3 @@ def test_fetch_reach_learns(mode: ReplayMode, tmp_path: Path) -> None:
     curve = [round(row["test_success"], 2) for row in rows]
     print(f"{mode.value}: test success per epoch {curve}, {elapsed:.1f} s")
     assert rows[-1]["test_success"] >= 0.9, f"{mode.value} did not learn FetchReach: {curve}"
-    assert elapsed < BUDGET_S, f"{mode.value} took {elapsed:.0f} s (budget {BUDGET_S:.0f} s)"

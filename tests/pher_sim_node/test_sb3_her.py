@@ -18,7 +18,7 @@ from pher_sim_node.gym_client import RosGoalEnv
 from tests.harness.processes import NodeProcess, wait_for_publishers
 
 pytestmark = [pytest.mark.dds]
-SB3_BUDGET_S = 180.0
+SB3_ENV_STEPS = 12_000
 
 
 def start_sim(spawn: Callable[..., NodeProcess], sim_id: str, seed: int) -> NodeProcess:
@@ -66,10 +66,12 @@ def success_rate(model: Any, env: RosGoalEnv, episodes: int, seed: int) -> float
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(400)
+@pytest.mark.timeout(600)
 def test_sb3_ddpg_with_her_learns_fetch_reach_through_ros(spawn: Callable[..., NodeProcess], ros_node: Any) -> None:
     """SB3 DDPG + HerReplayBuffer trains through RosGoalEnv (one training sim, one evaluation sim) to
-    >= 0.9 deterministic success on FetchReach-v4 within the budget."""
+    >= 0.9 deterministic success on FetchReach-v4 within 12,000 env steps (seeded; the time is printed, not
+    asserted). Regression: a wall-clock budget of 180 s failed a run that had reached 1.0 at 7,000 env steps
+    in 182 s, on a CI machine 3× slower than the development one."""
     import torch
     from stable_baselines3 import DDPG, HerReplayBuffer
     from stable_baselines3.common.noise import NormalActionNoise
@@ -90,7 +92,7 @@ def test_sb3_ddpg_with_her_learns_fetch_reach_through_ros(spawn: Callable[..., N
             policy_kwargs={"net_arch": [64, 64]}, seed=0, verbose=0,
         )  # fmt: skip
         model.learn(5000)
-        while model.num_timesteps < 12_000:
+        while model.num_timesteps < SB3_ENV_STEPS:
             curve.append((model.num_timesteps, success_rate(model, eval_env, 10, 1000)))
             if curve[-1][1] >= 0.9:
                 break
@@ -101,4 +103,3 @@ def test_sb3_ddpg_with_her_learns_fetch_reach_through_ros(spawn: Callable[..., N
     elapsed = time.perf_counter() - start
     print(f"SB3 DDPG+HER through RosGoalEnv: (env steps, success) {curve}, {elapsed:.0f} s")
     assert curve and curve[-1][1] >= 0.9, f"did not reach 0.9: {curve}"
-    assert elapsed < SB3_BUDGET_S, f"took {elapsed:.0f} s (budget {SB3_BUDGET_S:.0f} s)"

@@ -198,7 +198,7 @@ def test_cli_reindex_reports_the_loss_then_info_and_episodes_use_the_split(tmp_p
     )
     assert info.returncode == 0, info.stderr
     episodes = subprocess.run(
-        [sys.executable, "-m", "pher_msgs_py.tools.bag", "episodes", str(bag)], capture_output=True, text=True
+        [sys.executable, "-m", "pher_learner_node.bag_cli", "episodes", str(bag)], capture_output=True, text=True
     )
     assert episodes.returncode == 0 and "sim_a: 5 episodes" in episodes.stdout, episodes.stdout
 

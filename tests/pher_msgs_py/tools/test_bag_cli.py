@@ -1,4 +1,5 @@
-"""pher-bag info / episodes on real bag files (no DDS), through scripts/bag.py as a user runs it."""
+"""pher-bag info on real bag files (no DDS), through scripts/bag.py as a user runs it (``episodes``:
+tests/pher_learner_node/test_bag_cli.py)."""
 
 from __future__ import annotations
 
@@ -25,7 +26,7 @@ def run_bag(*args: str) -> subprocess.CompletedProcess[str]:
     )
 
 
-def _record(directory: Path) -> None:
+def record_two_sims(directory: Path) -> None:
     """sim_a: episodes 0, 1 (5 steps, as the spec says); sim_b: episode 0, and episode 1 with step 2 missing."""
     core = BagRecorderCore(directory, SplitPolicy(max_episodes=2))
     core.write("/pher/sim_a/spec", "std_msgs/msg/String", serialize_message(spec("sim_a").to_msg()), 1_000_000_000)
@@ -43,7 +44,7 @@ def _record(directory: Path) -> None:
 
 
 def test_info_sums_every_split(tmp_path: Path) -> None:
-    _record(tmp_path / "bag")
+    record_two_sims(tmp_path / "bag")
     result = run_bag("info", str(tmp_path / "bag"))
     assert result.returncode == 0, result.stderr
     out = result.stdout
@@ -57,22 +58,11 @@ def test_info_sums_every_split(tmp_path: Path) -> None:
     assert "  split_0000: closed" in out and "  split_0001: closed" in out
 
 
-def test_episodes_validates_through_the_assembler(tmp_path: Path) -> None:
-    _record(tmp_path / "bag")
-    result = run_bag("episodes", str(tmp_path / "bag"))
-    assert result.returncode == 0, result.stderr
-    lines = result.stdout.splitlines()
-    assert lines[0] == "sim_a: 2 episodes"
-    assert lines[1].startswith("  episode      0: steps    5  return    -5.0000  success True")
-    assert "sim_b: 1 episodes" in lines
-    assert lines[-1].startswith("stored 3 episodes from 23 step records; dropped incomplete 0, out_of_order 1,")
-
-
 def test_not_a_bag_and_a_corrupt_split(tmp_path: Path) -> None:
     result = run_bag("info", str(tmp_path / "nothing"))
     assert (result.returncode, result.stdout) == (2, "")
     assert result.stderr == f"pher-bag: error: {tmp_path / 'nothing'}: not a bag: does not exist\n"
-    _record(tmp_path / "bag")
+    record_two_sims(tmp_path / "bag")
     mcap = tmp_path / "bag" / "split_0000" / "split_0000.mcap"
     mcap.write_bytes(mcap.read_bytes()[:100])
     result = run_bag("info", str(tmp_path / "bag"))
@@ -80,3 +70,13 @@ def test_not_a_bag_and_a_corrupt_split(tmp_path: Path) -> None:
     assert "Splits:            1 readable, 1 not" in result.stdout
     assert f"pher-bag: warning: split_0000: corrupt or truncated: {mcap}: truncated" in result.stderr
     assert "Traceback" not in result.stderr
+
+
+def test_the_message_package_alone_has_no_episodes_verb(tmp_path: Path) -> None:
+    """``python -m pher_msgs_py.tools.bag`` is the learner-free tool: ``episodes`` is refused as a usage error."""
+    record_two_sims(tmp_path / "bag")
+    result = subprocess.run(
+        [sys.executable, "-m", "pher_msgs_py.tools.bag", "episodes", str(tmp_path / "bag")],
+        capture_output=True, text=True, timeout=60, check=False,
+    )  # fmt: skip
+    assert result.returncode == 2 and "invalid choice: 'episodes'" in result.stderr, result.stderr
