@@ -48,8 +48,8 @@ from pher_learner_node.checkpoint import load_checkpoint
 from pher_learner_node.episode_assembly import EpisodeAssembler
 from pher_learner_node.learner_core import LearnerCore
 from pher_learner_node.learner_loop import CHECKPOINT_NAME, LearnerLoop, LoopSettings
+from pher_learner_node.node_support import declare_learner_config, make_executor, stop_on_signals, string_list
 from pher_learner_node.params import unflatten, unflatten_recorded
-from pher_learner_node.policy_node import declare_learner_config, make_executor, stop_on_signals, string_list
 from pher_learner_node.rollout import make_env, task_info
 from pher_learner_node.stack.roles import run_prefix, sim_host
 from pher_learner_node.step_codec import StepCodec

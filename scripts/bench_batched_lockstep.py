@@ -143,7 +143,7 @@ def run_policy(args: argparse.Namespace) -> dict[str, float]:
     from pher_learner_node.agent.policy import ActorPolicy
     from pher_learner_node.config import LearnerConfig
     from pher_learner_node.episode import EpisodeDims
-    from pher_learner_node.policy_core import NumpyActor
+    from pher_learner_node.policy.core import NumpyActor
     from pher_msgs_py import SegmentSizes, topics
     from pher_sim_node.direct import DirectReader
     from pher_sim_node.envs import make_env

@@ -2,7 +2,7 @@
 """CPU the ROS path costs per env step beyond the physics, from /proc (a benchmark, not a test).
 
 It starts what the stack runs for one training sim: a lockstep ``pher_sim_node`` process and a
-``pher_learner_node.policy_node`` process serving it, and (like the learner node) this process
+``pher_learner_node.policy.node`` process serving it, and (like the learner node) this process
 subscribes to the step stream too (``--no-learner-reader`` drops it). It publishes actor weights of the
 default network, so the policy acts with its actor (exploration noise included), as it does in training.
 
@@ -105,7 +105,7 @@ def raw_step_cpu_s(env_id: str, steps: int, tensors: dict[str, Any], seed: int) 
     import numpy as np
 
     from pher_learner_node.config import LearnerConfig
-    from pher_learner_node.policy_core import PolicyCore, PolicyMode
+    from pher_learner_node.policy.core import PolicyCore, PolicyMode
     from pher_msgs_py import WeightsPayload
     from pher_sim_node.core import SimConfig, SimCore
 
@@ -237,7 +237,7 @@ def start_nodes(code_root: Path, env_id: str, sim_ids: list[str], seed: int, sim
             "-p", f"env_id:={env_id}", "-p", f"sim_id:={sim_id}", "-p", f"seed:={seed + index}",
             "-p", f"diagnostics_period_s:={DIAGNOSTICS_PERIOD_S}",  # the samples pair the sims' counters closely
         ] + [item for param in sim_params for item in ("-p", param)]  # fmt: skip
-    argvs["policy"] = [sys.executable, "-m", "pher_learner_node.policy_node", "--ros-args",
+    argvs["policy"] = [sys.executable, "-m", "pher_learner_node.policy.node", "--ros-args",
                        "-p", f"sim_ids:=[{','.join(sim_ids)}]", "-p", "eval_sim_ids:=[bench_overhead_eval]",
                        "-p", f"seed:={seed}"]  # fmt: skip
     processes = {}

@@ -11,7 +11,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from pher_learner_node.evaluate import main
+from pher_learner_node.policy.evaluate import main
 
 if __name__ == "__main__":
     sys.exit(main())

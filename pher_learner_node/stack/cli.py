@@ -183,7 +183,7 @@ class Stack:
                 stop_timeout_s=120.0,
             ),
             ChildSpec("policy", ChildRole.POLICY,
-                      lambda r: self._node_argv("pher_learner_node.policy_node", {**ids, "seed": seed * 1000 + 7 + r})),
+                      lambda r: self._node_argv("pher_learner_node.policy.node", {**ids, "seed": seed * 1000 + 7 + r})),
         ]  # fmt: skip
         for i, sim_id in enumerate(self.sim_ids):
             specs.append(ChildSpec(sim_id, ChildRole.SIM,

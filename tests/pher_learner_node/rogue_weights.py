@@ -16,7 +16,7 @@ from std_msgs.msg import UInt8MultiArray
 
 from pher_msgs_py.ros_env import ensure_ros_isolation
 from pher_msgs_py.topics import LATCHED_QOS, POLICY_WEIGHTS_TOPIC
-from tests.pher_learner_node.test_policy_core import trained_payload
+from tests.pher_learner_node.policy.test_core import trained_payload
 
 
 def main() -> int:

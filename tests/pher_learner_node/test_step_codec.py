@@ -11,7 +11,7 @@ from std_msgs.msg import Float64MultiArray
 
 from pher_learner_node.step_codec import StepCodec
 from pher_msgs_py import ContractError, JointCommand, StepRecord
-from tests.pher_learner_node.test_policy_core import _bad_messages, record, spec
+from tests.pher_learner_node.policy.test_core import _bad_messages, record, spec
 
 
 def test_codec_slices_what_the_record_holds() -> None:

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from std_msgs.msg import Float64MultiArray, String, UInt8MultiArray
 
-from pher_learner_node.policy_core import PolicyCore, PolicyMode, RejectReason
+from pher_learner_node.policy.core import PolicyCore, PolicyMode, RejectReason
 from pher_msgs_py import JointCommand, PolicyStats
 from pher_msgs_py.stack_key import KEY_VARIABLE
 from pher_msgs_py.topics import (
@@ -29,7 +29,7 @@ from pher_msgs_py.topics import (
     step_topic,
 )
 from tests.harness.processes import spin_until, wait_for_publishers
-from tests.pher_learner_node.test_policy_core import CONFIG, record, spec, trained_payload
+from tests.pher_learner_node.policy.test_core import CONFIG, record, spec, trained_payload
 
 KEY = "the-learner-and-policy-share-this"
 ROGUE_KEY = "a-rogue-guessing-the-key-wrongly"
@@ -62,7 +62,7 @@ def test_a_rogue_publisher_with_a_wrong_key_changes_nothing(ros_node, spawn) -> 
         Float64MultiArray, POLICY_STATS_TOPIC, lambda m: stats.append(PolicyStats.from_msg(m)), STATS_QOS
     )
     policy = spawn(
-        [sys.executable, "-m", "pher_learner_node.policy_node", "--ros-args", "-p", f"eval_sim_ids:=[{SIM}]",
+        [sys.executable, "-m", "pher_learner_node.policy.node", "--ros-args", "-p", f"eval_sim_ids:=[{SIM}]",
          "-p", "sim_ids:=[unused_train_sim]", "-p", "network.hidden_size:=16", "-p", "network.hidden_layers:=2",
          "-p", "stats_period_s:=0.2"],
         "policy", env={**os.environ, KEY_VARIABLE: KEY},

@@ -187,7 +187,7 @@ def test_update_settings_are_ros_parameters(ros_node: object) -> None:
     import rclpy
     from rclpy.parameter import Parameter
 
-    from pher_learner_node.policy_node import declare_learner_config
+    from pher_learner_node.node_support import declare_learner_config
 
     context = ros_node.context  # type: ignore[attr-defined]
     for index, (field, value) in enumerate(SETTINGS):

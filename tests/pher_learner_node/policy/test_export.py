@@ -15,14 +15,14 @@ import numpy as np
 import pytest
 import torch
 
-from pher_learner_node.policy_core import NumpyActor
-from pher_learner_node.policy_export import export_checkpoint, main, policy_from_checkpoint
-from pher_learner_node.policy_file import PolicyFileError, PolicyInfo, load_policy_file, sha256_of, sidecar_path
+from pher_learner_node.policy.core import NumpyActor
+from pher_learner_node.policy.export import export_checkpoint, main, policy_from_checkpoint
+from pher_learner_node.policy.file import PolicyFileError, PolicyInfo, load_policy_file, sha256_of, sidecar_path
 from pher_learner_node.rollout import LockstepEnvs
 from pher_msgs_py import EnvSpec
 from pher_msgs_py.topics import CONTRACT_VERSION
 
-REPOSITORY = Path(__file__).resolve().parents[2]
+REPOSITORY = Path(__file__).resolve().parents[3]
 
 
 @pytest.fixture(scope="module")

@@ -3,14 +3,14 @@
 Two kinds of file map ``(observation, desired_goal) → action`` exactly as the training policy node's
 EVAL mode does, ``a = π(clip((o - μ_o)/σ_o, -c, c), clip((g - μ_g)/σ_g, -c, c))``:
 
-- an **ONNX file** written by ``pher-export`` (:mod:`pher_learner_node.policy_export`), run with
+- an **ONNX file** written by ``pher-export`` (:mod:`pher_learner_node.policy.export`), run with
   onnxruntime. Inputs ``observation`` ``[B, obs]`` and ``desired_goal`` ``[B, goal]`` in float64 (the
   contract's type; normalized in float64 like the numpy path, then cast to float32), output ``action``
   ``[B, action]`` float32 in [-1, 1]. Next to it, ``<name>.json`` (the *sidecar*, :class:`PolicyInfo`):
   env id, contract version, segment sizes, action names and bounds, normalizer clip, network, the
   training run it came from, and the ONNX file's SHA-256 (checked on load);
 - a **checkpoint** (``checkpoint.pt`` of train_local or the learner node), read with
-  ``torch.load(weights_only=True)`` and run in numpy (:class:`~pher_learner_node.policy_core.NumpyActor`).
+  ``torch.load(weights_only=True)`` and run in numpy (:class:`~pher_learner_node.policy.core.NumpyActor`).
 
 Nothing is ever unpickled. :meth:`PolicyInfo.check_spec` compares a file with a sim's spec (env id,
 contract version, sizes, action bounds) and raises :class:`PolicyFileError` naming the first mismatch.
@@ -203,8 +203,8 @@ def load_policy_file(path: str | Path) -> LoadedPolicy:
                 f"{source}: SHA-256 {digest[:12]}… differs from its sidecar's {info.onnx_sha256[:12]}…"
             )
         return LoadedPolicy(source, info, OnnxActor(source, info), digest, "onnx")
-    from pher_learner_node.policy_core import NumpyActor
-    from pher_learner_node.policy_export import policy_from_checkpoint
+    from pher_learner_node.policy.core import NumpyActor
+    from pher_learner_node.policy.export import policy_from_checkpoint
 
     policy, info = policy_from_checkpoint(source)
     return LoadedPolicy(source, info, NumpyActor(policy), sha256_of(source), "checkpoint")

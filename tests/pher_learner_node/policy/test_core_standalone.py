@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from pher_learner_node.policy_core import PolicyCore, PolicyMode
+from pher_learner_node.policy.core import PolicyCore, PolicyMode
 from pher_msgs_py import JointCommand
-from tests.pher_learner_node.test_policy_core import CONFIG, record, spec, trained_payload
+from tests.pher_learner_node.policy.test_core import CONFIG, record, spec, trained_payload
 
 
 def fixed_actor(observation: np.ndarray, goal: np.ndarray) -> np.ndarray:

@@ -1,6 +1,6 @@
 """The policy node: answers every sim's step record with a joint command (thin shell over PolicyCore).
 
-    python -m pher_learner_node.policy_node --ros-args -p sim_ids:="[fetch_reach_0]" \
+    python -m pher_learner_node.policy.node --ros-args -p sim_ids:="[fetch_reach_0]" \
         -p eval_sim_ids:="[fetch_reach_eval]" -p network.hidden_size:=64
 
 Parameters: every LearnerConfig field (``network.*``, ``exploration.*``, ``ddpg.observation_clip`` are
@@ -10,7 +10,7 @@ used; the others are accepted so one params file serves learner and policy), plu
 - ``eval_sim_ids`` (string array): sims served in EVAL mode (also with discovery).
 - ``run_id`` (string): with discovery, serve only the sims of this multi-host run (ids ``<run_id>_…``).
 - ``seed`` (int): exploration and warm-up RNG.
-- ``max_backlog_episodes`` (int, 0 = off): see :mod:`pher_learner_node.policy_core`.
+- ``max_backlog_episodes`` (int, 0 = off): see :mod:`pher_learner_node.policy.core`.
 - ``stats_period_s`` (float): period of ``/pher/policy/stats``.
 
 Standalone mode (no learner): ``-p policy_file:=policy.onnx`` (an export of ``pher-export``) or
@@ -33,7 +33,6 @@ and then all pending records are answered in one batch per mode. Latency = time 
 from __future__ import annotations
 
 import functools
-import signal
 import sys
 import threading
 import time
@@ -41,19 +40,17 @@ from collections.abc import Sequence
 from typing import Any
 
 import rclpy
-from rclpy.exceptions import ParameterUninitializedException
-from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import Executor, ExternalShutdownException
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.publisher import Publisher
 from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import ok, try_shutdown
 from std_msgs.msg import Float64MultiArray, String, UInt8MultiArray
 
-from pher_learner_node.config import ConfigError, LearnerConfig
-from pher_learner_node.params import flatten, unflatten
-from pher_learner_node.policy_core import PolicyCore, PolicyMode
-from pher_learner_node.policy_file import LoadedPolicy, PolicyFileError, load_policy_file
+from pher_learner_node.config import ConfigError
+from pher_learner_node.node_support import declare_learner_config, make_executor, stop_on_signals, string_list
+from pher_learner_node.policy.core import PolicyCore, PolicyMode
+from pher_learner_node.policy.file import LoadedPolicy, PolicyFileError, load_policy_file
 from pher_learner_node.stack.roles import run_prefix
 from pher_msgs_py import ContractError, EnvSpec
 from pher_msgs_py.ros_env import ensure_ros_isolation
@@ -71,27 +68,6 @@ from pher_msgs_py.topics import (
     spec_topic,
     step_topic,
 )
-
-
-def declare_learner_config(node: Node) -> LearnerConfig:
-    """Declare every LearnerConfig field as a ROS parameter and read the config back."""
-    defaults = flatten(LearnerConfig())
-    for name, value in defaults.items():
-        node.declare_parameter(name, value)
-    return unflatten(LearnerConfig, {name: node.get_parameter(name).value for name in defaults})
-
-
-def string_list(node: Node, name: str) -> list[str]:
-    node.declare_parameter(name, Parameter.Type.STRING_ARRAY)
-    try:
-        value = node.get_parameter(name).value
-    except ParameterUninitializedException:  # not given at all: empty (e.g. sim_ids → discover)
-        return []
-    if value is None:
-        return []
-    if isinstance(value, str):  # -p name:=a,b
-        return [v.strip() for v in value.split(",") if v.strip()]
-    return [str(v) for v in value]
 
 
 class PolicyNode(Node):
@@ -233,25 +209,6 @@ class PolicyNode(Node):
 
 EXIT_CONFIG_ERROR = 2
 """A bad parameter or policy file: the supervisor never respawns a child that exits with it."""
-
-
-def make_executor() -> Executor:
-    """rclpy's C++ EventsExecutor (far less Python per callback), else the SingleThreadedExecutor."""
-    try:
-        from rclpy.experimental.events_executor import EventsExecutor
-
-        return EventsExecutor()
-    except ImportError:
-        return SingleThreadedExecutor()
-
-
-def stop_on_signals() -> threading.Event:
-    """SIGINT/SIGTERM set the returned event (the spin loops poll it; rclpy's own handlers are off, so
-    the context stays valid until the node has finished its shutdown work)."""
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
-    return stop
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -8,9 +8,9 @@ folded in::
     action = tanh(W_L relu(… relu(W_1 [ô, ĝ] + b_1)) + b_L)        float32, [B, action] in [-1, 1]
 
 with a dynamic batch dimension. After writing, the file is run by onnxruntime on a batch of inputs
-and compared with the numpy policy (:class:`~pher_learner_node.policy_core.NumpyActor`); an export
+and compared with the numpy policy (:class:`~pher_learner_node.policy.core.NumpyActor`); an export
 that differs by more than ``VERIFY_ATOL`` is refused. Both files are written atomically. The
-sidecar (:class:`~pher_learner_node.policy_file.PolicyInfo`) records the env id, contract version,
+sidecar (:class:`~pher_learner_node.policy.file.PolicyInfo`) records the env id, contract version,
 sizes, action bounds, clip, network and the training run (checkpoint SHA-256, mode, seed, epoch).
 """
 
@@ -36,7 +36,7 @@ from pher_learner_node.checkpoint import CheckpointError, load_checkpoint
 from pher_learner_node.config import ConfigError, LearnerConfig
 from pher_learner_node.episode import EpisodeDims
 from pher_learner_node.params import unflatten
-from pher_learner_node.policy_file import (
+from pher_learner_node.policy.file import (
     INPUT_NAMES,
     OUTPUT_NAME,
     LoadedPolicy,
@@ -172,7 +172,7 @@ def export_onnx(policy: ActorPolicy, out: Path) -> None:
 
 def verify(exported: LoadedPolicy, policy: ActorPolicy, rows: int = 64, seed: int = 0) -> float:
     """Max |onnxruntime - numpy| over ``rows`` random inputs around the normalizer's mean."""
-    from pher_learner_node.policy_core import NumpyActor
+    from pher_learner_node.policy.core import NumpyActor
 
     rng = np.random.default_rng(seed)
     stats = policy.statistics

@@ -26,7 +26,7 @@ from pher_msgs_py.topics import (
     step_topic,
 )
 from tests.harness.processes import spin_until, wait_for_publishers
-from tests.pher_learner_node.test_policy_core import record, spec, trained_payload
+from tests.pher_learner_node.policy.test_core import record, spec, trained_payload
 
 pytestmark = pytest.mark.dds
 SIM = "eval_0"
@@ -47,7 +47,7 @@ def test_malformed_weights_are_rejected_and_the_previous_weights_keep_acting(ros
         Float64MultiArray, POLICY_STATS_TOPIC, lambda m: stats.append(PolicyStats.from_msg(m)), STATS_QOS
     )
     policy = spawn(
-        [sys.executable, "-m", "pher_learner_node.policy_node", "--ros-args", "-p", f"eval_sim_ids:=[{SIM}]",
+        [sys.executable, "-m", "pher_learner_node.policy.node", "--ros-args", "-p", f"eval_sim_ids:=[{SIM}]",
          "-p", "sim_ids:=[unused_train_sim]", "-p", "network.hidden_size:=16", "-p", "network.hidden_layers:=2",
          "-p", "stats_period_s:=0.2"],
         "policy",

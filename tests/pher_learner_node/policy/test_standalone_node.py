@@ -14,12 +14,12 @@ import numpy as np
 import pytest
 from std_msgs.msg import Float64MultiArray
 
-from pher_learner_node.policy_export import export_checkpoint
-from pher_learner_node.policy_file import load_policy_file, sha256_of
+from pher_learner_node.policy.export import export_checkpoint
+from pher_learner_node.policy.file import load_policy_file, sha256_of
 from pher_msgs_py import StepRecord, topics
 from tests.harness.processes import NodeProcess, spin_until, wait_for_publishers
 
-REPOSITORY = Path(__file__).resolve().parents[2]
+REPOSITORY = Path(__file__).resolve().parents[3]
 EVALUATE = str(REPOSITORY / "scripts" / "evaluate.py")
 
 
@@ -36,7 +36,7 @@ def sim_args(env_id: str, sim_id: str, seed: int = 0) -> list[str]:
 
 
 def policy_args(policy_file: Path | str, sim_ids: str) -> list[str]:
-    return [sys.executable, "-m", "pher_learner_node.policy_node", "--ros-args",
+    return [sys.executable, "-m", "pher_learner_node.policy.node", "--ros-args",
             "-p", f"policy_file:={policy_file}", "-p", f"sim_ids:={sim_ids}"]  # fmt: skip
 
 

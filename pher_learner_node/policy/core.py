@@ -23,7 +23,7 @@ first carries a new ``r`` becomes the eval snapshot. The core admits the next ``
 each round's episodes are driven by one fixed set of weights while training goes on.
 
 Standalone (:meth:`PolicyCore.serve_fixed`, the policy node's ``policy_file`` mode): one fixed actor
-(an exported ONNX file or a checkpoint, :mod:`pher_learner_node.policy_file`) serves every sim in EVAL
+(an exported ONNX file or a checkpoint, :mod:`pher_learner_node.policy.file`) serves every sim in EVAL
 mode; every episode is admitted (no rounds, no learner, no weights topic).
 
 End of training: a payload with metadata ``training_done = 1`` holds every new training episode.
@@ -52,7 +52,7 @@ from std_msgs.msg import Float64MultiArray, UInt8MultiArray
 from pher_learner_node.agent.policy import ActorPolicy
 from pher_learner_node.config import LearnerConfig
 from pher_learner_node.episode import EpisodeDims
-from pher_learner_node.policy_file import ActorFunction
+from pher_learner_node.policy.file import ActorFunction
 from pher_learner_node.step_codec import StepCodec, StepView
 from pher_msgs_py import ContractError, EnvSpec, PolicyStats, WeightsPayload
 

@@ -9,7 +9,7 @@ starts ``--num-sims`` sims (``<base>_eval<i>``, seeds ``S·1000 + i``) and the s
 (``policy_file:=POLICY``, every episode deterministic), plus the recorder with ``--record``. The policy
 node starts only once every sim's step stream reaches this process (and the recorder), so no episode
 start is missed: the lockstep sims wait at step 0 until then. This process counts the first complete
-episodes of each sim (N split over the sims, :mod:`pher_learner_node.evaluation`), so the same seeds
+episodes of each sim (N split over the sims, :mod:`pher_learner_node.policy.evaluation`), so the same seeds
 count the same episodes, then stops every child.
 
 Prints the success rate with its 95 % Wilson interval, the mean return and episode length, and writes
@@ -32,7 +32,6 @@ from datetime import datetime
 from pathlib import Path
 from typing import Any
 
-from pher_learner_node.evaluation import EpisodeTally, split_quota
 from pher_learner_node.front_door import (
     EXIT_CONFIG_ERROR,
     FrontDoorError,
@@ -42,7 +41,8 @@ from pher_learner_node.front_door import (
     check_output_dir,
     check_output_file,
 )
-from pher_learner_node.policy_file import LoadedPolicy, PolicyFileError, load_policy_file
+from pher_learner_node.policy.evaluation import EpisodeTally, split_quota
+from pher_learner_node.policy.file import LoadedPolicy, PolicyFileError, load_policy_file
 from pher_learner_node.stack.supervisor import ChildRole, ChildSpec, EventKind, Supervisor
 from pher_msgs_py.ros_env import Discovery, child_environment
 
@@ -103,7 +103,7 @@ def child_specs(policy: Path, env_id: str, sim_ids: list[str], seed: int, record
     ids = "[" + ", ".join(sim_ids) + "]"
     specs = [
         ChildSpec("policy", ChildRole.POLICY,
-                  lambda r: [sys.executable, "-m", "pher_learner_node.policy_node", "--ros-args",
+                  lambda r: [sys.executable, "-m", "pher_learner_node.policy.node", "--ros-args",
                              "-p", f"policy_file:={policy.resolve()}", "-p", f"sim_ids:={ids}"]),
     ]  # fmt: skip
     for i, sim_id in enumerate(sim_ids):

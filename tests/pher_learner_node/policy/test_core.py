@@ -13,7 +13,7 @@ from std_msgs.msg import Float64MultiArray
 from pher_learner_node.agent.policy import ActorPolicy
 from pher_learner_node.config import LearnerConfig, NetworkConfig
 from pher_learner_node.episode import EpisodeDims
-from pher_learner_node.policy_core import NumpyActor, PolicyCore, PolicyMode, RejectReason
+from pher_learner_node.policy.core import NumpyActor, PolicyCore, PolicyMode, RejectReason
 from pher_msgs_py import EnvSpec, JointCommand, StepRecord, WeightsPayload
 from pher_msgs_py.weights import INCARNATION_KEY
 

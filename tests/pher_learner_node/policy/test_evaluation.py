@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from pher_learner_node.evaluation import EpisodeTally, split_quota, wilson_interval
+from pher_learner_node.policy.evaluation import EpisodeTally, split_quota, wilson_interval
 
 
 @pytest.mark.parametrize(

@@ -1,0 +1,55 @@
+"""rclpy helpers the learner and policy nodes share: the config as ROS parameters, string-array
+parameters, the executor, and signal handling that keeps the context valid until shutdown work is done."""
+
+from __future__ import annotations
+
+import signal
+import threading
+
+from rclpy.exceptions import ParameterUninitializedException
+from rclpy.executors import Executor, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from pher_learner_node.config import LearnerConfig
+from pher_learner_node.params import flatten, unflatten
+
+
+def declare_learner_config(node: Node) -> LearnerConfig:
+    """Declare every LearnerConfig field as a ROS parameter and read the config back."""
+    defaults = flatten(LearnerConfig())
+    for name, value in defaults.items():
+        node.declare_parameter(name, value)
+    return unflatten(LearnerConfig, {name: node.get_parameter(name).value for name in defaults})
+
+
+def string_list(node: Node, name: str) -> list[str]:
+    node.declare_parameter(name, Parameter.Type.STRING_ARRAY)
+    try:
+        value = node.get_parameter(name).value
+    except ParameterUninitializedException:  # not given at all: empty (e.g. sim_ids → discover)
+        return []
+    if value is None:
+        return []
+    if isinstance(value, str):  # -p name:=a,b
+        return [v.strip() for v in value.split(",") if v.strip()]
+    return [str(v) for v in value]
+
+
+def make_executor() -> Executor:
+    """rclpy's C++ EventsExecutor (far less Python per callback), else the SingleThreadedExecutor."""
+    try:
+        from rclpy.experimental.events_executor import EventsExecutor
+
+        return EventsExecutor()
+    except ImportError:
+        return SingleThreadedExecutor()
+
+
+def stop_on_signals() -> threading.Event:
+    """SIGINT/SIGTERM set the returned event (the spin loops poll it; rclpy's own handlers are off, so
+    the context stays valid until the node has finished its shutdown work)."""
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    return stop
