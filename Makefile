@@ -28,13 +28,13 @@ lint: setup
 	$(PY) -m ruff format --check pher_msgs_py pher_sim_node pher_learner_node scripts tests
 	$(PY) -m mypy
 
-# Fast tests in parallel, then the learning / end-to-end tests, one test file per worker (a file's tests share
-# fixtures such as the Ray cluster). No test asserts a wall-clock budget: learning budgets are env steps.
+# Fast tests in parallel, then the learning / end-to-end tests one at a time: they are CPU-bound, so two at once
+# took as long in all (6:05 against 6:02 here) and doubled each one's time. No test asserts a wall-clock budget.
 unit: setup
 	$(PY) -m pytest -m "not slow" -n $(PYTEST_WORKERS) --timeout 600 --durations 25
 
 slow: setup
-	$(PY) -m pytest -m slow -n $(PYTEST_WORKERS) --dist loadfile --timeout 900 --durations 0; rc=$$?; [ $$rc -eq 5 ] && rc=0; exit $$rc
+	$(PY) -m pytest -m slow --timeout 900 --durations 0; rc=$$?; [ $$rc -eq 5 ] && rc=0; exit $$rc
 
 test: lint unit slow
 

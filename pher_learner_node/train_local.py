@@ -27,11 +27,11 @@ import torch
 import yaml
 
 from pher_learner_node.agent.policy import ActorPolicy
-from pher_learner_node.bag_ingest import BagIngestError, episodes_from_bags
 from pher_learner_node.checkpoint import load_checkpoint, save_checkpoint
 from pher_learner_node.config import SPEED_ONLY_FIELDS, ConfigError, LearnerConfig
 from pher_learner_node.front_door import FrontDoorError, check_env_id, check_input_file, check_output_dir
-from pher_learner_node.learner_core import LearnerCore
+from pher_learner_node.learner.bag_ingest import BagIngestError, episodes_from_bags
+from pher_learner_node.learner.core import LearnerCore
 from pher_learner_node.params import (
     ParameterError,
     add_arguments,
@@ -173,7 +173,7 @@ class LocalTrainer:
 
     # -- training from bags -------------------------------------------------------------------
     def ingest_bags(self, paths: Sequence[Path]) -> int:
-        """Store the complete training episodes of recorded bags (see :mod:`pher_learner_node.bag_ingest`)."""
+        """Store the complete training episodes of recorded bags (see :mod:`pher_learner_node.learner.bag_ingest`)."""
         result = episodes_from_bags(paths, expected_steps=self.info.max_episode_steps)
         for problem in result.problems:
             print(f"--from-bag: skipped {problem}", file=sys.stderr)

@@ -206,18 +206,17 @@ class SimCore:
         self._unwrapped = unwrapped
         self.joints = envs.robot_joints(unwrapped.model)
         action_space: Any = self.env.action_space
-        observation_space: Any = self.env.observation_space
-        action_size = int(action_space.shape[0])
+        sizes = envs.segment_sizes(self.env)
         registered = self.env.spec.max_episode_steps if self.env.spec is not None else None
         max_steps = config.max_episode_steps or int(registered or 0)
         self.spec = EnvSpec(
             sim_id=config.sim_id,
             env_id=config.env_id,
             seed=config.seed,
-            observation_size=int(observation_space["observation"].shape[0]),
-            goal_size=int(observation_space["desired_goal"].shape[0]),
-            action_size=action_size,
-            action_names=envs.action_names(self.family, unwrapped.model, action_size),
+            observation_size=sizes.observation,
+            goal_size=sizes.goal,
+            action_size=sizes.action,
+            action_names=envs.action_names(self.family, unwrapped.model, sizes.action),
             action_low=tuple(float(v) for v in action_space.low),
             action_high=tuple(float(v) for v in action_space.high),
             max_episode_steps=max_steps,
@@ -228,8 +227,8 @@ class SimCore:
         )
         self._action_low = np.asarray(self.spec.action_low, dtype=np.float64)
         self._action_high = np.asarray(self.spec.action_high, dtype=np.float64)
-        self._zero_action: FloatArray = np.zeros(action_size, dtype=np.float64)
-        self._decoder = CommandDecoder(action_size)
+        self._zero_action: FloatArray = np.zeros(sizes.action, dtype=np.float64)
+        self._decoder = CommandDecoder(sizes.action)
         self.counters = Counters()
         self.sim_time_s = 0.0
         self._pending_seed: int | None = config.seed

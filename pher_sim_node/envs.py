@@ -26,6 +26,8 @@ import mujoco
 import numpy as np
 import numpy.typing as npt
 
+from pher_msgs_py.step import SegmentSizes
+
 # gymnasium_robotics prints a notice about the Adroit envs (not served here) on import; keep stderr for errors.
 with contextlib.redirect_stderr(io.StringIO()):
     import gymnasium_robotics
@@ -135,6 +137,18 @@ def make_env(env_id: str, max_episode_steps: int = 0, render_size: tuple[int, in
         env.close()
         raise UnsupportedEnvError(env_id)
     return env
+
+
+def segment_sizes(env: gym.Env[Any, Any]) -> SegmentSizes:
+    """Sizes of a goal env's vectors: ``observation``, the goal (``desired_goal``, as long as ``achieved_goal``)
+    and the action, as its spec announces them."""
+    observation_space: Any = env.observation_space
+    action_space: Any = env.action_space
+    return SegmentSizes(
+        observation=int(observation_space["observation"].shape[0]),
+        goal=int(observation_space["desired_goal"].shape[0]),
+        action=int(action_space.shape[0]),
+    )
 
 
 def default_sim_id(env_id: str) -> str:

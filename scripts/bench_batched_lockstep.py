@@ -77,15 +77,13 @@ def run_sim(args: argparse.Namespace) -> dict[str, float]:
     import numpy as np
     from std_msgs.msg import Float64MultiArray
 
-    from pher_msgs_py import SegmentSizes, topics
+    from pher_msgs_py import topics
     from pher_sim_node.direct import DirectReader
-    from pher_sim_node.envs import make_env
+    from pher_sim_node.envs import make_env, segment_sizes
 
     envs = [make_env(args.env_id) for _ in range(args.envs)]
     observations = [env.reset(seed=args.seed + k)[0] for k, env in enumerate(envs)]
-    space: Any = envs[0].observation_space
-    sizes = SegmentSizes(int(space["observation"].shape[0]), int(space["desired_goal"].shape[0]),
-                         int(envs[0].action_space.shape[0]))  # type: ignore[index]  # fmt: skip
+    sizes = segment_sizes(envs[0])
     step_prefix, command_prefix, _step_doubles, command_doubles = _layouts(args.envs, sizes)
     node = _node("bench_batch_sim")
     publisher = node.create_publisher(Float64MultiArray, STEPS_TOPIC, topics.STEP_QOS)
@@ -144,14 +142,12 @@ def run_policy(args: argparse.Namespace) -> dict[str, float]:
     from pher_learner_node.config import LearnerConfig
     from pher_learner_node.episode import EpisodeDims
     from pher_learner_node.policy.core import NumpyActor
-    from pher_msgs_py import SegmentSizes, topics
+    from pher_msgs_py import topics
     from pher_sim_node.direct import DirectReader
-    from pher_sim_node.envs import make_env
+    from pher_sim_node.envs import make_env, segment_sizes
 
     probe = make_env(args.env_id)
-    space: Any = probe.observation_space
-    sizes = SegmentSizes(int(space["observation"].shape[0]), int(space["desired_goal"].shape[0]),
-                         int(probe.action_space.shape[0]))  # type: ignore[index]  # fmt: skip
+    sizes = segment_sizes(probe)
     probe.close()
     torch.manual_seed(args.seed)
     config = LearnerConfig()
@@ -195,11 +191,10 @@ def run_reader(_args: argparse.Namespace) -> dict[str, float]:
     node = _node("bench_batch_reader")
     reader: DirectReader[Float64MultiArray] = DirectReader(node, Float64MultiArray, STEPS_TOPIC,
                                                            topics.STEP_QOS, raw=True)  # fmt: skip
-    taken = 0
     while True:  # killed by the parent
         reader.wait(1.0)
         while reader.take() is not None:
-            taken += 1
+            pass
 
 
 def measure(args: argparse.Namespace, envs: int) -> tuple[float, float, float, float]:

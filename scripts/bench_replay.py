@@ -54,7 +54,7 @@ from pher_learner_node.config import (
     UpdatePath,
 )
 from pher_learner_node.episode import Episode, EpisodeDims
-from pher_learner_node.learner_core import LearnerCore
+from pher_learner_node.learner.core import LearnerCore
 from pher_learner_node.rollout import make_env
 
 DIMS = EpisodeDims(observation=25, goal=3, action=4)

@@ -145,7 +145,7 @@ class Harness:
         from sensor_msgs.msg import JointState
         from std_msgs.msg import Float64MultiArray, UInt8MultiArray
 
-        from pher_learner_node.learner_node import LEARNER_STEP_QOS
+        from pher_learner_node.learner.node import LEARNER_STEP_QOS
         from pher_msgs_py import WeightsPayload, topics
 
         self.sim_ids = sim_ids
@@ -261,13 +261,12 @@ def stop_nodes(processes: dict[str, subprocess.Popen[bytes]]) -> None:
 
 
 def run(args: argparse.Namespace) -> dict[str, list[Round]]:
-    from pher_sim_node.envs import make_env
+    from pher_sim_node.envs import make_env, segment_sizes
 
     probe = make_env(args.env_id)
-    space: Any = probe.observation_space
-    action_space: Any = probe.action_space
-    sizes = (int(space["observation"].shape[0]), int(space["desired_goal"].shape[0]), int(action_space.shape[0]))
+    segments = segment_sizes(probe)
     probe.close()
+    sizes = (segments.observation, segments.goal, segments.action)
     tensors = default_actor_tensors(sizes, args.seed)
     sim_ids = [f"bench_overhead_{index}" for index in range(args.num_sims)]
     harness = Harness(sim_ids, tensors, not args.no_learner_reader, args.tools_reader)

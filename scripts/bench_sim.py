@@ -232,13 +232,13 @@ def bench(env_id: str, steps: int, rounds: int, seed: int) -> dict[str, float]:
     import rclpy
     from rclpy.context import Context
 
-    from pher_sim_node.envs import default_sim_id, make_env
+    from pher_sim_node.envs import default_sim_id, make_env, segment_sizes
 
     probe = make_env(env_id)
-    action_size = int(probe.action_space.shape[0])
-    space = probe.observation_space
-    sizes = (space["observation"].shape[0], space["desired_goal"].shape[0], action_size)
+    segments = segment_sizes(probe)
     probe.close()
+    action_size = segments.action
+    sizes = (segments.observation, segments.goal, action_size)
     rng = np.random.default_rng(seed)
     actions = list(rng.uniform(-1.0, 1.0, (steps, action_size)))
     sim_id = default_sim_id(env_id)

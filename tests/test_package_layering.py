@@ -2,7 +2,7 @@
 and ``pher_sim_node`` does not import the learner. Checked on the source (every ``import``, including ones
 inside functions), so a lazy import cannot hide a dependency.
 
-Regression: ``pher_msgs_py.tools.bag`` imported ``pher_learner_node.bag_ingest`` inside its ``episodes``
+Regression: ``pher_msgs_py.tools.bag`` imported ``pher_learner_node.learner.bag_ingest`` inside its ``episodes``
 verb, so the message package depended on the learner.
 """
 
@@ -40,5 +40,7 @@ def test_a_package_imports_nothing_above_it(package: str) -> None:
 
 def test_the_scan_sees_lazy_imports(tmp_path: Path) -> None:
     source = tmp_path / "lazy.py"
-    source.write_text("def f():\n    from pher_learner_node.bag_ingest import x\n    import pher_sim_node.core\n")
+    source.write_text(
+        "def f():\n    from pher_learner_node.learner.bag_ingest import x\n    import pher_sim_node.core\n"
+    )
     assert imported_packages(source) == {"pher_learner_node", "pher_sim_node"}

@@ -177,7 +177,7 @@ class Stack:
         specs = [
             ChildSpec(
                 "learner", ChildRole.LEARNER,
-                lambda r: self._node_argv("pher_learner_node.learner_node",
+                lambda r: self._node_argv("pher_learner_node.learner.node",
                                           {**learner_ids, "out_dir": str(self.run_dir),
                                            "resume": self._learner_resumes(r)}),
                 stop_timeout_s=120.0,

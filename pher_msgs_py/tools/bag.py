@@ -10,7 +10,7 @@ the original files as ``*.orig``, and reports the bytes, messages and episodes l
 touched (see :mod:`pher_msgs_py.bag.reindex`). Afterwards ``info``, ``episodes`` and ``--from-bag`` use them.
 
 The installed ``pher-bag`` adds ``episodes DIR``, which assembles the step records as training does; it is
-the learner's (:mod:`pher_learner_node.bag_cli`), given to :func:`main` as a :class:`BagVerb`, because this
+the learner's (:mod:`pher_learner_node.learner.bag_cli`), given to :func:`main` as a :class:`BagVerb`, because this
 package must not import the learner.
 
 Exit status: 0 when every split is readable (``reindex``: is, or was recovered), 1 when some split is not

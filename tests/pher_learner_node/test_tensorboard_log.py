@@ -79,7 +79,7 @@ def test_train_local_run_folder_has_the_csv_columns_and_resume_adds_no_duplicate
 
 def test_learner_loop_writes_event_files_in_the_stack_run_folder(tmp_path: Path) -> None:
     from pher_learner_node.rollout import LockstepEnvs
-    from tests.pher_learner_node.test_learner_loop import drain, make_loop
+    from tests.pher_learner_node.learner.test_loop import drain, make_loop
 
     cfg = LearnerConfig(
         network=NetworkConfig(hidden_size=16, hidden_layers=1),

@@ -7,7 +7,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from pher_msgs_py import EnvSpec
+from pher_msgs_py import EnvSpec, SegmentSizes
 from pher_sim_node import envs
 from pher_sim_node.core import SimConfig, SimCore
 
@@ -90,3 +90,12 @@ def test_default_sim_id(env_id: str, sim_id: str) -> None:
 def test_unsupported_ids_list_the_supported_ones(env_id: str) -> None:
     with pytest.raises(envs.UnsupportedEnvError, match=r"supported ids: .*FetchReach-v4.*HandManipulateBlock-v1"):
         envs.check_env_id(env_id)
+
+
+@pytest.mark.parametrize(("env_id", "sizes"), [("FetchReach-v4", (10, 3, 4)), ("HandManipulateBlock-v1", (61, 7, 20))])
+def test_segment_sizes_are_the_spaces(env_id: str, sizes: tuple[int, int, int]) -> None:
+    env = envs.make_env(env_id)
+    try:
+        assert envs.segment_sizes(env) == SegmentSizes(*sizes)
+    finally:
+        env.close()

@@ -25,8 +25,8 @@ import pytest
 from rclpy.serialization import deserialize_message
 from std_msgs.msg import Float64MultiArray
 
-from pher_learner_node.bag_ingest import episodes_from_bags
 from pher_learner_node.checkpoint import load_checkpoint
+from pher_learner_node.learner.bag_ingest import episodes_from_bags
 from pher_msgs_py import LearnerStats, StepRecord
 from pher_msgs_py.bag import open_bag_set
 from pher_msgs_py.bag.reindex import McapScan, scan_mcap

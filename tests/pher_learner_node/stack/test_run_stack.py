@@ -20,8 +20,8 @@ import numpy as np
 import pytest
 from std_msgs.msg import Float64MultiArray
 
-from pher_learner_node.bag_ingest import episodes_from_bags
 from pher_learner_node.checkpoint import load_checkpoint
+from pher_learner_node.learner.bag_ingest import episodes_from_bags
 from pher_msgs_py import LearnerStats, StepRecord
 from pher_msgs_py.topics import LEARNER_STATS_TOPIC, STATS_QOS, STEP_QOS, step_topic
 from tests.harness.processes import alive, spin_until

@@ -16,7 +16,7 @@ import pytest
 from mcap.records import Message
 from rclpy.serialization import serialize_message
 
-from pher_learner_node.bag_ingest import episodes_from_bags
+from pher_learner_node.learner.bag_ingest import episodes_from_bags
 from pher_msgs_py.bag import BagRecorderCore, SplitNotClosedError, SplitPolicy, open_bag_set
 from pher_msgs_py.bag.recorder import STEP_TYPE
 from pher_msgs_py.bag.reindex import (
@@ -198,7 +198,9 @@ def test_cli_reindex_reports_the_loss_then_info_and_episodes_use_the_split(tmp_p
     )
     assert info.returncode == 0, info.stderr
     episodes = subprocess.run(
-        [sys.executable, "-m", "pher_learner_node.bag_cli", "episodes", str(bag)], capture_output=True, text=True
+        [sys.executable, "-m", "pher_learner_node.learner.bag_cli", "episodes", str(bag)],
+        capture_output=True,
+        text=True,
     )
     assert episodes.returncode == 0 and "sim_a: 5 episodes" in episodes.stdout, episodes.stdout
 

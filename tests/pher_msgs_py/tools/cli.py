@@ -18,4 +18,4 @@ def topic(*args: str, timeout: float = 30.0) -> subprocess.CompletedProcess[str]
 
 
 def bag(*args: str, timeout: float = 30.0) -> subprocess.CompletedProcess[str]:
-    return run_tool("pher_learner_node.bag_cli", args, timeout)  # the installed pher-bag
+    return run_tool("pher_learner_node.learner.bag_cli", args, timeout)  # the installed pher-bag

@@ -1,5 +1,5 @@
 """pher-bag info on real bag files (no DDS), through scripts/bag.py as a user runs it (``episodes``:
-tests/pher_learner_node/test_bag_cli.py)."""
+tests/pher_learner_node/learner/test_bag_cli.py)."""
 
 from __future__ import annotations
 

@@ -75,7 +75,7 @@ def test_learner_stores_drops_trains_evaluates_checkpoints_and_resumes(ros_node,
     node.create_subscription(
         UInt8MultiArray, POLICY_WEIGHTS_TOPIC, lambda m: weights.append(WeightsPayload.from_msg(m)), LATCHED_QOS
     )
-    argv = [sys.executable, "-m", "pher_learner_node.learner_node", "--ros-args", "-p", f"sim_ids:=[{TRAIN}]",
+    argv = [sys.executable, "-m", "pher_learner_node.learner.node", "--ros-args", "-p", f"sim_ids:=[{TRAIN}]",
             "-p", f"eval_sim_ids:=[{EVAL}]", "-p", f"out_dir:={tmp_path}"]  # fmt: skip
     for param in PARAMS:
         argv += ["-p", param]

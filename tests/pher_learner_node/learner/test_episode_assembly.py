@@ -1,11 +1,11 @@
-"""Table tests of episode assembly: every rule of pher_learner_node.episode_assembly, without DDS."""
+"""Table tests of episode assembly: every rule of pher_learner_node.learner.episode_assembly, without DDS."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from pher_learner_node.episode_assembly import DropReason, EpisodeAssembler, episode_from_records
+from pher_learner_node.learner.episode_assembly import DropReason, EpisodeAssembler, episode_from_records
 from pher_msgs_py import StepRecord
 
 T = 3

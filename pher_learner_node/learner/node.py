@@ -1,6 +1,6 @@
 """The learner node: assembles every sim's episodes and trains PHER on them (thin shell over LearnerLoop).
 
-    python -m pher_learner_node.learner_node --ros-args -p sim_ids:="[fetch_reach_0]" \
+    python -m pher_learner_node.learner.node --ros-args -p sim_ids:="[fetch_reach_0]" \
         -p eval_sim_ids:="[fetch_reach_eval]" -p out_dir:=runs/x -p train.epochs:=5
 
 Parameters: every LearnerConfig field as ``<section>.<field>`` (``replay.mode``, ``ddpg.batch_size``,
@@ -45,9 +45,9 @@ from rclpy.utilities import ok, try_shutdown
 from std_msgs.msg import Float64MultiArray, String, UInt8MultiArray
 
 from pher_learner_node.checkpoint import load_checkpoint
-from pher_learner_node.episode_assembly import EpisodeAssembler
-from pher_learner_node.learner_core import LearnerCore
-from pher_learner_node.learner_loop import CHECKPOINT_NAME, LearnerLoop, LoopSettings
+from pher_learner_node.learner.core import LearnerCore
+from pher_learner_node.learner.episode_assembly import EpisodeAssembler
+from pher_learner_node.learner.loop import CHECKPOINT_NAME, LearnerLoop, LoopSettings
 from pher_learner_node.node_support import declare_learner_config, make_executor, stop_on_signals, string_list
 from pher_learner_node.params import unflatten, unflatten_recorded
 from pher_learner_node.rollout import make_env, task_info

@@ -1,8 +1,8 @@
 """The installed ``pher-bag``: :mod:`pher_msgs_py.tools.bag` (``info``, ``reindex``) plus ``episodes``.
 
 ``episodes DIR`` assembles the step records through the learner's
-:class:`~pher_learner_node.episode_assembly.EpisodeAssembler`, exactly as training from the bag does
-(:func:`pher_learner_node.bag_ingest.episodes_from_bags`), and lists every stored episode per sim with its
+:class:`~pher_learner_node.learner.episode_assembly.EpisodeAssembler`, exactly as training from the bag does
+(:func:`pher_learner_node.learner.bag_ingest.episodes_from_bags`), and lists every stored episode per sim with its
 length, return :math:`\\sum_t r_t` and final success, then the drop counts. It lives here, not in
 ``pher_msgs_py``, because the message package must not import the learner; it reaches ``pher-bag`` as a
 :class:`~pher_msgs_py.tools.bag.BagVerb`.
@@ -13,7 +13,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from pher_learner_node.bag_ingest import BagIngestError, episodes_from_bags
+from pher_learner_node.learner.bag_ingest import BagIngestError, episodes_from_bags
 from pher_msgs_py.bag.reader import BagSet
 from pher_msgs_py.tools import bag
 

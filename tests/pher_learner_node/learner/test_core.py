@@ -11,7 +11,7 @@ import torch
 from pher_learner_node.agent.policy import ActorPolicy
 from pher_learner_node.checkpoint import load_checkpoint, save_checkpoint
 from pher_learner_node.config import DDPGConfig, LearnerConfig, NetworkConfig, ReplayConfig, ReplayMode
-from pher_learner_node.learner_core import LearnerCore
+from pher_learner_node.learner.core import LearnerCore
 from tests.pher_learner_node.helpers import fetch_reach_episodes
 
 

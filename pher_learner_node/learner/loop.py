@@ -43,7 +43,7 @@ import numpy.typing as npt
 from pher_learner_node.checkpoint import save_checkpoint
 from pher_learner_node.config import ConfigError, LearnerConfig
 from pher_learner_node.episode import Episode
-from pher_learner_node.learner_core import LearnerCore
+from pher_learner_node.learner.core import LearnerCore
 from pher_learner_node.params import flatten
 from pher_learner_node.run_csv import write_csv
 from pher_learner_node.tensorboard_log import TensorBoardLog

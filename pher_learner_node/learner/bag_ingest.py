@@ -3,7 +3,7 @@
 :func:`episodes_from_bags` reads one or more recorded directories (see :mod:`pher_msgs_py.bag`) and
 replays their ``/pher/<sim>/spec`` and ``/pher/<sim>/step`` messages in recorded (= arrival) order through
 the same handling as ``learner_node`` (see :class:`_BagStream`) into the same
-:class:`~pher_learner_node.episode_assembly.EpisodeAssembler` (``expected_steps`` from the spec), then
+:class:`~pher_learner_node.learner.episode_assembly.EpisodeAssembler` (``expected_steps`` from the spec), then
 flushes it. A bag of ``/pher/*/step`` alone also works (unsized decoding, any episode length). Episodes of
 *every* sim are returned with their ``sim_id``; a trainer that keeps eval sims apart filters on it.
 
@@ -21,7 +21,7 @@ from pathlib import Path
 from rclpy.serialization import deserialize_message
 from std_msgs.msg import Float64MultiArray, String
 
-from pher_learner_node.episode_assembly import AssembledEpisode, AssemblyCounters, DropReason, EpisodeAssembler
+from pher_learner_node.learner.episode_assembly import AssembledEpisode, AssemblyCounters, DropReason, EpisodeAssembler
 from pher_msgs_py import ContractError, EnvSpec, StepRecord
 from pher_msgs_py.bag import BagError, BagMessage, BagSet, open_bag_set
 from pher_msgs_py.bag.recorder import is_step_topic

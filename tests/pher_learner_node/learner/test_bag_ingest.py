@@ -15,8 +15,8 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import serialize_message
 from std_msgs.msg import Float64MultiArray
 
-from pher_learner_node.bag_ingest import BagIngestError, episodes_from_bags
-from pher_learner_node.episode_assembly import AssembledEpisode, DropReason, EpisodeAssembler
+from pher_learner_node.learner.bag_ingest import BagIngestError, episodes_from_bags
+from pher_learner_node.learner.episode_assembly import AssembledEpisode, DropReason, EpisodeAssembler
 from pher_msgs_py import SegmentSizes, StepRecord
 from pher_msgs_py.bag import BagRecorderCore, SplitPolicy
 from pher_msgs_py.bag.recorder import STEP_TYPE

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from pher_learner_node.config import ConfigError, DDPGConfig, LearnerConfig, NetworkConfig, ReplayConfig, TrainConfig
-from pher_learner_node.learner_core import LearnerCore
-from pher_learner_node.learner_loop import (
+from pher_learner_node.learner.core import LearnerCore
+from pher_learner_node.learner.loop import (
     CSV_COLUMNS,
     LearnerLoop,
     LoopSettings,
