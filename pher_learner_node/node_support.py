@@ -15,12 +15,14 @@ from pher_learner_node.config import LearnerConfig
 from pher_learner_node.params import flatten, unflatten
 
 
-def declare_learner_config(node: Node) -> LearnerConfig:
-    """Declare every LearnerConfig field as a ROS parameter and read the config back."""
-    defaults = flatten(LearnerConfig())
+def declare_learner_config(node: Node, base: LearnerConfig | None = None) -> LearnerConfig:
+    """Declare every LearnerConfig field as a ROS parameter (default: ``base``'s value, else the
+    default config's) and read the config back."""
+    start = base if base is not None else LearnerConfig()
+    defaults = flatten(start)
     for name, value in defaults.items():
         node.declare_parameter(name, value)
-    return unflatten(LearnerConfig, {name: node.get_parameter(name).value for name in defaults})
+    return unflatten(LearnerConfig, {name: node.get_parameter(name).value for name in defaults}, base=start)
 
 
 def string_list(node: Node, name: str) -> list[str]:

@@ -141,7 +141,7 @@ def run_policy(args: argparse.Namespace) -> dict[str, float]:
     from pher_learner_node.agent.policy import ActorPolicy
     from pher_learner_node.config import LearnerConfig
     from pher_learner_node.episode import EpisodeDims
-    from pher_learner_node.policy.core import NumpyActor
+    from pher_learner_node.policy.numpy_actor import NumpyActor
     from pher_msgs_py import topics
     from pher_sim_node.direct import DirectReader
     from pher_sim_node.envs import make_env, segment_sizes
@@ -151,7 +151,7 @@ def run_policy(args: argparse.Namespace) -> dict[str, float]:
     probe.close()
     torch.manual_seed(args.seed)
     config = LearnerConfig()
-    actor = NumpyActor(ActorPolicy(config.network, EpisodeDims(sizes.observation, sizes.goal, sizes.action),
+    actor = NumpyActor.from_policy(ActorPolicy(config.network, EpisodeDims(sizes.observation, sizes.goal, sizes.action),
                                    config.exploration, config.ddpg.observation_clip))  # fmt: skip
     rng = np.random.default_rng(args.seed)
     step_prefix, command_prefix, step_doubles, _command_doubles = _layouts(args.envs, sizes)

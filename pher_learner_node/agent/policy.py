@@ -16,6 +16,7 @@ import numpy as np
 import numpy.typing as npt
 import torch
 
+from pher_learner_node.agent.actor_tensors import TensorManifest, actor_tensor_manifest, validate_actor_tensors
 from pher_learner_node.agent.networks import Actor
 from pher_learner_node.agent.normalizer import normalize
 from pher_learner_node.config import ExplorationConfig, NetworkConfig
@@ -36,6 +37,7 @@ class ActorPolicy:
         observation_clip: float = 5.0,
     ) -> None:
         self.dims = dims
+        self.network = network
         self.exploration = exploration
         self.observation_clip = observation_clip
         self.actor = Actor(dims, network)
@@ -48,36 +50,25 @@ class ActorPolicy:
             "goal_normalizer.std": np.ones(dims.goal),
         }
 
-    def expected_tensor_shapes(self) -> dict[str, tuple[tuple[int, ...], np.dtype[np.generic]]]:
-        """Name → (shape, dtype) of every tensor :meth:`load_tensors` requires."""
-        expected: dict[str, tuple[tuple[int, ...], np.dtype[np.generic]]] = {}
-        for name, parameter in self.actor.state_dict().items():
-            expected[f"actor.{name}"] = (tuple(parameter.shape), np.dtype(np.float32))
-        for name, value in self.statistics.items():
-            expected[name] = (value.shape, np.dtype(np.float64))
-        return expected
+    def expected_tensor_shapes(self) -> TensorManifest:
+        """Name → (shape, dtype) of every tensor :meth:`load_tensors` requires
+        (:func:`~pher_learner_node.agent.actor_tensors.actor_tensor_manifest`)."""
+        return actor_tensor_manifest(self.network, self.dims)
+
+    def tensors(self) -> dict[str, npt.NDArray[np.generic]]:
+        """The loaded weights and statistics, named as :meth:`load_tensors` takes them (copies)."""
+        named: dict[str, npt.NDArray[np.generic]] = {
+            f"actor.{name}": value.detach().numpy().astype(np.float32, copy=True)
+            for name, value in self.actor.state_dict().items()
+        }
+        named.update({name: value.copy() for name, value in self.statistics.items()})
+        return named
 
     def load_tensors(self, tensors: Mapping[str, npt.NDArray[np.generic]]) -> None:
         """Replace weights and statistics; on any mismatch raise ValueError naming the tensor and
         keep the previous weights (everything is validated before anything is written)."""
         expected = self.expected_tensor_shapes()
-        missing = sorted(set(expected) - set(tensors))
-        extra = sorted(set(tensors) - set(expected))
-        if missing or extra:
-            raise ValueError(f"policy tensors mismatch: missing {missing}, unexpected {extra}")
-        for name, (shape, dtype) in expected.items():
-            array = tensors[name]
-            if not isinstance(array, np.ndarray):
-                raise ValueError(f"tensor {name!r} is a {type(array).__name__}, expected numpy.ndarray")
-            if array.shape != shape:
-                raise ValueError(f"tensor {name!r} has shape {array.shape}, expected {shape}")
-            if array.dtype != dtype:
-                raise ValueError(f"tensor {name!r} has dtype {array.dtype}, expected {dtype}")
-            if not np.all(np.isfinite(array)):
-                raise ValueError(f"tensor {name!r} contains NaN or inf")
-        for name in ("observation_normalizer.std", "goal_normalizer.std"):
-            if np.any(np.asarray(tensors[name], dtype=np.float64) <= 0.0):
-                raise ValueError(f"tensor {name!r} must be > 0 everywhere")
+        validate_actor_tensors(expected, tensors)
         state = {
             name[len("actor.") :]: torch.from_numpy(np.array(tensors[name], copy=True))
             for name in expected

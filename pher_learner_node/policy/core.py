@@ -10,11 +10,11 @@ Acting (``a`` for every pending record, one batch per mode):
     TRAIN:  a = clip(π(ô, ĝ) + noise_eps N(0, I), -1, 1), replaced by U[-1, 1] w.p. random_eps
     EVAL:   a = π(ô, ĝ)                                                      (deterministic)
 
-π runs in numpy (:class:`NumpyActor`): the weights are validated by
-:meth:`ActorPolicy.load_tensors` (manifest names, shapes, dtypes, finiteness) and then copied out as
-float32 matrices, because a 3x256 torch forward of one row costs ~3x more than the numpy one and
-this path sits in the lockstep loop. The result equals ``ActorPolicy.act(explore=False)`` to float32
-rounding (tested).
+π runs in numpy (:class:`~pher_learner_node.policy.numpy_actor.NumpyActor`): the weights are validated
+against :func:`~pher_learner_node.agent.actor_tensors.actor_tensor_manifest` (names, shapes, dtypes,
+finiteness, std > 0) and copied as float32 matrices, because a 3x256 torch forward of one row costs ~3x
+more than the numpy one and this path sits in the lockstep loop. The result equals
+``ActorPolicy.act(explore=False)`` to float32 rounding (tested). The core never imports torch.
 
 Evaluation rounds. Eval sims are answered only inside a round: the learner asks for round ``r`` of
 ``n`` episodes with the weights metadata ``eval_round = r``, ``eval_episodes = n``; the payload that
@@ -49,10 +49,11 @@ import numpy as np
 import numpy.typing as npt
 from std_msgs.msg import Float64MultiArray, UInt8MultiArray
 
-from pher_learner_node.agent.policy import ActorPolicy
+from pher_learner_node.agent.actor_tensors import TensorManifest, actor_tensor_manifest, validate_actor_tensors
 from pher_learner_node.config import LearnerConfig
 from pher_learner_node.episode import EpisodeDims
 from pher_learner_node.policy.file import ActorFunction
+from pher_learner_node.policy.numpy_actor import NumpyActor
 from pher_learner_node.step_codec import StepCodec, StepView
 from pher_msgs_py import ContractError, EnvSpec, PolicyStats, WeightsPayload
 
@@ -79,48 +80,6 @@ class RejectReason(Enum):
     STALE_WEIGHTS = "stale_weights"
     """Validly decoded (and signed) weights that order before the loaded ones (``WeightsPayload.order``):
     a replayed or late payload, or one of a learner older than the loaded one's."""
-
-
-class NumpyActor:
-    """``π(x) = tanh(W_L relu(... relu(W_1 x + b_1)) + b_L)`` in float32 numpy, from an ActorPolicy."""
-
-    def __init__(self, policy: ActorPolicy) -> None:
-        state = policy.actor.state_dict()
-        linear = sorted({int(name.split(".")[1]) for name in state if name.startswith("net.")})
-        self.weights: list[npt.NDArray[np.float32]] = [
-            state[f"net.{i}.weight"].numpy().T.astype(np.float32).copy() for i in linear
-        ]
-        self.biases: list[npt.NDArray[np.float32]] = [
-            state[f"net.{i}.bias"].numpy().astype(np.float32).copy() for i in linear
-        ]
-        stats = policy.statistics
-        self.observation_mean = stats["observation_normalizer.mean"].copy()
-        self.observation_std = stats["observation_normalizer.std"].copy()
-        self.goal_mean = stats["goal_normalizer.mean"].copy()
-        self.goal_std = stats["goal_normalizer.std"].copy()
-        self.clip = policy.observation_clip
-        self._mean = np.concatenate((self.observation_mean, self.goal_mean))
-        self._std = np.concatenate((self.observation_std, self.goal_std))
-        self._layers = list(zip(self.weights, self.biases, strict=True))
-
-    def __call__(self, observation: FloatArray, goal: FloatArray) -> npt.NDArray[np.float32]:
-        # Elementwise the same float64 then float32 operations as clip((x - mean) / std) per part, concatenated,
-        # with in-place ufuncs: a one-row forward is dominated by numpy's per-call cost, not by the FLOPs.
-        inputs = np.concatenate((observation, goal), axis=1)
-        np.subtract(inputs, self._mean, out=inputs)
-        np.divide(inputs, self._std, out=inputs)
-        np.maximum(inputs, -self.clip, out=inputs)
-        np.minimum(inputs, self.clip, out=inputs)
-        hidden: npt.NDArray[np.float32] = inputs.astype(np.float32)
-        *layers, (last_weight, last_bias) = self._layers
-        for weight, bias in layers:
-            hidden = hidden @ weight
-            np.add(hidden, bias, out=hidden)
-            np.maximum(hidden, 0.0, out=hidden)
-        hidden = hidden @ last_weight
-        np.add(hidden, last_bias, out=hidden)
-        np.tanh(hidden, out=hidden)
-        return hidden
 
 
 @dataclass
@@ -169,7 +128,8 @@ class PolicyCore:
         self.codecs: dict[str, StepCodec] = {}
         self.modes: dict[str, PolicyMode] = {}
         self.dims: EpisodeDims | None = None
-        self.policy: ActorPolicy | None = None
+        self.manifest: TensorManifest | None = None
+        """The tensors a weights payload must hold (set with the first sim's sizes)."""
         self.train_actor: ActorFunction | None = None
         self.eval_actor: ActorFunction | None = None
         self.fixed_actor: ActorFunction | None = None
@@ -196,8 +156,7 @@ class PolicyCore:
         dims = EpisodeDims(spec.observation_size, spec.goal_size, spec.action_size)
         if self.dims is None:
             self.dims = dims
-            self.policy = ActorPolicy(self.config.network, dims, self.config.exploration,
-                                      self.config.ddpg.observation_clip)  # fmt: skip
+            self.manifest = actor_tensor_manifest(self.config.network, dims)
         elif dims != self.dims:
             raise ValueError(f"sim {spec.sim_id} has sizes {dims}, the policy serves {self.dims}")
         if any(low != -1.0 for low in spec.action_low) or any(high != 1.0 for high in spec.action_high):
@@ -325,7 +284,7 @@ class PolicyCore:
         """Decode, check against the network and load; False (counted) on any problem."""
         if self.fixed_actor is not None:
             return False  # standalone: the policy file is the policy
-        if self.policy is None:
+        if self.manifest is None:
             return False  # no spec yet: the latched payload is re-read when the first sim is added
         try:
             payload = WeightsPayload.from_msg(message, self.weights_key)
@@ -337,19 +296,19 @@ class PolicyCore:
 
     def load_payload(self, payload: WeightsPayload, now_s: float | None = None) -> bool:
         """Load ``payload`` unless it orders before the loaded one (:attr:`WeightsPayload.order`) or does not fit."""
-        assert self.policy is not None
+        assert self.manifest is not None
         if self.loaded_order is not None and payload.order < self.loaded_order:
             self.counters.weights_rejected += 1
             self.counters.rejected[RejectReason.STALE_WEIGHTS] += 1
             return False
         try:
-            self.policy.load_tensors(payload.tensors)
+            validate_actor_tensors(self.manifest, payload.tensors)
         except ValueError:
             self.counters.weights_rejected += 1
             self.counters.rejected[RejectReason.MISMATCHED_WEIGHTS] += 1
             return False
         self.loaded_order = payload.order
-        self.train_actor = NumpyActor(self.policy)
+        self.train_actor = NumpyActor(payload.tensors, self.config.ddpg.observation_clip)
         self.counters.weights_loaded += 1
         self.counters.weights_version = payload.version
         metadata: Mapping[str, Any] = payload.metadata

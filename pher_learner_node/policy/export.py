@@ -172,7 +172,7 @@ def export_onnx(policy: ActorPolicy, out: Path) -> None:
 
 def verify(exported: LoadedPolicy, policy: ActorPolicy, rows: int = 64, seed: int = 0) -> float:
     """Max |onnxruntime - numpy| over ``rows`` random inputs around the normalizer's mean."""
-    from pher_learner_node.policy.core import NumpyActor
+    from pher_learner_node.policy.numpy_actor import NumpyActor
 
     rng = np.random.default_rng(seed)
     stats = policy.statistics
@@ -182,7 +182,7 @@ def verify(exported: LoadedPolicy, policy: ActorPolicy, rows: int = 64, seed: in
     goal = stats["goal_normalizer.mean"] + 2.0 * stats["goal_normalizer.std"] * rng.standard_normal(
         (rows, policy.dims.goal)
     )
-    return float(np.max(np.abs(exported.actor(observation, goal) - NumpyActor(policy)(observation, goal))))
+    return float(np.max(np.abs(exported.actor(observation, goal) - NumpyActor.from_policy(policy)(observation, goal))))
 
 
 def export_checkpoint(checkpoint: Path, out: Path) -> tuple[LoadedPolicy, float]:

@@ -203,8 +203,8 @@ def load_policy_file(path: str | Path) -> LoadedPolicy:
                 f"{source}: SHA-256 {digest[:12]}… differs from its sidecar's {info.onnx_sha256[:12]}…"
             )
         return LoadedPolicy(source, info, OnnxActor(source, info), digest, "onnx")
-    from pher_learner_node.policy.core import NumpyActor
     from pher_learner_node.policy.export import policy_from_checkpoint
+    from pher_learner_node.policy.numpy_actor import NumpyActor
 
     policy, info = policy_from_checkpoint(source)
-    return LoadedPolicy(source, info, NumpyActor(policy), sha256_of(source), "checkpoint")
+    return LoadedPolicy(source, info, NumpyActor.from_policy(policy), sha256_of(source), "checkpoint")

@@ -47,7 +47,7 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import ok, try_shutdown
 from std_msgs.msg import Float64MultiArray, String, UInt8MultiArray
 
-from pher_learner_node.config import ConfigError
+from pher_learner_node.config import ConfigError, DDPGConfig, LearnerConfig, MatmulPrecision
 from pher_learner_node.node_support import declare_learner_config, make_executor, stop_on_signals, string_list
 from pher_learner_node.policy.core import PolicyCore, PolicyMode
 from pher_learner_node.policy.file import LoadedPolicy, PolicyFileError, load_policy_file
@@ -69,13 +69,18 @@ from pher_msgs_py.topics import (
     step_topic,
 )
 
+ACTING_DEFAULTS = LearnerConfig(ddpg=DDPGConfig(matmul_precision=MatmulPrecision.FP32))
+"""The policy node's parameter defaults: LearnerConfig's, except ``ddpg.matmul_precision``, the update's
+arithmetic, which a node that does not train never uses: resolving the CPU's fastest one would import
+torch, and this node acts, validates and loads weights with numpy alone. The learner resolves its own."""
+
 
 class PolicyNode(Node):
     def __init__(self) -> None:
         # no parameter services: fewer entities in the executor's wait set on the per-step path
         super().__init__("pher_policy", start_parameter_services=False)
         self.log: Any = self.get_logger()  # type: ignore[no-untyped-call]
-        self.config = declare_learner_config(self)
+        self.config = declare_learner_config(self, ACTING_DEFAULTS)
         self.sim_ids = string_list(self, "sim_ids")
         self.eval_sim_ids = string_list(self, "eval_sim_ids")
         self.sim_prefix = run_prefix(str(self.declare_parameter("run_id", "").value))
@@ -161,7 +166,7 @@ class PolicyNode(Node):
 
     def _on_weights(self, message: UInt8MultiArray) -> None:
         self._last_weights = message
-        if self.core.policy is None:
+        if self.core.manifest is None:
             return
         round_before, done_before = self.core.eval_round, self.core.training_done
         loaded = self.core.on_weights(message, time.perf_counter())

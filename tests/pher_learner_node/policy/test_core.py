@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import array
 import math
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -13,28 +15,14 @@ from std_msgs.msg import Float64MultiArray
 from pher_learner_node.agent.policy import ActorPolicy
 from pher_learner_node.config import LearnerConfig, NetworkConfig
 from pher_learner_node.episode import EpisodeDims
-from pher_learner_node.policy.core import NumpyActor, PolicyCore, PolicyMode, RejectReason
+from pher_learner_node.policy.core import PolicyCore, PolicyMode, RejectReason
+from pher_learner_node.policy.numpy_actor import NumpyActor
 from pher_msgs_py import EnvSpec, JointCommand, StepRecord, WeightsPayload
 from pher_msgs_py.weights import INCARNATION_KEY
+from tests.pher_learner_node.policy.records import record, spec
 
 DIMS = EpisodeDims(10, 3, 4)
 CONFIG = LearnerConfig(network=NetworkConfig(hidden_size=16, hidden_layers=2))
-
-
-def spec(sim_id: str) -> EnvSpec:
-    return EnvSpec(
-        sim_id=sim_id, env_id="FetchReach-v4", seed=0, observation_size=10, goal_size=3, action_size=4,
-        action_names=("dx", "dy", "dz", "gripper"), action_low=(-1.0,) * 4, action_high=(1.0,) * 4,
-        max_episode_steps=50, dt=0.04,
-    )  # fmt: skip
-
-
-def record(episode: int, step: int, seed: int = 0, done: bool = False) -> StepRecord:
-    rng = np.random.default_rng([episode, step, seed])
-    return StepRecord(
-        episode, step, rng.normal(size=10), rng.normal(size=3), rng.normal(size=3),
-        np.zeros(4) if step == 0 else rng.uniform(-1, 1, 4), 0.0 if step == 0 else -1.0, False, done, False,
-    )  # fmt: skip
 
 
 def trained_payload(version: int = 1, seed: int = 3, **metadata: int) -> WeightsPayload:
@@ -126,7 +114,7 @@ def test_numpy_actor_equals_the_torch_actor() -> None:
     rng = np.random.default_rng(1)
     observation, goal = rng.normal(size=(64, 10)) * 3, rng.normal(size=(64, 3)) * 3
     expected = policy.act(observation, goal, explore=False)
-    np.testing.assert_allclose(NumpyActor(policy)(observation, goal), expected, atol=2e-6)
+    np.testing.assert_allclose(NumpyActor.from_policy(policy)(observation, goal), expected, atol=2e-6)
 
 
 def test_serialized_records_and_commands_act_exactly_like_messages() -> None:
@@ -310,3 +298,35 @@ def test_payload_order_reads_the_incarnation_and_ignores_a_malformed_one() -> No
     assert WeightsPayload(7, payload.tensors, {INCARNATION_KEY: 1.5}).order == (0, 7)
     message = _with_incarnation(payload, 1_765_000_000_000_000_000).to_msg()
     assert WeightsPayload.from_msg(message).order == (1_765_000_000_000_000_000, 7)  # survives the wire
+
+
+def test_the_training_policy_path_never_imports_torch() -> None:
+    """The policy node acts, validates and loads weights with numpy alone: a fresh interpreter that builds
+    a core, acts in warm-up, loads a payload made of plain numpy arrays and acts again has no torch."""
+    script = """
+import sys
+import numpy as np
+from pher_learner_node.agent.actor_tensors import actor_tensor_manifest
+from dataclasses import replace
+from pher_learner_node.config import NetworkConfig
+from pher_learner_node.episode import EpisodeDims
+from pher_learner_node.policy.core import PolicyCore, PolicyMode
+from pher_learner_node.policy.node import ACTING_DEFAULTS
+from pher_msgs_py import EnvSpec, StepRecord, WeightsPayload
+from tests.pher_learner_node.policy.records import record, spec
+config = replace(ACTING_DEFAULTS, network=NetworkConfig(hidden_size=16, hidden_layers=2))
+core = PolicyCore(config, seed=0)
+core.add_sim(spec("train_0"), PolicyMode.TRAIN)
+rng = np.random.default_rng(0)
+manifest = actor_tensor_manifest(config.network, EpisodeDims(10, 3, 4))
+tensors = {n: (rng.uniform(0.5, 1.5, s) if "std" in n else rng.normal(size=s)).astype(d) for n, (s, d) in manifest.items()}
+core.on_step("train_0", record(0, 0).to_msg(), 0.0)
+assert len(core.act_pending()) == 1
+assert core.load_payload(WeightsPayload(1, tensors, {}))
+core.on_step("train_0", record(0, 1).to_msg(), 0.0)
+assert len(core.act_pending()) == 1 and core.counters.weights_loaded == 1
+assert "torch" not in sys.modules, sorted(m for m in sys.modules if m.startswith("torch"))[:5]
+print("ok")
+"""
+    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120, check=False)
+    assert result.returncode == 0 and result.stdout.strip() == "ok", result.stdout + result.stderr

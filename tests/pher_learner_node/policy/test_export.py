@@ -15,9 +15,9 @@ import numpy as np
 import pytest
 import torch
 
-from pher_learner_node.policy.core import NumpyActor
 from pher_learner_node.policy.export import export_checkpoint, main, policy_from_checkpoint
 from pher_learner_node.policy.file import PolicyFileError, PolicyInfo, load_policy_file, sha256_of, sidecar_path
+from pher_learner_node.policy.numpy_actor import NumpyActor
 from pher_learner_node.rollout import LockstepEnvs
 from pher_msgs_py import EnvSpec
 from pher_msgs_py.topics import CONTRACT_VERSION
@@ -48,7 +48,7 @@ def test_onnxruntime_equals_the_numpy_and_torch_policy_on_recorded_observations(
     short_checkpoint: Path, exported: Path
 ) -> None:
     policy, _ = policy_from_checkpoint(short_checkpoint)
-    numpy_actor = NumpyActor(policy)
+    numpy_actor = NumpyActor.from_policy(policy)
     observation, goal = recorded_inputs(numpy_actor)
     assert observation.shape == (4 * 51, 10) and goal.shape == (4 * 51, 3)
     onnx_actor = load_policy_file(exported).actor

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import array
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -33,6 +34,7 @@ SIM = "eval_0"
 
 
 def test_malformed_weights_are_rejected_and_the_previous_weights_keep_acting(ros_node, spawn) -> None:
+    """Also: the policy node never loads torch (it acts, validates and loads weights with numpy)."""
     node = ros_node
     spec_publisher = node.create_publisher(String, spec_topic(SIM), LATCHED_QOS)
     spec_publisher.publish(spec(SIM).to_msg())
@@ -85,4 +87,7 @@ def test_malformed_weights_are_rejected_and_the_previous_weights_keep_acting(ros
     assert ask(1, 0).step == 0  # the new round admits a new episode with the new weights
     assert not np.array_equal(before, ask(1, 5).action)
     assert stats[-1].latency_mean_ms > 0 and stats[-1].commands_sent >= 4
+    # it loaded three payloads and acted with numpy alone: no torch library is mapped into the process
+    maps = Path(f"/proc/{policy.pid}/maps").read_text()
+    assert "libtorch" not in maps and "libc10" not in maps
     assert policy.stop() == 0

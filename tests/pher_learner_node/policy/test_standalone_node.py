@@ -45,8 +45,9 @@ def policy_args(policy_file: Path | str, sim_ids: str) -> list[str]:
 def test_standalone_node_drives_a_sim_with_the_onnx_policys_actions(
     short_onnx: Path, spawn: Callable[..., NodeProcess], ros_node: Any
 ) -> None:
-    """Every command is the ONNX policy's deterministic action for the record it answers. Also the regression
-    for the policy node dying with ParameterUninitializedException when ``eval_sim_ids`` was not given."""
+    """Every command is the ONNX policy's deterministic action for the record it answers, from a node that
+    never loads torch. Also the regression for the policy node dying with ParameterUninitializedException
+    when ``eval_sim_ids`` was not given."""
     records: list[StepRecord] = []
     ros_node.create_subscription(Float64MultiArray, topics.step_topic("standalone"),
                                  lambda m: records.append(StepRecord.from_msg(m)), topics.STEP_QOS)  # fmt: skip
@@ -66,6 +67,8 @@ def test_standalone_node_drives_a_sim_with_the_onnx_policys_actions(
         np.testing.assert_array_equal(following.action, expected)  # exactly the deterministic ONNX action
         checked += 1
     assert checked >= 90
+    maps = Path(f"/proc/{policy.pid}/maps").read_text()
+    assert "libtorch" not in maps and "libc10" not in maps  # an ONNX policy node runs without torch
     assert policy.stop() == 0
 
 
