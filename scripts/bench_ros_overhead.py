@@ -226,6 +226,14 @@ class Harness:
         self.context.try_shutdown()
 
 
+def policy_module(code_root: Path) -> str:
+    """The policy node's module in ``code_root``: ``pher_learner_node.policy.node``, or in a checkout from
+    before the policy room (session 15) ``pher_learner_node.policy_node``."""
+    if (code_root / "pher_learner_node" / "policy" / "node.py").is_file():
+        return "pher_learner_node.policy.node"
+    return "pher_learner_node.policy_node"
+
+
 def start_nodes(code_root: Path, env_id: str, sim_ids: list[str], seed: int, sim_params: list[str], log_dir: Path,
                 tag: str) -> dict[str, subprocess.Popen[bytes]]:  # fmt: skip
     """One sim process per id (seeds ``seed``, ``seed + 1``, ...) and one policy serving them all."""
@@ -237,7 +245,7 @@ def start_nodes(code_root: Path, env_id: str, sim_ids: list[str], seed: int, sim
             "-p", f"env_id:={env_id}", "-p", f"sim_id:={sim_id}", "-p", f"seed:={seed + index}",
             "-p", f"diagnostics_period_s:={DIAGNOSTICS_PERIOD_S}",  # the samples pair the sims' counters closely
         ] + [item for param in sim_params for item in ("-p", param)]  # fmt: skip
-    argvs["policy"] = [sys.executable, "-m", "pher_learner_node.policy.node", "--ros-args",
+    argvs["policy"] = [sys.executable, "-m", policy_module(code_root), "--ros-args",
                        "-p", f"sim_ids:=[{','.join(sim_ids)}]", "-p", "eval_sim_ids:=[bench_overhead_eval]",
                        "-p", f"seed:={seed}"]  # fmt: skip
     processes = {}

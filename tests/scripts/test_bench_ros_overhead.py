@@ -58,3 +58,15 @@ def test_a_tiny_run_prints_finite_per_step_figures(capsys: pytest.CaptureFixture
     assert all(math.isfinite(v) for v in (sim, physics, beyond, policy, total, rate)), out
     assert sim > physics > 0 and policy > 0 and rate > 0, out
     assert beyond == pytest.approx(sim - physics, abs=2e-3) and total == pytest.approx(beyond + policy, abs=2e-3), out
+
+
+def test_the_policy_module_is_found_in_old_and_new_checkouts(tmp_path: Path) -> None:
+    """Regression: after the policy node moved to ``pher_learner_node/policy/node.py``, ``--baseline-root`` with
+    an older checkout started a module that checkout does not have, and the run died ("a node process exited
+    early")."""
+    bench = load_bench()
+    assert bench.policy_module(ROOT) == "pher_learner_node.policy.node"
+    old = tmp_path / "old" / "pher_learner_node"
+    old.mkdir(parents=True)
+    (old / "policy_node.py").write_text("")
+    assert bench.policy_module(tmp_path / "old") == "pher_learner_node.policy_node"
