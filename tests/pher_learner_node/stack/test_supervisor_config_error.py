@@ -6,7 +6,10 @@ exit 2) and ended "failed" with no reason; ``run_stack.py --out /proc/x`` ended 
 
 from __future__ import annotations
 
+import contextlib
+import json
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -63,11 +66,29 @@ def test_run_stack_refuses_bad_input_before_starting_anything(args: list[str], m
     assert not (tmp_path / "runs").exists()  # no run folder, so no child was started
 
 
+def child_logs(run_dir: Path) -> str:
+    """The tail of every child's log, after SIGABRT to the children still alive (they run with
+    PYTHONFAULTHANDLER=1, so each dumps its threads' stacks into its log first)."""
+    status = run_dir / "supervisor.json"
+    children = json.loads(status.read_text())["children"] if status.is_file() else {}
+    for child in children.values():
+        pid = child.get("pid")
+        cmdline = Path(f"/proc/{pid}/cmdline")
+        with contextlib.suppress(OSError):  # gone already; and never a reused pid that is not a node of ours
+            if pid and b"pher_" in cmdline.read_bytes():
+                os.kill(int(pid), signal.SIGABRT)
+    time.sleep(2.0)
+    logs = sorted((run_dir / "logs").glob("*.log")) if (run_dir / "logs").is_dir() else []
+    return "\n".join(f"--- {log.name}\n{log.read_text(errors='replace')[-3000:]}" for log in logs)
+
+
 @pytest.mark.dds
 @pytest.mark.timeout(90)
 def test_run_stack_stops_at_a_childs_config_error_and_shows_its_line(tmp_path: Path) -> None:
     """A sim that exits 2 (here: a bad ``sim.timeout_policy`` in the config dir) stops the run at once, without
-    respawns, and run_stack's last line names the child and its error."""
+    respawns, and run_stack's last line names the child and its error. If the stop ever hangs (once in CI, in
+    session 15: run_stack had printed "stopping the nodes" and was still waiting 50 s later; not reproduced in
+    23 SIGINTs at 0.3-6 s into a learner's start), the failure shows every child's log and stacks."""
     import shutil
 
     config_dir = tmp_path / "config"
@@ -75,14 +96,15 @@ def test_run_stack_stops_at_a_childs_config_error_and_shows_its_line(tmp_path: P
     stack_yaml = config_dir / "stack.yaml"
     stack_yaml.write_text(stack_yaml.read_text() + "    sim:\n      timeout_policy: sometimes\n")
     run_dir = tmp_path / "run"
-    result = run_stack("--env", "FetchReach-v4", "--num-sims", "1", "--out", str(run_dir), "--config-dir",
-                       str(config_dir), "--no-plot", cwd=tmp_path)  # fmt: skip
+    try:
+        result = run_stack("--env", "FetchReach-v4", "--num-sims", "1", "--out", str(run_dir), "--config-dir",
+                           str(config_dir), "--no-plot", cwd=tmp_path)  # fmt: skip
+    except subprocess.TimeoutExpired as error:
+        pytest.fail(f"run_stack did not stop within 60 s: {error.stdout!r} {error.stderr!r}\n{child_logs(run_dir)}")
     assert result.returncode == 1, result.stderr[-3000:]
     assert "respawned" not in result.stderr
     last = result.stderr.strip().splitlines()[-1]
     assert last.startswith("run_stack: failed (fetch_reach_") and "timeout_policy must be one of" in last, last
-    import json
-
     children = json.loads((run_dir / "supervisor.json").read_text())["children"]
     failed = [name for name, child in children.items() if child["exit_codes"][:1] == [EXIT_CONFIG_ERROR]]
     assert failed and all(children[name]["respawns"] == 0 for name in children)
