@@ -160,6 +160,8 @@ class Harness:
         self.samples: list[tuple[int, float, dict[str, float]]] = []
         """(commands applied, physics CPU s) summed over the sims' latest diagnostics, and the processes' CPU"""
         self._latest: dict[str, tuple[int, float]] = {}
+        self._fresh: set[str] = set()
+        """Sims whose diagnostics arrived since the last sample."""
         self._pids: dict[str, int] = {}
         self.node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS_TOPIC, self._on_diagnostics, 10)
         self.steps_read = 0
@@ -184,7 +186,12 @@ class Harness:
             values = {kv.key: kv.value for kv in status.values}
             self._latest[status.hardware_id] = (int(values["commands_applied"]),
                                                 float(values.get("physics_cpu_s", "nan")))  # fmt: skip
-            if status.hardware_id == self.sim_ids[0] and len(self._latest) == len(self.sim_ids):
+            self._fresh.add(status.hardware_id)
+            # a sample only once every sim has reported since the last one: otherwise a burst of the first
+            # sim's diagnostics gave two samples milliseconds apart whose step counts differed by another
+            # sim's whole period while the processes' CPU (10 ms ticks) had not moved: 0.000 ms per step
+            if status.hardware_id == self.sim_ids[0] and self._fresh >= set(self.sim_ids):
+                self._fresh = set()
                 cpu = {name: process_cpu_s(pid) for name, pid in self._pids.items()}
                 cpu["wall"] = time.monotonic()
                 latest = self._latest.values()
@@ -192,7 +199,7 @@ class Harness:
 
     def measure(self, pids: dict[str, int], steps: int, processes: list[subprocess.Popen[bytes]]) -> Round:
         """Wait until the sims apply commands, then sample CPU between two diagnostics ``steps`` apart."""
-        self._pids, self.samples, self._latest = pids, [], {}
+        self._pids, self.samples, self._latest, self._fresh = pids, [], {}, set()
         deadline = time.monotonic() + READY_TIMEOUT_S
         first: tuple[int, float, dict[str, float]] | None = None
         while True:

@@ -70,3 +70,29 @@ def test_the_policy_module_is_found_in_old_and_new_checkouts(tmp_path: Path) -> 
     old.mkdir(parents=True)
     (old / "policy_node.py").write_text("")
     assert bench.policy_module(tmp_path / "old") == "pher_learner_node.policy_node"
+
+
+def test_a_sample_waits_for_every_sims_diagnostics() -> None:
+    """Regression: with two sims, a burst of the first sim's diagnostics made two samples milliseconds apart
+    whose step sums differed by the second sim's whole period while the processes' CPU had not moved, so a
+    tiny run printed "sim 0.000 ... policy 0.000 ms CPU/step (10631 steps/s)"."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+
+    bench = load_bench()
+    harness = bench.Harness(["a", "b"], bench.default_actor_tensors((10, 3, 4), 0), False, False)
+    try:
+        harness._pids = {"sim0": os.getpid()}
+
+        def report(sim: str, commands: int) -> None:
+            status = DiagnosticStatus(hardware_id=sim, values=[KeyValue(key="commands_applied", value=str(commands)),
+                                                               KeyValue(key="physics_cpu_s", value="0.0")])  # fmt: skip
+            harness._on_diagnostics(DiagnosticArray(status=[status]))
+
+        report("b", 10)
+        report("a", 10)  # every sim reported: a sample
+        report("a", 11)  # only the first sim again: no sample
+        report("b", 60)
+        report("a", 12)  # both again: the next sample
+        assert [sample[0] for sample in harness.samples] == [20, 72]
+    finally:
+        harness.close()
