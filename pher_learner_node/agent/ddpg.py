@@ -26,7 +26,7 @@ import numpy.typing as npt
 import torch
 
 from pher_learner_node.agent import fused_update
-from pher_learner_node.agent.networks import Actor, Critic
+from pher_learner_node.agent.networks import Actor, Critic, actor_weight_tensors
 from pher_learner_node.agent.normalizer import Normalizer
 from pher_learner_node.agent.precision import bf16_supported, emulation_warning, update_precision
 from pher_learner_node.config import DDPGConfig, MatmulPrecision, NetworkConfig, UpdatePath
@@ -176,10 +176,7 @@ class DDPG:
 
     def policy_tensors(self) -> dict[str, npt.NDArray[np.generic]]:
         """float32 actor weights + float64 normalizer mean/std, as :class:`ActorPolicy` loads them."""
-        tensors: dict[str, npt.NDArray[np.generic]] = {
-            f"actor.{name}": value.detach().numpy().astype(np.float32, copy=True)
-            for name, value in self.actor.state_dict().items()
-        }
+        tensors = actor_weight_tensors(self.actor)
         for prefix, normalizer in (
             ("observation_normalizer", self.observation_normalizer),
             ("goal_normalizer", self.goal_normalizer),

@@ -9,6 +9,8 @@ The last layer of each MLP is an :class:`OutputLayer`: float32 even inside a bf1
 
 from __future__ import annotations
 
+import numpy as np
+import numpy.typing as npt
 import torch
 from torch import nn
 
@@ -50,6 +52,15 @@ class Actor(nn.Module):
 
     def forward(self, inputs: torch.Tensor) -> torch.Tensor:
         return torch.tanh(self.net(inputs))
+
+
+def actor_weight_tensors(actor: Actor) -> dict[str, npt.NDArray[np.generic]]:
+    """The actor's parameters as float32 numpy copies, named ``actor.<state-dict key>`` (the names of
+    :mod:`pher_learner_node.agent.actor_tensors`)."""
+    return {
+        f"actor.{name}": value.detach().numpy().astype(np.float32, copy=True)
+        for name, value in actor.state_dict().items()
+    }
 
 
 class Critic(nn.Module):

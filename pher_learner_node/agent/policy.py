@@ -17,7 +17,7 @@ import numpy.typing as npt
 import torch
 
 from pher_learner_node.agent.actor_tensors import TensorManifest, actor_tensor_manifest, validate_actor_tensors
-from pher_learner_node.agent.networks import Actor
+from pher_learner_node.agent.networks import Actor, actor_weight_tensors
 from pher_learner_node.agent.normalizer import normalize
 from pher_learner_node.config import ExplorationConfig, NetworkConfig
 from pher_learner_node.episode import EpisodeDims
@@ -57,10 +57,7 @@ class ActorPolicy:
 
     def tensors(self) -> dict[str, npt.NDArray[np.generic]]:
         """The loaded weights and statistics, named as :meth:`load_tensors` takes them (copies)."""
-        named: dict[str, npt.NDArray[np.generic]] = {
-            f"actor.{name}": value.detach().numpy().astype(np.float32, copy=True)
-            for name, value in self.actor.state_dict().items()
-        }
+        named = actor_weight_tensors(self.actor)
         named.update({name: value.copy() for name, value in self.statistics.items()})
         return named
 
