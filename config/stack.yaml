@@ -33,6 +33,9 @@ pher_learner:
 run_stack:
   ros__parameters:
     num_sims: 2
+    # training sims per sim process (one step batch and one command batch per round for all of them,
+    # docs/topics.md); 1: a process per sim on its own topics
+    envs_per_process: 1
     eval_sims: 1
     max_respawns: 3
     sim:

@@ -12,6 +12,8 @@ The policy node reads its step subscriptions raw and publishes serialized comman
 also takes the CDR bytes (:class:`~pher_msgs_py.fast_codec.RawStepCodec`; bytes in any other layout are
 deserialized and take the path above), and :meth:`StepCodec.command_bytes` writes the command's CDR bytes.
 That skips building ten ``MultiArrayDimension`` objects per record and three per command in Python.
+
+:class:`BatchCodec` does the same for the sims of one step batch (a sim process stepping several envs).
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ from rclpy.serialization import deserialize_message
 from std_msgs.msg import Float64MultiArray, MultiArrayLayout
 
 from pher_msgs_py import ContractError, EnvSpec, StepRecord
+from pher_msgs_py.batch_codec import RawCommandBatchCodec, RawStepBatchCodec
 from pher_msgs_py.errors import Violation
 from pher_msgs_py.fast_codec import DecodedStep, RawCommandCodec, RawStepCodec, StepDecoder, command_dims
 
@@ -98,3 +101,39 @@ class StepCodec:
     def command_bytes(self, episode: int, step: int, action: npt.NDArray[Any]) -> bytes:
         """The serialized CDR bytes of :meth:`command`'s message, for a raw publish (equal but for padding)."""
         return self._raw_command.encode(episode, step, np.asarray(action, dtype=np.float64))
+
+
+class BatchCodec:
+    """The sims of one step batch (:mod:`pher_msgs_py.batch`) that this side serves, from their specs.
+
+    Sims join one by one as their specs arrive; a batch naming a sim not joined yet is rejected whole
+    (ContractError), as is any other invalid batch, and the lockstep sim republishes it after its timeout."""
+
+    def __init__(self, batch_id: str) -> None:
+        self.batch_id = batch_id
+        self.specs: list[EnvSpec] = []
+        self._index: dict[str, int] = {}
+        self._steps: RawStepBatchCodec | None = None
+        self._commands: RawCommandBatchCodec | None = None
+
+    def add(self, spec: EnvSpec) -> None:
+        if spec.batch != self.batch_id:
+            raise ValueError(f"sim {spec.sim_id} is served by batch {spec.batch!r}, not {self.batch_id!r}")
+        if spec.sim_id in self._index:
+            return
+        self._index[spec.sim_id] = len(self.specs)
+        self.specs.append(spec)
+        self._steps = RawStepBatchCodec([(s.sim_id, s.sizes) for s in self.specs])
+        self._commands = RawCommandBatchCodec([(s.sim_id, s.action_size) for s in self.specs])
+
+    def records(self, raw: bytes) -> list[tuple[str, DecodedStep]]:
+        """Every record of a serialized step batch, checked; ContractError if the batch is invalid."""
+        assert self._steps is not None, "no sim joined yet"
+        return [(self.specs[i].sim_id, decoded) for i, decoded in self._steps.records(raw)]
+
+    def command_bytes(self, commands: list[tuple[str, int, int, npt.NDArray[Any]]]) -> bytes:
+        """The serialized command batch of ``(sim_id, episode, step, action)``, in order."""
+        assert self._commands is not None, "no sim joined yet"
+        entries = [(self._index[sim_id], episode, step, np.asarray(action, dtype=np.float64))
+                   for sim_id, episode, step, action in commands]  # fmt: skip
+        return self._commands.encode(entries)

@@ -256,6 +256,15 @@ class LayoutPrefix:
         return bool(np.array_equal(head & self.mask, self._masked))
 
 
+def record_values(record: StepRecord) -> FloatArray:
+    """The record's ``data`` vector in the canonical segment order (what ``record.to_msg().data`` holds)."""
+    tail = np.array(
+        [record.reward, float(record.terminated), float(record.truncated), float(record.is_success)], dtype=np.float64
+    )
+    head = np.array([record.episode, record.step], dtype=np.float64)
+    return np.concatenate((head, record.observation, record.achieved_goal, record.desired_goal, record.action, tail))
+
+
 class RawStepCodec:
     """Step records ↔ serialized ``Float64MultiArray`` bytes, for raw publishers and subscriptions.
 
@@ -270,15 +279,7 @@ class RawStepCodec:
         self._decoder = StepDecoder(sizes)
 
     def encode(self, record: StepRecord) -> bytes:
-        tail = np.array(
-            [record.reward, float(record.terminated), float(record.truncated), float(record.is_success)],
-            dtype=np.float64,
-        )
-        head = np.array([record.episode, record.step], dtype=np.float64)
-        body = np.concatenate(
-            (head, record.observation, record.achieved_goal, record.desired_goal, record.action, tail)
-        )
-        return self._prefix.data + body.tobytes()
+        return self._prefix.data + record_values(record).tobytes()
 
     def decode(self, raw: bytes) -> DecodedStep | None:
         if not self._prefix.matches(raw):

@@ -3,7 +3,10 @@
 Keys (all required, no others): ``contract_version``, ``sim_id``, ``env_id``, ``seed``, ``observation_size``,
 ``goal_size``, ``action_size``, ``action_names``, ``action_low``, ``action_high``, ``max_episode_steps``, ``dt``,
 ``mode``, ``step_timeout_s``, ``joint_names``, ``segments`` (the step record's ``[label, size]`` pairs, derived,
-for self-description). Floats are written with ``repr`` precision, so they round-trip exactly.
+for self-description); optional: ``batch``, present only for a sim served by a batch process (the batch id:
+its records and commands travel on ``/pher/<batch>/step_batch`` and ``/pher/<batch>/command_batch``, see
+:mod:`pher_msgs_py.batch`), so a sim with its own topics announces what it always did. Floats are written
+with ``repr`` precision, so they round-trip exactly.
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ from pher_msgs_py.step import SEGMENTS, SegmentSizes
 from pher_msgs_py.topics import CONTRACT_VERSION, check_sim_id
 
 RECORD = "EnvSpec"
+OPTIONAL_KEYS = ("batch",)
 
 
 def _segments(observation: int, goal: int, action: int) -> list[list[Any]]:
@@ -48,6 +52,8 @@ class EnvSpec:
     step_timeout_s: float = 0.0
     joint_names: tuple[str, ...] = ()
     contract_version: int = CONTRACT_VERSION
+    batch: str = ""
+    """The batch process serving this sim (``""``: the sim's own step and joint_command topics)."""
 
     def __post_init__(self) -> None:
         try:
@@ -76,6 +82,11 @@ class EnvSpec:
                 raise ContractError(
                     RECORD, name, Violation.WRONG_SIZE, f"has {len(value)} entries, action_size is {self.action_size}"
                 )
+        if self.batch != "":
+            try:
+                check_sim_id(self.batch)
+            except ValueError as error:
+                raise ContractError(RECORD, "batch", Violation.BAD_TYPE, str(error)) from None
         object.__setattr__(self, "joint_names", tuple(self.joint_names))
         for low, high in zip(self.action_low, self.action_high, strict=True):
             if not (math.isfinite(low) and math.isfinite(high) and low < high):
@@ -116,6 +127,8 @@ class EnvSpec:
 
     def to_json(self) -> str:
         payload = asdict(self)
+        if not self.batch:
+            del payload["batch"]
         payload["segments"] = _segments(self.observation_size, self.goal_size, self.action_size)
         return json.dumps(payload, allow_nan=False, sort_keys=True)
 
@@ -128,7 +141,7 @@ class EnvSpec:
         if not isinstance(payload, dict):
             raise ContractError(RECORD, "data", Violation.BAD_JSON, "must be a JSON object")
         names = {f.name for f in fields(cls)}
-        missing = sorted(names - payload.keys())
+        missing = sorted(names - payload.keys() - set(OPTIONAL_KEYS))
         extra = sorted(payload.keys() - names - {"segments"})
         if missing:
             raise ContractError(RECORD, missing[0], Violation.MISSING_LABEL, f"missing keys {missing}")
@@ -143,7 +156,7 @@ class EnvSpec:
                     Violation.WRONG_SIZE,
                     f"{payload['segments']} contradicts the sizes, expected {expected}",
                 )
-        values = {name: payload[name] for name in names}
+        values = {name: payload[name] for name in names if name in payload}
         for name in ("action_low", "action_high", "dt", "step_timeout_s"):
             value = values[name]
             if isinstance(value, list):
@@ -157,7 +170,7 @@ class EnvSpec:
         for name in ("action_names", "joint_names"):
             if not isinstance(values[name], list) or not all(isinstance(v, str) for v in values[name]):
                 raise ContractError(RECORD, name, Violation.BAD_TYPE, "must be a list of strings")
-        for name in ("sim_id", "env_id", "mode"):
+        for name in ("sim_id", "env_id", "mode", *(key for key in OPTIONAL_KEYS if key in values)):
             if not isinstance(values[name], str):
                 raise ContractError(RECORD, name, Violation.BAD_TYPE, f"must be a string, got {values[name]!r}")
         return cls(**values)

@@ -54,6 +54,16 @@ def command_topic(sim_id: str) -> str:
     return f"{sim_namespace(sim_id)}/joint_command"
 
 
+def step_batch_topic(batch_id: str) -> str:
+    """The step records of every sim a batch process serves (:mod:`pher_msgs_py.batch`)."""
+    return f"{sim_namespace(batch_id)}/step_batch"
+
+
+def command_batch_topic(batch_id: str) -> str:
+    """The joint commands for every sim of a batch process, one message per round."""
+    return f"{sim_namespace(batch_id)}/command_batch"
+
+
 def joint_states_topic(sim_id: str) -> str:
     return f"{sim_namespace(sim_id)}/joint_states"
 

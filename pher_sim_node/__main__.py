@@ -45,17 +45,17 @@ def _run(argv: list[str], stop: threading.Event) -> int:
     from rclpy.signals import SignalHandlerOptions
 
     from pher_sim_node.envs import UnsupportedEnvError
-    from pher_sim_node.node import SimNode, spin_executor
+    from pher_sim_node.node import create_sim_node, spin_executor
 
     context = rclpy.context.Context()
     rclpy.init(args=argv, context=context, signal_handler_options=SignalHandlerOptions.NO)
-    sim: SimNode | None = None
+    sim = None
     executor: SingleThreadedExecutor | None = None
     threads: list[threading.Thread] = []
     code = 1  # the interpreter's status for an exception escaping from here
     try:
         try:
-            sim = SimNode(context=context)
+            sim = create_sim_node(context=context)
         except (UnsupportedEnvError, ValueError, TypeError) as error:
             print(f"pher_sim_node: error: {error}", file=sys.stderr)
             code = EXIT_BAD_PARAMETER

@@ -127,12 +127,16 @@ class SimConfig:
     """``(width, height)`` of offscreen camera images; None disables rendering."""
     first_episode: int = 0
     """Id of the first episode (a respawned sim starts at a fresh range, so episode ids never repeat)."""
+    batch: str = ""
+    """The batch process stepping this env (announced in the spec, :mod:`pher_msgs_py.batch`); "" for a sim of its own."""
 
     def __post_init__(self) -> None:
         envs.check_env_id(self.env_id)
         if not self.sim_id:
             object.__setattr__(self, "sim_id", envs.default_sim_id(self.env_id))
         check_sim_id(self.sim_id)
+        if self.batch:
+            check_sim_id(self.batch)
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or not 0 <= self.seed < 2**32:
             raise ValueError(f"SimConfig.seed must be an int in [0, 2**32), got {self.seed!r}")
         if not (math.isfinite(self.step_timeout_s) and self.step_timeout_s >= 0):
@@ -224,6 +228,7 @@ class SimCore:
             mode=config.mode.value,
             step_timeout_s=config.step_timeout_s,
             joint_names=self.joints.names,
+            batch=config.batch,
         )
         self._action_low = np.asarray(self.spec.action_low, dtype=np.float64)
         self._action_high = np.asarray(self.spec.action_high, dtype=np.float64)

@@ -12,32 +12,28 @@ from __future__ import annotations
 import contextlib
 import functools
 import os
-import queue
 import threading
 import time
-from collections.abc import Callable
-from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import PoseStamped
+from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.context import Context
 from rclpy.event_handler import PublisherEventCallbacks
+from rclpy.exceptions import ParameterUninitializedException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.serialization import deserialize_message
-from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import Image, JointState
-from std_msgs.msg import Float64MultiArray, String
+from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
 from pher_msgs_py import StepRecord, topics
 from pher_msgs_py.fast_codec import RawCommandCodec, RawStepCodec
 from pher_sim_node.core import Mode, Outcome, OutcomeKind, SimConfig, SimCore, TimeoutPolicy
 from pher_sim_node.direct import DirectReader
+from pher_sim_node.env_topics import EnvTopics
+from pher_sim_node.requests import RequestQueue
 
 NODE_NAME = "pher_sim_node"
 IDLE_WAIT_S = 1.0
@@ -45,46 +41,110 @@ IDLE_WAIT_S = 1.0
 FLOAT = ParameterDescriptor(dynamic_typing=True)
 
 
-@dataclass
-class _Request:
-    """Work handed from the executor thread to the lockstep thread."""
+def read_parameters(node: Node) -> tuple[SimConfig, dict[str, Any]]:
+    """Declare and validate the sim node's parameters (both sim nodes): the env's SimConfig and the rest."""
+    declared: dict[str, Any] = {
+        "env_id": "FetchPush-v4",
+        "sim_id": "",
+        "seed": 0,
+        "mode": Mode.LOCKSTEP.value,
+        "timeout_policy": TimeoutPolicy.REPUBLISH.value,
+        "max_timeout_republish": 10,
+        "max_episode_steps": 0,
+        "first_episode": 0,
+        "camera_enabled": False,
+        "camera_width": 320,
+        "camera_height": 240,
+    }
+    floats = {"step_timeout_s": 1.0, "rate_hz": 25.0, "camera_rate_hz": 10.0, "diagnostics_period_s": 1.0,
+              "tools_rate_hz": 0.0}  # fmt: skip
+    values = {name: node.declare_parameter(name, default).value for name, default in declared.items()}
+    for name, default in floats.items():
+        value = node.declare_parameter(name, default, FLOAT).value
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ValueError(f"parameter {name} must be a number, got {value!r}")
+        values[name] = float(value)
+    for name, enum in (("mode", Mode), ("timeout_policy", TimeoutPolicy)):
+        choices = [member.value for member in enum]
+        if values[name] not in choices:
+            raise ValueError(f"parameter {name} must be one of {choices}, got {values[name]!r}")
+    if values["camera_enabled"] and not (values["camera_rate_hz"] > 0):
+        raise ValueError(f"parameter camera_rate_hz must be > 0, got {values['camera_rate_hz']}")
+    if not values["diagnostics_period_s"] > 0:
+        raise ValueError(f"parameter diagnostics_period_s must be > 0, got {values['diagnostics_period_s']}")
+    if not 0 <= values["tools_rate_hz"] < float("inf"):
+        raise ValueError(f"parameter tools_rate_hz must be >= 0 (0: every step), got {values['tools_rate_hz']}")
+    config = SimConfig(
+        env_id=values["env_id"],
+        sim_id=values["sim_id"],
+        seed=values["seed"],
+        mode=Mode(values["mode"]),
+        step_timeout_s=values["step_timeout_s"],
+        timeout_policy=TimeoutPolicy(values["timeout_policy"]),
+        max_timeout_republish=values["max_timeout_republish"],
+        max_episode_steps=values["max_episode_steps"],
+        rate_hz=values["rate_hz"],
+        render_size=(values["camera_width"], values["camera_height"]) if values["camera_enabled"] else None,
+        first_episode=values["first_episode"],
+    )
+    extra = {"camera_rate_hz": values["camera_rate_hz"], "diagnostics_period_s": values["diagnostics_period_s"],
+             "tools_rate_hz": values["tools_rate_hz"], "batch_sim_ids": _string_list(node, "batch_sim_ids")}  # fmt: skip
+    return config, extra
 
-    action: Callable[[], str]
-    done: threading.Event = field(default_factory=threading.Event)
-    result: str = ""
-    error: str = ""
+
+def _string_list(node: Node, name: str) -> list[str]:
+    """A string-array parameter, empty when not given (``-p name:="[a, b]"`` or ``-p name:=a,b``)."""
+    node.declare_parameter(name, Parameter.Type.STRING_ARRAY)
+    try:
+        value = node.get_parameter(name).value
+    except ParameterUninitializedException:
+        return []
+    if value is None:
+        return []
+    if isinstance(value, str):
+        return [v.strip() for v in value.split(",") if v.strip()]
+    return [str(v) for v in value]
 
 
-def _to_time(seconds: float) -> tuple[int, int]:
-    whole = int(seconds)
-    return whole, round((seconds - whole) * 1e9) % 1_000_000_000
+def create_sim_node(context: Context | None = None) -> Any:
+    """The node the parameters ask for: a :class:`SimNode`, or a ``SimBatchNode`` when ``batch_sim_ids`` is set."""
+    node = Node(NODE_NAME, context=context)
+    try:
+        config, extra = read_parameters(node)
+        if extra["batch_sim_ids"]:
+            from pher_sim_node.batch_node import SimBatchNode
+
+            return SimBatchNode(node, config, extra)
+        return SimNode(node, config, extra)
+    except BaseException:
+        node.destroy_node()
+        raise
 
 
 class SimNode:
     """Declares the parameters, builds the core, and connects it to topics; ``run()`` blocks until ``stop()``."""
 
-    def __init__(self, context: Context | None = None) -> None:
-        self.node = Node(NODE_NAME, context=context)
-        self.config, self.extra = self._read_parameters()
+    def __init__(self, node: Node, config: SimConfig, extra: dict[str, Any]) -> None:
+        """``node``, ``config`` and ``extra`` from :func:`read_parameters` (see :func:`create_sim_node`)."""
+        self.node = node
+        self.config, self.extra = config, extra
         self.core = SimCore(self.config)
         sim_id = self.config.sim_id
         node = self.node
-        self.spec_pub = node.create_publisher(String, topics.spec_topic(sim_id), topics.LATCHED_QOS)
+        self.topics = EnvTopics(
+            node,
+            self.core,
+            self.extra["tools_rate_hz"],
+            self.extra["camera_rate_hz"],
+            self.config.render_size is not None,
+        )
         self.step_pub = node.create_publisher(
             Float64MultiArray,
             topics.step_topic(sim_id),
             topics.STEP_QOS,
             event_callbacks=PublisherEventCallbacks(matched=self._on_step_matched),
         )
-        self.joint_pub = node.create_publisher(JointState, topics.joint_states_topic(sim_id), topics.SENSOR_QOS)
-        self.goal_pub = node.create_publisher(PoseStamped, topics.goal_topic(sim_id), topics.LATCHED_QOS)
-        self.clock_pub = node.create_publisher(Clock, topics.clock_topic(sim_id), topics.CLOCK_QOS)
         self.diagnostics_pub = node.create_publisher(DiagnosticArray, topics.DIAGNOSTICS_TOPIC, 10)
-        self.image_pub = (
-            node.create_publisher(Image, topics.image_topic(sim_id), topics.SENSOR_QOS)
-            if self.config.render_size is not None
-            else None
-        )
         self.reader: DirectReader[Float64MultiArray] = DirectReader(
             node, Float64MultiArray, topics.command_topic(sim_id), topics.COMMAND_QOS, raw=True
         )
@@ -93,74 +153,14 @@ class SimNode:
         node.add_on_set_parameters_callback(self._on_set_parameters)
         node.create_timer(self.extra["diagnostics_period_s"], self._publish_diagnostics)
         self._encoder = RawStepCodec(self.core.spec.sizes)
-        self._requests: queue.SimpleQueue[_Request] = queue.SimpleQueue()
+        self.requests = RequestQueue(self.reader.wake)
         self._stopping = threading.Event()
-        self._joint_msg = JointState()
-        self._joint_msg.name = list(self.core.spec.joint_names)
-        self._clock_msg = Clock()
-        self._last_frame_time = 0.0
-        rate = self.extra["tools_rate_hz"]
-        self._tools_period_s = 1.0 / rate if rate > 0 else 0.0
-        self._tools_due = 0.0  # monotonic time from which joint_states/clock may be published again
-        self._tools_pending = False  # a step's joint_states/clock were skipped (sent once the sim is idle)
-        self._logged_spec_seed = -1
-        self._publish_spec()
         node.get_logger().info(
             f"{self.config.env_id} as /pher/{sim_id} ({self.config.mode.value}, seed {self.config.seed}, "
             f"timeout {self.config.step_timeout_s}s {self.config.timeout_policy.value})"
         )
 
     # ---- parameters ---------------------------------------------------------------------------------
-    def _read_parameters(self) -> tuple[SimConfig, dict[str, Any]]:
-        node = self.node
-        declared: dict[str, Any] = {
-            "env_id": "FetchPush-v4",
-            "sim_id": "",
-            "seed": 0,
-            "mode": Mode.LOCKSTEP.value,
-            "timeout_policy": TimeoutPolicy.REPUBLISH.value,
-            "max_timeout_republish": 10,
-            "max_episode_steps": 0,
-            "first_episode": 0,
-            "camera_enabled": False,
-            "camera_width": 320,
-            "camera_height": 240,
-        }
-        floats = {"step_timeout_s": 1.0, "rate_hz": 25.0, "camera_rate_hz": 10.0, "diagnostics_period_s": 1.0,
-                  "tools_rate_hz": 0.0}  # fmt: skip
-        values = {name: node.declare_parameter(name, default).value for name, default in declared.items()}
-        for name, default in floats.items():
-            value = node.declare_parameter(name, default, FLOAT).value
-            if isinstance(value, bool) or not isinstance(value, int | float):
-                raise ValueError(f"parameter {name} must be a number, got {value!r}")
-            values[name] = float(value)
-        for name, enum in (("mode", Mode), ("timeout_policy", TimeoutPolicy)):
-            choices = [member.value for member in enum]
-            if values[name] not in choices:
-                raise ValueError(f"parameter {name} must be one of {choices}, got {values[name]!r}")
-        if values["camera_enabled"] and not (values["camera_rate_hz"] > 0):
-            raise ValueError(f"parameter camera_rate_hz must be > 0, got {values['camera_rate_hz']}")
-        if not values["diagnostics_period_s"] > 0:
-            raise ValueError(f"parameter diagnostics_period_s must be > 0, got {values['diagnostics_period_s']}")
-        if not 0 <= values["tools_rate_hz"] < float("inf"):
-            raise ValueError(f"parameter tools_rate_hz must be >= 0 (0: every step), got {values['tools_rate_hz']}")
-        config = SimConfig(
-            env_id=values["env_id"],
-            sim_id=values["sim_id"],
-            seed=values["seed"],
-            mode=Mode(values["mode"]),
-            step_timeout_s=values["step_timeout_s"],
-            timeout_policy=TimeoutPolicy(values["timeout_policy"]),
-            max_timeout_republish=values["max_timeout_republish"],
-            max_episode_steps=values["max_episode_steps"],
-            rate_hz=values["rate_hz"],
-            render_size=(values["camera_width"], values["camera_height"]) if values["camera_enabled"] else None,
-            first_episode=values["first_episode"],
-        )
-        extra = {"camera_rate_hz": values["camera_rate_hz"], "diagnostics_period_s": values["diagnostics_period_s"],
-                 "tools_rate_hz": values["tools_rate_hz"]}  # fmt: skip
-        return config, extra
-
     def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
         """Only ``seed`` may change at run time: it seeds the next reset (service or episode end)."""
         for parameter in parameters:
@@ -170,7 +170,7 @@ class SimNode:
             if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value < 2**32:
                 return SetParametersResult(successful=False, reason=f"seed must be an int in [0, 2**32), got {value!r}")
         for parameter in parameters:
-            self._submit(functools.partial(self._set_seed, int(parameter.value)))
+            self.requests.submit(functools.partial(self._set_seed, int(parameter.value)))
         return SetParametersResult(successful=True)
 
     def _set_seed(self, seed: int) -> str:
@@ -178,19 +178,9 @@ class SimNode:
         return f"next reset seeded with {seed}"
 
     # ---- executor-thread callbacks ------------------------------------------------------------------
-    def _submit(self, action: Callable[[], str], wait_s: float = 0.0) -> _Request:
-        request = _Request(action)
-        self._requests.put(request)
-        self.reader.wake()
-        if wait_s > 0:
-            request.done.wait(wait_s)
-        return request
-
     def _on_reset(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
-        request = self._submit(self._reset, wait_s=10.0)
-        response.success = request.done.is_set() and not request.error
-        response.message = request.result if response.success else (request.error or "reset timed out")
-        return response
+        request = self.requests.submit(self._reset, wait_s=10.0)
+        return request.answer(response)
 
     def _reset(self) -> str:
         record = self.core.reset()
@@ -200,24 +190,14 @@ class SimNode:
     def _on_step_matched(self, info: Any) -> None:
         """A new step subscriber: re-send the current record so that it need not wait for a timeout."""
         if info.current_count_change > 0:
-            self._submit(self._republish_current)
+            self.requests.submit(self._republish_current)
 
     def _republish_current(self) -> str:
         self.step_pub.publish(self._encoder.encode(self.core.current))
         return "republished"
 
     def _publish_diagnostics(self) -> None:
-        core = self.core
-        status = DiagnosticStatus(
-            level=DiagnosticStatus.OK,
-            name=f"{NODE_NAME}: {self.config.sim_id}",
-            hardware_id=self.config.sim_id,
-            message=f"{self.config.mode.value} episode {core.current.episode} step {core.current.step}",
-        )
-        values = dict(core.counters.as_dict())
-        values.update(episode=core.current.episode, step=core.current.step)
-        status.values = [KeyValue(key=key, value=str(value)) for key, value in values.items()]
-        status.values.append(KeyValue(key="physics_cpu_s", value=repr(core.counters.physics_cpu_s)))
+        status = self.topics.status(NODE_NAME)
         drops = self.reader.drops.status(f"sim_{self.config.sim_id}", str(os.getpid()))  # command messages never taken
         array = DiagnosticArray(status=[status, drops])
         array.header.stamp = self.node.get_clock().now().to_msg()
@@ -236,32 +216,18 @@ class SimNode:
         self._stopping.set()
         self.reader.wake()
 
-    def _serve_requests(self) -> bool:
-        served = False
-        while True:
-            try:
-                request = self._requests.get_nowait()
-            except queue.Empty:
-                return served
-            try:
-                request.result = request.action()
-            except Exception as error:  # a request must never kill the loop
-                request.error = f"{type(error).__name__}: {error}"
-            request.done.set()
-            served = True
-
     def _run_lockstep(self) -> None:
         timeout_s = self.config.step_timeout_s
         deadline = time.monotonic() + timeout_s if timeout_s > 0 else None
         reader = self.reader
         while not self._stopping.is_set():
             wait_s = IDLE_WAIT_S if deadline is None else min(IDLE_WAIT_S, max(0.0, deadline - time.monotonic()))
-            if self._tools_pending:
-                wait_s = min(wait_s, max(0.0, self._tools_due - time.monotonic()))
+            if self.topics.tools_pending:
+                wait_s = min(wait_s, max(0.0, self.topics.tools_due - time.monotonic()))
             ready = reader.wait(wait_s)
-            progressed = self._serve_requests()
-            if self._tools_pending and not ready and time.monotonic() >= self._tools_due:
-                self._publish_tools()  # idle: the latest state, skipped by the rate limit
+            progressed = self.requests.serve()
+            if not ready:
+                self.topics.publish_pending_tools(time.monotonic())  # idle: the latest state, skipped by the rate limit
             while (message := reader.take()) is not None:
                 outcome = self._handle(message)
                 progressed |= outcome.kind is OutcomeKind.APPLIED
@@ -281,7 +247,7 @@ class SimNode:
         reader = self.reader
         while not self._stopping.is_set():
             reader.wait(max(0.0, next_tick - time.monotonic()))
-            self._serve_requests()
+            self.requests.serve()
             while (message := reader.take()) is not None:
                 self._handle(message)
             now = time.monotonic()
@@ -311,76 +277,7 @@ class SimNode:
         """Step records first (the hot path), then the derived topics."""
         for record in records:
             self.step_pub.publish(self._encoder.encode(record))
-        if not records:
-            return
-        stamp = _to_time(self.core.sim_time_s)
-        if any(record.step == 0 for record in records):
-            self._publish_goal(stamp)
-            if self.core.spec.seed != self._logged_spec_seed:
-                self._publish_spec()
-        if self._tools_period_s == 0.0:
-            self._publish_tools(stamp)
-        else:
-            self._tools_pending = True
-            if time.monotonic() >= self._tools_due:
-                self._publish_tools(stamp)
-        if self.image_pub is not None:
-            self._publish_image(stamp)
-
-    def _publish_tools(self, stamp: tuple[int, int] | None = None) -> None:
-        """joint_states and clock of the current state, each only while someone subscribes; with
-        ``tools_rate_hz`` at most that often (wall time), and the skipped latest state once the sim idles."""
-        if stamp is None:
-            stamp = _to_time(self.core.sim_time_s)
-        self._tools_pending = False
-        self._tools_due = time.monotonic() + self._tools_period_s
-        if self.clock_pub.get_subscription_count() > 0:
-            self._clock_msg.clock.sec, self._clock_msg.clock.nanosec = stamp
-            self.clock_pub.publish(self._clock_msg)
-        if self.joint_pub.get_subscription_count() > 0:
-            self._publish_joint_state(stamp)
-
-    def _publish_spec(self) -> None:
-        self.spec_pub.publish(self.core.spec.to_msg())
-        self._logged_spec_seed = self.core.spec.seed
-
-    def _publish_goal(self, stamp: tuple[int, int]) -> None:
-        position, quaternion = self.core.goal_pose()
-        goal = PoseStamped()
-        goal.header.frame_id = "world"
-        goal.header.stamp.sec, goal.header.stamp.nanosec = stamp
-        goal.pose.position.x, goal.pose.position.y, goal.pose.position.z = (float(v) for v in position)
-        w, x, y, z = (float(v) for v in quaternion)
-        goal.pose.orientation.w, goal.pose.orientation.x = w, x
-        goal.pose.orientation.y, goal.pose.orientation.z = y, z
-        self.goal_pub.publish(goal)
-
-    def _publish_joint_state(self, stamp: tuple[int, int]) -> None:
-        _names, position, velocity, effort = self.core.joint_state()
-        message = self._joint_msg
-        message.header.stamp.sec, message.header.stamp.nanosec = stamp
-        # velocity and effort always have len(position): rosbags cannot read rclpy's CDR of empty ones.
-        message.position = position.tolist()
-        message.velocity = velocity.tolist()
-        message.effort = effort.tolist()
-        self.joint_pub.publish(message)
-
-    def _publish_image(self, stamp: tuple[int, int]) -> None:
-        now = time.monotonic()
-        if self.image_pub is None or now - self._last_frame_time < 1.0 / self.extra["camera_rate_hz"]:
-            return
-        self._last_frame_time = now
-        frame = self.core.render()
-        if frame is None:
-            return
-        image = Image()
-        image.header.frame_id = "camera"
-        image.header.stamp.sec, image.header.stamp.nanosec = stamp
-        image.height, image.width = int(frame.shape[0]), int(frame.shape[1])
-        image.encoding = "rgb8"
-        image.step = image.width * 3
-        image.data = np.ascontiguousarray(frame[:, :, :3]).tobytes()
-        self.image_pub.publish(image)
+        self.topics.after_records(records)
 
     def destroy(self) -> None:
         self.core.close()

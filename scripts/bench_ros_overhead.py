@@ -22,6 +22,12 @@ only one before the sims reported their physics (session 14) and is used for cod
 so the in-node physics is the measure. ``--num-sims N`` runs N sim processes served by the one policy,
 as run_stack does (its default is 2): the policy then acts for the sims' steps in batches.
 
+``--envs-per-process K [K ...]`` packs the sims K to a process (one step batch and one command batch per
+round, :mod:`pher_msgs_py.batch`; the learner reader then reads the batches); several values run in turn
+in every round, so 1 (a process per sim) and 4 come from one run on the same loaded machine:
+
+    python scripts/bench_ros_overhead.py --num-sims 4 --envs-per-process 1 4 --rounds 3
+
 ``--baseline-root DIR`` runs every round twice, once with the nodes' code from DIR (another checkout,
 e.g. the main branch) and once from this one, alternating, so before and after come from one run on
 the same loaded machine. ``--sim-param name:=value`` (repeatable) passes parameters to the sim nodes
@@ -43,6 +49,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -135,7 +142,8 @@ def raw_step_cpu_s(env_id: str, steps: int, tensors: dict[str, Any], seed: int) 
 class Harness:
     """This process's node: publishes the weights, reads the sim's diagnostics, and reads the steps."""
 
-    def __init__(self, sim_ids: list[str], tensors: dict[str, Any], learner_reader: bool, tools_reader: bool) -> None:
+    def __init__(self, sim_ids: list[str], tensors: dict[str, Any], learner_reader: bool, tools_reader: bool,
+                 batch_ids: Sequence[str] = ()) -> None:  # fmt: skip
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.context import Context
@@ -165,10 +173,10 @@ class Harness:
         self._pids: dict[str, int] = {}
         self.node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS_TOPIC, self._on_diagnostics, 10)
         self.steps_read = 0
-        for sim_id in sim_ids if learner_reader else ():
-            self.node.create_subscription(
-                Float64MultiArray, topics.step_topic(sim_id), self._on_step, LEARNER_STEP_QOS, raw=True
-            )
+        step_topics = [topics.step_topic(sim_id) for sim_id in sim_ids]
+        step_topics += [topics.step_batch_topic(batch_id) for batch_id in batch_ids]
+        for topic in step_topics if learner_reader else ():  # every per-sim and batch topic: unused ones cost nothing
+            self.node.create_subscription(Float64MultiArray, topic, self._on_step, LEARNER_STEP_QOS, raw=True)
         for sim_id in sim_ids if tools_reader else ():  # a visualizer or `run_stack --record`: tools' topics read
             for topic, qos in ((topics.joint_states_topic(sim_id), topics.SENSOR_QOS),
                                (topics.clock_topic(sim_id), topics.CLOCK_QOS)):  # fmt: skip
@@ -241,17 +249,25 @@ def policy_module(code_root: Path) -> str:
     return "pher_learner_node.policy_node"
 
 
+def batch_ids_of(sim_ids: list[str], per_process: int) -> list[str]:
+    return [f"bench_overhead_b{k}" for k in range(math.ceil(len(sim_ids) / per_process))]
+
+
 def start_nodes(code_root: Path, env_id: str, sim_ids: list[str], seed: int, sim_params: list[str], log_dir: Path,
-                tag: str) -> dict[str, subprocess.Popen[bytes]]:  # fmt: skip
-    """One sim process per id (seeds ``seed``, ``seed + 1``, ...) and one policy serving them all."""
+                tag: str, per_process: int = 1) -> dict[str, subprocess.Popen[bytes]]:  # fmt: skip
+    """Sim processes (sim ``i`` seeded ``seed + i``; ``per_process`` envs each) and one policy serving them all."""
     env = dict(os.environ, PYTHONPATH=str(code_root), OPENBLAS_NUM_THREADS="1")  # as run_stack gives its nodes
     argvs = {}
-    for index, sim_id in enumerate(sim_ids):
+    groups = [sim_ids[start : start + per_process] for start in range(0, len(sim_ids), per_process)]
+    for index, (group, batch_id) in enumerate(zip(groups, batch_ids_of(sim_ids, per_process), strict=True)):
+        process_id = group[0] if per_process == 1 else batch_id
         argvs[f"sim{index}"] = [
-            sys.executable, "-m", "pher_sim_node", "--ros-args", "-r", f"__node:=sim_{sim_id}",
-            "-p", f"env_id:={env_id}", "-p", f"sim_id:={sim_id}", "-p", f"seed:={seed + index}",
+            sys.executable, "-m", "pher_sim_node", "--ros-args", "-r", f"__node:=sim_{process_id}",
+            "-p", f"env_id:={env_id}", "-p", f"sim_id:={process_id}", "-p", f"seed:={seed + index * per_process}",
             "-p", f"diagnostics_period_s:={DIAGNOSTICS_PERIOD_S}",  # the samples pair the sims' counters closely
         ] + [item for param in sim_params for item in ("-p", param)]  # fmt: skip
+        if per_process > 1:
+            argvs[f"sim{index}"] += ["-p", f"batch_sim_ids:=[{','.join(group)}]"]
     argvs["policy"] = [sys.executable, "-m", policy_module(code_root), "--ros-args",
                        "-p", f"sim_ids:=[{','.join(sim_ids)}]", "-p", "eval_sim_ids:=[bench_overhead_eval]",
                        "-p", f"seed:={seed}"]  # fmt: skip
@@ -284,24 +300,27 @@ def run(args: argparse.Namespace) -> dict[str, list[Round]]:
     sizes = (segments.observation, segments.goal, segments.action)
     tensors = default_actor_tensors(sizes, args.seed)
     sim_ids = [f"bench_overhead_{index}" for index in range(args.num_sims)]
-    harness = Harness(sim_ids, tensors, not args.no_learner_reader, args.tools_reader)
+    batch_ids = batch_ids_of(sim_ids, min(args.envs_per_process))
+    harness = Harness(sim_ids, tensors, not args.no_learner_reader, args.tools_reader, batch_ids)
     roots = {"this": ROOT} if args.baseline_root is None else {"baseline": args.baseline_root, "this": ROOT}
-    results: dict[str, list[Round]] = {name: [] for name in roots}
+    cases = [(name, root, per) for per in args.envs_per_process for name, root in roots.items()]
+    results: dict[str, list[Round]] = {}
     log_dir = Path(tempfile.mkdtemp(prefix="bench_ros_overhead_"))
     try:
         for index in range(args.rounds):
-            for name, code_root in roots.items():
+            for name, code_root, per in cases:
+                label = name if len(args.envs_per_process) == 1 else f"{name} x{per}"
                 raw = raw_step_cpu_s(args.env_id, args.steps, tensors, args.seed + index)
                 processes = start_nodes(code_root, args.env_id, sim_ids, args.seed + index, args.sim_param, log_dir,
-                                        f"{name}{index}")  # fmt: skip
+                                        f"{name}{index}x{per}", per)  # fmt: skip
                 try:
                     measured = harness.measure({k: p.pid for k, p in processes.items()}, args.steps,
                                                list(processes.values()))  # fmt: skip
                 finally:
                     stop_nodes(processes)
                 result = replace(measured, raw_ms=raw / args.steps * 1e3)
-                results[name].append(result)
-                print(f"  round {index} {name:8s} {result.steps:5d} steps  raw env.step {result.raw_ms:.3f}  "
+                results.setdefault(label, []).append(result)
+                print(f"  round {index} {label:8s} {result.steps:5d} steps  raw env.step {result.raw_ms:.3f}  "
                       f"sim {result.sim_ms:.3f} (physics {result.physics_ms:.3f})  policy {result.policy_ms:.3f} "
                       f"ms CPU/step  ({result.steps_per_s:.0f} steps/s)", flush=True)  # fmt: skip
     finally:
@@ -318,11 +337,19 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--baseline-root", type=Path, default=None, help="another checkout to compare against")
     parser.add_argument("--sim-param", action="append", default=[], metavar="NAME:=VALUE")
     parser.add_argument("--num-sims", type=int, default=1, help="sim processes served by the one policy")
+    parser.add_argument(
+        "--envs-per-process",
+        type=int,
+        nargs="+",
+        default=[1],
+        metavar="K",
+        help="sims per sim process (batched); several values run in turn each round",
+    )
     parser.add_argument("--no-learner-reader", action="store_true", help="no second reader of the step stream")
     parser.add_argument("--tools-reader", action="store_true", help="also read joint_states and clock (as tools do)")
     args = parser.parse_args(argv)
-    if args.steps < 1 or args.rounds < 1 or args.num_sims < 1:
-        parser.error("--steps, --rounds and --num-sims must be >= 1")
+    if args.steps < 1 or args.rounds < 1 or args.num_sims < 1 or min(args.envs_per_process) < 1:
+        parser.error("--steps, --rounds, --num-sims and --envs-per-process must be >= 1")
     if args.baseline_root is not None and not (args.baseline_root / "pher_sim_node").is_dir():
         parser.error(f"--baseline-root {args.baseline_root} has no pher_sim_node package")
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
@@ -330,13 +357,13 @@ def main(argv: list[str] | None = None) -> int:
         from tests.harness.domain import reserve_domain_id
 
         os.environ["ROS_DOMAIN_ID"] = str(reserve_domain_id())
-    print(f"bench_ros_overhead: {args.env_id}, {args.num_sims} sim(s), {args.steps} steps x {args.rounds} rounds, "
+    print(f"bench_ros_overhead: {args.env_id}, {args.num_sims} sim(s) x{args.envs_per_process} per process, {args.steps} steps x {args.rounds} rounds, "
           f"learner reader {'off' if args.no_learner_reader else 'on'}, tools reader {'on' if args.tools_reader else 'off'}, "
           f"sim params {args.sim_param or 'default'}, load average {os.getloadavg()[0]:.1f}")  # fmt: skip
     results = run(args)
     raw = statistics.median(r.raw_ms for rounds in results.values() for r in rounds)
     print(f"raw env.step in this process: {raw:.3f} ms CPU (median of every round; reference only)")
-    print(f"{'code':<10}{'sim':>9}{'physics':>9}{'sim - physics':>15}{'policy':>9}{'ROS overhead':>14}{'steps/s':>9}"
+    print(f"{'code':<12}{'sim':>9}{'physics':>9}{'sim - physics':>15}{'policy':>9}{'ROS overhead':>14}{'steps/s':>9}"
           "   (ms CPU per env step, medians)")  # fmt: skip
     for name, rounds in results.items():
         sim = statistics.median(r.sim_ms for r in rounds)
@@ -346,7 +373,7 @@ def main(argv: list[str] | None = None) -> int:
         rate = statistics.median(r.steps_per_s for r in rounds)
         beyond = sim - (raw if math.isnan(physics) else physics)
         note = "  (no physics reported: sim - raw)" if math.isnan(physics) else ""
-        print(f"{name:<10}{sim:>9.3f}{physics:>9.3f}{beyond:>15.3f}{policy:>9.3f}{overhead:>14.3f}{rate:>9.0f}{note}")
+        print(f"{name:<12}{sim:>9.3f}{physics:>9.3f}{beyond:>15.3f}{policy:>9.3f}{overhead:>14.3f}{rate:>9.0f}{note}")
     print(
         "ROS overhead = (sim processes' CPU - their own env.step/reset CPU) + policy process CPU, per env step "
         "(target <= 0.5 ms)"

@@ -17,6 +17,10 @@ Parameters: every LearnerConfig field as ``<section>.<field>`` (``replay.mode``,
 - ``weights_interval``, ``checkpoint_period_s``, ``eval_round_timeout_s``: see :class:`LoopSettings`.
 - ``stats_period_s`` (float): period of ``/pher/learner/stats``.
 
+A sim whose spec names a batch (a sim process stepping several envs, :mod:`pher_msgs_py.batch`) is heard on
+``/pher/<batch>/step_batch`` (one subscription per batch), each batch split into its sims' records, which then
+take the per-sim path unchanged.
+
 The reward function comes from the env itself: ``gymnasium.make(spec.env_id).unwrapped.compute_reward``
 for the env id in the first training sim's spec. Training runs in its own thread (see learner_loop).
 SIGINT/SIGTERM: the training thread stops after its current update, writes the checkpoint, exit 0.
@@ -52,7 +56,7 @@ from pher_learner_node.node_support import declare_learner_config, make_executor
 from pher_learner_node.params import unflatten, unflatten_recorded
 from pher_learner_node.rollout import make_env, task_info
 from pher_learner_node.stack.roles import run_prefix, sim_host
-from pher_learner_node.step_codec import StepCodec
+from pher_learner_node.step_codec import BatchCodec, StepCodec
 from pher_msgs_py import ContractError, EnvSpec, StepRecord, WeightsPayload
 from pher_msgs_py.drops import DropCounters
 from pher_msgs_py.ros_env import ensure_ros_isolation
@@ -69,6 +73,7 @@ from pher_msgs_py.topics import (
     STEP_QOS,
     sim_id_from_topic,
     spec_topic,
+    step_batch_topic,
     step_topic,
 )
 
@@ -115,6 +120,7 @@ class LearnerNode(Node):
         self.specs: dict[str, EnvSpec] = {}
         self._spec_json: dict[str, str] = {}
         self.codecs: dict[str, StepCodec] = {}
+        self.batches: dict[str, BatchCodec] = {}
         self.assembler: EpisodeAssembler | None = None
         self.loop: LearnerLoop | None = None
         self.malformed_records = 0
@@ -147,7 +153,9 @@ class LearnerNode(Node):
         if self.assembler is None:
             return
         for sim_id in self.assembler.open_sims():
-            if self.count_publishers(step_topic(sim_id)) == 0:
+            spec = self.specs.get(sim_id)
+            topic = step_batch_topic(spec.batch) if spec is not None and spec.batch else step_topic(sim_id)
+            if self.count_publishers(topic) == 0:
                 self.assembler.drop_open(sim_id)
                 self.log.warning(f"{sim_id} left the graph: its open episode is dropped")
 
@@ -185,6 +193,9 @@ class LearnerNode(Node):
         self._spec_json[sim_id] = message.data
         if self.loop is None:
             self._start_training(spec)
+        if spec.batch:
+            self._join_batch(spec)
+            return
         topic = step_topic(sim_id)
         self.create_subscription(
             Float64MultiArray,
@@ -220,15 +231,50 @@ class LearnerNode(Node):
         self.thread = threading.Thread(target=self.loop.run, args=(self.stop,), name="pher_training", daemon=True)
         self.thread.start()
 
+    def _join_batch(self, spec: EnvSpec) -> None:
+        """Hear a batched sim through its batch's one subscription (made with the batch's first sim)."""
+        batch_id = spec.batch
+        if batch_id not in self.batches:
+            self.batches[batch_id] = BatchCodec(batch_id)
+            topic = step_batch_topic(batch_id)
+            self.create_subscription(
+                Float64MultiArray, topic, functools.partial(self._on_step_batch, batch_id), LEARNER_STEP_QOS,
+                event_callbacks=SubscriptionEventCallbacks(
+                    message_lost=lambda event: self.drops.on_message_lost(topic, event.total_count_change)  # type: ignore[attr-defined]
+                ),
+                raw=True,
+            )  # fmt: skip
+        self.batches[batch_id].add(spec)
+        self.log.info(
+            f"listening to {spec.sim_id} ({'eval' if spec.sim_id in self.eval_sim_ids else 'training'}) "
+            f"through batch {batch_id}"
+        )
+
     # -- step stream ----------------------------------------------------------------------------
+    def _on_step_batch(self, batch_id: str, message: bytes) -> None:
+        """A serialized step batch: every record through the per-sim path; an invalid batch counts as one
+        malformed record (it is rejected whole)."""
+        try:
+            records = self.batches[batch_id].records(message)
+        except ContractError:
+            self.records_received += 1
+            self.malformed_records += 1
+            return
+        for sim_id, decoded in records:
+            self.records_received += 1
+            self._on_record(sim_id, decoded.to_record())
+
     def _on_step(self, sim_id: str, message: Float64MultiArray) -> None:
-        assert self.assembler is not None and self.loop is not None
         self.records_received += 1
         try:
             record = self.codecs[sim_id].record(message)
         except ContractError:
             self.malformed_records += 1
             return
+        self._on_record(sim_id, record)
+
+    def _on_record(self, sim_id: str, record: StepRecord) -> None:
+        assert self.assembler is not None and self.loop is not None
         # records never received, by their (episode, step) ids: the EventsExecutor gives no sequence numbers
         self.drops.observe_step(
             step_topic(sim_id), self.specs[sim_id].max_episode_steps, record.episode, record.step, record.done

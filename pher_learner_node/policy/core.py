@@ -56,6 +56,7 @@ from pher_learner_node.policy.file import ActorFunction
 from pher_learner_node.policy.numpy_actor import NumpyActor
 from pher_learner_node.step_codec import StepCodec, StepView
 from pher_msgs_py import ContractError, EnvSpec, PolicyStats, WeightsPayload
+from pher_msgs_py.fast_codec import DecodedStep
 
 FloatArray = npt.NDArray[np.float64]
 THROTTLE_TIMEOUT_S = 2.0
@@ -183,6 +184,19 @@ class PolicyCore:
         except ContractError:
             self.counters.rejected[RejectReason.MALFORMED_STEP] += 1
             return
+        self.on_view(view)
+
+    def on_decoded(self, sim_id: str, decoded: DecodedStep, received_s: float) -> None:
+        """A record already decoded and checked (one of a step batch's, :mod:`pher_msgs_py.batch_codec`)."""
+        if sim_id not in self.codecs:
+            self.counters.rejected[RejectReason.UNKNOWN_SIM] += 1
+            return
+        self.on_view(StepView(sim_id, decoded.episode, decoded.step, decoded.observation,
+                              decoded.desired_goal, decoded.done, received_s))  # fmt: skip
+
+    def on_view(self, view: StepView) -> None:
+        """Queue a decoded record for acting, hold it, or drop it (see the module docstring)."""
+        sim_id, received_s = view.sim_id, view.received_s
         self._now_s = received_s
         if view.done:
             if self.modes[sim_id] is PolicyMode.TRAIN:
@@ -236,11 +250,20 @@ class PolicyCore:
         """Commands for every pending record: ``(sim_id, message, received_s)``; one batch per mode.
 
         ``serialized``: each message is the command's CDR bytes (for a raw publish), not a message object."""
+        out: list[tuple[str, Float64MultiArray | bytes, float]] = []
+        for view, action in self.act_pending_actions():
+            codec = self.codecs[view.sim_id]
+            message = (codec.command_bytes if serialized else codec.command)(view.episode, view.step, action)
+            out.append((view.sim_id, message, view.received_s))
+        return out
+
+    def act_pending_actions(self) -> list[tuple[StepView, npt.NDArray[Any]]]:
+        """The action for every pending record, one actor batch per mode (the caller encodes the commands)."""
         if not self.pending:
             return []
         views = list(self.pending.values())
         self.pending.clear()
-        out: list[tuple[str, Float64MultiArray | bytes, float]] = []
+        out: list[tuple[StepView, npt.NDArray[Any]]] = []
         for mode in PolicyMode:
             group = [v for v in views if self.modes[v.sim_id] is mode]
             if not group:
@@ -248,10 +271,7 @@ class PolicyCore:
             actions = self._actions(mode, group)
             self.counters.batches += 1
             self.counters.batch_rows += len(group)
-            for view, action in zip(group, actions, strict=True):
-                codec = self.codecs[view.sim_id]
-                message = (codec.command_bytes if serialized else codec.command)(view.episode, view.step, action)
-                out.append((view.sim_id, message, view.received_s))
+            out.extend(zip(group, actions, strict=True))
         self.counters.commands_sent += len(out)
         return out
 

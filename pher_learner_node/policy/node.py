@@ -23,7 +23,9 @@ the mismatch; a discovered one is logged and skipped. A missing or bad policy fi
     pher-policy-node --ros-args -p policy_file:=policy.onnx -p sim_ids:="[fetch_reach_0]"
 
 Topics: subscribes ``/pher/<sim>/spec`` and ``/pher/<sim>/step`` per sim and the latched
-``/pher/policy/weights``; publishes ``/pher/<sim>/joint_command`` and ``/pher/policy/stats``.
+``/pher/policy/weights``; publishes ``/pher/<sim>/joint_command`` and ``/pher/policy/stats``. A sim whose spec
+names a batch (a sim process stepping several envs, :mod:`pher_msgs_py.batch`) is served through its batch:
+``/pher/<batch>/step_batch`` in, one ``/pher/<batch>/command_batch`` per answered batch out.
 
 Spinning: one executor callback is taken (blocking); when several sims are served, the step records
 other sims have already delivered are taken too (one non-blocking take per subscription, no wait),
@@ -49,9 +51,10 @@ from std_msgs.msg import Float64MultiArray, String, UInt8MultiArray
 
 from pher_learner_node.config import ConfigError, DDPGConfig, LearnerConfig, MatmulPrecision
 from pher_learner_node.node_support import declare_learner_config, make_executor, stop_on_signals, string_list
-from pher_learner_node.policy.core import PolicyCore, PolicyMode
+from pher_learner_node.policy.core import PolicyCore, PolicyMode, RejectReason
 from pher_learner_node.policy.file import LoadedPolicy, PolicyFileError, load_policy_file
 from pher_learner_node.stack.roles import run_prefix
+from pher_learner_node.step_codec import BatchCodec
 from pher_msgs_py import ContractError, EnvSpec
 from pher_msgs_py.ros_env import ensure_ros_isolation
 from pher_msgs_py.stack_key import load_stack_key
@@ -63,9 +66,11 @@ from pher_msgs_py.topics import (
     POLICY_WEIGHTS_TOPIC,
     STATS_QOS,
     STEP_QOS,
+    command_batch_topic,
     command_topic,
     sim_id_from_topic,
     spec_topic,
+    step_batch_topic,
     step_topic,
 )
 
@@ -98,6 +103,11 @@ class PolicyNode(Node):
         self.command_publishers: dict[str, Publisher] = {}
         self._spec_subscriptions: dict[str, object] = {}
         self._step_subscriptions: dict[str, Any] = {}
+        """Per-sim step subscriptions, and one per batch (keyed by the batch id)."""
+        self.batches: dict[str, BatchCodec] = {}
+        self.batch_of: dict[str, str] = {}
+        """Batched sims → their batch id."""
+        self.batch_publishers: dict[str, Publisher] = {}
         self._last_weights: UInt8MultiArray | None = None
         self.stats_publisher = self.create_publisher(Float64MultiArray, POLICY_STATS_TOPIC, STATS_QOS)
         if self.standalone is None:
@@ -133,7 +143,7 @@ class PolicyNode(Node):
         )
 
     def _on_spec(self, sim_id: str, message: String) -> None:
-        if sim_id in self._step_subscriptions:
+        if sim_id in self._step_subscriptions or sim_id in self.batch_of:
             return  # a respawned sim re-announces the same spec
         try:
             spec = EnvSpec.from_msg(message)
@@ -147,22 +157,67 @@ class PolicyNode(Node):
             if self.standalone is not None and sim_id in (*self.sim_ids, *self.eval_sim_ids):
                 self.fatal_error = f"sim {sim_id} does not match the policy file {self.standalone.path}: {error}"
             return
-        self.command_publishers[sim_id] = self.create_publisher(Float64MultiArray, command_topic(sim_id), COMMAND_QOS)
-        self._step_subscriptions[sim_id] = self.create_subscription(  # raw: decoded from the CDR bytes (step_codec)
-            Float64MultiArray, step_topic(sim_id), functools.partial(self._on_step, sim_id), STEP_QOS, raw=True
-        )
-        self.log.info(f"serving {sim_id} ({spec.env_id}) in {mode.value} mode")
+        if spec.batch:
+            self._join_batch(spec)
+        else:
+            self.command_publishers[sim_id] = self.create_publisher(
+                Float64MultiArray, command_topic(sim_id), COMMAND_QOS
+            )
+            self._step_subscriptions[sim_id] = self.create_subscription(  # raw: decoded from the CDR bytes (step_codec)
+                Float64MultiArray, step_topic(sim_id), functools.partial(self._on_step, sim_id), STEP_QOS, raw=True
+            )
+        via = f" through batch {spec.batch}" if spec.batch else ""
+        self.log.info(f"serving {sim_id} ({spec.env_id}) in {mode.value} mode{via}")
         if self.core.train_actor is None and self._last_weights is not None:
             self._on_weights(self._last_weights)
+
+    def _join_batch(self, spec: EnvSpec) -> None:
+        batch_id = spec.batch
+        if batch_id not in self.batches:
+            self.batches[batch_id] = BatchCodec(batch_id)
+            self.batch_publishers[batch_id] = self.create_publisher(
+                Float64MultiArray, command_batch_topic(batch_id), COMMAND_QOS
+            )
+            self._step_subscriptions[batch_id] = self.create_subscription(
+                Float64MultiArray, step_batch_topic(batch_id), functools.partial(self._on_step_batch, batch_id),
+                STEP_QOS, raw=True,
+            )  # fmt: skip
+        self.batches[batch_id].add(spec)
+        self.batch_of[spec.sim_id] = batch_id
 
     # -- hot path ----------------------------------------------------------------------------------
     def _on_step(self, sim_id: str, message: bytes) -> None:
         self.core.on_step(sim_id, message, time.perf_counter())
 
+    def _on_step_batch(self, batch_id: str, message: bytes) -> None:
+        received_s = time.perf_counter()
+        try:
+            records = self.batches[batch_id].records(message)
+        except ContractError as error:
+            self.core.counters.rejected[RejectReason.MALFORMED_STEP] += 1
+            self.log.warning(f"rejected a step batch of {batch_id}: {error}", throttle_duration_sec=5.0)
+            return
+        for sim_id, decoded in records:
+            self.core.on_decoded(sim_id, decoded, received_s)
+
     def answer_pending(self) -> None:
-        for sim_id, message, received_s in self.core.act_pending(serialized=True):  # bytes: a raw publish
-            self.command_publishers[sim_id].publish(message)
-            self.core.record_latency(received_s, time.perf_counter())
+        """Publish every pending record's command: per sim, or one message per batch."""
+        batched: dict[str, list[tuple[str, int, int, Any]]] = {}
+        received: list[float] = []
+        for view, action in self.core.act_pending_actions():
+            batch_id = self.batch_of.get(view.sim_id)
+            if batch_id is None:
+                codec = self.core.codecs[view.sim_id]
+                self.command_publishers[view.sim_id].publish(codec.command_bytes(view.episode, view.step, action))
+                self.core.record_latency(view.received_s, time.perf_counter())
+            else:
+                batched.setdefault(batch_id, []).append((view.sim_id, view.episode, view.step, action))
+                received.append(view.received_s)
+        for batch_id, commands in batched.items():
+            self.batch_publishers[batch_id].publish(self.batches[batch_id].command_bytes(commands))
+        sent_s = time.perf_counter()
+        for received_s in received:
+            self.core.record_latency(received_s, sent_s)
 
     def _on_weights(self, message: UInt8MultiArray) -> None:
         self._last_weights = message
@@ -190,16 +245,17 @@ class PolicyNode(Node):
         Cheaper than another executor wait (which rebuilds the wait set); the executor later finds
         nothing to take for these and skips them.
         """
-        for sim_id, subscription in self._step_subscriptions.items():
-            if sim_id in self.core.pending:
+        for key, subscription in self._step_subscriptions.items():
+            if key in self.core.pending:
                 continue
+            callback = self._on_step_batch if key in self.batches else self._on_step
             try:
                 with subscription.handle:
                     taken = subscription.handle.take_message(subscription.msg_type, subscription.raw)
             except Exception:  # InvalidHandle during shutdown
                 return
             if taken is not None:
-                self._on_step(sim_id, taken[0])
+                callback(key, taken[0])
 
     def spin(self, executor: Executor, stop: threading.Event) -> None:
         """Take one callback; if it left a record pending, batch it with any other waiting ones."""

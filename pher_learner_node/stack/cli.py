@@ -56,6 +56,9 @@ def build_parser() -> argparse.ArgumentParser:
         allow_abbrev=False,
     )  # fmt: skip
     parser.add_argument("--num-sims", type=int, default=None, help="training sims (default: config/stack.yaml)")
+    parser.add_argument("--envs-per-process", type=int, default=None, metavar="N",
+                        help="training sims per sim process, sharing one step batch and one command batch per "
+                             "round (default: config/stack.yaml, 1: a process per sim)")  # fmt: skip
     parser.add_argument("--out", type=Path, default=None, help="run folder (default: runs/<time>_<env>_<replay>)")
     parser.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
     parser.add_argument("--record", type=Path, default=None, metavar="DIR", help="also record a rosbag2 bag into DIR")
@@ -148,6 +151,35 @@ class Stack:
     def _sim_argv_at(self, sim_id: str, seed: int, respawns: int) -> list[str]:
         return self._sim_argv(sim_id, seed, respawns)
 
+    def _batch_argv_at(self, batch_id: str, sim_ids: list[str], seed: int, respawns: int) -> list[str]:
+        """A sim process for ``sim_ids`` (env ``j`` seeded ``seed + j``: the seeds their own processes would get)."""
+        return [*self._sim_argv(batch_id, seed, respawns), "-p", f"batch_sim_ids:={ros_value(sim_ids)}"]
+
+    def sim_processes(self, first_index: int = 0) -> list[tuple[str, list[str], int]]:
+        """``(process name, its sim ids, index of its first sim)`` per training sim process.
+
+        With ``envs_per_process`` N > 1 the training sims are packed N to a process (the last may hold fewer),
+        named like a sim with ``b<k>`` for its index (``fetch_push_b0``); a respawn restarts all its envs, so
+        it loses each of their open episodes."""
+        per = self.settings.envs_per_process
+        if per == 1:
+            return [(sim_id, [sim_id], first_index + i) for i, sim_id in enumerate(self.sim_ids)]
+        base = self.sim_ids[0].rsplit("_", 1)[0] if self.sim_ids else ""
+        return [
+            (roles.batch_process_id(base, k), self.sim_ids[start : start + per], first_index + start)
+            for k, start in enumerate(range(0, len(self.sim_ids), per))
+        ]
+
+    def _training_sim_specs(self, seed: int, first_index: int = 0) -> list[ChildSpec]:
+        out = []
+        for name, sim_ids, index in self.sim_processes(first_index):
+            if len(sim_ids) == 1 and self.settings.envs_per_process == 1:
+                out.append(ChildSpec(name, ChildRole.SIM, functools.partial(self._sim_argv_at, name, seed + index)))
+            else:
+                argv = functools.partial(self._batch_argv_at, name, sim_ids, seed + index)
+                out.append(ChildSpec(name, ChildRole.SIM, argv))
+        return out
+
     def _seed_offset(self) -> int:
         """Sim hosts' sims get seeds apart from the learner host's (a stable hash of the host label)."""
         if not self.host:
@@ -171,8 +203,7 @@ class Stack:
         if self.eval_sim_ids:
             ids["eval_sim_ids"] = self.eval_sim_ids
         if self.role is StackRole.SIMS:
-            return [ChildSpec(sim_id, ChildRole.SIM, functools.partial(self._sim_argv_at, sim_id, seed * 1000 + i))
-                    for i, sim_id in enumerate(self.sim_ids, start=self._seed_offset())]  # fmt: skip
+            return self._training_sim_specs(seed * 1000, self._seed_offset())
         learner_ids = {**ids, "host_label": self.host} if self.host else ids
         specs = [
             ChildSpec(
@@ -185,9 +216,7 @@ class Stack:
             ChildSpec("policy", ChildRole.POLICY,
                       lambda r: self._node_argv("pher_learner_node.policy.node", {**ids, "seed": seed * 1000 + 7 + r})),
         ]  # fmt: skip
-        for i, sim_id in enumerate(self.sim_ids):
-            specs.append(ChildSpec(sim_id, ChildRole.SIM,
-                                   functools.partial(self._sim_argv_at, sim_id, seed * 1000 + i)))  # fmt: skip
+        specs.extend(self._training_sim_specs(seed * 1000))
         for i, sim_id in enumerate(self.eval_sim_ids):
             specs.append(ChildSpec(sim_id, ChildRole.EVAL_SIM,
                                    functools.partial(self._sim_argv_at, sim_id, TEST_SEED_OFFSET + seed * 1000 + i)))  # fmt: skip
@@ -208,7 +237,9 @@ def default_run_dir(settings: StackSettings) -> Path:
 
 def prepare(args: argparse.Namespace) -> tuple[StackSettings, Path]:
     overrides = overrides_from_args(args, LearnerConfig)
-    stack_overrides = {"num_sims": args.num_sims, "max_respawns": args.max_respawns}
+    stack_overrides = {
+        "num_sims": args.num_sims, "envs_per_process": args.envs_per_process, "max_respawns": args.max_respawns,
+    }  # fmt: skip
     if args.resume:
         if args.out is None:
             raise SettingsError("--resume needs --out DIR (the run folder to continue)")

@@ -87,6 +87,12 @@ def eval_sim_id(run_id: str, host: str, env_id: str, index: int = 0) -> str:
     return _checked(f"{run_id}_{host}_{sim_base_name(env_id)}_{EVAL_SUFFIX}{'' if index == 0 else index}")
 
 
+def batch_process_id(sims_base: str, index: int) -> str:
+    """The id of training sim process ``index`` when sims are packed several to a process: the sims' id
+    without its index, then ``b<index>`` (``fetch_push`` → ``fetch_push_b0``; ``r1_lab2_fetch_push_b0``)."""
+    return _checked(f"{sims_base}_b{index}")
+
+
 def run_prefix(run_id: str) -> str:
     """Sims whose id starts with this belong to the run (every sim when ``run_id`` is empty)."""
     return f"{run_id}_" if run_id else ""

@@ -4,7 +4,8 @@ Files (ROS 2 params-file syntax, so each can also be passed to a node with ``--p
 
 - ``config/stack.yaml``: ``/**`` holds the shared LearnerConfig (learner and policy read the same
   ``network.*``, ``exploration.*``…), ``pher_learner`` the learner node's own parameters, ``run_stack``
-  the launcher's (``num_sims``, ``max_respawns``, ``eval_sims``, ``sim.*`` parameters passed to every sim).
+  the launcher's (``num_sims``, ``envs_per_process``, ``max_respawns``, ``eval_sims``, ``sim.*`` parameters
+  passed to every sim).
 - ``config/policy.yaml``: ``pher_policy``, the policy node's own parameters.
 - ``config/env/<env_id>.yaml`` (optional): an overlay for one task (e.g. the FetchReach quick demo);
   applied when ``--env`` selects that task.
@@ -82,6 +83,12 @@ class StackSettings:
     @property
     def num_sims(self) -> int:
         return int(self.stack_params.get("num_sims", 2))
+
+    @property
+    def envs_per_process(self) -> int:
+        """Training sims stepped by one sim process (one step batch and one command batch per round); 1:
+        a process per sim, each on its own topics."""
+        return int(self.stack_params.get("envs_per_process", 1))
 
     @property
     def eval_sims(self) -> int:
@@ -174,4 +181,6 @@ def resolve(
             f"num_sims must be >= {min_sims}, eval_sims and max_respawns >= 0; got {settings.num_sims}, "
             f"{settings.eval_sims}, {settings.max_respawns}"
         )
+    if settings.envs_per_process < 1:
+        raise SettingsError(f"envs_per_process must be >= 1, got {settings.envs_per_process}")
     return settings

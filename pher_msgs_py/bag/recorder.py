@@ -8,9 +8,12 @@ Layout written for ``record DIR``::
 A split is closed (index and ``metadata.yaml`` written) after the message that completes its
 ``max_episodes``-th episode, or after the message that brings its payload to ``max_bytes``; the next
 split opens on the next message. An episode is counted when a step record (``/pher/<sim>/step``) has
-``terminated`` or ``truncated`` set. Each message is written in exactly one split, so per-topic counts
-summed over the splits equal what was received; latched topics (spec, goal) are therefore only in the
-split where they arrived (readers of a directory see all splits; see :mod:`pher_msgs_py.bag.reader`).
+``terminated`` or ``truncated`` set, and for each record of a step batch (``/pher/<batch>/step_batch``,
+:mod:`pher_msgs_py.batch`) that has, for the sim its labels name (a round where every sim closes an episode
+and begins the next counts one per sim; a split may therefore close past ``max_episodes``). Each message is
+written in exactly one split, so per-topic counts summed over the splits equal what was received; latched
+topics (spec, goal) are therefore only in the split where they arrived (readers of a directory see all
+splits; see :mod:`pher_msgs_py.bag.reader`).
 
 Every message is stored as it came off the wire if rosbags reads it, else re-encoded
 (:mod:`pher_msgs_py.bag.cdr`); a ``Float64MultiArray`` with the layout and length of one rosbags already
@@ -38,10 +41,10 @@ from rosbags.interfaces import Qos
 
 from pher_msgs_py.bag.cdr import make_rosbags_readable
 from pher_msgs_py.bag.errors import BagError
-from pher_msgs_py.bag.known_layouts import KnownLayouts, episode_end_strides
+from pher_msgs_py.bag.known_layouts import KnownLayouts, batch_episode_end_strides, episode_end_strides
 from pher_msgs_py.bag.metadata import BAG_VERSION
 from pher_msgs_py.bag.split_writer import DEFAULT_CHUNK_BYTES, DEFAULT_CHUNK_PERIOD_S, SplitWriter
-from pher_msgs_py.topics import sim_id_from_topic
+from pher_msgs_py.topics import sim_id_from_topic, step_batch_topic
 
 __all__ = ["BAG_VERSION", "BagRecorderCore", "RecorderCounters", "SplitPolicy", "SplitState"]
 CHECKSUM_FILE = "pher_checksums.yaml"
@@ -64,6 +67,12 @@ def _split_index(name: str) -> int | None:
 
 def is_step_topic(topic: str) -> bool:
     return sim_id_from_topic(topic) is not None and topic.endswith("/step")
+
+
+def is_step_batch_topic(topic: str) -> bool:
+    """Exactly ``/pher/<batch>/step_batch`` (a per-sim ``/pher/<sim>/step`` never is one)."""
+    batch_id = sim_id_from_topic(topic)
+    return batch_id is not None and topic == step_batch_topic(batch_id)
 
 
 @dataclass(frozen=True)
@@ -143,6 +152,8 @@ class BagRecorderCore:
         self._last_t_ns = 0
         self._closed = False
         self._layouts = KnownLayouts()
+        self._episode_topics: dict[str, tuple[bool, bool]] = {}
+        """Per topic: (a per-sim step topic, a step batch topic), classified once."""
 
     @property
     def open_split(self) -> SplitState | None:
@@ -201,12 +212,18 @@ class BagRecorderCore:
         split.messages[topic] = split.messages.get(topic, 0) + 1
         self.counters.messages[topic] = self.counters.messages.get(topic, 0) + 1
         split.payload_bytes += len(data)
-        if (
-            msgtype == STEP_TYPE
-            and is_step_topic(topic)
-            and (layout.closes_episode(data) if layout is not None else closes_episode(decoded))
-        ):
-            sim_id = sim_id_from_topic(topic) or "?"
+        closed: list[str] = []
+        if msgtype == STEP_TYPE:
+            kind = self._episode_topics.get(topic)
+            if kind is None:
+                kind = self._episode_topics[topic] = (is_step_topic(topic), is_step_batch_topic(topic))
+            step, step_batch = kind
+            if step:
+                if layout.closes_episode(data) if layout is not None else closes_episode(decoded):
+                    closed.append(sim_id_from_topic(topic) or "?")
+            elif step_batch:
+                closed = layout.batch_closed_episodes(data) if layout is not None else batch_closed_episodes(decoded)
+        for sim_id in closed:
             split.episodes[sim_id] = split.episodes.get(sim_id, 0) + 1
             self.counters.episodes[sim_id] = self.counters.episodes.get(sim_id, 0) + 1
         if self._split_is_full(split):
@@ -275,3 +292,18 @@ def closes_episode(message: Any) -> bool:
     """
     data = message.data
     return any(data[stride] == 1.0 for stride in episode_end_strides(message.layout.dim, len(data)))
+
+
+def batch_closed_episodes(message: Any) -> list[str]:
+    """The sim id of each record of a step batch (a rosbags ``Float64MultiArray``) that has ``terminated`` or
+    ``truncated`` set, in order: a sim that closed two episodes in the batch is named twice.
+
+    Reads those segments only, as :func:`closes_episode` does: the sims are the labels' prefixes (a label without
+    a valid sim id counts for none), nothing else is validated (see
+    :func:`~pher_msgs_py.bag.known_layouts.batch_episode_end_strides`)."""
+    data = message.data
+    return [
+        sim_id
+        for sim_id, strides in batch_episode_end_strides(message.layout.dim, len(data))
+        if any(data[stride] == 1.0 for stride in strides)
+    ]

@@ -40,7 +40,15 @@ from std_msgs.msg import Float64MultiArray
 from pher_msgs_py.bag.cdr import typestore
 from pher_msgs_py.bag.errors import BagError, CorruptSplitError, SplitNotClosedError
 from pher_msgs_py.bag.reader import candidate_splits, open_bag_set, summarize_split
-from pher_msgs_py.bag.recorder import CHECKSUM_FILE, STEP_TYPE, closes_episode, is_step_topic, write_checksums
+from pher_msgs_py.bag.recorder import (
+    CHECKSUM_FILE,
+    STEP_TYPE,
+    batch_closed_episodes,
+    closes_episode,
+    is_step_batch_topic,
+    is_step_topic,
+    write_checksums,
+)
 from pher_msgs_py.bag.split_writer import SplitWriter
 from pher_msgs_py.errors import ContractError
 from pher_msgs_py.step import StepRecord
@@ -320,6 +328,13 @@ def recover_split(split: Path, reason: str) -> SplitRecovery:
                     done = False
                 if done:
                     sim_id = channel.topic.split("/")[2]
+                    episodes[sim_id] = episodes.get(sim_id, 0) + 1
+            elif is_step_batch_topic(channel.topic) and writer.msgtype(channel.topic) == STEP_TYPE:
+                try:
+                    closed = batch_closed_episodes(typestore().deserialize_cdr(message.data, STEP_TYPE))
+                except Exception:  # as above: not a countable step batch
+                    closed = []
+                for sim_id in closed:  # each episode a step batch closed, under the sim its labels name
                     episodes[sim_id] = episodes.get(sim_id, 0) + 1
     except (BagError, OSError) as error:
         writer.finish()

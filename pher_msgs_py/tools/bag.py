@@ -1,7 +1,8 @@
 """``pher-bag``: ``info`` and ``reindex`` of a recorded directory (or of one rosbag2 bag).
 
 ``info DIR`` prints, like ``ros2 bag info``, the duration, start and end, message count, each topic
-with its type and count, and the episodes per sim, summed over all splits, then one line per split
+with its type and count, and the episodes per sim, summed over all splits (those closed inside step batches,
+``/pher/<batch>/step_batch``, under the sims their labels name), then one line per split
 (``closed``, or why it cannot be read: ``split_0003: not closed (recorder killed?)``).
 
 ``reindex DIR`` (like ``ros2 bag reindex``) recovers every split that is unclosed (recorder killed),
@@ -29,9 +30,10 @@ from pathlib import Path
 from rclpy.serialization import deserialize_message
 from std_msgs.msg import Float64MultiArray
 
+from pher_msgs_py import batch
 from pher_msgs_py.bag import BagError, open_bag_set
 from pher_msgs_py.bag.reader import BagSet
-from pher_msgs_py.bag.recorder import STEP_TYPE, is_step_topic
+from pher_msgs_py.bag.recorder import STEP_TYPE, is_step_batch_topic, is_step_topic
 from pher_msgs_py.errors import ContractError
 from pher_msgs_py.step import StepRecord
 from pher_msgs_py.topics import sim_id_from_topic
@@ -56,7 +58,8 @@ def _time(t_ns: int) -> str:
 
 
 def episodes_per_sim(bag_set: BagSet) -> dict[str, int]:
-    """Completed episodes per sim: the recorder's own count, or counted from the step records."""
+    """Completed episodes per sim: the recorder's own count, or counted from the step records, those of step
+    batches included (each valid batch's closing records, under the sims they name)."""
     counts: dict[str, int] = {}
     uncounted = []
     for split in bag_set.splits:
@@ -69,19 +72,28 @@ def episodes_per_sim(bag_set: BagSet) -> dict[str, int]:
             counts[sim] = counts.get(sim, 0) + int(count)
     if uncounted:
         step_topics = {
-            t.topic for s in bag_set.splits if s.path in uncounted for t in s.topics if is_step_topic(t.topic)
+            t.topic
+            for s in bag_set.splits
+            if s.path in uncounted
+            for t in s.topics
+            if is_step_topic(t.topic) or is_step_batch_topic(t.topic)
         }
         for message in bag_set.messages(step_topics):
             if message.split not in uncounted or message.msgtype != STEP_TYPE:
                 continue
-            try:
-                done = StepRecord.from_msg(deserialize_message(message.cdr, Float64MultiArray)).done
-            except ContractError:
-                continue
-            if done:
-                sim = sim_id_from_topic(message.topic) or "?"
+            for sim in _closed_episodes(message.topic, deserialize_message(message.cdr, Float64MultiArray)):
                 counts[sim] = counts.get(sim, 0) + 1
     return counts
+
+
+def _closed_episodes(topic: str, message: Float64MultiArray) -> list[str]:
+    """The sims whose episodes a valid step record or step batch closes (a batch is valid or not as a whole)."""
+    try:
+        if is_step_topic(topic):
+            return [sim_id_from_topic(topic) or "?"] if StepRecord.from_msg(message).done else []
+        return [sim for sim, record in batch.decode_steps(message) if record.done]
+    except ContractError:
+        return []
 
 
 def cmd_info(bag_set: BagSet) -> None:

@@ -3,7 +3,10 @@
 Default topics (discovered as they appear, every ``--discovery-period`` seconds)::
 
     /pher/*/step  /pher/*/joint_command  /pher/*/joint_states  /pher/*/goal  /pher/*/spec
-    /pher/learner/stats  /pher/policy/stats
+    /pher/*/step_batch  /pher/*/command_batch  /pher/learner/stats  /pher/policy/stats
+
+(``step_batch`` and ``command_batch``: the per-round messages of a sim process serving several envs, see
+:mod:`pher_msgs_py.batch`.)
 
 Positional ``TOPIC`` patterns replace that list (``*`` matches within one name segment). Each topic is
 subscribed with ``raw=True`` and a QoS matching its publishers (transient_local for latched specs and
@@ -50,6 +53,8 @@ DEFAULT_TOPICS = (
     f"{NAMESPACE}/*/joint_states",
     f"{NAMESPACE}/*/goal",
     f"{NAMESPACE}/*/spec",
+    f"{NAMESPACE}/*/step_batch",
+    f"{NAMESPACE}/*/command_batch",
     LEARNER_STATS_TOPIC,
     POLICY_STATS_TOPIC,
 )

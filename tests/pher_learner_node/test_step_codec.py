@@ -3,14 +3,15 @@
 from __future__ import annotations
 
 import array
+from dataclasses import replace
 
 import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 from std_msgs.msg import Float64MultiArray
 
-from pher_learner_node.step_codec import StepCodec
-from pher_msgs_py import ContractError, JointCommand, StepRecord
+from pher_learner_node.step_codec import BatchCodec, StepCodec
+from pher_msgs_py import ContractError, JointCommand, StepRecord, batch
 from tests.pher_learner_node.policy.test_core import _bad_messages, record, spec
 
 
@@ -86,3 +87,24 @@ def test_command_bytes_deserialize_to_the_command_message() -> None:
     action = np.array([0.5, -0.25, 1.0, -1.0])
     decoded = JointCommand.from_msg(deserialize_message(codec.command_bytes(9, 3, action), Float64MultiArray), 4)
     assert (decoded.episode, decoded.step, decoded.action.tobytes()) == (9, 3, action.tobytes())
+
+
+def test_batch_codec_joins_sims_by_spec_and_rejects_batches_naming_others() -> None:
+    """BatchCodec: sims join as their specs arrive; a batch naming a sim not joined is rejected whole."""
+    specs = [replace(spec(f"sim_{i}"), batch="sims_b0") for i in range(2)]
+    codec = BatchCodec("sims_b0")
+    with pytest.raises(ValueError, match="served by batch"):
+        codec.add(replace(spec("other"), batch="sims_b1"))
+    codec.add(specs[0])
+    records = [(s.sim_id, record(1, 3, seed=i)) for i, s in enumerate(specs)]
+    raw = serialize_message(batch.encode_steps(records))
+    with pytest.raises(ContractError, match="not in this batch"):
+        codec.records(raw)
+    codec.add(specs[1])
+    codec.add(specs[1])  # a respawned sim's spec again: no change
+    decoded = codec.records(raw)
+    assert [sim for sim, _ in decoded] == ["sim_0", "sim_1"]
+    assert all(d.to_record().equals(r) for (_, d), (_, r) in zip(decoded, records, strict=True))
+    command = codec.command_bytes([("sim_1", 4, 3, np.full(4, 0.5))])
+    [(sim_id, decoded_command)] = batch.decode_commands(deserialize_message(command, Float64MultiArray))
+    assert (sim_id, decoded_command.episode, decoded_command.step) == ("sim_1", 4, 3)

@@ -45,13 +45,18 @@ def test_the_overhead_subtracts_the_in_node_physics_and_falls_back_to_the_raw_ba
 
 @pytest.mark.dds
 @pytest.mark.timeout(240)
-@pytest.mark.parametrize("num_sims", [1, 2])
-def test_a_tiny_run_prints_finite_per_step_figures(capsys: pytest.CaptureFixture[str], num_sims: int) -> None:
+@pytest.mark.parametrize(("num_sims", "per_process"), [(1, 1), (2, 1), (2, 2)])
+def test_a_tiny_run_prints_finite_per_step_figures(
+    capsys: pytest.CaptureFixture[str], num_sims: int, per_process: int
+) -> None:
+    """(2, 2): both sims in one batched process, read through its step batch."""
     bench = load_bench()
-    argv = ["--env-id", "FetchReach-v4", "--steps", "40", "--rounds", "1", "--num-sims", str(num_sims)]
+    steps = 40 if per_process == 1 else 300  # a batch costs ~0.2 ms of policy CPU per env step: > 1 tick of 10 ms
+    argv = ["--env-id", "FetchReach-v4", "--steps", str(steps), "--rounds", "1", "--num-sims", str(num_sims),
+            "--envs-per-process", str(per_process)]  # fmt: skip
     assert bench.main(argv) == 0
     out = capsys.readouterr().out
-    assert f"{num_sims} sim(s)" in out
+    assert f"{num_sims} sim(s) x[{per_process}] per process" in out
     row = re.search(r"^this" + r"\s+(\S+)" * 6 + "$", out, re.MULTILINE)
     assert row is not None, out
     sim, physics, beyond, policy, total, rate = (float(v) for v in row.groups())

@@ -330,3 +330,27 @@ print("ok")
 """
     result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120, check=False)
     assert result.returncode == 0 and result.stdout.strip() == "ok", result.stdout + result.stderr
+
+
+def test_a_batch_of_decoded_records_is_acted_on_as_the_same_records_one_by_one() -> None:
+    """Records of a step batch (on_decoded) get the actions their per-sim messages (on_step) would, in one
+    actor batch; act_pending_actions gives what act_pending encodes."""
+    from pher_msgs_py.fast_codec import DecodedStep
+
+    records = {f"train_{i}": record(2, 7, seed=i) for i in range(3)}
+    by_message, by_batch = make_core(train=3), make_core(train=3)
+    for core in (by_message, by_batch):
+        core.load_payload(trained_payload())
+    for sim_id, step_record in records.items():
+        by_message.on_step(sim_id, step_record.to_msg(), 1.0)
+        by_batch.on_decoded(sim_id, DecodedStep.from_record(step_record), 1.0)
+    by_batch.on_decoded("unknown_sim", DecodedStep.from_record(records["train_0"]), 1.0)
+    assert by_batch.counters.rejected[RejectReason.UNKNOWN_SIM] == 1
+    messages = {sim_id: JointCommand.from_msg(m) for sim_id, m, _ in by_message.act_pending()}  # type: ignore[arg-type]
+    actions = by_batch.act_pending_actions()
+    assert by_batch.counters.batches == 1 and by_batch.counters.batch_rows == 3 and by_batch.counters.commands_sent == 3
+    assert sorted(view.sim_id for view, _ in actions) == sorted(records)
+    for view, action in actions:
+        assert (view.episode, view.step) == (2, 7)
+        assert action.tolist() == messages[view.sim_id].action.tolist()
+    assert by_batch.act_pending_actions() == []

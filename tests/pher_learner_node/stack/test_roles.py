@@ -9,6 +9,7 @@ import pytest
 from pher_learner_node.stack import roles
 from pher_learner_node.stack.cli import Stack, build_parser, distribution, main, prepare
 from pher_learner_node.stack.roles import StackRole
+from pher_learner_node.stack.settings import SettingsError
 from pher_learner_node.stack.supervisor import ChildRole
 from pher_msgs_py.ros_env import DiscoveryMode, discovery_environment
 from pher_msgs_py.stats import host_counts_from_msg, host_counts_to_msg
@@ -125,3 +126,36 @@ def test_a_learner_host_discovers_its_run_and_may_have_no_sims(tmp_path: Path) -
     assert not any(a.startswith("sim_ids:=") for a in learner)  # discovery of /pher/r1_*/spec
     assert "eval_sim_ids:=[r1_lab1_fetch_reach_eval]" in learner
     assert "run_id:=r1" in specs["policy"].argv(0)
+
+
+def _params(argv: list[str]) -> dict[str, str]:
+    return dict(item.split(":=", 1) for item in argv if ":=" in item and not item.startswith("__node"))
+
+
+@pytest.mark.parametrize("role_args", [[], ["--role", "sims", "--run-id", "r1", "--host-label", "lab2"]])
+def test_packed_sims_get_the_seeds_and_episode_ids_their_own_processes_would(
+    tmp_path: Path, role_args: list[str]
+) -> None:
+    """--envs-per-process 2 with 3 sims: processes of [0, 1] and [2], seeds and respawn offsets as if unpacked."""
+    one = {s.name: s for s in children([*role_args, "--num-sims", "3"], tmp_path / "one").specs()}
+    packed = {s.name: s for s in children([*role_args, "--num-sims", "3", "--envs-per-process", "2"],
+                                          tmp_path / "two").specs()}  # fmt: skip
+    singles = [name for name, s in one.items() if s.role is ChildRole.SIM]
+    processes = [name for name, s in packed.items() if s.role is ChildRole.SIM]
+    base = singles[0].rsplit("_", 1)[0]
+    assert processes == [f"{base}_b0", f"{base}_b1"]
+    for respawns in (0, 2):
+        first, second = (_params(packed[name].argv(respawns)) for name in processes)
+        assert (
+            first["batch_sim_ids"] == f"[{singles[0]}, {singles[1]}]" and second["batch_sim_ids"] == f"[{singles[2]}]"
+        )
+        assert first["sim_id"] == processes[0]
+        for params, sim in ((first, singles[0]), (second, singles[2])):
+            alone = _params(one[sim].argv(respawns))
+            assert (params["seed"], params["first_episode"]) == (alone["seed"], alone["first_episode"])
+    assert not any("batch_sim_ids" in a for s in one.values() for a in s.argv(0))  # 1: a process per sim
+
+
+def test_envs_per_process_must_be_positive(tmp_path: Path) -> None:
+    with pytest.raises(SettingsError, match="envs_per_process must be >= 1"):
+        children(["--envs-per-process", "0"], tmp_path)

@@ -213,3 +213,19 @@ def test_a_file_that_is_no_mcap_is_reported_unrecoverable_and_left_alone(tmp_pat
     report = reindex(bag)
     assert report.splits[1].status is RecoveryStatus.UNRECOVERABLE and "bad magic" in report.splits[1].reason
     assert mcap.read_bytes() == b"not an mcap file at all"
+
+
+def test_a_recovered_split_of_step_batches_counts_their_episodes_per_sim(tmp_path: Path) -> None:
+    """Regression: reindex counted episodes on /pher/<sim>/step only, so a recovered split of step batches
+    said ``pher.episodes`` = "" (and ``pher-bag info`` then showed no episodes for it)."""
+    from tests.pher_msgs_py.bag.batch_rounds import EPISODES, rounds, write_batches
+
+    bag = tmp_path / "bag"
+    core = BagRecorderCore(bag, chunk_bytes=3_000, chunk_period_s=60)
+    write_batches(core, rounds())
+    assert core._writer is not None
+    core._writer.flush()  # killed before closing: the split has no metadata yet
+    report = reindex(bag)
+    assert [s.status for s in report.splits] == [RecoveryStatus.RECOVERED]
+    expected = ",".join(f"{sim}={n}" for sim, n in sorted(EPISODES.items()))
+    assert open_bag_set(bag).splits[0].custom_data["pher.episodes"] == expected
