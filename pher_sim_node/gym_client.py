@@ -201,9 +201,15 @@ class RosGoalEnv(gym.Env[Observation, npt.NDArray[np.float32]]):
         if not self._spin_until(lambda: bool(self._spec_messages), timeout_s):
             raise RemoteSimError(f"no spec on {topics.spec_topic(self.sim_id)} within {timeout_s}s")
         try:
-            return EnvSpec.from_msg(self._spec_messages[-1])
+            spec = EnvSpec.from_msg(self._spec_messages[-1])
         except ContractError as error:
             raise RemoteSimError(f"bad spec from {self.sim_id}: {error}") from None
+        if spec.batch:
+            raise RemoteSimError(
+                f"sim {self.sim_id} is stepped by the batch process {spec.batch} (its records travel in step "
+                f"batches, docs/topics.md); RosGoalEnv drives a sim with a process of its own (no batch_sim_ids)"
+            )
+        return spec
 
     def _wait_for_subscribers(self, timeout_s: float) -> None:
         deadline = time.monotonic() + timeout_s

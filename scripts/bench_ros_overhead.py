@@ -44,6 +44,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import signal
 import statistics
 import subprocess
 import sys
@@ -275,8 +276,21 @@ def start_nodes(code_root: Path, env_id: str, sim_ids: list[str], seed: int, sim
     for name, argv in argvs.items():
         with open(log_dir / f"{tag}_{name}.log", "wb") as log:
             processes[name] = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                               cwd=code_root, env=env)  # fmt: skip
+                                               cwd=code_root, env=env, preexec_fn=die_with_parent)  # fmt: skip
     return processes
+
+
+PR_SET_PDEATHSIG = 1
+
+
+def die_with_parent() -> None:
+    """In a node's child process: SIGTERM it when the benchmark dies, however it dies (Linux ``prctl``).
+
+    Regression: a benchmark killed with SIGTERM left its sim and policy processes running in lockstep at full
+    speed, and every later benchmark on the machine measured beside them."""
+    import ctypes
+
+    ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
 
 
 def stop_nodes(processes: dict[str, subprocess.Popen[bytes]]) -> None:
@@ -352,6 +366,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("--steps, --rounds, --num-sims and --envs-per-process must be >= 1")
     if args.baseline_root is not None and not (args.baseline_root / "pher_sim_node").is_dir():
         parser.error(f"--baseline-root {args.baseline_root} has no pher_sim_node package")
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # the finally blocks stop the nodes
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     if "ROS_DOMAIN_ID" not in os.environ:
         from tests.harness.domain import reserve_domain_id

@@ -28,6 +28,12 @@ in-process loop (the stack's sims are processes already), so such a variant runs
 
     python scripts/bench_stack.py --env FetchPush-v4 --epochs 3 --variants fp32:autograd:false bf16:fused:false bf16:fused:true
     python scripts/bench_stack.py --env FetchPush-v4 --epochs 3 --variants fp32:autograd:false bf16:fused:false bf16:fused:false:2
+
+``--envs-per-process K [K ...]`` runs the stack once per K (``run_stack.py --envs-per-process K``: the
+training sims packed K to a process, one step batch and one command batch per round) next to the one
+in-process run, and prints each stack run's env steps/s against the first K's:
+
+    python scripts/bench_stack.py --env FetchPush-v4 --epochs 2 --num-sims 4 --envs-per-process 1 2 4
 """
 
 from __future__ import annotations
@@ -114,10 +120,17 @@ def bench_pair(
           f"runs in {out}")  # fmt: skip
     results = {}
     rates = {}
-    runs = [("in-process", local_argv)] + ([] if overlapped else [("stack", stack_argv)])
-    for name, argv in runs:
-        process_s = timed(argv, out / f"{name}.log")
-        folder = out / ("in_process" if name == "in-process" else "stack")
+    runs = [("in-process", local_argv, "in_process")]
+    if not overlapped and args.envs_per_process is None:
+        runs.append(("stack", stack_argv, "stack"))
+    elif not overlapped:  # the stack once per K, the first K's run named "stack" (the ratio to in-process)
+        for k in args.envs_per_process:
+            argv = [*[a if a != str(out / "stack") else str(out / f"stack_x{k}") for a in stack_argv],
+                    "--envs-per-process", str(k)]  # fmt: skip
+            runs.append(("stack" if k == args.envs_per_process[0] else f"stack x{k}", argv, f"stack_x{k}"))
+    for name, argv, folder_name in runs:
+        process_s = timed(argv, out / f"{folder_name}.log")
+        folder = out / folder_name
         row = last_row(folder / "progress.csv")
         results[name] = (process_s, float(row["wall_s"]))
         rates[name] = float(row["env_steps"]) / float(row["wall_s"])
@@ -129,6 +142,10 @@ def bench_pair(
     (stack_process, stack_training), (local_process, local_training) = results["stack"], results["in-process"]
     print(f"  ratio stack / in-process: process {stack_process / local_process:.2f}, "
           f"training {stack_training / local_training:.2f} (target <= 1.0)")  # fmt: skip
+    for name in rates:
+        if name.startswith("stack x"):
+            print(f"  {name} / stack x{args.envs_per_process[0]} env steps/s: {rates[name] / rates['stack']:.2f}x, "
+                  f"training wall / in-process {results[name][1] / local_training:.2f}")  # fmt: skip
     return rates
 
 
@@ -166,6 +183,8 @@ def main() -> int:
     parser.add_argument("--variants", nargs="+", default=None, type=variant, metavar="PRECISION:PATH:OVERLAP[:N]",
                         help="these (matmul_precision, update_path, overlap_updates) variants, not the product")  # fmt: skip
     parser.add_argument("--torch-threads", type=int, default=None, help="train.torch_threads of both runs")
+    parser.add_argument("--envs-per-process", type=int, nargs="+", default=None, metavar="K",
+                        help="run the stack once per K training sims per sim process")  # fmt: skip
     args = parser.parse_args()
     out = args.out or Path(tempfile.mkdtemp(prefix="bench_stack_"))
     out.mkdir(parents=True, exist_ok=True)

@@ -158,22 +158,23 @@ class Stack:
     def sim_processes(self, first_index: int = 0) -> list[tuple[str, list[str], int]]:
         """``(process name, its sim ids, index of its first sim)`` per training sim process.
 
-        With ``envs_per_process`` N > 1 the training sims are packed N to a process (the last may hold fewer),
-        named like a sim with ``b<k>`` for its index (``fetch_push_b0``); a respawn restarts all its envs, so
-        it loses each of their open episodes."""
+        With ``envs_per_process`` N > 1 the training sims are packed N to a process, named like a sim with
+        ``b<k>`` for its index (``fetch_push_b0``); a respawn restarts all its envs, so it loses each of their
+        open episodes. A sim left over on its own (the last of an odd count with N = 2) gets a process of its
+        own, as with N = 1."""
         per = self.settings.envs_per_process
-        if per == 1:
-            return [(sim_id, [sim_id], first_index + i) for i, sim_id in enumerate(self.sim_ids)]
         base = self.sim_ids[0].rsplit("_", 1)[0] if self.sim_ids else ""
-        return [
-            (roles.batch_process_id(base, k), self.sim_ids[start : start + per], first_index + start)
-            for k, start in enumerate(range(0, len(self.sim_ids), per))
-        ]
+        out = []
+        for k, start in enumerate(range(0, len(self.sim_ids), per)):
+            group = self.sim_ids[start : start + per]
+            name = group[0] if len(group) == 1 else roles.batch_process_id(base, k)
+            out.append((name, group, first_index + start))
+        return out
 
     def _training_sim_specs(self, seed: int, first_index: int = 0) -> list[ChildSpec]:
         out = []
         for name, sim_ids, index in self.sim_processes(first_index):
-            if len(sim_ids) == 1 and self.settings.envs_per_process == 1:
+            if len(sim_ids) == 1:
                 out.append(ChildSpec(name, ChildRole.SIM, functools.partial(self._sim_argv_at, name, seed + index)))
             else:
                 argv = functools.partial(self._batch_argv_at, name, sim_ids, seed + index)

@@ -130,20 +130,43 @@ def _decode_labelled(message: Any, segments: Sequence[Any], data: Sequence[Any])
     for dim in segments:
         if dim.stride != offset or dim.size < 1:
             return None
-        values = [float(v) for v in data[offset : offset + dim.size]]
+        out[dim.label] = _value(dim.label, [float(v) for v in data[offset : offset + dim.size]])
         offset += dim.size
-        if dim.size == 1:
-            value = values[0]
-            out[dim.label] = int(value) if dim.label in INTEGER_LABELS and value.is_integer() else value
-        else:
-            out[dim.label] = FlowList(values)
     return out if offset == len(data) else None
 
 
+def _value(label: str, values: list[float]) -> Any:
+    if len(values) == 1:
+        return int(values[0]) if label in INTEGER_LABELS and values[0].is_integer() else values[0]
+    return FlowList(values)
+
+
+def _decode_batch(message: Any, segments: Sequence[Any], data: Sequence[Any]) -> list[dict[str, Any]] | None:
+    """A step or command batch (labels ``<sim>/<segment>``, pher_msgs_py.batch) → one named record per entry,
+    ``sim`` first; a new record starts where the sim changes or a segment name repeats."""
+    if message.layout.data_offset != 0:
+        return None
+    records: list[dict[str, Any]] = []
+    offset = 0
+    for dim in segments:
+        sim_id, separator, name = dim.label.rpartition("/")
+        if not (separator and sim_id and name) or dim.stride != offset or dim.size < 1:
+            return None
+        if not records or records[-1]["sim"] != sim_id or name in records[-1]:
+            records.append({"sim": sim_id})
+        records[-1][name] = _value(name, [float(v) for v in data[offset : offset + dim.size]])
+        offset += dim.size
+    return records if offset == len(data) else None
+
+
 def decode_record(message: Any, msgtype: str) -> Any | None:
-    """The named view of a labelled MultiArray, a JSON String (spec) or a weights message; None if not one."""
+    """The named view of a labelled MultiArray (a list of records for a step or command batch), a JSON String
+    (spec) or a weights message; None if not one."""
     if msgtype in ("std_msgs/msg/Float64MultiArray", "std_msgs/msg/Float32MultiArray"):
-        return _decode_labelled(message, list(message.layout.dim), message.data)
+        dims = list(message.layout.dim)
+        if dims and all("/" in d.label for d in dims):
+            return _decode_batch(message, dims, message.data)
+        return _decode_labelled(message, dims, message.data)
     if msgtype == "std_msgs/msg/String":
         try:
             parsed = json.loads(message.data)

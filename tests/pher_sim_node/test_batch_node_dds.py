@@ -21,6 +21,7 @@ from pher_msgs_py import EnvSpec, JointCommand, batch, topics
 from pher_msgs_py.batch_codec import RawCommandBatchCodec, RawStepBatchCodec
 from pher_msgs_py.fast_codec import DecodedStep
 from pher_sim_node import envs  # noqa: F401 - registers the gymnasium-robotics envs for the local replays
+from pher_sim_node.gym_client import RemoteSimError, RosGoalEnv
 from tests.harness.processes import NodeProcess, spin_until, wait_for_publishers
 
 pytestmark = [pytest.mark.dds, pytest.mark.timeout(120)]
@@ -160,6 +161,9 @@ def test_each_env_times_out_alone_a_bad_batch_is_rejected_whole_and_resets_are_p
     assert spin_until(ros_node, lambda: any(b for b in client.batches), 5.0)
     found = [records for records in (client.steps.records(raw) for raw in client.batches) if records[0][0] == 1]  # type: ignore[union-attr]
     assert found and [(i, d.episode, d.step) for i, d in found[0]] == [(1, start[1].episode + 1, 0)]
+    # RosGoalEnv drives a sim of its own process: a batched one is refused with a clear error
+    with pytest.raises(RemoteSimError, match="stepped by the batch process bat_b1"):
+        RosGoalEnv(SIMS[0], context=ros_node.context)
 
 
 @pytest.mark.parametrize(

@@ -101,3 +101,52 @@ def test_a_sample_waits_for_every_sims_diagnostics() -> None:
         assert [sample[0] for sample in harness.samples] == [20, 72]
     finally:
         harness.close()
+
+
+def _children(pid: int) -> list[int]:
+    out = []
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                status = Path(f"/proc/{entry}/status").read_text()
+            except OSError:
+                continue
+            if f"\nPPid:\t{pid}\n" in status:
+                out.append(int(entry))
+    return out
+
+
+@pytest.mark.dds
+@pytest.mark.timeout(180)
+def test_the_nodes_never_outlive_a_killed_benchmark(tmp_path: Path) -> None:
+    """Regression: a benchmark killed with SIGTERM left its sim and policy running in lockstep at full speed,
+    and every later benchmark on the machine measured beside them. Now they die with it, even on SIGKILL."""
+    import signal
+    import subprocess
+
+    from tests.harness.processes import alive
+
+    bench = subprocess.Popen(
+        [sys.executable, str(ROOT / "scripts" / "bench_ros_overhead.py"), "--env-id", "FetchReach-v4",
+         "--steps", "20000", "--rounds", "1"],  # the raw baseline runs first: ~10 s, then the nodes ~30 s
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=ROOT,
+    )  # fmt: skip
+    nodes: list[int] = []
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and len(_children(bench.pid)) < 2:  # the sim and the policy
+            time.sleep(0.5)
+        nodes = _children(bench.pid)
+        assert len(nodes) >= 2, "the benchmark started no nodes"
+        bench.send_signal(signal.SIGKILL)
+        bench.wait(timeout=10)
+        deadline = time.monotonic() + 20
+        while time.monotonic() < deadline and any(alive(pid) for pid in nodes):
+            time.sleep(0.2)
+        assert not [pid for pid in nodes if alive(pid)], "a node outlived the benchmark"
+    finally:
+        if bench.poll() is None:
+            bench.kill()
+        for pid in [*nodes, *_children(bench.pid)]:  # orphans (the failure) are no children of the bench any more
+            if alive(pid):
+                os.kill(pid, signal.SIGKILL)

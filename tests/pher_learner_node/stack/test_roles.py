@@ -136,23 +136,21 @@ def _params(argv: list[str]) -> dict[str, str]:
 def test_packed_sims_get_the_seeds_and_episode_ids_their_own_processes_would(
     tmp_path: Path, role_args: list[str]
 ) -> None:
-    """--envs-per-process 2 with 3 sims: processes of [0, 1] and [2], seeds and respawn offsets as if unpacked."""
+    """--envs-per-process 2 with 3 sims: a batch process of [0, 1] and sim 2's own process (a sim left over
+    runs as with 1), seeds and respawn offsets as if unpacked."""
     one = {s.name: s for s in children([*role_args, "--num-sims", "3"], tmp_path / "one").specs()}
     packed = {s.name: s for s in children([*role_args, "--num-sims", "3", "--envs-per-process", "2"],
                                           tmp_path / "two").specs()}  # fmt: skip
     singles = [name for name, s in one.items() if s.role is ChildRole.SIM]
     processes = [name for name, s in packed.items() if s.role is ChildRole.SIM]
     base = singles[0].rsplit("_", 1)[0]
-    assert processes == [f"{base}_b0", f"{base}_b1"]
+    assert processes == [f"{base}_b0", singles[2]]
     for respawns in (0, 2):
-        first, second = (_params(packed[name].argv(respawns)) for name in processes)
-        assert (
-            first["batch_sim_ids"] == f"[{singles[0]}, {singles[1]}]" and second["batch_sim_ids"] == f"[{singles[2]}]"
-        )
-        assert first["sim_id"] == processes[0]
-        for params, sim in ((first, singles[0]), (second, singles[2])):
-            alone = _params(one[sim].argv(respawns))
-            assert (params["seed"], params["first_episode"]) == (alone["seed"], alone["first_episode"])
+        first = _params(packed[processes[0]].argv(respawns))
+        assert first["batch_sim_ids"] == f"[{singles[0]}, {singles[1]}]" and first["sim_id"] == processes[0]
+        alone = _params(one[singles[0]].argv(respawns))
+        assert (first["seed"], first["first_episode"]) == (alone["seed"], alone["first_episode"])
+        assert packed[singles[2]].argv(respawns) == one[singles[2]].argv(respawns)
     assert not any("batch_sim_ids" in a for s in one.values() for a in s.argv(0))  # 1: a process per sim
 
 

@@ -51,6 +51,23 @@ def test_decode_step_record_names_every_segment_with_integer_ids() -> None:
     assert yaml.safe_load(text)["observation"] == record.observation.tolist()
 
 
+def test_decode_step_batch_names_each_record_with_its_sim() -> None:
+    """A step batch (labels <sim>/<segment>, a sim twice when its episode closes and restarts) decodes to one
+    named record per entry, not to None (its labels repeat)."""
+    from pher_msgs_py import JointCommand, batch
+
+    closing, restart, other = step_record(3, 49, True), step_record(4, 0, False), step_record(7, 12, False)
+    message = batch.encode_steps([("sim_a", closing), ("sim_a", restart), ("sim_b", other)])
+    decoded = decode_record(message, "std_msgs/msg/Float64MultiArray")
+    assert [(r["sim"], r["episode"], r["step"], r["truncated"]) for r in decoded] == [
+        ("sim_a", 3, 49, 1), ("sim_a", 4, 0, 0), ("sim_b", 7, 12, 0)]  # fmt: skip
+    assert decoded[2]["observation"] == other.observation.tolist()
+    assert yaml.safe_load(dump_yaml(decoded))[1]["sim"] == "sim_a"
+    commands = batch.encode_commands([("sim_b", JointCommand(7, 12, np.array([0.5, -0.5, 0.0, 1.0])))])
+    assert decode_record(commands, "std_msgs/msg/Float64MultiArray") == [
+        {"sim": "sim_b", "episode": 7, "step": 12, "action": [0.5, -0.5, 0.0, 1.0]}]  # fmt: skip
+
+
 def test_decode_stats_spec_and_weights() -> None:
     stats = decode_record(LearnerStats(updates=12, mean_q=-1.5).to_msg(), "std_msgs/msg/Float64MultiArray")
     assert stats is not None and stats["updates"] == 12 and stats["mean_q"] == -1.5
