@@ -116,6 +116,18 @@ def _children(pid: int) -> list[int]:
     return out
 
 
+def _describe(pid: int) -> str:
+    """A lingering process: its command line, state and kernel stack (what it waits for)."""
+    parts = []
+    for name in ("cmdline", "status", "stack"):
+        try:
+            text = Path(f"/proc/{pid}/{name}").read_text(errors="replace")
+        except OSError as error:
+            text = str(error)
+        parts.append(text.replace("\0", " ")[:600] if name != "status" else text.split("\nVmPeak")[0])
+    return "\n".join(parts)
+
+
 @pytest.mark.dds
 @pytest.mark.timeout(180)
 def test_the_nodes_never_outlive_a_killed_benchmark(tmp_path: Path) -> None:
@@ -128,7 +140,7 @@ def test_the_nodes_never_outlive_a_killed_benchmark(tmp_path: Path) -> None:
 
     bench = subprocess.Popen(
         [sys.executable, str(ROOT / "scripts" / "bench_ros_overhead.py"), "--env-id", "FetchReach-v4",
-         "--steps", "20000", "--rounds", "1"],  # the raw baseline runs first: ~10 s, then the nodes ~30 s
+         "--steps", "6000", "--rounds", "1"],  # the raw baseline first (~4 s), then the nodes (~10 s)
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=ROOT,
     )  # fmt: skip
     nodes: list[int] = []
@@ -140,10 +152,11 @@ def test_the_nodes_never_outlive_a_killed_benchmark(tmp_path: Path) -> None:
         assert len(nodes) >= 2, "the benchmark started no nodes"
         bench.send_signal(signal.SIGKILL)
         bench.wait(timeout=10)
-        deadline = time.monotonic() + 20
+        deadline = time.monotonic() + 30  # SIGTERM: a node stops within 2 s, its teardown watchdog ends it by 5.5 s
         while time.monotonic() < deadline and any(alive(pid) for pid in nodes):
             time.sleep(0.2)
-        assert not [pid for pid in nodes if alive(pid)], "a node outlived the benchmark"
+        left = [pid for pid in nodes if alive(pid)]
+        assert not left, ("a node outlived the benchmark", [_describe(pid) for pid in left])
     finally:
         if bench.poll() is None:
             bench.kill()

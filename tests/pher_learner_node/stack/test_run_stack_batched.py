@@ -63,6 +63,12 @@ def test_packed_sims_learn_and_a_killed_sim_process_costs_only_its_envs_open_epi
     assert after.transitions_stored == 50 * after.episodes_stored == after.env_steps
     code = stack.wait(timeout=360)
     assert code == 0, stack.log()[-3000:]
+    # A live packed sim is never taken for gone: the learner looks for its batch topic's publisher (it has no
+    # /pher/<sim>/step). Checking the per-sim topic instead dropped both open episodes every 2 s (dozens here);
+    # allowed: the two the kill cut, and two out of order if the respawned sims were heard mid-episode first.
+    spin_until(node, lambda: False, 1.0)  # take the learner's last stats, delivered while the test waited
+    final = stats[-1]
+    assert final.dropped_incomplete + final.dropped_out_of_order <= before.dropped_episodes + 4, final
     rows = list(csv.DictReader((run_dir / "progress.csv").read_text().splitlines()))
     assert [int(r["epoch"]) for r in rows] == [1, 2, 3, 4, 5]
     assert float(rows[-1]["test_success"]) >= 0.9, rows

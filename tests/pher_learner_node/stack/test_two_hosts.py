@@ -261,9 +261,13 @@ def rows(path: Path) -> list[dict[str, str]]:
     return list(csv.DictReader(path.read_text().splitlines())) if path.is_file() else []
 
 
-def test_a_sims_host_that_disappears_costs_only_its_open_episodes(ros_node, spawn, tmp_path: Path) -> None:
+@pytest.mark.parametrize("packed", [False, True], ids=["a_process_per_sim", "both_sims_in_one_process"])
+def test_a_sims_host_that_disappears_costs_only_its_open_episodes(
+    ros_node, spawn, tmp_path: Path, packed: bool
+) -> None:
     """No root needed: the sims host is SIGKILLed mid-run (its sims get SIGTERM from PR_SET_PDEATHSIG); the
-    learner drops their open episodes as incomplete and trains on with the learner host's own sim."""
+    learner drops their open episodes as incomplete and trains on with the learner host's own sim. Packed
+    (``--envs-per-process 2``), the learner sees the sims leave by their batch topic losing its publisher."""
     from std_msgs.msg import Float64MultiArray
 
     from pher_msgs_py import LearnerStats
@@ -278,7 +282,8 @@ def test_a_sims_host_that_disappears_costs_only_its_open_episodes(ros_node, spaw
     ros_node.create_subscription(Float64MultiArray, LEARNER_HOSTS_TOPIC,
                                  lambda m: hosts.append(host_counts_from_msg(m)), STATS_QOS)  # fmt: skip
     learner = spawn(stack_argv("learner", "hosta", 1, 50, tmp_path / "learner", []), "learner_host")
-    sims = spawn(stack_argv("sims", "hostb", 2, 50, tmp_path / "sims", []), "sims_host")
+    packing = ["--envs-per-process", "2"] if packed else []
+    sims = spawn([*stack_argv("sims", "hostb", 2, 50, tmp_path / "sims", []), *packing], "sims_host")
     assert spin_until(ros_node, lambda: bool(hosts) and hosts[-1].get("hostb", 0) >= 4, 120.0), learner.log()[-2000:]
     sims.send(signal.SIGKILL)
     sims.wait(timeout=10)
@@ -290,7 +295,10 @@ def test_a_sims_host_that_disappears_costs_only_its_open_episodes(ros_node, spaw
     assert not marked_processes(sims.marker), [log.read_text() for log in (tmp_path / "sims").glob("**/guardian.log")]
     before = stats[-1]
     # host b's sims were mid-episode (lockstep never rests between episodes): dropped once gone from the graph
-    assert spin_until(ros_node, lambda: stats[-1].dropped_incomplete >= before.dropped_incomplete + 1, 30.0), stats[-1]
+    cut = 2 if packed else 1  # packed, both envs go at once (each sim alone may have been between episodes)
+    assert spin_until(ros_node, lambda: stats[-1].dropped_incomplete >= before.dropped_incomplete + cut, 30.0), stats[
+        -1
+    ]
     gone = hosts[-1]["hostb"]
     assert spin_until(ros_node, lambda: stats[-1].episodes_stored >= before.episodes_stored + 5, 90.0), stats[-1]
     assert hosts[-1]["hostb"] == gone and hosts[-1]["hosta"] > 0
