@@ -56,7 +56,14 @@ def test_standalone_node_drives_a_sim_with_the_onnx_policys_actions(
     policy = spawn(policy_args(short_onnx, "[standalone]"), "policy")
     assert spin_until(ros_node, lambda: sum(r.truncated for r in records) >= 2, 60.0), policy.log()[-2000:]
     assert "standalone: onnx policy" in policy.log()
-    actor = load_policy_file(short_onnx).actor
+    assert checked_actions(records, load_policy_file(short_onnx).actor) >= 90
+    maps = Path(f"/proc/{policy.pid}/maps").read_text()
+    assert "libtorch" not in maps and "libc10" not in maps  # an ONNX policy node runs without torch
+    assert policy.stop() == 0
+
+
+def checked_actions(records: list[StepRecord], actor: Any) -> int:
+    """Each applied action is exactly the deterministic ONNX action for the record before it; returns how many."""
     by_key = {(r.episode, r.step): r for r in records}
     checked = 0
     for (episode, step), record in by_key.items():
@@ -66,9 +73,39 @@ def test_standalone_node_drives_a_sim_with_the_onnx_policys_actions(
         expected = actor(record.observation[None], record.desired_goal[None])[0].astype(np.float64)
         np.testing.assert_array_equal(following.action, expected)  # exactly the deterministic ONNX action
         checked += 1
-    assert checked >= 90
-    maps = Path(f"/proc/{policy.pid}/maps").read_text()
-    assert "libtorch" not in maps and "libc10" not in maps  # an ONNX policy node runs without torch
+    return checked
+
+
+@pytest.mark.dds
+@pytest.mark.timeout(90)
+def test_standalone_node_drives_the_envs_of_a_batch_process(
+    short_onnx: Path, spawn: Callable[..., NodeProcess], ros_node: Any
+) -> None:
+    """A deployed ONNX policy serves a sim process stepping two envs: one command batch per step batch, each
+    env's actions exactly the policy's."""
+    from rclpy.serialization import deserialize_message
+
+    from pher_msgs_py import batch
+
+    per_sim: dict[str, list[StepRecord]] = {"deploy_0": [], "deploy_1": []}
+
+    def on_batch(raw: bytes) -> None:
+        for sim_id, record in batch.decode_steps(deserialize_message(raw, Float64MultiArray)):
+            per_sim[sim_id].append(record)
+
+    ros_node.create_subscription(Float64MultiArray, topics.step_batch_topic("deploy_b"), on_batch, topics.STEP_QOS,
+                                 raw=True)  # fmt: skip
+    sim = spawn([*sim_args("FetchReach-v4", "deploy_b"), "-p", "batch_sim_ids:=[deploy_0, deploy_1]"], "sim")
+    wait_for_publishers(ros_node, [topics.step_batch_topic("deploy_b")], 30.0, [sim])
+    policy = spawn(policy_args(short_onnx, "[deploy_0, deploy_1]"), "policy")
+
+    def two_episodes_each() -> bool:
+        return all(sum(r.truncated for r in records) >= 2 for records in per_sim.values())
+
+    assert spin_until(ros_node, two_episodes_each, 60.0), policy.log()[-2000:]
+    assert "through batch deploy_b" in policy.log()
+    actor = load_policy_file(short_onnx).actor
+    assert all(checked_actions(records, actor) >= 90 for records in per_sim.values())
     assert policy.stop() == 0
 
 
