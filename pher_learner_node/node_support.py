@@ -1,15 +1,14 @@
-"""rclpy helpers the learner and policy nodes share: the config as ROS parameters, string-array
-parameters, the executor, and signal handling that keeps the context valid until shutdown work is done."""
+"""rclpy helpers the learner and policy nodes share: the config as ROS parameters, the executor, and signal
+handling that keeps the context valid until shutdown work is done. (String-array parameters, which the sim node
+reads too: :func:`pher_msgs_py.parameters.string_list`.)"""
 
 from __future__ import annotations
 
 import signal
 import threading
 
-from rclpy.exceptions import ParameterUninitializedException
 from rclpy.executors import Executor, SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 
 from pher_learner_node.config import LearnerConfig
 from pher_learner_node.params import flatten, unflatten
@@ -23,19 +22,6 @@ def declare_learner_config(node: Node, base: LearnerConfig | None = None) -> Lea
     for name, value in defaults.items():
         node.declare_parameter(name, value)
     return unflatten(LearnerConfig, {name: node.get_parameter(name).value for name in defaults}, base=start)
-
-
-def string_list(node: Node, name: str) -> list[str]:
-    node.declare_parameter(name, Parameter.Type.STRING_ARRAY)
-    try:
-        value = node.get_parameter(name).value
-    except ParameterUninitializedException:  # not given at all: empty (e.g. sim_ids → discover)
-        return []
-    if value is None:
-        return []
-    if isinstance(value, str):  # -p name:=a,b
-        return [v.strip() for v in value.split(",") if v.strip()]
-    return [str(v) for v in value]
 
 
 def make_executor() -> Executor:

@@ -47,6 +47,12 @@ class StepView:
     done: bool
     received_s: float
 
+    @classmethod
+    def of(cls, sim_id: str, decoded: DecodedStep, received_s: float) -> StepView:
+        """The view of a record decoded by the fast codecs (one sim's, or one of a step batch's)."""
+        return cls(sim_id, decoded.episode, decoded.step, decoded.observation, decoded.desired_goal, decoded.done,
+                   received_s)  # fmt: skip
+
 
 class StepCodec:
     """Fast checked decode of a sim's step messages and encode of its commands (see module doc)."""
@@ -78,8 +84,7 @@ class StepCodec:
         decoded = self._decoded(message)
         if isinstance(decoded, StepRecord):  # valid, but not in the canonical layout the sim publishes
             raise ContractError("StepRecord", "layout", Violation.BAD_LAYOUT, "does not match the sim's spec")
-        return StepView(self.spec.sim_id, decoded.episode, decoded.step, decoded.observation,
-                        decoded.desired_goal, decoded.done, received_s)  # fmt: skip
+        return StepView.of(self.spec.sim_id, decoded, received_s)
 
     def record(self, message: Float64MultiArray | bytes) -> StepRecord:
         """The full, validated StepRecord: what ``StepRecord.from_msg`` returns, faster."""

@@ -24,7 +24,7 @@ whole. The fast paths are in :mod:`pher_msgs_py.batch_codec`.
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
-from typing import TypeVar
+from typing import Any, TypeVar
 
 import numpy as np
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, MultiArrayLayout
@@ -170,7 +170,8 @@ def decode_commands(
     )  # fmt: skip
 
 
-def is_step_batch(message: Float64MultiArray) -> bool:
-    """True when the first label is prefixed (``<sim>/episode``): a StepBatch, not a plain StepRecord."""
+def is_batch(message: Any) -> bool:
+    """True when every label is prefixed (``<sim>/<segment>``): a step or command batch, not one record (an
+    rclpy or a rosbags ``Float64MultiArray``)."""
     dims = message.layout.dim
-    return bool(dims) and dims[0].label.endswith(SEPARATOR + SEGMENTS[0])
+    return bool(dims) and all(SEPARATOR in dim.label for dim in dims)

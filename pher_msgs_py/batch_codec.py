@@ -47,7 +47,8 @@ class _Layouts:
     def __init__(self, sim_ids: Sequence[str], segments: Sequence[Sequence[tuple[str, int]]], max_layouts: int) -> None:
         self.sim_ids = tuple(sim_ids)
         self._segments = segments
-        self._totals = [sum(size for _, size in s) for s in segments]
+        self.totals = [sum(size for _, size in s) for s in segments]
+        """Doubles per record, per sim."""
         self._by_indices: dict[tuple[int, ...], tuple[LayoutPrefix, tuple[int, ...]]] = {}
         self._by_length: dict[int, list[tuple[LayoutPrefix, tuple[int, ...], tuple[int, ...]]]] = {}
         self._max = max_layouts
@@ -61,7 +62,7 @@ class _Layouts:
             (batch.batch_label(self.sim_ids[i], name), size) for i in indices for name, size in self._segments[i]
         ]
         dims, _expected, total = _layout(labelled)
-        offsets = tuple(np.cumsum([0, *(self._totals[i] for i in indices)])[:-1].tolist())
+        offsets = tuple(np.cumsum([0, *(self.totals[i] for i in indices)])[:-1].tolist())
         entry = (LayoutPrefix(dims, total), offsets)
         if len(self._by_indices) < self._max:
             self._by_indices[indices] = entry
@@ -91,7 +92,6 @@ class RawStepBatchCodec:
             raise ValueError(f"sim ids repeat in {self.sim_ids}")
         self.sizes = {sim_id: sizes for sim_id, sizes in sims}
         self._decoders = [StepDecoder(sizes) for _, sizes in sims]
-        self._record_doubles = [sum(size for _, size in step_segments(sizes)) for _, sizes in sims]
         self._layouts = _Layouts(self.sim_ids, [step_segments(sizes) for _, sizes in sims], max_layouts)
         every = tuple(range(len(sims)))
         self._layouts.get(every)
@@ -112,7 +112,7 @@ class RawStepBatchCodec:
         data = np.frombuffer(raw, dtype=np.float64, offset=len(prefix.data))
         out = []
         for index, offset in zip(indices, offsets, strict=True):
-            decoded = self._decoders[index].decode_data(data[offset : offset + self._record_doubles[index]])
+            decoded = self._decoders[index].decode_data(data[offset : offset + self._layouts.totals[index]])
             if decoded is None:
                 return None
             out.append((index, decoded))
@@ -137,7 +137,6 @@ class RawCommandBatchCodec:
             raise ValueError("a batch serves at least one sim")
         self.sim_ids = tuple(sim_id for sim_id, _ in sims)
         self.action_sizes = {sim_id: size for sim_id, size in sims}
-        self._doubles = [2 + size for _, size in sims]
         self._layouts = _Layouts(self.sim_ids, [command_segments(size) for _, size in sims], max_layouts)
         self._layouts.get(tuple(range(len(sims))))
 
@@ -163,7 +162,7 @@ class RawCommandBatchCodec:
             episode, step = values[offset], values[offset + 1]
             if not (_exact_id(episode) and _exact_id(step)):
                 return None
-            action = np.array(values[offset + 2 : offset + self._doubles[index]], dtype=np.float64)
+            action = np.array(values[offset + 2 : offset + self._layouts.totals[index]], dtype=np.float64)
             out.append((index, int(episode), int(step), action))
         return out
 

@@ -14,13 +14,12 @@ import functools
 import os
 import threading
 import time
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.context import Context
 from rclpy.event_handler import PublisherEventCallbacks
-from rclpy.exceptions import ParameterUninitializedException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -30,10 +29,14 @@ from std_srvs.srv import Trigger
 
 from pher_msgs_py import StepRecord, topics
 from pher_msgs_py.fast_codec import RawCommandCodec, RawStepCodec
+from pher_msgs_py.parameters import string_list
 from pher_sim_node.core import Mode, Outcome, OutcomeKind, SimConfig, SimCore, TimeoutPolicy
 from pher_sim_node.direct import DirectReader
 from pher_sim_node.env_topics import EnvTopics
 from pher_sim_node.requests import RequestQueue
+
+if TYPE_CHECKING:
+    from pher_sim_node.batch_node import SimBatchNode  # imports this module
 
 NODE_NAME = "pher_sim_node"
 IDLE_WAIT_S = 1.0
@@ -88,25 +91,11 @@ def read_parameters(node: Node) -> tuple[SimConfig, dict[str, Any]]:
         first_episode=values["first_episode"],
     )
     extra = {"camera_rate_hz": values["camera_rate_hz"], "diagnostics_period_s": values["diagnostics_period_s"],
-             "tools_rate_hz": values["tools_rate_hz"], "batch_sim_ids": _string_list(node, "batch_sim_ids")}  # fmt: skip
+             "tools_rate_hz": values["tools_rate_hz"], "batch_sim_ids": string_list(node, "batch_sim_ids")}  # fmt: skip
     return config, extra
 
 
-def _string_list(node: Node, name: str) -> list[str]:
-    """A string-array parameter, empty when not given (``-p name:="[a, b]"`` or ``-p name:=a,b``)."""
-    node.declare_parameter(name, Parameter.Type.STRING_ARRAY)
-    try:
-        value = node.get_parameter(name).value
-    except ParameterUninitializedException:
-        return []
-    if value is None:
-        return []
-    if isinstance(value, str):
-        return [v.strip() for v in value.split(",") if v.strip()]
-    return [str(v) for v in value]
-
-
-def create_sim_node(context: Context | None = None) -> Any:
+def create_sim_node(context: Context | None = None) -> SimNode | SimBatchNode:
     """The node the parameters ask for: a :class:`SimNode`, or a ``SimBatchNode`` when ``batch_sim_ids`` is set."""
     node = Node(NODE_NAME, context=context)
     try:

@@ -31,9 +31,9 @@ from std_msgs.msg import Float64MultiArray, String
 from pher_learner_node.learner.episode_assembly import AssembledEpisode, AssemblyCounters, DropReason, EpisodeAssembler
 from pher_msgs_py import ContractError, EnvSpec, SegmentSizes, StepRecord
 from pher_msgs_py.bag import BagError, BagMessage, BagSet, open_bag_set
-from pher_msgs_py.bag.recorder import is_step_topic
+from pher_msgs_py.bag.recorder import is_step_batch_topic, is_step_topic
 from pher_msgs_py.batch import decode_steps
-from pher_msgs_py.topics import sim_id_from_topic, step_batch_topic
+from pher_msgs_py.topics import sim_id_from_topic
 
 STEP_TYPE = "std_msgs/msg/Float64MultiArray"
 SPEC_TYPE = "std_msgs/msg/String"
@@ -77,12 +77,6 @@ def _add_counters(total: AssemblyCounters, part: AssemblyCounters) -> None:
 
 def _is_spec_topic(topic: str) -> bool:
     return sim_id_from_topic(topic) is not None and topic.endswith("/spec")
-
-
-def _is_step_batch_topic(topic: str) -> bool:
-    """Exactly ``/pher/<batch>/step_batch`` (never a per-sim ``/pher/<sim>/step``, which ends otherwise)."""
-    batch_id = sim_id_from_topic(topic)
-    return batch_id is not None and topic == step_batch_topic(batch_id)
 
 
 class _BagStream:
@@ -186,7 +180,7 @@ def episodes_from_bags(
         topics = {t.topic for split in bag_set.splits for t in split.topics}
         spec_topics = {t for t in topics if _is_spec_topic(t)}
         step_topics = {t for t in topics if is_step_topic(t)}
-        batch_topics = {t for t in topics if _is_step_batch_topic(t)}
+        batch_topics = {t for t in topics if is_step_batch_topic(t)}
         first_specs = _first_specs(bag_set, spec_topics)
         if expected_steps is None and first_specs:
             steps: int | None = next(iter(first_specs.values())).max_episode_steps

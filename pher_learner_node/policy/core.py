@@ -191,8 +191,7 @@ class PolicyCore:
         if sim_id not in self.codecs:
             self.counters.rejected[RejectReason.UNKNOWN_SIM] += 1
             return
-        self.on_view(StepView(sim_id, decoded.episode, decoded.step, decoded.observation,
-                              decoded.desired_goal, decoded.done, received_s))  # fmt: skip
+        self.on_view(StepView.of(sim_id, decoded, received_s))
 
     def on_view(self, view: StepView) -> None:
         """Queue a decoded record for acting, hold it, or drop it (see the module docstring)."""

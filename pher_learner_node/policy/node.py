@@ -50,12 +50,13 @@ from rclpy.utilities import ok, try_shutdown
 from std_msgs.msg import Float64MultiArray, String, UInt8MultiArray
 
 from pher_learner_node.config import ConfigError, DDPGConfig, LearnerConfig, MatmulPrecision
-from pher_learner_node.node_support import declare_learner_config, make_executor, stop_on_signals, string_list
+from pher_learner_node.node_support import declare_learner_config, make_executor, stop_on_signals
 from pher_learner_node.policy.core import PolicyCore, PolicyMode, RejectReason
 from pher_learner_node.policy.file import LoadedPolicy, PolicyFileError, load_policy_file
 from pher_learner_node.stack.roles import run_prefix
 from pher_learner_node.step_codec import BatchCodec
 from pher_msgs_py import ContractError, EnvSpec
+from pher_msgs_py.parameters import string_list
 from pher_msgs_py.ros_env import ensure_ros_isolation
 from pher_msgs_py.stack_key import load_stack_key
 from pher_msgs_py.teardown import arm_teardown_watchdog

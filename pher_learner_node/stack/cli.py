@@ -39,7 +39,7 @@ from pher_learner_node.params import add_arguments, overrides_from_args
 from pher_learner_node.stack import roles
 from pher_learner_node.stack.roles import StackRole, sim_base_name
 from pher_learner_node.stack.settings import CONFIG_DIR, SettingsError, StackSettings, resolve
-from pher_learner_node.stack.supervisor import ChildRole, ChildSpec, Supervisor
+from pher_learner_node.stack.supervisor import ArgvFactory, ChildRole, ChildSpec, Supervisor
 from pher_learner_node.train_local import TEST_SEED_OFFSET
 from pher_msgs_py.ros_env import DiscoveryMode, discovery_environment, ensure_ros_isolation
 from pher_msgs_py.stack_key import KEY_FILE_VARIABLE, KEY_VARIABLE, StackKeyError, load_stack_key
@@ -174,11 +174,12 @@ class Stack:
     def _training_sim_specs(self, seed: int, first_index: int = 0) -> list[ChildSpec]:
         out = []
         for name, sim_ids, index in self.sim_processes(first_index):
-            if len(sim_ids) == 1:
-                out.append(ChildSpec(name, ChildRole.SIM, functools.partial(self._sim_argv_at, name, seed + index)))
-            else:
-                argv = functools.partial(self._batch_argv_at, name, sim_ids, seed + index)
-                out.append(ChildSpec(name, ChildRole.SIM, argv))
+            argv: ArgvFactory = (
+                functools.partial(self._sim_argv_at, name, seed + index)
+                if len(sim_ids) == 1
+                else functools.partial(self._batch_argv_at, name, sim_ids, seed + index)
+            )
+            out.append(ChildSpec(name, ChildRole.SIM, argv))
         return out
 
     def _seed_offset(self) -> int:

@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from pher_msgs_py import batch
 from pher_msgs_py.stats import LearnerStats, PolicyStats
 
 INTEGER_LABELS = frozenset(
@@ -149,7 +150,7 @@ def _decode_batch(message: Any, segments: Sequence[Any], data: Sequence[Any]) ->
     records: list[dict[str, Any]] = []
     offset = 0
     for dim in segments:
-        sim_id, separator, name = dim.label.rpartition("/")
+        sim_id, separator, name = dim.label.rpartition(batch.SEPARATOR)
         if not (separator and sim_id and name) or dim.stride != offset or dim.size < 1:
             return None
         if not records or records[-1]["sim"] != sim_id or name in records[-1]:
@@ -164,7 +165,7 @@ def decode_record(message: Any, msgtype: str) -> Any | None:
     (spec) or a weights message; None if not one."""
     if msgtype in ("std_msgs/msg/Float64MultiArray", "std_msgs/msg/Float32MultiArray"):
         dims = list(message.layout.dim)
-        if dims and all("/" in d.label for d in dims):
+        if batch.is_batch(message):
             return _decode_batch(message, dims, message.data)
         return _decode_labelled(message, dims, message.data)
     if msgtype == "std_msgs/msg/String":

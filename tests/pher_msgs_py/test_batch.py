@@ -37,7 +37,7 @@ def test_step_batch_round_trips_and_is_self_describing() -> None:
                                  dict.fromkeys(SIMS, SIZES))  # fmt: skip
     assert [s for s, _ in decoded] == [SIMS[0], SIMS[1], SIMS[1]]
     assert all(same(a, b) for (_, a), (_, b) in zip(entries, decoded, strict=True))
-    assert batch.is_step_batch(message) and not batch.is_step_batch(entries[0][1].to_msg())
+    assert batch.is_batch(message) and not batch.is_batch(entries[0][1].to_msg())
 
 
 def test_a_bad_record_is_named_by_its_sim_and_field() -> None:
