@@ -105,12 +105,15 @@ def bench_pair(
                   "--no-progress", "--no-plot"]  # fmt: skip
     for name, value in flat.items():
         local_argv += [f"--{name}", str(value).lower() if isinstance(value, bool) else str(value)]
-    stack_argv = [sys.executable, str(ROOT / "scripts" / "run_stack.py"), "--env", args.env, "--epochs",
-                  str(args.epochs), "--replay", args.replay, "--seed", str(args.seed), "--num-sims",
-                  str(settings.num_sims), "--out", str(out / "stack"), "--no-progress", "--no-plot",
-                  "--ddpg.matmul_precision", settings.learner_config.ddpg.matmul_precision.value,
-                  "--ddpg.update_path", settings.learner_config.ddpg.update_path.value,
-                  "--train.torch_threads", str(settings.learner_config.train.torch_threads)]  # fmt: skip
+
+    def stack_argv(folder: str, extra: list[str]) -> list[str]:
+        return [sys.executable, str(ROOT / "scripts" / "run_stack.py"), "--env", args.env, "--epochs",
+                str(args.epochs), "--replay", args.replay, "--seed", str(args.seed), "--num-sims",
+                str(settings.num_sims), "--out", str(out / folder), "--no-progress", "--no-plot",
+                "--ddpg.matmul_precision", settings.learner_config.ddpg.matmul_precision.value,
+                "--ddpg.update_path", settings.learner_config.ddpg.update_path.value,
+                "--train.torch_threads", str(settings.learner_config.train.torch_threads), *extra]  # fmt: skip
+
     label = f"{settings.learner_config.ddpg.matmul_precision.value} {settings.learner_config.ddpg.update_path.value}"
     split = settings.learner_config.train.env_processes > 1
     overlapped = settings.learner_config.train.overlap_updates or split
@@ -122,12 +125,11 @@ def bench_pair(
     rates = {}
     runs = [("in-process", local_argv, "in_process")]
     if not overlapped and args.envs_per_process is None:
-        runs.append(("stack", stack_argv, "stack"))
+        runs.append(("stack", stack_argv("stack", []), "stack"))
     elif not overlapped:  # the stack once per K, the first K's run named "stack" (the ratio to in-process)
         for k in args.envs_per_process:
-            argv = [*[a if a != str(out / "stack") else str(out / f"stack_x{k}") for a in stack_argv],
-                    "--envs-per-process", str(k)]  # fmt: skip
-            runs.append(("stack" if k == args.envs_per_process[0] else f"stack x{k}", argv, f"stack_x{k}"))
+            name = "stack" if k == args.envs_per_process[0] else f"stack x{k}"
+            runs.append((name, stack_argv(f"stack_x{k}", ["--envs-per-process", str(k)]), f"stack_x{k}"))
     for name, argv, folder_name in runs:
         process_s = timed(argv, out / f"{folder_name}.log")
         folder = out / folder_name
