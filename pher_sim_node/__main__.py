@@ -1,7 +1,9 @@
 """Entry point: ``python -m pher_sim_node --ros-args -p env_id:=FetchPush-v4 ...`` (console script ``pher-sim-node``).
 
 Exit codes: 0 after SIGINT/SIGTERM (within 2 s, no traceback); 2 for a bad parameter or an unsupported env id
-(one line on stderr naming the problem and, for env ids, listing the supported ones). The ROS teardown runs
+(one line on stderr naming the problem and, for env ids, listing the supported ones); 1 if a worker thread
+died, for example on :class:`~pher_sim_node.outcomes.EnvResetError` (an env that cannot reset; one stderr line names
+it), which a supervisor answers with a respawn. The ROS teardown runs
 under :func:`pher_msgs_py.teardown.arm_teardown_watchdog`: should it hang in the middleware, the process
 still ends with its exit code after 5 s, its log ending with every thread's stack.
 """
@@ -13,6 +15,11 @@ import signal
 import sys
 import threading
 from types import FrameType
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from pher_sim_node.batch_node import SimBatchNode
+    from pher_sim_node.node import SimNode
 
 EXIT_OK = 0
 EXIT_BAD_PARAMETER = 2
@@ -52,6 +59,7 @@ def _run(argv: list[str], stop: threading.Event) -> int:
     sim = None
     executor: SingleThreadedExecutor | None = None
     threads: list[threading.Thread] = []
+    failures: list[BaseException] = []
     code = 1  # the interpreter's status for an exception escaping from here
     try:
         try:
@@ -71,13 +79,14 @@ def _run(argv: list[str], stop: threading.Event) -> int:
         executor.add_node(sim.node)
         threads = [
             threading.Thread(target=spin_executor, args=(sim.node, executor), name="executor", daemon=True),
-            threading.Thread(target=sim.run, name="lockstep", daemon=True),
+            threading.Thread(target=_lockstep, args=(sim, failures), name="lockstep", daemon=True),
         ]
         for thread in threads:
             thread.start()
         while not stop.wait(0.5):
             if not all(thread.is_alive() for thread in threads):
-                print("pher_sim_node: error: a worker thread died", file=sys.stderr)
+                reason = f": {failures[0]}" if failures else ""
+                print(f"pher_sim_node: error: a worker thread died{reason}", file=sys.stderr)
                 code = 1
                 return code
         code = EXIT_OK
@@ -94,6 +103,15 @@ def _run(argv: list[str], stop: threading.Event) -> int:
         if sim is not None:
             sim.destroy()
         context.try_shutdown()
+
+
+def _lockstep(sim: SimNode | SimBatchNode, failures: list[BaseException]) -> None:
+    """The lockstep thread: ``sim.run()``; an exception that ends it is kept for the exit line, then re-raised."""
+    try:
+        sim.run()
+    except BaseException as error:
+        failures.append(error)
+        raise
 
 
 if __name__ == "__main__":

@@ -37,10 +37,12 @@ from std_srvs.srv import Trigger
 
 from pher_msgs_py import ContractError, StepRecord, topics
 from pher_msgs_py.batch_codec import RawCommandBatchCodec, RawStepBatchCodec
-from pher_sim_node.core import Mode, OutcomeKind, Reject, SimConfig, SimCore, reject_of
+from pher_sim_node.config import Mode, SimConfig
+from pher_sim_node.core import SimCore
 from pher_sim_node.direct import DirectReader
 from pher_sim_node.env_topics import EnvTopics
 from pher_sim_node.node import IDLE_WAIT_S, NODE_NAME
+from pher_sim_node.outcomes import PROGRESS, OutcomeKind, Reject, reject_of
 from pher_sim_node.requests import RequestQueue
 
 
@@ -209,7 +211,13 @@ class SimBatchNode:
                 self._handle(message)
             now = time.monotonic()
             if now >= next_tick:
-                self._publish([(j, record) for j, core in enumerate(self.cores) for record in core.tick().records])
+                entries: list[tuple[int, StepRecord]] = []
+                for j, core in enumerate(self.cores):
+                    outcome = core.tick()
+                    if outcome.kind is OutcomeKind.ABANDONED:
+                        self.node.get_logger().error(f"{core.spec.sim_id}: {outcome.detail}", throttle_duration_sec=1.0)
+                    entries.extend((j, record) for record in outcome.records)
+                self._publish(entries)
                 next_tick = max(next_tick + period, now)
 
     def _handle(self, raw: bytes) -> set[int]:
@@ -227,8 +235,12 @@ class SimBatchNode:
         applied: set[int] = set()
         for index, episode, step, action in commands:
             outcome = self.cores[index].handle_decoded(episode, step, action)
-            if outcome.kind is OutcomeKind.APPLIED:
+            if outcome.kind in PROGRESS:
                 applied.add(index)
+            if outcome.kind is OutcomeKind.ABANDONED:
+                self.node.get_logger().error(
+                    f"{self.cores[index].spec.sim_id}: {outcome.detail}", throttle_duration_sec=1.0
+                )
             elif outcome.kind is OutcomeKind.REJECTED:
                 reject = outcome.reject.value if outcome.reject is not None else "error"
                 self.node.get_logger().warning(

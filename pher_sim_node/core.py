@@ -26,6 +26,13 @@ times, then closes the episode with a *timeout record* ``(e, k+1)``: the env is 
 was applied); ``reward`` is ``compute_reward(achieved_goal, desired_goal, {})`` of that unchanged state;
 ``is_success`` is 0; ``terminated`` 0, ``truncated`` 1. Then it resets to ``(e+1, 0)``.
 
+Env failures: if ``env.step`` raises, or returns what no record may carry (a NaN or inf observation, goal or
+reward), the transition is lost and the env's state is suspect. The core then *abandons* the episode, as a reset
+request would: no closing record, no record ``(e, k+1)``, the failure counted (``env_failures``) and described in
+the outcome, and the env reset to ``(e+1, 0)``, which is yielded. Episodes ``< e`` and the other envs of a batch are
+untouched; the learner drops ``e`` as incomplete. A reset that fails (raises or yields a non-finite record) is
+:class:`EnvResetError`: the sim cannot go on, and its node ends so that a supervisor respawns it.
+
 Free-running mode (``tick`` at a fixed rate): each tick applies the held action (zeros at each episode
 start) to the current step. A command is accepted (held) if it is valid and ``ce == e``,
 ``last accepted step < ck <= k``; ``ck`` equal to the last accepted step is ``DUPLICATE``, older ``STALE``,
@@ -34,11 +41,9 @@ later or another episode ahead ``EARLY``.
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field, replace
-from enum import Enum
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -48,155 +53,9 @@ from std_msgs.msg import Float64MultiArray
 from pher_msgs_py import ContractError, EnvSpec, JointCommand, StepRecord, Violation
 from pher_msgs_py.fast_codec import CommandDecoder
 from pher_msgs_py.labelled import FloatArray
-from pher_msgs_py.topics import check_sim_id
 from pher_sim_node import envs
-
-
-class Mode(Enum):
-    """How the sim advances."""
-
-    LOCKSTEP = "lockstep"
-    """One env step per valid command for the current (episode, step). The default, for learning."""
-    FREE_RUNNING = "free_running"
-    """One env step per tick at ``rate_hz``, holding the last accepted action. For real-time demos."""
-
-
-class TimeoutPolicy(Enum):
-    """What the lockstep sim does after ``step_timeout_s`` without a valid command."""
-
-    REPUBLISH = "republish"
-    """Re-send the current record, forever: a vanished client leaves the sim waiting (the default)."""
-    TRUNCATE = "truncate"
-    """Re-send it ``max_timeout_republish`` times, then close the episode with a timeout record."""
-
-
-class Reject(Enum):
-    """Why a command was not applied (one counter each)."""
-
-    STALE = "stale"
-    EARLY = "early"
-    DUPLICATE = "duplicate"
-    WRONG_SIZE = "wrong_size"
-    NON_FINITE = "non_finite"
-    OUT_OF_RANGE = "out_of_range"
-    MALFORMED = "malformed"
-
-
-class OutcomeKind(Enum):
-    APPLIED = "applied"
-    """The env was stepped (lockstep command, free-running tick, or timeout truncation)."""
-    ACCEPTED = "accepted"
-    """Free-running: the action is now held for the next tick."""
-    REJECTED = "rejected"
-    REPUBLISHED = "republished"
-
-
-@dataclass(frozen=True)
-class Outcome:
-    """Result of one input: what happened, and the records to publish, in order."""
-
-    kind: OutcomeKind
-    records: tuple[StepRecord, ...] = ()
-    reject: Reject | None = None
-    detail: str = ""
-
-
-@dataclass(frozen=True)
-class SimConfig:
-    """Parameters of one simulator instance (mirrored 1:1 by the node's ROS parameters)."""
-
-    env_id: str
-    """A supported gymnasium-robotics goal env id (see :mod:`pher_sim_node.envs`)."""
-    sim_id: str = ""
-    """Namespace token ``/pher/<sim_id>``; empty derives it from env_id (``FetchPush-v4`` → ``fetch_push_0``)."""
-    seed: int = 0
-    """Seed of the first reset; later resets continue the env's RNG."""
-    mode: Mode = Mode.LOCKSTEP
-    """Lockstep (default) or free-running."""
-    step_timeout_s: float = 1.0
-    """Lockstep: seconds without a valid command before the timeout policy acts; 0 disables timeouts."""
-    timeout_policy: TimeoutPolicy = TimeoutPolicy.REPUBLISH
-    """What a timeout does (see :class:`TimeoutPolicy`)."""
-    max_timeout_republish: int = 10
-    """TRUNCATE: republishes of one step before the episode is closed as truncated."""
-    max_episode_steps: int = 0
-    """Time limit of an episode; 0 keeps the env's registered limit."""
-    rate_hz: float = 25.0
-    """Free-running: steps per second (25 Hz = real time for dt = 0.04 s)."""
-    render_size: tuple[int, int] | None = None
-    """``(width, height)`` of offscreen camera images; None disables rendering."""
-    first_episode: int = 0
-    """Id of the first episode (a respawned sim starts at a fresh range, so episode ids never repeat)."""
-    batch: str = ""
-    """The batch process stepping this env (announced in the spec, :mod:`pher_msgs_py.batch`); "" for a sim of its own."""
-
-    def __post_init__(self) -> None:
-        envs.check_env_id(self.env_id)
-        if not self.sim_id:
-            object.__setattr__(self, "sim_id", envs.default_sim_id(self.env_id))
-        check_sim_id(self.sim_id)
-        if self.batch:
-            check_sim_id(self.batch)
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or not 0 <= self.seed < 2**32:
-            raise ValueError(f"SimConfig.seed must be an int in [0, 2**32), got {self.seed!r}")
-        if not (math.isfinite(self.step_timeout_s) and self.step_timeout_s >= 0):
-            raise ValueError(f"SimConfig.step_timeout_s must be >= 0, got {self.step_timeout_s!r}")
-        if self.max_timeout_republish < 0:
-            raise ValueError(f"SimConfig.max_timeout_republish must be >= 0, got {self.max_timeout_republish}")
-        if self.max_episode_steps < 0:
-            raise ValueError(
-                f"SimConfig.max_episode_steps must be >= 0 (0 = env default), got {self.max_episode_steps}"
-            )
-        if not (math.isfinite(self.rate_hz) and self.rate_hz > 0):
-            raise ValueError(f"SimConfig.rate_hz must be > 0, got {self.rate_hz!r}")
-        if isinstance(self.first_episode, bool) or not 0 <= self.first_episode < 2**53:
-            raise ValueError(f"SimConfig.first_episode must be an int in [0, 2**53), got {self.first_episode!r}")
-        if self.render_size is not None and (min(self.render_size) < 1 or len(self.render_size) != 2):
-            raise ValueError(f"SimConfig.render_size must be (width, height) >= 1, got {self.render_size}")
-
-
-_VIOLATION_REJECT = {
-    Violation.WRONG_SIZE: Reject.WRONG_SIZE,
-    Violation.NON_FINITE: Reject.NON_FINITE,
-}
-
-
-def reject_of(error: ContractError) -> Reject:
-    """Map a decoding error onto a counter (an out-of-range *action* is OUT_OF_RANGE, a negative id MALFORMED)."""
-    if error.violation is Violation.OUT_OF_RANGE and error.field == "action":
-        return Reject.OUT_OF_RANGE
-    return _VIOLATION_REJECT.get(error.violation, Reject.MALFORMED)
-
-
-@dataclass
-class Counters:
-    """Monotone counters, published on /diagnostics."""
-
-    applied: int = 0
-    accepted: int = 0
-    episodes: int = 0
-    timeouts: int = 0
-    republished: int = 0
-    timeout_truncations: int = 0
-    resets_requested: int = 0
-    rejected: dict[Reject, int] = field(default_factory=lambda: dict.fromkeys(Reject, 0))
-    physics_cpu_s: float = 0.0
-    """Thread CPU time spent in ``env.step`` and ``env.reset`` (``time.thread_time``), so that a benchmark can
-    subtract the physics from the process's CPU over the same steps. Not a count: not in :meth:`as_dict`."""
-
-    def as_dict(self) -> dict[str, int]:
-        values = {
-            "commands_applied": self.applied,
-            "commands_accepted": self.accepted,
-            "episodes_started": self.episodes,
-            "timeouts": self.timeouts,
-            "republished": self.republished,
-            "timeout_truncations": self.timeout_truncations,
-            "resets_requested": self.resets_requested,
-        }
-        values.update({f"rejected_{kind.value}": count for kind, count in self.rejected.items()})
-        values["rejected_total"] = sum(self.rejected.values())
-        return values
+from pher_sim_node.config import Mode, SimConfig, TimeoutPolicy
+from pher_sim_node.outcomes import Counters, EnvResetError, Outcome, OutcomeKind, Reject, reject_of
 
 
 class SimCore:
@@ -242,6 +101,8 @@ class SimCore:
         self._consecutive_timeouts = 0
         self._held_action: FloatArray = self._zero_action
         self._last_accepted_step = -1
+        self.last_failure = ""
+        """The last env failure, ``"<step address>: <exception type>: <message>"``; "" if none."""
         self.current: StepRecord = self._reset()
 
     # ---- episode life cycle -------------------------------------------------------------------------
@@ -257,18 +118,24 @@ class SimCore:
         return self._reset()
 
     def _reset(self) -> StepRecord:
+        """Reset the env to episode ``e+1``, step 0; :class:`EnvResetError` if the env cannot."""
         seed, self._pending_seed = self._pending_seed, None
         if seed is not None:
             self.spec = replace(self.spec, seed=seed)
         start = time.thread_time()
-        observation, info = self.env.reset(seed=seed)
-        self.counters.physics_cpu_s += time.thread_time() - start
-        self._episode += 1
+        try:
+            observation, info = self.env.reset(seed=seed)
+            self._episode += 1
+            record = self._record(0, observation, self._zero_action, 0.0, False, False, info)
+        except Exception as error:
+            raise EnvResetError(f"{self.config.sim_id}: env.reset failed: {type(error).__name__}: {error}") from error
+        finally:
+            self.counters.physics_cpu_s += time.thread_time() - start
         self.counters.episodes += 1
         self._consecutive_timeouts = 0
         self._held_action = self._zero_action
         self._last_accepted_step = -1
-        self.current = self._record(0, observation, self._zero_action, 0.0, False, False, info)
+        self.current = record
         return self.current
 
     def _record(
@@ -294,16 +161,30 @@ class SimCore:
             is_success=bool(float(info.get("is_success", 0.0)) == 1.0),
         )
 
-    def _apply(self, action: FloatArray) -> tuple[StepRecord, ...]:
+    def _apply(self, action: FloatArray) -> Outcome:
+        """Step the env once: APPLIED with record ``(e, k+1)`` (and ``(e+1, 0)`` if it closes the episode), or,
+        if the env fails, ABANDONED with ``(e+1, 0)``."""
+        step = self.current.step
         start = time.thread_time()
-        observation, reward, terminated, truncated, info = self.env.step(action)
+        try:
+            observation, reward, terminated, truncated, info = self.env.step(action)
+            record = self._record(step + 1, observation, action, float(reward), terminated, truncated, info)
+        except Exception as error:  # MuJoCo, the env's Python, or the record's finiteness check
+            self.counters.physics_cpu_s += time.thread_time() - start
+            return self._abandon(error)
         self.counters.physics_cpu_s += time.thread_time() - start
         self.sim_time_s += self.spec.dt
         self.counters.applied += 1
-        self._last_applied = (self._episode, self.current.step)
+        self._last_applied = (self._episode, step)
         self._consecutive_timeouts = 0
-        record = self._record(self.current.step + 1, observation, action, float(reward), terminated, truncated, info)
-        return self._advance(record)
+        return Outcome(OutcomeKind.APPLIED, self._advance(record))
+
+    def _abandon(self, error: Exception) -> Outcome:
+        """The env failed on the step from ``(e, k)``: count it, reset to ``(e+1, 0)`` (module docstring)."""
+        self.counters.env_failures += 1
+        self.last_failure = f"({self._episode}, {self.current.step}): {type(error).__name__}: {error}"
+        detail = f"env failed on the step from {self.last_failure}; episode {self._episode} abandoned"
+        return Outcome(OutcomeKind.ABANDONED, (self._reset(),), detail=detail)
 
     def _advance(self, record: StepRecord) -> tuple[StepRecord, ...]:
         if record.done:
@@ -352,7 +233,7 @@ class SimCore:
         if self.config.mode is Mode.FREE_RUNNING:
             return self._hold(action, address, current)
         if address == current:
-            return Outcome(OutcomeKind.APPLIED, self._apply(action))
+            return self._apply(action)
         if address == self._last_applied:
             return self._rejected(Reject.DUPLICATE, f"command for {address} was already applied")
         if address < current:
@@ -378,7 +259,7 @@ class SimCore:
 
     def tick(self) -> Outcome:
         """Free-running: step once with the held action."""
-        return Outcome(OutcomeKind.APPLIED, self._apply(self._held_action))
+        return self._apply(self._held_action)
 
     def on_timeout(self) -> Outcome:
         """No valid command for ``step_timeout_s``: republish, or (TRUNCATE, after N republishes) truncate."""

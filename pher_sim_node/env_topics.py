@@ -79,14 +79,19 @@ class EnvTopics:
 
     def status(self, node_name: str, note: str = "") -> DiagnosticStatus:
         """This env's ``/diagnostics`` status (``hardware_id`` = sim id): the core's counters, the current
-        episode and step, and the physics thread CPU (``physics_cpu_s``)."""
+        episode and step, and the physics thread CPU (``physics_cpu_s``). Level WARN once the env has failed
+        (``env_failures`` > 0), the message then naming the last failure."""
         core = self.core
         sim_id = core.spec.sim_id
+        message = f"{core.config.mode.value} episode {core.current.episode} step {core.current.step}{note}"
+        failures = core.counters.env_failures
+        if failures:
+            message += f"; {failures} env failure{'s' if failures > 1 else ''}, last at {core.last_failure}"
         status = DiagnosticStatus(
-            level=DiagnosticStatus.OK,
+            level=DiagnosticStatus.WARN if failures else DiagnosticStatus.OK,
             name=f"{node_name}: {sim_id}",
             hardware_id=sim_id,
-            message=f"{core.config.mode.value} episode {core.current.episode} step {core.current.step}{note}",
+            message=message,
         )
         values = dict(core.counters.as_dict())
         values.update(episode=core.current.episode, step=core.current.step)

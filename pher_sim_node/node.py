@@ -30,9 +30,11 @@ from std_srvs.srv import Trigger
 from pher_msgs_py import StepRecord, topics
 from pher_msgs_py.fast_codec import RawCommandCodec, RawStepCodec
 from pher_msgs_py.parameters import string_list
-from pher_sim_node.core import Mode, Outcome, OutcomeKind, SimConfig, SimCore, TimeoutPolicy
+from pher_sim_node.config import Mode, SimConfig, TimeoutPolicy
+from pher_sim_node.core import SimCore
 from pher_sim_node.direct import DirectReader
 from pher_sim_node.env_topics import EnvTopics
+from pher_sim_node.outcomes import PROGRESS, EnvResetError, Outcome, OutcomeKind
 from pher_sim_node.requests import RequestQueue
 
 if TYPE_CHECKING:
@@ -219,7 +221,7 @@ class SimNode:
                 self.topics.publish_pending_tools(time.monotonic())  # idle: the latest state, skipped by the rate limit
             while (message := reader.take()) is not None:
                 outcome = self._handle(message)
-                progressed |= outcome.kind is OutcomeKind.APPLIED
+                progressed |= outcome.kind in PROGRESS
             if deadline is None:
                 continue
             now = time.monotonic()
@@ -241,7 +243,10 @@ class SimNode:
                 self._handle(message)
             now = time.monotonic()
             if now >= next_tick:
-                self._publish_records(self.core.tick().records)
+                outcome = self.core.tick()
+                if outcome.kind is OutcomeKind.ABANDONED:
+                    self.node.get_logger().error(outcome.detail, throttle_duration_sec=1.0)
+                self._publish_records(outcome.records)
                 next_tick = max(next_tick + period, now)
 
     def _handle(self, raw: bytes) -> Outcome:
@@ -252,13 +257,18 @@ class SimNode:
                 outcome = self.core.handle_decoded(*decoded)
             else:
                 outcome = self.core.handle_command(deserialize_message(raw, Float64MultiArray))
+        except EnvResetError:
+            raise  # the env cannot reset: the node ends, and a supervisor respawns it
         except Exception as error:  # defensive: no input may crash the node
             self.node.get_logger().error(f"command handling failed: {type(error).__name__}: {error}")
             return Outcome(OutcomeKind.REJECTED, detail=str(error))
         if outcome.kind is OutcomeKind.REJECTED:
             reject = outcome.reject.value if outcome.reject is not None else "error"
             self.node.get_logger().warning(f"rejected command ({reject}): {outcome.detail}", throttle_duration_sec=1.0)
-        elif outcome.records:
+            return outcome
+        if outcome.kind is OutcomeKind.ABANDONED:
+            self.node.get_logger().error(outcome.detail, throttle_duration_sec=1.0)
+        if outcome.records:
             self._publish_records(outcome.records)
         return outcome
 

@@ -14,6 +14,8 @@ from dataclasses import dataclass, field
 
 from std_srvs.srv import Trigger
 
+from pher_sim_node.outcomes import EnvResetError
+
 
 @dataclass
 class Request:
@@ -48,7 +50,11 @@ class RequestQueue:
         return request
 
     def serve(self) -> bool:
-        """Run every queued request (an exception becomes its error, never the loop's); True if any ran."""
+        """Run every queued request; True if any ran.
+
+        An exception becomes the request's error, never the loop's, except :class:`EnvResetError` (a reset that the
+        env could not do): the request is answered with it, and it is raised on, since the sim cannot go on.
+        """
         served = False
         while True:
             try:
@@ -57,6 +63,10 @@ class RequestQueue:
                 return served
             try:
                 request.result = request.action()
+            except EnvResetError as error:
+                request.error = f"{type(error).__name__}: {error}"
+                request.done.set()
+                raise
             except Exception as error:  # a request must never kill the loop
                 request.error = f"{type(error).__name__}: {error}"
             request.done.set()

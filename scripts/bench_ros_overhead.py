@@ -120,7 +120,8 @@ def raw_step_cpu_s(env_id: str, steps: int, tensors: dict[str, Any], seed: int) 
     from pher_learner_node.config import LearnerConfig
     from pher_learner_node.policy.core import PolicyCore, PolicyMode
     from pher_msgs_py import WeightsPayload
-    from pher_sim_node.core import SimConfig, SimCore
+    from pher_sim_node.config import SimConfig
+    from pher_sim_node.core import SimCore
 
     core = SimCore(SimConfig(env_id=env_id, seed=seed))  # only its env is stepped here, by hand
     env = core.env

@@ -10,7 +10,9 @@ import pytest
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from pher_msgs_py import JointCommand, StepRecord
-from pher_sim_node.core import Mode, OutcomeKind, Reject, SimConfig, SimCore, TimeoutPolicy
+from pher_sim_node.config import Mode, SimConfig, TimeoutPolicy
+from pher_sim_node.core import SimCore
+from pher_sim_node.outcomes import OutcomeKind, Reject
 
 ENV_ID = "FetchReach-v4"
 EPISODE_STEPS = 4

@@ -9,7 +9,8 @@ import pytest
 
 from pher_msgs_py import EnvSpec, SegmentSizes
 from pher_sim_node import envs
-from pher_sim_node.core import SimConfig, SimCore
+from pher_sim_node.config import SimConfig
+from pher_sim_node.core import SimCore
 
 REQUIRED = [
     "FetchReach-v4",

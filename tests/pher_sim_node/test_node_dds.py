@@ -441,7 +441,7 @@ def _gl_works() -> str | None:
         [
             sys.executable,
             "-c",
-            "from pher_sim_node.core import SimCore, SimConfig;"
+            "from pher_sim_node.config import SimConfig; from pher_sim_node.core import SimCore;"
             "SimCore(SimConfig('FetchReach-v4', render_size=(32, 24))).render()",
         ],
         capture_output=True,

@@ -1,0 +1,93 @@
+"""Env failures in real pher_sim_node processes (real DDS, real MuJoCo, a fault injected by faults.py).
+
+Regression for: a failed ``env.step`` (or a NaN observation) in a batch process killed its lockstep thread, and
+with it the open episode of every env of the process; in a single sim it desynchronized the stream from the env.
+Now the failed env abandons its episode and starts the next one, the others go on, and only an env that cannot
+reset ends its process (exit 1, one stderr line), for the supervisor to respawn.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from typing import Any
+
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from std_msgs.msg import Float64MultiArray
+
+from pher_msgs_py import JointCommand, StepRecord, topics
+from tests.harness.processes import NodeProcess, spin_until, wait_for_publishers
+from tests.pher_sim_node.test_batch_node_dds import SIMS, BatchClient
+
+pytestmark = [pytest.mark.dds, pytest.mark.timeout(120)]
+FAULTY = 1
+"""The env of the batch whose third step fails."""
+
+
+def start_faulty(spawn: Any, name: str, fault: str, parameters: dict[str, object]) -> NodeProcess:
+    args = [sys.executable, "-m", "tests.pher_sim_node.faults", "--ros-args", "-p", "env_id:=FetchReach-v4"]
+    for key, value in parameters.items():
+        args += ["-p", f"{key}:={value}"]
+    return spawn(args, name, env=dict(os.environ, PHER_TEST_FAULT=fault))  # type: ignore[no-any-return]
+
+
+def test_a_failed_env_of_a_batch_abandons_its_episode_and_the_others_go_on(spawn: Any, ros_node: Any) -> None:
+    process = start_faulty(spawn, "bat_f0", f"{FAULTY}:3:raise_after",
+                           {"sim_id": "bat_f0", "batch_sim_ids": f"[{','.join(SIMS)}]", "diagnostics_period_s": 0.2})  # fmt: skip
+    wait_for_publishers(ros_node, [topics.step_batch_topic("bat_f0")], 60.0, [process])
+    client = BatchClient(ros_node, "bat_f0", SIMS)
+    levels: dict[str, tuple[int, str]] = {}
+
+    def on_diagnostics(message: DiagnosticArray) -> None:
+        for status in message.status:
+            levels[status.hardware_id] = (int.from_bytes(status.level, "little"), status.message)
+
+    ros_node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS_TOPIC, on_diagnostics, 10)
+    client.ready(60.0)
+    seen: dict[int, list[tuple[int, int]]] = {j: [] for j in range(len(SIMS))}
+    for _round in range(6):
+        while True:  # the next batch that moves an env (the matched-subscriber republish of step 0 may come twice)
+            records = client.next_batch()
+            fresh = [(i, d) for i, d in records if (d.episode, d.step) not in seen[i]]
+            if fresh:
+                break
+        for index, decoded in fresh:
+            seen[index].append((decoded.episode, decoded.step))
+        if _round < 5:
+            client.answer(records, {j: np.zeros(4) for j in range(len(SIMS))})
+    steps = [(0, k) for k in range(6)]
+    assert seen == {0: steps, FAULTY: [(0, 0), (0, 1), (0, 2), (1, 0), (1, 1), (1, 2)], 2: steps}
+    assert process.returncode is None, process.log()
+    assert spin_until(ros_node, lambda: client.diagnostics.get(SIMS[FAULTY], {}).get("env_failures") == "1"
+                      and SIMS[FAULTY] in levels and SIMS[0] in levels, 10.0), levels  # fmt: skip
+    assert [client.diagnostics[sim]["env_failures"] for sim in SIMS] == ["0", "1", "0"]
+    level, message = levels[SIMS[FAULTY]]
+    assert level == int.from_bytes(DiagnosticStatus.WARN, "little"), message
+    assert "1 env failure, last at (0, 2): InjectedFaultError" in message
+    assert levels[SIMS[0]][0] == int.from_bytes(DiagnosticStatus.OK, "little")
+    assert "episode 0 abandoned" in process.log()
+
+
+def test_a_sim_whose_env_cannot_reset_after_a_failure_exits_1_naming_it(spawn: Any, ros_node: Any) -> None:
+    process = start_faulty(spawn, "fail_reset", "0:2:raise_before:resets_fail", {"sim_id": "fail_reset"})
+    wait_for_publishers(ros_node, [topics.step_topic("fail_reset")], 60.0, [process])
+    records: list[StepRecord] = []
+    ros_node.create_subscription(Float64MultiArray, topics.step_topic("fail_reset"),
+                                 lambda m: records.append(StepRecord.from_msg(m)), topics.STEP_QOS)  # fmt: skip
+    publisher = ros_node.create_publisher(Float64MultiArray, topics.command_topic("fail_reset"), topics.COMMAND_QOS)
+    answered: set[tuple[int, int]] = set()
+
+    def answer_and_check() -> bool:
+        for record in records:
+            if (record.episode, record.step) not in answered:
+                answered.add((record.episode, record.step))
+                publisher.publish(JointCommand(record.episode, record.step, np.zeros(4)).to_msg())
+        return process.returncode is not None
+
+    assert spin_until(ros_node, answer_and_check, 30.0), "the sim did not end"
+    assert process.returncode == 1
+    assert sorted(answered) == [(0, 0), (0, 1)], "step (0, 1)'s command failed; nothing followed"
+    log = process.log()
+    assert "pher_sim_node: error: a worker thread died: fail_reset: env.reset failed: InjectedFaultError" in log, log
