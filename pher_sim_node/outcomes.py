@@ -12,6 +12,9 @@ from enum import Enum
 
 from pher_msgs_py import ContractError, StepRecord, Violation
 
+ENV_FAILURES_KEY = "env_failures"
+"""The ``/diagnostics`` key of :attr:`Counters.env_failures` (read by run_stack's monitor)."""
+
 
 class Reject(Enum):
     """Why a command was not applied (one counter each)."""
@@ -94,7 +97,7 @@ class Counters:
             "republished": self.republished,
             "timeout_truncations": self.timeout_truncations,
             "resets_requested": self.resets_requested,
-            "env_failures": self.env_failures,
+            ENV_FAILURES_KEY: self.env_failures,
         }
         values.update({f"rejected_{kind.value}": count for kind, count in self.rejected.items()})
         values["rejected_total"] = sum(self.rejected.values())

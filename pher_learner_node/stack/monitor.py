@@ -7,7 +7,9 @@ child, the learner writes its checkpoint, process groups are killed).
 
 It also reads /diagnostics: every node's "dropped messages" status (:mod:`pher_msgs_py.drops`), the last
 one of each process, summed per node over its respawns, is the outcome's ``dropped_messages``
-(node → topic → messages never received; the recorder's include what it missed while it was down).
+(node → topic → messages never received; the recorder's include what it missed while it was down). And each
+sim's status carries its ``env_failures`` (docs/sim_node.md, *Env failures*): every new one is printed with the
+status message that names it, and the outcome's ``env_failures`` is sim → failures, over its respawns.
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ from collections.abc import Iterator, Mapping
 from typing import Any
 
 import rclpy
-from diagnostic_msgs.msg import DiagnosticArray
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -41,6 +43,7 @@ from pher_msgs_py.topics import (
     POLICY_STATS_TOPIC,
     STATS_QOS,
 )
+from pher_sim_node.outcomes import ENV_FAILURES_KEY
 
 
 def sum_drops(latest: dict[tuple[str, str], dict[str, int]]) -> dict[str, dict[str, int]]:
@@ -51,6 +54,40 @@ def sum_drops(latest: dict[tuple[str, str], dict[str, int]]) -> dict[str, dict[s
         for topic, n in counts.items():
             node_total[topic] = node_total.get(topic, 0) + n
     return total
+
+
+def env_failures_from_status(status: DiagnosticStatus) -> int | None:
+    """A sim's ``env_failures`` count from its ``/diagnostics`` status; None for any other status."""
+    value = next((kv.value for kv in status.values if kv.key == ENV_FAILURES_KEY), None)
+    return int(value) if value is not None and value.isdigit() else None
+
+
+class EnvFailureTally:
+    """Each sim's env failures over all its processes, from its ``/diagnostics`` reports.
+
+    A sim's counter is monotone within a process and restarts at 0 in a respawned one, so a report below the
+    last one banks the last one: total = banked + latest. (Failures after a process's last report, less than a
+    diagnostics period before it died, are not seen.)
+    """
+
+    def __init__(self) -> None:
+        self._banked: dict[str, int] = {}
+        self._latest: dict[str, int] = {}
+
+    def observe(self, sim_id: str, count: int) -> int:
+        """Record a report of ``count``; returns the failures new since the sim's last report."""
+        latest = self._latest.get(sim_id, 0)
+        if count < latest:  # a new process
+            self._banked[sim_id] = self._banked.get(sim_id, 0) + latest
+            latest = 0
+        self._latest[sim_id] = count
+        return count - latest
+
+    def totals(self) -> dict[str, int]:
+        """sim id → failures, for the sims that had any."""
+        sims = sorted(set(self._banked) | set(self._latest))
+        totals = {sim: self._banked.get(sim, 0) + self._latest.get(sim, 0) for sim in sims}
+        return {sim: n for sim, n in totals.items() if n}
 
 
 @contextlib.contextmanager
@@ -119,12 +156,19 @@ def _monitor(
             progress.policy = PolicyStats.from_msg(message)
 
     drops: dict[tuple[str, str], dict[str, int]] = {}
+    env_failures = EnvFailureTally()
 
     def on_diagnostics(message: DiagnosticArray) -> None:
         for status in message.status:
             parsed = drops_from_status(status)
             if parsed is not None:
                 drops[(parsed[0], status.hardware_id)] = parsed[1]
+                continue
+            failures = env_failures_from_status(status)
+            if failures is not None and env_failures.observe(status.hardware_id, failures):
+                progress.write(
+                    f"run_stack: env failure in {status.hardware_id}, its episode abandoned: {status.message}"
+                )
 
     node.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, on_diagnostics, 100)
     node.create_subscription(Float64MultiArray, LEARNER_STATS_TOPIC, on_learner, STATS_QOS)
@@ -190,6 +234,7 @@ def _monitor(
         "policy_weights_rejected": progress.policy.weights_rejected if progress.policy else 0,
         "episodes_per_host": dict(sorted(episodes_per_host.items())),
         "dropped_messages": sum_drops(drops),
+        "env_failures": env_failures.totals(),
     }
     if failed:
         outcome["failed"] = failed
