@@ -5,5 +5,6 @@
 - :mod:`pher_sim_node.core`: the ROS-free lockstep state machine (:class:`~pher_sim_node.core.SimCore`).
 - :mod:`pher_sim_node.outcomes`: what one input did (rejections, outcomes, counters, env failures).
 - :mod:`pher_sim_node.node`: the thin rclpy node (``python -m pher_sim_node``).
+- :mod:`pher_sim_node.batch_node`: several envs in one process; :mod:`pher_sim_node.shell`: what both nodes share.
 - :mod:`pher_sim_node.gym_client`: :class:`~pher_sim_node.gym_client.RosGoalEnv`, a gymnasium env over ROS.
 """

@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import functools
 import os
-import threading
 import time
 from dataclasses import replace
 from typing import Any
@@ -37,13 +36,14 @@ from std_srvs.srv import Trigger
 
 from pher_msgs_py import ContractError, StepRecord, topics
 from pher_msgs_py.batch_codec import RawCommandBatchCodec, RawStepBatchCodec
-from pher_sim_node.config import Mode, SimConfig
+from pher_sim_node.config import SimConfig
 from pher_sim_node.core import SimCore
 from pher_sim_node.direct import DirectReader
 from pher_sim_node.env_topics import EnvTopics
 from pher_sim_node.node import IDLE_WAIT_S, NODE_NAME
-from pher_sim_node.outcomes import PROGRESS, OutcomeKind, Reject, reject_of
+from pher_sim_node.outcomes import PROGRESS, Reject, reject_of
 from pher_sim_node.requests import RequestQueue
+from pher_sim_node.shell import SimShell
 
 
 def batch_configs(config: SimConfig, sim_ids: list[str]) -> list[SimConfig]:
@@ -58,12 +58,12 @@ def batch_configs(config: SimConfig, sim_ids: list[str]) -> list[SimConfig]:
     return [replace(config, sim_id=sim_id, seed=config.seed + j, batch=batch_id) for j, sim_id in enumerate(sim_ids)]
 
 
-class SimBatchNode:
+class SimBatchNode(SimShell):
     """N envs behind one step batch and one command batch; ``run()`` blocks until ``stop()``."""
 
     def __init__(self, node: Node, config: SimConfig, extra: dict[str, Any]) -> None:
-        self.node = node
-        self.config, self.extra = config, extra
+        super().__init__(node, config)
+        self.extra = extra
         self.batch_id = config.sim_id
         self.cores: list[SimCore] = []
         try:
@@ -94,7 +94,6 @@ class SimBatchNode:
         node.add_on_set_parameters_callback(self._on_set_parameters)
         node.create_timer(extra["diagnostics_period_s"], self._publish_diagnostics)
         self.requests = RequestQueue(self.reader.wake)
-        self._stopping = threading.Event()
         node.get_logger().info(
             f"{config.env_id} x{len(self.cores)} as /pher/{self.batch_id} ({', '.join(self.sim_ids)}; "
             f"{config.mode.value}, seeds {config.seed}..{config.seed + len(self.cores) - 1}, "
@@ -155,18 +154,9 @@ class SimBatchNode:
         array.header.stamp = self.node.get_clock().now().to_msg()
         self.diagnostics_pub.publish(array)
 
-    # ---- lockstep thread ----------------------------------------------------------------------------
-    def run(self) -> None:
-        """The lockstep (or free-running) loop; returns after ``stop()``."""
+    # ---- lockstep thread (SimShell) -----------------------------------------------------------------
+    def _publish_current(self) -> None:
         self._publish([(j, core.current) for j, core in enumerate(self.cores)])
-        if self.config.mode is Mode.FREE_RUNNING:
-            self._run_free()
-        else:
-            self._run_lockstep()
-
-    def stop(self) -> None:
-        self._stopping.set()
-        self.reader.wake()
 
     def _run_lockstep(self) -> None:
         timeout_s = self.config.step_timeout_s
@@ -200,25 +190,13 @@ class SimBatchNode:
                     deadlines[j] = now + timeout_s
                 self._publish(entries)
 
-    def _run_free(self) -> None:
-        period = 1.0 / self.config.rate_hz
-        next_tick = time.monotonic() + period
-        reader = self.reader
-        while not self._stopping.is_set():
-            reader.wait(max(0.0, next_tick - time.monotonic()))
-            self.requests.serve()
-            while (message := reader.take()) is not None:
-                self._handle(message)
-            now = time.monotonic()
-            if now >= next_tick:
-                entries: list[tuple[int, StepRecord]] = []
-                for j, core in enumerate(self.cores):
-                    outcome = core.tick()
-                    if outcome.kind is OutcomeKind.ABANDONED:
-                        self.node.get_logger().error(f"{core.spec.sim_id}: {outcome.detail}", throttle_duration_sec=1.0)
-                    entries.extend((j, record) for record in outcome.records)
-                self._publish(entries)
-                next_tick = max(next_tick + period, now)
+    def _tick(self) -> None:
+        entries: list[tuple[int, StepRecord]] = []
+        for j, core in enumerate(self.cores):
+            outcome = core.tick()
+            self.log_outcome(core.spec.sim_id, outcome)
+            entries.extend((j, record) for record in outcome.records)
+        self._publish(entries)
 
     def _handle(self, raw: bytes) -> set[int]:
         """A serialized command batch: each command to its env; returns the envs that stepped."""
@@ -237,16 +215,7 @@ class SimBatchNode:
             outcome = self.cores[index].handle_decoded(episode, step, action)
             if outcome.kind in PROGRESS:
                 applied.add(index)
-            if outcome.kind is OutcomeKind.ABANDONED:
-                self.node.get_logger().error(
-                    f"{self.cores[index].spec.sim_id}: {outcome.detail}", throttle_duration_sec=1.0
-                )
-            elif outcome.kind is OutcomeKind.REJECTED:
-                reject = outcome.reject.value if outcome.reject is not None else "error"
-                self.node.get_logger().warning(
-                    f"rejected command for {self.cores[index].spec.sim_id} ({reject}): {outcome.detail}",
-                    throttle_duration_sec=1.0,
-                )
+            self.log_outcome(self.cores[index].spec.sim_id, outcome)
             entries.extend((index, record) for record in outcome.records)
         if entries:
             self._publish(entries)

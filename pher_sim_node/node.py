@@ -12,7 +12,6 @@ from __future__ import annotations
 import contextlib
 import functools
 import os
-import threading
 import time
 from typing import TYPE_CHECKING, Any
 
@@ -36,6 +35,7 @@ from pher_sim_node.direct import DirectReader
 from pher_sim_node.env_topics import EnvTopics
 from pher_sim_node.outcomes import PROGRESS, EnvResetError, Outcome, OutcomeKind
 from pher_sim_node.requests import RequestQueue
+from pher_sim_node.shell import SimShell
 
 if TYPE_CHECKING:
     from pher_sim_node.batch_node import SimBatchNode  # imports this module
@@ -112,13 +112,13 @@ def create_sim_node(context: Context | None = None) -> SimNode | SimBatchNode:
         raise
 
 
-class SimNode:
+class SimNode(SimShell):
     """Declares the parameters, builds the core, and connects it to topics; ``run()`` blocks until ``stop()``."""
 
     def __init__(self, node: Node, config: SimConfig, extra: dict[str, Any]) -> None:
         """``node``, ``config`` and ``extra`` from :func:`read_parameters` (see :func:`create_sim_node`)."""
-        self.node = node
-        self.config, self.extra = config, extra
+        super().__init__(node, config)
+        self.extra = extra
         self.core = SimCore(self.config)
         sim_id = self.config.sim_id
         node = self.node
@@ -145,7 +145,6 @@ class SimNode:
         node.create_timer(self.extra["diagnostics_period_s"], self._publish_diagnostics)
         self._encoder = RawStepCodec(self.core.spec.sizes)
         self.requests = RequestQueue(self.reader.wake)
-        self._stopping = threading.Event()
         node.get_logger().info(
             f"{self.config.env_id} as /pher/{sim_id} ({self.config.mode.value}, seed {self.config.seed}, "
             f"timeout {self.config.step_timeout_s}s {self.config.timeout_policy.value})"
@@ -194,18 +193,9 @@ class SimNode:
         array.header.stamp = self.node.get_clock().now().to_msg()
         self.diagnostics_pub.publish(array)
 
-    # ---- lockstep thread ----------------------------------------------------------------------------
-    def run(self) -> None:
-        """The lockstep (or free-running) loop; returns after ``stop()``."""
+    # ---- lockstep thread (SimShell) -----------------------------------------------------------------
+    def _publish_current(self) -> None:
         self._publish_records((self.core.current,))
-        if self.config.mode is Mode.FREE_RUNNING:
-            self._run_free()
-        else:
-            self._run_lockstep()
-
-    def stop(self) -> None:
-        self._stopping.set()
-        self.reader.wake()
 
     def _run_lockstep(self) -> None:
         timeout_s = self.config.step_timeout_s
@@ -232,22 +222,10 @@ class SimNode:
                 self._publish_records(outcome.records)
                 deadline = now + timeout_s
 
-    def _run_free(self) -> None:
-        period = 1.0 / self.config.rate_hz
-        next_tick = time.monotonic() + period
-        reader = self.reader
-        while not self._stopping.is_set():
-            reader.wait(max(0.0, next_tick - time.monotonic()))
-            self.requests.serve()
-            while (message := reader.take()) is not None:
-                self._handle(message)
-            now = time.monotonic()
-            if now >= next_tick:
-                outcome = self.core.tick()
-                if outcome.kind is OutcomeKind.ABANDONED:
-                    self.node.get_logger().error(outcome.detail, throttle_duration_sec=1.0)
-                self._publish_records(outcome.records)
-                next_tick = max(next_tick + period, now)
+    def _tick(self) -> None:
+        outcome = self.core.tick()
+        self.log_outcome(self.config.sim_id, outcome)
+        self._publish_records(outcome.records)
 
     def _handle(self, raw: bytes) -> Outcome:
         """A serialized command: the canonical layout is parsed directly, anything else deserialized first."""
@@ -262,12 +240,7 @@ class SimNode:
         except Exception as error:  # defensive: no input may crash the node
             self.node.get_logger().error(f"command handling failed: {type(error).__name__}: {error}")
             return Outcome(OutcomeKind.REJECTED, detail=str(error))
-        if outcome.kind is OutcomeKind.REJECTED:
-            reject = outcome.reject.value if outcome.reject is not None else "error"
-            self.node.get_logger().warning(f"rejected command ({reject}): {outcome.detail}", throttle_duration_sec=1.0)
-            return outcome
-        if outcome.kind is OutcomeKind.ABANDONED:
-            self.node.get_logger().error(outcome.detail, throttle_duration_sec=1.0)
+        self.log_outcome(self.config.sim_id, outcome)
         if outcome.records:
             self._publish_records(outcome.records)
         return outcome

@@ -180,3 +180,29 @@ def test_bad_batch_parameters_fail_with_one_clear_line(batch_sims: str, message:
     assert result.returncode == 2, result.stderr
     lines = [line for line in result.stderr.splitlines() if line.strip()]
     assert len(lines) == 1 and message in lines[0], result.stderr
+
+
+def test_free_running_batch_ticks_every_env_in_one_batch_and_holds_each_envs_command(spawn: Any, ros_node: Any) -> None:
+    """Free-running (SimShell's loop with the batch's tick): every tick moves every env, in one step batch; a
+    command for env 1's newest step is held by env 1 alone, from the next tick on."""
+    process = start_batch(spawn, "bat_fr", 3, mode="free_running", rate_hz=40.0)
+    wait_for_publishers(ros_node, [topics.step_batch_topic("bat_fr")], 60.0, [process])
+    client = BatchClient(ros_node, "bat_fr", SIMS)
+    client.ready(60.0)
+    client.batches.clear()
+    ticks = [client.next_batch() for _ in range(5)]
+    # (a tick that ends an episode carries each env's closing record and its next step 0)
+    assert all({i for i, _ in records} == {0, 1, 2} for records in ticks), "every env moves in every tick"
+    assert all(d.action.tolist() == [0.0] * 4 for records in ticks for _, d in records)
+    while True:  # early in an episode, so that the held action shows before the episode ends
+        latest = {i: d for i, d in client.next_batch()}
+        if 2 <= latest[1].step <= 30:
+            break
+    held = np.array([0.25, -0.5, 0.75, -1.0])
+    client.publisher.publish(client.commands.encode([(1, latest[1].episode, latest[1].step, held)]))
+    assert spin_until(ros_node, lambda: client.diagnostics.get(SIMS[1], {}).get("commands_accepted") == "1", 5.0)
+    client.batches.clear()
+    after = [client.next_batch() for _ in range(3)]
+    actions = {i: d.action.tolist() for records in after for i, d in records if d.episode == latest[i].episode}
+    assert actions == {0: [0.0] * 4, 1: held.tolist(), 2: [0.0] * 4}, actions
+    assert process.stop() == 0

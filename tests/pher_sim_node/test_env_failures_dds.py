@@ -38,11 +38,10 @@ def test_a_failed_env_of_a_batch_abandons_its_episode_and_the_others_go_on(spawn
                            {"sim_id": "bat_f0", "batch_sim_ids": f"[{','.join(SIMS)}]", "diagnostics_period_s": 0.2})  # fmt: skip
     wait_for_publishers(ros_node, [topics.step_batch_topic("bat_f0")], 60.0, [process])
     client = BatchClient(ros_node, "bat_f0", SIMS)
-    levels: dict[str, tuple[int, str]] = {}
+    statuses: dict[str, DiagnosticStatus] = {}
 
     def on_diagnostics(message: DiagnosticArray) -> None:
-        for status in message.status:
-            levels[status.hardware_id] = (int.from_bytes(status.level, "little"), status.message)
+        statuses.update((status.hardware_id, status) for status in message.status)
 
     ros_node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS_TOPIC, on_diagnostics, 10)
     client.ready(60.0)
@@ -60,13 +59,16 @@ def test_a_failed_env_of_a_batch_abandons_its_episode_and_the_others_go_on(spawn
     steps = [(0, k) for k in range(6)]
     assert seen == {0: steps, FAULTY: [(0, 0), (0, 1), (0, 2), (1, 0), (1, 1), (1, 2)], 2: steps}
     assert process.returncode is None, process.log()
-    assert spin_until(ros_node, lambda: client.diagnostics.get(SIMS[FAULTY], {}).get("env_failures") == "1"
-                      and SIMS[FAULTY] in levels and SIMS[0] in levels, 10.0), levels  # fmt: skip
-    assert [client.diagnostics[sim]["env_failures"] for sim in SIMS] == ["0", "1", "0"]
-    level, message = levels[SIMS[FAULTY]]
-    assert level == int.from_bytes(DiagnosticStatus.WARN, "little"), message
-    assert "1 env failure, last at (0, 2): InjectedFaultError" in message
-    assert levels[SIMS[0]][0] == int.from_bytes(DiagnosticStatus.OK, "little")
+
+    def values(sim: str) -> dict[str, str]:
+        return {kv.key: kv.value for kv in statuses[sim].values} if sim in statuses else {}
+
+    assert spin_until(ros_node, lambda: values(SIMS[FAULTY]).get("env_failures") == "1", 10.0), values(SIMS[FAULTY])
+    assert [values(sim)["env_failures"] for sim in SIMS] == ["0", "1", "0"]
+    faulty = statuses[SIMS[FAULTY]]
+    assert faulty.level == DiagnosticStatus.WARN, faulty.message
+    assert "1 env failure, last at (0, 2): InjectedFaultError" in faulty.message
+    assert statuses[SIMS[0]].level == DiagnosticStatus.OK
     assert "episode 0 abandoned" in process.log()
 
 
