@@ -1,8 +1,9 @@
 #!/usr/bin/env python3
 """The learning checks of issue 12 as a figure and a table: the committed fp32 FetchPush ``pher`` grid
 against one or more candidate grids (bf16, the fused path, overlapped updates), median test success
-with IQR bands, and per seed: env steps to 0.9, the mean test success over a window of epochs (51-60 by
-default) and the test success at the window's last epoch, all from the committed CSVs alone.
+with IQR bands, and per seed: env steps to 0.9 by the window's last epoch, the mean test success over a window
+of epochs (51-60 by default) and the test success at the window's last epoch, all from the committed CSVs alone,
+so that runs of different lengths are read at the same budget.
 
     python scripts/plot_precision_check.py     # writes docs/results/FetchPush-v4-bf16/fp32_vs_bf16.png
     python scripts/plot_precision_check.py --candidate docs/results/FetchPush-v4-bf16-fused \\
@@ -36,8 +37,9 @@ LATE_EPOCHS = (51, 60)
 """The default window of the late mean: the last 10 epochs of the 60-epoch (300k env steps) FetchPush grids."""
 
 
-def steps_to(curve: RunCurve, target: float) -> str:
-    hits = np.flatnonzero(curve.test_success >= target)
+def steps_to(curve: RunCurve, target: float, last_epoch: int) -> str:
+    """Env steps at the first epoch <= ``last_epoch`` whose test success is >= ``target``; "never" if none."""
+    hits = np.flatnonzero((curve.test_success >= target) & (curve.epoch <= last_epoch))
     return f"{curve.env_steps[hits[0]] / 1000:.0f}k" if hits.size else "never"
 
 
@@ -69,7 +71,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     candidates: list[Path] = args.candidate or [REPOSITORY / "docs/results/FetchPush-v4-bf16"]
     folders = [(args.reference_label, args.reference)] + [(folder.name, folder) for folder in candidates]
     bands = []
-    print(f"| {args.mode} | env steps to {TARGET}, per seed | mean test success, epochs {window[0]}-"
+    print(f"| {args.mode} | env steps to {TARGET} by epoch {window[1]}, per seed | mean test success, epochs {window[0]}-"
           f"{window[1]}, per seed (mean) | epoch {window[1]}, per seed |")  # fmt: skip
     print("|---|---|---|---|")
     for label, folder in folders:
@@ -79,7 +81,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 2
         curves = [read_run_csv(path, label, int(path.parent.name[4:])) for path in runs]
         late = [late_mean(curve, window) for curve in curves]
-        print(f"| {label} | {', '.join(steps_to(c, TARGET) for c in curves)} | "
+        print(f"| {label} | {', '.join(steps_to(c, TARGET, window[1]) for c in curves)} | "
               f"{', '.join(f'{v:.2f}' for v in late)} ({np.mean(late):.2f}) | "
               f"{', '.join(f'{success_at(c, window[1]):.1f}' for c in curves)} |")  # fmt: skip
         bands.append(band(curves))

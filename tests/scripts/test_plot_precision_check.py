@@ -1,4 +1,4 @@
-"""scripts/plot_precision_check.py: per seed, env steps to 0.9, the late mean over the window asked for and the
+"""scripts/plot_precision_check.py: per seed, env steps to 0.9 by the window's end, the late mean over the window asked for and the
 last epoch, from the CSVs of a reference and candidate folders; a bad window or a missing folder is an error."""
 
 from __future__ import annotations
@@ -40,7 +40,14 @@ def test_the_table_reads_each_seed_over_the_given_window(tmp_path: Path, capsys:
     assert out_png.read_bytes().startswith(PNG_SIGNATURE)
     argv[argv.index("--late-epochs") + 1 : argv.index("--late-epochs") + 3] = ["2", "3"]  # a window before the end
     assert check_main(argv) == 0
-    assert "| candidate | 5k | 0.75 (0.75) | 0.7 |" in capsys.readouterr().out  # epoch 3, not the last (4)
+    out = capsys.readouterr().out
+    assert "| candidate | 5k | 0.75 (0.75) | 0.7 |" in out  # epoch 3, not the last (4)
+    assert "| in process | 15k, never |" in out and "env steps to 0.9 by epoch 3" in out
+    argv[argv.index("--late-epochs") + 1 : argv.index("--late-epochs") + 3] = ["1", "2"]
+    assert check_main(argv) == 0
+    # Regression: the 0.9 crossing was read over the whole run, so a longer reference run could show a
+    # crossing after the budget its candidates stopped at (reference seed 0 crosses at epoch 3).
+    assert "| in process | never, never |" in capsys.readouterr().out
 
 
 def test_a_bad_window_or_a_missing_folder_is_an_error(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
