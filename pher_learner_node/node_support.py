@@ -7,11 +7,17 @@ from __future__ import annotations
 import signal
 import threading
 
+from rclpy.exceptions import ParameterException
 from rclpy.executors import Executor, SingleThreadedExecutor
 from rclpy.node import Node
 
-from pher_learner_node.config import LearnerConfig
-from pher_learner_node.params import flatten, unflatten
+from pher_learner_node.config import ConfigError, LearnerConfig
+from pher_learner_node.params import ParameterError, flatten, unflatten
+
+NODE_CONFIG_ERRORS = (ConfigError, ParameterError, ParameterException)
+"""What a bad parameter raises while a node declares and reads its config (out of range, unknown, or of the
+wrong type for rclpy): the node prints one line and exits with ``front_door.EXIT_CONFIG_ERROR``, which the
+supervisor never respawns."""
 
 
 def declare_learner_config(node: Node, base: LearnerConfig | None = None) -> LearnerConfig:

@@ -27,6 +27,9 @@ LEARNER_HOSTS_TOPIC = f"{NAMESPACE}/learner/hosts"
 """Training episodes the learner assembled per sim host: labelled Float64MultiArray, one label per host."""
 POLICY_STATS_TOPIC = f"{NAMESPACE}/policy/stats"
 DIAGNOSTICS_TOPIC = "/diagnostics"
+LEARNER_NODE_NAME = "pher_learner"
+"""The learner node's name: the policy starts a training episode only once a node of this name subscribes to
+the sim's step stream (``wait_for_learner``), so that no episode is acted and lost while no learner listens."""
 
 
 def check_sim_id(sim_id: str) -> str:

@@ -281,7 +281,7 @@ def start_nodes(code_root: Path, env_id: str, sim_ids: list[str], seed: int, sim
             argvs[f"sim{index}"] += ["-p", f"batch_sim_ids:=[{','.join(group)}]"]
     argvs["policy"] = [sys.executable, "-m", policy_module(code_root), "--ros-args",
                        "-p", f"sim_ids:=[{','.join(sim_ids)}]", "-p", "eval_sim_ids:=[bench_overhead_eval]",
-                       "-p", f"seed:={seed}"]  # fmt: skip
+                       "-p", f"seed:={seed}", "-p", "wait_for_learner:=false"]  # no learner here  # fmt: skip
     processes = {}
     for name, argv in argvs.items():
         with open(log_dir / f"{tag}_{name}.log", "wb") as log:

@@ -49,10 +49,11 @@ from rclpy.utilities import ok, try_shutdown
 from std_msgs.msg import Float64MultiArray, String, UInt8MultiArray
 
 from pher_learner_node.checkpoint import load_checkpoint
+from pher_learner_node.front_door import EXIT_CONFIG_ERROR
 from pher_learner_node.learner.core import LearnerCore
 from pher_learner_node.learner.episode_assembly import EpisodeAssembler
 from pher_learner_node.learner.loop import CHECKPOINT_NAME, LearnerLoop, LoopSettings
-from pher_learner_node.node_support import declare_learner_config, make_executor, stop_on_signals
+from pher_learner_node.node_support import NODE_CONFIG_ERRORS, declare_learner_config, make_executor, stop_on_signals
 from pher_learner_node.params import unflatten, unflatten_recorded
 from pher_learner_node.stack.roles import run_prefix, sim_host
 from pher_learner_node.step_codec import BatchCodec, StepCodec
@@ -68,6 +69,7 @@ from pher_msgs_py.topics import (
     DIAGNOSTICS_TOPIC,
     LATCHED_QOS,
     LEARNER_HOSTS_TOPIC,
+    LEARNER_NODE_NAME,
     LEARNER_STATS_TOPIC,
     POLICY_WEIGHTS_TOPIC,
     STATS_QOS,
@@ -88,7 +90,7 @@ that falls behind loses the oldest records, e.g. while the learner builds its co
 
 class LearnerNode(Node):
     def __init__(self) -> None:
-        super().__init__("pher_learner", start_parameter_services=False)
+        super().__init__(LEARNER_NODE_NAME, start_parameter_services=False)
         self.log: Any = self.get_logger()  # type: ignore[no-untyped-call]
         self.config = declare_learner_config(self)
         self.sim_ids = string_list(self, "sim_ids")
@@ -308,7 +310,7 @@ class LearnerNode(Node):
             self.hosts_publisher.publish(host_counts_to_msg(self.episodes_per_host))
 
     def _publish_diagnostics(self) -> None:
-        array = DiagnosticArray(status=[self.drops.status("pher_learner", str(os.getpid()))])
+        array = DiagnosticArray(status=[self.drops.status(LEARNER_NODE_NAME, str(os.getpid()))])
         array.header.stamp = self.get_clock().now().to_msg()
         self.diagnostics_publisher.publish(array)
 
@@ -348,7 +350,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     node = None
     code = 1  # the interpreter's status for an exception escaping from here
     try:
-        node = LearnerNode()
+        try:
+            node = LearnerNode()
+        except NODE_CONFIG_ERRORS as error:
+            print(f"pher_learner_node: error: {error}", file=sys.stderr)
+            code = EXIT_CONFIG_ERROR
+            return code
         executor = make_executor()
         executor.add_node(node)
         while ok() and not stop.is_set():

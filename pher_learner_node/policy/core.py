@@ -28,6 +28,12 @@ mode; every episode is admitted (no rounds, no learner, no weights topic).
 
 End of training: a payload with metadata ``training_done = 1`` holds every new training episode.
 
+A learner listening (``learner_listening``, the policy node's ``wait_for_learner``): when it is a set, a training
+sim's step 0 is admitted only if the sim is in it, i.e. a learner subscribes to the sim's step stream; the node
+refreshes the set from the ROS graph and re-admits held records when a sim joins it. So no training episode is
+acted while no learner could store it: at start-up, before the learner subscribed, and while a crashed
+learner is respawned (such episodes were lost, uncounted). None (the default of the core) admits regardless.
+
 Throttle (``max_backlog_episodes`` > 0): the learner's weights metadata carries ``backlog_episodes``
 (episodes received but not yet stored and trained on). While ``backlog + finished ≥ max_backlog``,
 where ``finished`` counts the training episodes this policy finished since that payload, a training
@@ -150,6 +156,8 @@ class PolicyCore:
         self._finished_since_payload = 0
         self._payload_time_s = 0.0
         self._now_s = 0.0
+        self.learner_listening: set[str] | None = None
+        """The training sims whose step stream a learner subscribes to; None: do not wait for a learner."""
 
     # -- sims ------------------------------------------------------------------------------------
     def add_sim(self, spec: EnvSpec, mode: PolicyMode) -> None:
@@ -229,6 +237,8 @@ class PolicyCore:
             self.counters.eval_episodes_admitted += 1
             self._eval_admitted[view.sim_id] = view.episode
             return True
+        if self.learner_listening is not None and view.sim_id not in self.learner_listening:
+            return False
         return not (self.training_done or self.throttled())
 
     def throttled(self) -> bool:

@@ -12,6 +12,11 @@ used; the others are accepted so one params file serves learner and policy), plu
 - ``seed`` (int): exploration and warm-up RNG.
 - ``max_backlog_episodes`` (int, 0 = off): see :mod:`pher_learner_node.policy.core`.
 - ``stats_period_s`` (float): period of ``/pher/policy/stats``.
+- ``wait_for_learner`` (bool, default true): start a training episode only on a sim whose step stream a
+  learner (a node named ``pher_learner``) subscribes to; the node checks the ROS graph every
+  ``LEARNER_CHECK_PERIOD_S``. Until then each training sim waits at step 0 (its lockstep sim republishes it), so
+  no episode is acted and lost before the learner listens or while it is respawned. ``false`` acts without a
+  learner (e.g. driving sims only for a recorder). Eval sims wait for the learner's eval rounds anyway.
 
 Standalone mode (no learner): ``-p policy_file:=policy.onnx`` (an export of ``pher-export``) or
 ``-p policy_file:=runs/x/checkpoint.pt`` serves every listed (``sim_ids`` and ``eval_sim_ids``) or
@@ -49,8 +54,9 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import ok, try_shutdown
 from std_msgs.msg import Float64MultiArray, String, UInt8MultiArray
 
-from pher_learner_node.config import ConfigError, DDPGConfig, LearnerConfig, MatmulPrecision
-from pher_learner_node.node_support import declare_learner_config, make_executor, stop_on_signals
+from pher_learner_node.config import DDPGConfig, LearnerConfig, MatmulPrecision
+from pher_learner_node.front_door import EXIT_CONFIG_ERROR
+from pher_learner_node.node_support import NODE_CONFIG_ERRORS, declare_learner_config, make_executor, stop_on_signals
 from pher_learner_node.policy.blas_threads import limit_blas_threads
 from pher_learner_node.policy.core import PolicyCore, PolicyMode, RejectReason
 from pher_learner_node.policy.file import LoadedPolicy, PolicyFileError, load_policy_file
@@ -64,6 +70,7 @@ from pher_msgs_py.teardown import arm_teardown_watchdog
 from pher_msgs_py.topics import (
     COMMAND_QOS,
     LATCHED_QOS,
+    LEARNER_NODE_NAME,
     POLICY_STATS_TOPIC,
     POLICY_WEIGHTS_TOPIC,
     STATS_QOS,
@@ -76,6 +83,8 @@ from pher_msgs_py.topics import (
     step_topic,
 )
 
+LEARNER_CHECK_PERIOD_S = 0.25
+"""How often ``wait_for_learner`` looks for the learner's step subscriptions in the ROS graph."""
 ACTING_DEFAULTS = LearnerConfig(ddpg=DDPGConfig(matmul_precision=MatmulPrecision.FP32))
 """The policy node's parameter defaults: LearnerConfig's, except ``ddpg.matmul_precision``, the update's
 arithmetic, which a node that does not train never uses: resolving the CPU's fastest one would import
@@ -95,6 +104,7 @@ class PolicyNode(Node):
         backlog = int(self.declare_parameter("max_backlog_episodes", 0).value)
         stats_period = float(self.declare_parameter("stats_period_s", 1.0).value)
         policy_file = str(self.declare_parameter("policy_file", "").value)
+        wait_for_learner = bool(self.declare_parameter("wait_for_learner", True).value)  # rclpy checks the type
         self.core = PolicyCore(self.config, seed, backlog, load_stack_key())
         self.standalone: LoadedPolicy | None = None
         self.fatal_error: str | None = None
@@ -114,6 +124,10 @@ class PolicyNode(Node):
         self.stats_publisher = self.create_publisher(Float64MultiArray, POLICY_STATS_TOPIC, STATS_QOS)
         if self.standalone is None:
             self.create_subscription(UInt8MultiArray, POLICY_WEIGHTS_TOPIC, self._on_weights, LATCHED_QOS)
+        self._waiting_logged: set[str] = set()
+        if wait_for_learner and self.standalone is None:
+            self.core.learner_listening = set()
+            self.create_timer(LEARNER_CHECK_PERIOD_S, self._check_learner)
         self.create_timer(stats_period, self._publish_stats)
         self.discover = not self.sim_ids
         for sim_id in [*self.sim_ids, *self.eval_sim_ids]:
@@ -186,6 +200,33 @@ class PolicyNode(Node):
             )  # fmt: skip
         self.batches[batch_id].add(spec)
         self.batch_of[spec.sim_id] = batch_id
+
+    def _check_learner(self) -> None:
+        """``wait_for_learner``: which training sims a learner listens to (graph query per step stream)."""
+        listening: set[str] = set()
+        heard: dict[str, bool] = {}
+        for sim_id, mode in self.core.modes.items():
+            if mode is not PolicyMode.TRAIN:
+                continue
+            batch_id = self.batch_of.get(sim_id)
+            topic = step_batch_topic(batch_id) if batch_id is not None else step_topic(sim_id)
+            if topic not in heard:
+                readers = self.get_subscriptions_info_by_topic(topic)
+                heard[topic] = any(reader.node_name == LEARNER_NODE_NAME for reader in readers)
+            if heard[topic]:
+                listening.add(sim_id)
+            elif sim_id not in self._waiting_logged:
+                self._waiting_logged.add(sim_id)
+                self.log.info(f"{sim_id}: no learner subscribes to {topic}: its training episodes wait for one "
+                              "(wait_for_learner; -p wait_for_learner:=false acts without one)")  # fmt: skip
+        before = self.core.learner_listening or set()
+        for sim_id in sorted(before - listening):
+            self.log.warning(f"{sim_id}: the learner no longer subscribes to its steps: new training episodes wait")
+        for sim_id in sorted(listening - before):
+            self.log.info(f"{sim_id}: a learner subscribes to its steps: training episodes start")
+        self.core.learner_listening = listening
+        if listening - before:
+            self.core.release_held()
 
     # -- hot path ----------------------------------------------------------------------------------
     def _on_step(self, sim_id: str, message: bytes) -> None:
@@ -270,10 +311,6 @@ class PolicyNode(Node):
             self.answer_pending()
 
 
-EXIT_CONFIG_ERROR = 2
-"""A bad parameter or policy file: the supervisor never respawns a child that exits with it."""
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     ensure_ros_isolation()
     limit_blas_threads(1)  # the actor's few-row products: OpenBLAS's threads only cost (blas_threads.py)
@@ -284,7 +321,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         try:
             node = PolicyNode()
-        except (PolicyFileError, ConfigError) as error:
+        except (PolicyFileError, *NODE_CONFIG_ERRORS) as error:
             print(f"pher_policy_node: error: {error}", file=sys.stderr)
             code = EXIT_CONFIG_ERROR
             return code

@@ -28,9 +28,10 @@ import yaml
 
 from pher_learner_node.config import LearnerConfig
 from pher_learner_node.params import flatten, unflatten, unflatten_recorded
+from pher_msgs_py.topics import LEARNER_NODE_NAME
 
 WILDCARD = "/**"
-LEARNER_NODE = "pher_learner"
+LEARNER_NODE = LEARNER_NODE_NAME
 POLICY_NODE = "pher_policy"
 STACK_NODE = "run_stack"
 PARAMS = "ros__parameters"

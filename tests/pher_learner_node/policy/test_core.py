@@ -240,6 +240,29 @@ def test_throttle_gives_up_without_news_from_the_learner() -> None:
     assert len(core.act_pending()) == 1
 
 
+def test_a_training_episode_starts_only_on_a_sim_a_learner_listens_to() -> None:
+    """``learner_listening`` (wait_for_learner): step 0 of a sim outside the set is held, mid-episode records
+    and eval sims are answered, and the held step 0 is released once the sim joins the set. Before, episodes
+    acted before the learner subscribed, or while it was respawned, were lost without being counted."""
+    core = make_core(train=2, evaluation=1)
+    assert core.load_payload(trained_payload(1, eval_round=1, eval_episodes=1), now_s=0.0)
+    core.learner_listening = {"train_1"}
+    for sim in ("train_0", "train_1", "eval_0"):
+        core.on_step(sim, record(0, 0).to_msg(), 0.1)
+    assert sorted(sim for sim, _, _ in core.act_pending()) == ["eval_0", "train_1"]
+    assert core.counters.held_step0 == 1 and list(core.held) == ["train_0"]
+    core.on_step("train_1", record(0, 7).to_msg(), 0.2)  # an episode under way goes on, whatever the set says
+    core.learner_listening = set()
+    core.on_step("train_1", record(0, 8).to_msg(), 0.3)
+    assert [sim for sim, _, _ in core.act_pending()] == ["train_1"]
+    core.learner_listening = {"train_0"}
+    core.release_held()
+    assert [sim for sim, _, _ in core.act_pending()] == ["train_0"]
+    core.learner_listening = None  # the default: never wait
+    core.on_step("train_1", record(1, 0).to_msg(), 0.4)
+    assert [sim for sim, _, _ in core.act_pending()] == ["train_1"]
+
+
 def test_sims_with_other_sizes_or_bounds_are_refused() -> None:
     core = make_core()
     other = EnvSpec(sim_id="push", env_id="FetchPush-v4", seed=0, observation_size=25, goal_size=3, action_size=4,

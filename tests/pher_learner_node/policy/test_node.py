@@ -1,7 +1,8 @@
 """The policy node as a real process over DDS; the test plays the sim and the learner.
 
 A malformed weights payload is rejected (counted on /pher/policy/stats) and the node keeps acting
-with its previous weights: its deterministic eval-mode actions are unchanged.
+with its previous weights: its deterministic eval-mode actions are unchanged. Training episodes wait for a
+learner subscribed to the sim's steps (``wait_for_learner``).
 """
 
 from __future__ import annotations
@@ -12,12 +13,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import rclpy
 from std_msgs.msg import Float64MultiArray, String, UInt8MultiArray
 
 from pher_msgs_py import JointCommand, PolicyStats
 from pher_msgs_py.topics import (
     COMMAND_QOS,
     LATCHED_QOS,
+    LEARNER_NODE_NAME,
     POLICY_STATS_TOPIC,
     POLICY_WEIGHTS_TOPIC,
     STATS_QOS,
@@ -91,3 +94,43 @@ def test_malformed_weights_are_rejected_and_the_previous_weights_keep_acting(ros
     maps = Path(f"/proc/{policy.pid}/maps").read_text()
     assert "libtorch" not in maps and "libc10" not in maps
     assert policy.stop() == 0
+
+
+def test_training_episodes_wait_for_a_learner_subscribed_to_the_sims_steps(ros_node, spawn) -> None:
+    """wait_for_learner (the default): a training sim's step 0 is not answered until a node named pher_learner
+    subscribes to its step topic; once it leaves, an episode under way goes on but a new one waits again.
+    Regression: the policy acted before the learner subscribed and while it was respawned, and every such
+    episode was lost without being counted (more than ten per env at the start of a FetchReach stack run here)."""
+    sim = "train_w"
+    node = ros_node
+    node.create_publisher(String, spec_topic(sim), LATCHED_QOS).publish(spec(sim).to_msg())
+    step_publisher = node.create_publisher(Float64MultiArray, step_topic(sim), STEP_QOS)
+    commands: list[JointCommand] = []
+    node.create_subscription(
+        Float64MultiArray, command_topic(sim), lambda m: commands.append(JointCommand.from_msg(m, 4)), COMMAND_QOS
+    )
+    policy = spawn(
+        [sys.executable, "-m", "pher_learner_node.policy.node", "--ros-args", "-p", f"sim_ids:=[{sim}]",
+         "-p", "network.hidden_size:=16", "-p", "network.hidden_layers:=2"], "policy",
+    )  # fmt: skip
+    wait_for_publishers(node, [command_topic(sim)], timeout=30.0, processes=[policy])
+
+    def answered(episode: int, step: int, seconds: float) -> bool:
+        """Publish (episode, step) like a lockstep sim republishing it, until a command answers it."""
+        for _ in range(int(seconds / 0.2)):
+            step_publisher.publish(record(episode, step).to_msg())
+            if spin_until(node, lambda: any((c.episode, c.step) == (episode, step) for c in commands), 0.2):
+                return True
+        return False
+
+    assert not answered(0, 0, 2.0), "a training episode started with no learner listening"
+    assert "no learner subscribes to /pher/train_w/step" in policy.log()
+    learner = rclpy.create_node(LEARNER_NODE_NAME, context=node.context)
+    learner.create_subscription(Float64MultiArray, step_topic(sim), lambda _m: None, STEP_QOS)
+    assert answered(0, 0, 10.0), policy.log()
+    assert answered(0, 1, 5.0)
+    learner.destroy_node()
+    assert spin_until(node, lambda: "the learner no longer subscribes" in policy.log(), 10.0), policy.log()
+    assert answered(0, 2, 5.0), "an episode under way goes on"
+    assert not answered(1, 0, 2.0), "a new training episode started after the learner left"
+    policy.stop()

@@ -76,3 +76,31 @@ def test_packed_sims_learn_and_a_killed_sim_process_costs_only_its_envs_open_epi
     assert summary["reason"] == "finished"
     assert_clean_stop(summary["stop_exit_codes"], run_dir)
     assert_no_orphans(run_dir)
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(300)
+def test_an_env_failure_in_a_packed_sim_costs_one_episode_and_is_reported(spawn, tmp_path: Path) -> None:
+    """Env 1 of the packed training process fails on its 530th step (mid-episode 10; a fault injected by
+    tests/pher_sim_node/fault_site into run_stack's sim processes): the run finishes with no respawn, that one
+    episode is dropped, the other env's episodes are kept, and run_stack names the failure, live and in
+    summary.json. Before, the failure killed the sim process's lockstep thread, and with it both envs' episodes."""
+    run_dir = tmp_path / "run"
+    site = ROOT / "tests" / "pher_sim_node" / "fault_site"
+    env = dict(os.environ, PHER_TEST_FAULT="1:530:raise_after", PYTHONPATH=f"{site}:{ROOT}")
+    stack = spawn([sys.executable, RUN_STACK, "--env", "FetchReach-v4", "--epochs", "2", "--num-sims", "2",
+                   "--envs-per-process", "2", "--out", str(run_dir), "--no-progress", "--no-plot"], "run_stack", env=env)  # fmt: skip
+    code = stack.wait(timeout=240)
+    log = stack.log()
+    assert code == 0, log[-3000:]
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["reason"] == "finished" and summary["env_failures"] == {"fetch_reach_1": 1}, summary
+    assert set(summary["respawns"].values()) == {0}, summary["respawns"]
+    assert summary["dropped_episodes"] >= 1, summary
+    assert "run_stack: env failure in fetch_reach_1, its episode abandoned:" in log and "InjectedFaultError" in log, log
+    sim_log = (run_dir / "logs" / "fetch_reach_b0.log").read_text()
+    assert "fetch_reach_1: env failed on the step from (10, 29)" in sim_log and "episode 10 abandoned" in sim_log
+    rows = list(csv.DictReader((run_dir / "progress.csv").read_text().splitlines()))
+    assert [int(r["epoch"]) for r in rows] == [1, 2]
+    assert_clean_stop(summary["stop_exit_codes"], run_dir)
+    assert_no_orphans(run_dir)
