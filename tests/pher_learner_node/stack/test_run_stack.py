@@ -4,6 +4,7 @@
 - A SIGKILLed training sim is respawned, training goes on, and the episode the crash cut short is
   counted as dropped, never stored; a SIGKILLed policy is respawned and training goes on; Ctrl-C then
   stops everything with exit code 0 and a checkpoint, leaving no process behind.
+- A SIGKILLed learner is respawned and resumes from its checkpoint; the run finishes (slow).
 """
 
 from __future__ import annotations
@@ -123,6 +124,52 @@ def test_killed_sim_is_respawned_and_its_cut_episode_dropped(ros_node, spawn, tm
     assert_clean_stop(json.loads((run_dir / "supervisor.json").read_text())["stop_exit_codes"], run_dir)
     assert (run_dir / "checkpoint.pt").is_file()
     assert json.loads((run_dir / "summary.json").read_text())["reason"] == "interrupted"
+    assert_no_orphans(run_dir)
+
+
+def _progress_rows(run_dir: Path) -> list[dict[str, str]]:
+    path = run_dir / "progress.csv"
+    return list(csv.DictReader(path.read_text().splitlines())) if path.is_file() else []
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(400)
+def test_a_killed_learner_is_respawned_and_resumes_from_its_checkpoint(spawn, tmp_path: Path) -> None:
+    """A SIGKILLed learner is respawned with ``resume:=true``: it continues from its last checkpoint (the rows of
+    the epochs it holds are kept as they were), and the run ends at its last epoch, each epoch written once,
+    with the env steps of every epoch. (Until now only the respawned argv was tested.)"""
+    run_dir = tmp_path / "run"
+    stack = spawn([sys.executable, RUN_STACK, "--env", "FetchReach-v4", "--epochs", "4", "--num-sims", "1",
+                   "--out", str(run_dir), "--no-progress", "--no-plot"], "run_stack")  # fmt: skip
+    checkpoint = run_dir / "checkpoint.pt"
+
+    def checkpoint_epoch() -> int:
+        return int(load_checkpoint(checkpoint)["loop"]["epoch"]) if checkpoint.is_file() else 0
+
+    deadline = time.monotonic() + 240
+    while time.monotonic() < deadline and checkpoint_epoch() < 1:
+        time.sleep(0.5)
+    saved = checkpoint_epoch()  # written atomically: a later one can only hold more epochs
+    before = _progress_rows(run_dir)
+    assert saved >= 1 and len(before) >= saved, stack.log()[-3000:]
+    learner_pid = children(run_dir)["learner"]["pid"]
+    os.kill(learner_pid, signal.SIGKILL)
+    assert stack.wait(timeout=300) == 0, stack.log()[-3000:]
+    learner = children(run_dir)["learner"]
+    assert learner["respawns"] == 1 and learner["exit_codes"][0] == -signal.SIGKILL, learner
+    rows = _progress_rows(run_dir)
+    assert [int(row["epoch"]) for row in rows] == [1, 2, 3, 4]
+    # An epoch's row may be written before the checkpoint that holds it: a resumed learner evaluates it again.
+    assert rows[:saved] == before[:saved], "the epochs of the checkpoint are kept as they were"
+    steps = [int(row["env_steps"]) for row in rows]
+    assert steps == [steps[0] * (k + 1) for k in range(4)], steps
+    log = (run_dir / "logs" / "learner.log").read_text().split("===== respawn 1 =====")
+    resumed = [line for line in log[-1].splitlines() if "resumed at epoch" in line]
+    assert len(log) == 2 and resumed, log[-1][-3000:]
+    assert int(resumed[0].split("resumed at epoch ")[1].split(",")[0]) >= saved, resumed
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["reason"] == "finished" and summary["epoch"] == 4, summary
+    assert_clean_stop(summary["stop_exit_codes"], run_dir)
     assert_no_orphans(run_dir)
 
 
