@@ -7,9 +7,11 @@ from __future__ import annotations
 
 import re
 
+from rclpy.duration import Duration
 from rclpy.qos import (
     DurabilityPolicy,
     HistoryPolicy,
+    LivelinessPolicy,
     QoSProfile,
     ReliabilityPolicy,
     qos_profile_sensor_data,
@@ -124,6 +126,22 @@ STATS_QOS = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
+
+LEARNER_LIVELINESS_S = 2.0
+"""The lease of the learner's stats publisher: its DDS participant asserts it (threads of its own, not Python's),
+so a subscriber asking for the same lease learns within it that a killed learner is gone, where the ROS graph
+keeps a SIGKILLed node's endpoints until the participant's discovery lease (20 s) ends."""
+
+LEARNER_STATS_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=10,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+    liveliness=LivelinessPolicy.AUTOMATIC,
+    liveliness_lease_duration=Duration(seconds=LEARNER_LIVELINESS_S),
+)
+"""The learner's ``/pher/learner/stats``: STATS_QOS with a liveliness lease (compatible with STATS_QOS readers,
+whose lease is infinite; a reader with this profile hears only writers that offer the lease)."""
 
 SENSOR_QOS = qos_profile_sensor_data
 """joint_states, camera images: best effort, keep last 5."""

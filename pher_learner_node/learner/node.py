@@ -70,6 +70,7 @@ from pher_msgs_py.topics import (
     LATCHED_QOS,
     LEARNER_HOSTS_TOPIC,
     LEARNER_NODE_NAME,
+    LEARNER_STATS_QOS,
     LEARNER_STATS_TOPIC,
     POLICY_WEIGHTS_TOPIC,
     STATS_QOS,
@@ -118,7 +119,7 @@ class LearnerNode(Node):
         torch.set_num_threads(self.config.train.torch_threads)
         self.weights_publisher = self.create_publisher(UInt8MultiArray, POLICY_WEIGHTS_TOPIC, LATCHED_QOS)
         self.weights_key = load_stack_key()  # signs the weights (pher_msgs_py.stack_key) when set
-        self.stats_publisher = self.create_publisher(Float64MultiArray, LEARNER_STATS_TOPIC, STATS_QOS)
+        self.stats_publisher = self.create_publisher(Float64MultiArray, LEARNER_STATS_TOPIC, LEARNER_STATS_QOS)
         self.hosts_publisher = self.create_publisher(Float64MultiArray, LEARNER_HOSTS_TOPIC, STATS_QOS)
         self.specs: dict[str, EnvSpec] = {}
         self._spec_json: dict[str, str] = {}

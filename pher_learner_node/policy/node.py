@@ -13,8 +13,9 @@ used; the others are accepted so one params file serves learner and policy), plu
 - ``max_backlog_episodes`` (int, 0 = off): see :mod:`pher_learner_node.policy.core`.
 - ``stats_period_s`` (float): period of ``/pher/policy/stats``.
 - ``wait_for_learner`` (bool, default true): start a training episode only on a sim whose step stream a
-  learner (a node named ``pher_learner``) subscribes to; the node checks the ROS graph every
-  ``LEARNER_CHECK_PERIOD_S``. Until then each training sim waits at step 0 (its lockstep sim republishes it), so
+  live learner (a node named ``pher_learner``) subscribes to; the node checks the ROS graph every
+  ``LEARNER_CHECK_PERIOD_S``, and the learner's liveliness on its stats topic (``LEARNER_STATS_QOS``: a
+  killed learner is known gone within ``LEARNER_LIVELINESS_S``, where its endpoints stay in the graph 20 s). Until then each training sim waits at step 0 (its lockstep sim republishes it), so
   no episode is acted and lost before the learner listens or while it is respawned. ``false`` acts without a
   learner (e.g. driving sims only for a recorder). Eval sims wait for the learner's eval rounds anyway.
 
@@ -47,6 +48,7 @@ from collections.abc import Sequence
 from typing import Any
 
 import rclpy
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.executors import Executor, ExternalShutdownException
 from rclpy.node import Node
 from rclpy.publisher import Publisher
@@ -71,6 +73,8 @@ from pher_msgs_py.topics import (
     COMMAND_QOS,
     LATCHED_QOS,
     LEARNER_NODE_NAME,
+    LEARNER_STATS_QOS,
+    LEARNER_STATS_TOPIC,
     POLICY_STATS_TOPIC,
     POLICY_WEIGHTS_TOPIC,
     STATS_QOS,
@@ -125,9 +129,14 @@ class PolicyNode(Node):
         if self.standalone is None:
             self.create_subscription(UInt8MultiArray, POLICY_WEIGHTS_TOPIC, self._on_weights, LATCHED_QOS)
         self._waiting_logged: set[str] = set()
+        self._learner_alive = False
         if wait_for_learner and self.standalone is None:
             self.core.learner_listening = set()
             self.create_timer(LEARNER_CHECK_PERIOD_S, self._check_learner)
+            self.create_subscription(
+                Float64MultiArray, LEARNER_STATS_TOPIC, lambda _raw: None, LEARNER_STATS_QOS, raw=True,
+                event_callbacks=SubscriptionEventCallbacks(liveliness=self._on_learner_liveliness),
+            )  # fmt: skip
         self.create_timer(stats_period, self._publish_stats)
         self.discover = not self.sim_ids
         for sim_id in [*self.sim_ids, *self.eval_sim_ids]:
@@ -201,8 +210,13 @@ class PolicyNode(Node):
         self.batches[batch_id].add(spec)
         self.batch_of[spec.sim_id] = batch_id
 
+    def _on_learner_liveliness(self, info: Any) -> None:
+        """The learner's stats writer is alive (its lease, ``LEARNER_LIVELINESS_S``) or not."""
+        self._learner_alive = info.alive_count > 0
+        self._check_learner()
+
     def _check_learner(self) -> None:
-        """``wait_for_learner``: which training sims a learner listens to (graph query per step stream)."""
+        """``wait_for_learner``: the training sims a live learner listens to (a graph query per step stream)."""
         listening: set[str] = set()
         heard: dict[str, bool] = {}
         for sim_id, mode in self.core.modes.items():
@@ -210,20 +224,20 @@ class PolicyNode(Node):
                 continue
             batch_id = self.batch_of.get(sim_id)
             topic = step_batch_topic(batch_id) if batch_id is not None else step_topic(sim_id)
-            if topic not in heard:
+            if self._learner_alive and topic not in heard:
                 readers = self.get_subscriptions_info_by_topic(topic)
                 heard[topic] = any(reader.node_name == LEARNER_NODE_NAME for reader in readers)
-            if heard[topic]:
+            if heard.get(topic, False):
                 listening.add(sim_id)
             elif sim_id not in self._waiting_logged:
                 self._waiting_logged.add(sim_id)
-                self.log.info(f"{sim_id}: no learner subscribes to {topic}: its training episodes wait for one "
+                self.log.info(f"{sim_id}: no learner listens to {topic}: its training episodes wait for one "
                               "(wait_for_learner; -p wait_for_learner:=false acts without one)")  # fmt: skip
         before = self.core.learner_listening or set()
         for sim_id in sorted(before - listening):
-            self.log.warning(f"{sim_id}: the learner no longer subscribes to its steps: new training episodes wait")
+            self.log.warning(f"{sim_id}: no learner listens to its steps any more: new training episodes wait")
         for sim_id in sorted(listening - before):
-            self.log.info(f"{sim_id}: a learner subscribes to its steps: training episodes start")
+            self.log.info(f"{sim_id}: a learner listens to its steps: training episodes start")
         self.core.learner_listening = listening
         if listening - before:
             self.core.release_held()

@@ -8,7 +8,9 @@ learner subscribed to the sim's steps (``wait_for_learner``).
 from __future__ import annotations
 
 import array
+import signal
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +23,8 @@ from pher_msgs_py.topics import (
     COMMAND_QOS,
     LATCHED_QOS,
     LEARNER_NODE_NAME,
+    LEARNER_STATS_QOS,
+    LEARNER_STATS_TOPIC,
     POLICY_STATS_TOPIC,
     POLICY_WEIGHTS_TOPIC,
     STATS_QOS,
@@ -96,11 +100,27 @@ def test_malformed_weights_are_rejected_and_the_previous_weights_keep_acting(ros
     assert policy.stop() == 0
 
 
-def test_training_episodes_wait_for_a_learner_subscribed_to_the_sims_steps(ros_node, spawn) -> None:
-    """wait_for_learner (the default): a training sim's step 0 is not answered until a node named pher_learner
-    subscribes to its step topic; once it leaves, an episode under way goes on but a new one waits again.
-    Regression: the policy acted before the learner subscribed and while it was respawned, and every such
-    episode was lost without being counted (more than ten per env at the start of a FetchReach stack run here)."""
+FAKE_LEARNER = """
+import sys, time, rclpy
+from std_msgs.msg import Float64MultiArray
+from pher_msgs_py.topics import LEARNER_NODE_NAME, LEARNER_STATS_QOS, LEARNER_STATS_TOPIC, STEP_QOS, step_topic
+rclpy.init()
+node = rclpy.create_node(LEARNER_NODE_NAME)
+node.create_subscription(Float64MultiArray, step_topic(sys.argv[1]), lambda m: None, STEP_QOS)
+node.create_publisher(Float64MultiArray, LEARNER_STATS_TOPIC, LEARNER_STATS_QOS)
+time.sleep(3600)
+"""
+"""A learner as the policy sees one: a node named pher_learner, subscribed to a sim's steps, with a live stats
+writer (the real learner needs torch and a run folder; only these two endpoints matter here)."""
+
+
+def test_training_episodes_wait_for_a_live_learner_subscribed_to_the_sims_steps(ros_node, spawn) -> None:
+    """wait_for_learner (the default): a training sim's step 0 is answered only while a node named pher_learner
+    subscribes to its step topic and its stats writer is alive; when it leaves, an episode under way goes on but
+    a new one waits. A SIGKILLed learner is known gone within its liveliness lease (2 s), not the 20 s its
+    endpoints stay in the ROS graph. Regression: the policy acted before the learner subscribed and while it
+    was respawned, and every such episode was lost without being counted (more than ten per env at the start
+    of a FetchReach stack run here)."""
     sim = "train_w"
     node = ros_node
     node.create_publisher(String, spec_topic(sim), LATCHED_QOS).publish(spec(sim).to_msg())
@@ -124,13 +144,28 @@ def test_training_episodes_wait_for_a_learner_subscribed_to_the_sims_steps(ros_n
         return False
 
     assert not answered(0, 0, 2.0), "a training episode started with no learner listening"
-    assert "no learner subscribes to /pher/train_w/step" in policy.log()
+    assert "no learner listens to /pher/train_w/step" in policy.log()
+    # a subscriber named pher_learner without a live stats writer is not a learner
     learner = rclpy.create_node(LEARNER_NODE_NAME, context=node.context)
     learner.create_subscription(Float64MultiArray, step_topic(sim), lambda _m: None, STEP_QOS)
+    assert not answered(0, 0, 1.5)
+    learner.create_publisher(Float64MultiArray, LEARNER_STATS_TOPIC, LEARNER_STATS_QOS)
     assert answered(0, 0, 10.0), policy.log()
     assert answered(0, 1, 5.0)
     learner.destroy_node()
-    assert spin_until(node, lambda: "the learner no longer subscribes" in policy.log(), 10.0), policy.log()
+    assert spin_until(node, lambda: "no learner listens to its steps any more" in policy.log(), 10.0), policy.log()
     assert answered(0, 2, 5.0), "an episode under way goes on"
     assert not answered(1, 0, 2.0), "a new training episode started after the learner left"
+    # a learner process killed with SIGKILL: its endpoints stay in the graph, its liveliness ends in 2 s
+    fake = spawn([sys.executable, "-c", FAKE_LEARNER, sim], "fake_learner")
+    assert answered(1, 0, 20.0), policy.log() + fake.log()
+    warned = policy.log().count("no learner listens to its steps any more")
+    fake.send(signal.SIGKILL)
+    killed = time.monotonic()
+    assert spin_until(node, lambda: policy.log().count("no learner listens to its steps any more") > warned, 10.0)
+    assert time.monotonic() - killed < 5.0, "the policy took the ROS graph's 20 s to see the learner gone"
+    assert any(
+        reader.node_name == LEARNER_NODE_NAME for reader in node.get_subscriptions_info_by_topic(step_topic(sim))
+    )
+    assert not answered(2, 0, 2.0), "a new training episode started after the learner was killed"
     policy.stop()
