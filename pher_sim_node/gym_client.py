@@ -12,6 +12,9 @@ Semantics:
   (episode and step ids included: they are not in ``info``, which must not depend on history).
 - ``reset(seed=s)``: sets the sim node's ``seed`` parameter to ``s`` and calls its ``reset`` service, so the remote
   env runs ``env.reset(seed=s)``; the observation is that of the new episode's step 0.
+- An abandoned episode: if the sim answers ``step`` with a later episode's step 0 (its env failed on that step,
+  docs/sim_node.md *Env failures*, or another client reset it), ``step`` raises :class:`EpisodeAbandonedError`
+  at once, with no transition (none happened), and the next ``reset()`` (no seed) returns that episode's step 0.
 - ``reset()`` (no seed): if the last record closed an episode, the sim has already started the next one
   (``env.reset()``, RNG continued) and its step 0 is returned. If no record has been seen yet and the sim's
   current record is a step 0, that episode is adopted (so a fresh sim's seeded first episode is used).
@@ -60,6 +63,12 @@ def qualified_node_name(endpoints: Any) -> str | None:
 
 class RemoteSimError(RuntimeError):
     """The remote sim did not answer as the contract requires (no spec, no record, failed service call)."""
+
+
+class EpisodeAbandonedError(RemoteSimError):
+    """The sim answered a step with a new episode's step 0: it abandoned the episode (its env failed on that
+    step, docs/sim_node.md, or another client reset it). No transition came back; call ``reset()``, which
+    returns that new episode's first observation."""
 
 
 class RosGoalEnv(gym.Env[Observation, npt.NDArray[np.float32]]):
@@ -115,6 +124,8 @@ class RosGoalEnv(gym.Env[Observation, npt.NDArray[np.float32]]):
             self._low.astype(np.float32), self._high.astype(np.float32), dtype=np.float32
         )
         self._last: DecodedStep | None = None
+        self._abandoned_by: DecodedStep | None = None
+        """The step 0 with which the sim answered a step of an episode it abandoned (EpisodeAbandonedError)."""
         self._codec = RawStepCodec(self.sizes)
         self._encoder = RawCommandCodec(self.sim_spec.action_size)
         self._wait_for_subscribers(spec_timeout_s)
@@ -130,7 +141,10 @@ class RosGoalEnv(gym.Env[Observation, npt.NDArray[np.float32]]):
     ) -> tuple[Observation, dict[str, Any]]:
         super().reset(seed=seed)
         last = self._last
-        if seed is not None:
+        abandoned_by, self._abandoned_by = self._abandoned_by, None
+        if seed is None and abandoned_by is not None:
+            record = abandoned_by  # the sim's current episode, started when it abandoned ours
+        elif seed is not None:
             self._set_remote_seed(int(seed))
             record = self._wait_for_episode(self._call_reset())
         elif last is not None and last.done:
@@ -156,8 +170,16 @@ class RosGoalEnv(gym.Env[Observation, npt.NDArray[np.float32]]):
         message = self._encoder.encode(last.episode, last.step, command_action)
         self._command_pub.publish(message)
         record = self._wait_for(
-            lambda r: r.episode == last.episode and r.step == last.step + 1, f"step {last.step + 1}", resend=message
-        )
+            lambda r: (r.episode == last.episode and r.step == last.step + 1) or (r.episode > last.episode and r.step == 0),
+            f"step {last.step + 1}", resend=message,
+        )  # fmt: skip
+        if record.episode != last.episode:
+            self._abandoned_by = record
+            self._last = None
+            raise EpisodeAbandonedError(
+                f"sim {self.sim_id} abandoned episode {last.episode} at its step {last.step} and started episode "
+                f"{record.episode} (an env failure on the sim, or a reset by another client); call reset()"
+            )
         self._last = record
         return self._observation(record), record.reward, record.terminated, record.truncated, self._info(record)
 

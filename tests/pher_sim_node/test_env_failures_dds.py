@@ -10,14 +10,18 @@ from __future__ import annotations
 
 import os
 import sys
+import time
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from std_msgs.msg import Float64MultiArray
 
 from pher_msgs_py import JointCommand, StepRecord, topics
+from pher_sim_node import envs  # noqa: F401 - registers the gymnasium-robotics envs for the local replay
+from pher_sim_node.gym_client import EpisodeAbandonedError, RosGoalEnv
 from tests.harness.processes import NodeProcess, spin_until, wait_for_publishers
 from tests.pher_sim_node.test_batch_node_dds import SIMS, BatchClient
 
@@ -93,3 +97,40 @@ def test_a_sim_whose_env_cannot_reset_after_a_failure_exits_1_naming_it(spawn: A
     assert sorted(answered) == [(0, 0), (0, 1)], "step (0, 1)'s command failed; nothing followed"
     log = process.log()
     assert "pher_sim_node: error: a worker thread died: fail_reset: env.reset failed: InjectedFaultError" in log, log
+
+
+def test_ros_goal_env_raises_episode_abandoned_and_its_reset_returns_the_sims_next_episode(
+    spawn: Any, ros_node: Any
+) -> None:
+    """A gymnasium client of a sim whose env fails on its 3rd step: that ``step`` raises EpisodeAbandonedError at
+    once (not after its step timeout: the sim's new step 0 says what happened), and ``reset()`` returns the sim's
+    next episode, the local env's next unseeded reset, after which the client steps on."""
+    process = start_faulty(spawn, "gym_f", "0:3:raise_after", {"sim_id": "gym_f", "seed": 4})
+    wait_for_publishers(ros_node, [topics.step_topic("gym_f")], 60.0, [process])
+    env = RosGoalEnv("gym_f", context=ros_node.context, step_timeout_s=30.0)
+    local = gym.make("FetchReach-v4")
+    try:
+        observation, _ = env.reset()
+        expected, _ = local.reset(seed=4)
+        assert observation["desired_goal"].tobytes() == expected["desired_goal"].tobytes()
+        action = np.full(4, 0.1)
+        for _ in range(2):
+            env.step(action)
+            local.step(action)
+        started = time.monotonic()
+        with pytest.raises(EpisodeAbandonedError, match="abandoned episode 0 at its step 2 and started episode 1"):
+            env.step(action)
+        assert time.monotonic() - started < 5.0
+        with pytest.raises(gym.error.ResetNeeded):
+            env.step(action)
+        local.step(action)  # the failed step moved the sim's physics too (the fault raises after it)
+        observation, _ = env.reset()
+        expected, _ = local.reset()
+        assert env.last_record is not None and (env.last_record.episode, env.last_record.step) == (1, 0)
+        assert observation["observation"].tobytes() == expected["observation"].tobytes()
+        assert observation["desired_goal"].tobytes() == expected["desired_goal"].tobytes()
+        env.step(action)
+        assert env.last_record is not None and (env.last_record.episode, env.last_record.step) == (1, 1)
+    finally:
+        env.close()
+        local.close()
