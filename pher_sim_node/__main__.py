@@ -2,8 +2,8 @@
 
 Exit codes: 0 after SIGINT/SIGTERM (within 2 s, no traceback); 2 for a bad parameter or an unsupported env id
 (one line on stderr naming the problem and, for env ids, listing the supported ones); 1 if a worker thread
-died, for example on :class:`~pher_sim_node.outcomes.EnvResetError` (an env that cannot reset; one stderr line names
-it), which a supervisor answers with a respawn. The ROS teardown runs
+died, for example on :class:`~pher_sim_node.outcomes.EnvResetError` (an env that cannot reset; after the thread's
+traceback, a last stderr line names it), which a supervisor answers with a respawn. The ROS teardown runs
 under :func:`pher_msgs_py.teardown.arm_teardown_watchdog`: should it hang in the middleware, the process
 still ends with its exit code after 5 s, its log ending with every thread's stack.
 """
