@@ -166,6 +166,7 @@ def _monitor(
                 continue
             failures = env_failures_from_status(status)
             if failures is not None and env_failures.observe(status.hardware_id, failures):
+                progress.env_failures = sum(env_failures.totals().values())
                 progress.write(
                     f"run_stack: env failure in {status.hardware_id}, its episode abandoned: {status.message}"
                 )

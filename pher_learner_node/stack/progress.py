@@ -2,7 +2,7 @@
 
 The bar's position is the epoch (evaluated epochs, as in the CSV); its postfix shows env steps,
 updates, the last test success, env steps/s (over the last few seconds), buffer fill, dropped
-episodes and respawns.
+episodes, the sims' env failures and respawns.
 """
 
 from __future__ import annotations
@@ -26,6 +26,8 @@ class Progress:
         self.last: LearnerStats | None = None
         self.policy: PolicyStats | None = None
         self.respawns = 0
+        self.env_failures = 0
+        """The sims' env failures so far (each abandoned an episode; set by the monitor)."""
         self._samples: deque[tuple[float, int]] = deque(maxlen=20)
 
     def steps_per_s(self) -> float:
@@ -55,6 +57,8 @@ class Progress:
         ]
         if stats.dropped_episodes:
             parts.append(f"dropped {stats.dropped_episodes}")
+        if self.env_failures:
+            parts.append(f"env failures {self.env_failures}")
         if self.respawns:
             parts.append(f"respawns {self.respawns}")
         if self.policy is not None and not math.isnan(self.policy.latency_mean_ms):
