@@ -29,10 +29,11 @@ mode; every episode is admitted (no rounds, no learner, no weights topic).
 End of training: a payload with metadata ``training_done = 1`` holds every new training episode.
 
 A learner listening (``learner_listening``, the policy node's ``wait_for_learner``): when it is a set, a training
-sim's step 0 is admitted only if the sim is in it, i.e. a learner subscribes to the sim's step stream; the node
-refreshes the set from the ROS graph and re-admits held records when a sim joins it. So no training episode is
-acted while no learner could store it: at start-up, before the learner subscribed, and while a crashed
-learner is respawned (such episodes were lost, uncounted). None (the default of the core) admits regardless.
+sim's step 0 is admitted only if the sim is in it, i.e. a live learner subscribes to the sim's step stream. The
+node refreshes the set from the ROS graph and the learner's liveliness, and re-admits held records when a sim
+joins it. So no training episode is acted while no learner could store it: at start-up, before the learner
+subscribed, and while a crashed learner is respawned (such episodes were lost, uncounted). None (the core's
+default) admits regardless.
 
 Throttle (``max_backlog_episodes`` > 0): the learner's weights metadata carries ``backlog_episodes``
 (episodes received but not yet stored and trained on). While ``backlog + finished ≥ max_backlog``,

@@ -13,11 +13,12 @@ used; the others are accepted so one params file serves learner and policy), plu
 - ``max_backlog_episodes`` (int, 0 = off): see :mod:`pher_learner_node.policy.core`.
 - ``stats_period_s`` (float): period of ``/pher/policy/stats``.
 - ``wait_for_learner`` (bool, default true): start a training episode only on a sim whose step stream a
-  live learner (a node named ``pher_learner``) subscribes to; the node checks the ROS graph every
-  ``LEARNER_CHECK_PERIOD_S``, and the learner's liveliness on its stats topic (``LEARNER_STATS_QOS``: a
-  killed learner is known gone within ``LEARNER_LIVELINESS_S``, where its endpoints stay in the graph 20 s). Until then each training sim waits at step 0 (its lockstep sim republishes it), so
-  no episode is acted and lost before the learner listens or while it is respawned. ``false`` acts without a
-  learner (e.g. driving sims only for a recorder). Eval sims wait for the learner's eval rounds anyway.
+  live learner (a node named ``pher_learner``) subscribes to. The node checks the ROS graph every
+  ``LEARNER_CHECK_PERIOD_S`` and the learner's liveliness on its stats topic (``LEARNER_STATS_QOS``: a killed
+  learner is known gone within ``LEARNER_LIVELINESS_S``, while its endpoints stay in the graph for 20 s).
+  Until then each training sim waits at step 0 (its lockstep sim republishes it), so no episode is acted and
+  lost before the learner listens or while it is respawned. ``false`` acts without a learner (e.g. driving
+  sims only for a recorder). Eval sims wait for the learner's eval rounds anyway.
 
 Standalone mode (no learner): ``-p policy_file:=policy.onnx`` (an export of ``pher-export``) or
 ``-p policy_file:=runs/x/checkpoint.pt`` serves every listed (``sim_ids`` and ``eval_sim_ids``) or
