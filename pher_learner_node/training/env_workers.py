@@ -45,7 +45,8 @@ def _build(env_id: str, seeds: list[int]) -> LocalEnvs:
 
 def _commands(envs: LocalEnvs) -> Mapping[str, Callable[..., object]]:
     """In the child: the requests an :class:`EnvWorker` sends, by name."""
-    return {"reset": envs.reset, "step": envs.step, "state": envs.state, "load_state": envs.load_state}
+    return {"reset": envs.reset, "step": envs.step, "state": envs.state, "load_state": envs.load_state,
+            "failures_of_episode": envs.failures_of_episode}  # fmt: skip
 
 
 class EnvWorker:
@@ -73,6 +74,10 @@ class EnvWorker:
     def finish(self) -> tuple[npt.NDArray[np.float64], ...]:
         result: tuple[npt.NDArray[np.float64], ...] = self._child.reply()
         return result
+
+    def failures_of_episode(self) -> list[str | None]:
+        failures: list[str | None] = self._child.call("failures_of_episode")
+        return failures
 
     def state(self) -> list[dict[str, object]]:
         states: list[dict[str, object]] = self._child.call("state")

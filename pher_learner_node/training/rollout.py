@@ -2,7 +2,11 @@
 
 All N envs run one episode of ``max_episode_steps`` at the same time; the caller's
 ``act(observation[N, obs], desired_goal[N, goal]) -> action[N, act]`` is called once per step.
-Each env's first reset is seeded (``seeds[i]``); later resets continue its own RNG. The full
+Each env's first reset is seeded (``seeds[i]``); later resets continue its own RNG.
+An env whose ``step`` raises or returns a non-finite observation or reward fails for the rest of its episode,
+as a sim abandons such an episode (docs/sim_node.md, *Env failures*): it is not stepped again until the next
+reset, its rows repeat its last good observation, and :meth:`LockstepEnvs.run` leaves its episode out and
+names it in ``last_failures``; the other envs' episodes are those of a run without the failure, bit for bit. The full
 MuJoCo integration state and each env's RNG are exposed by :meth:`LockstepEnvs.state` so that a
 resumed run continues bit-for-bit. (Fetch's reset calls ``mj_resetData``, so there the RNG alone
 determines the next episode; the MuJoCo state is saved too, cheaply, for envs whose reset keeps
@@ -18,6 +22,7 @@ for bit for every P.
 from __future__ import annotations
 
 import itertools
+import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from functools import partial
@@ -36,7 +41,7 @@ _MJ_STATE = mujoco.mjtState.mjSTATE_INTEGRATION
 _OBS_KEYS = ("observation", "achieved_goal", "desired_goal")
 StepArrays = tuple[npt.NDArray[np.float64], ...]
 """One array per quantity, a row per env: ``(observation, achieved_goal, desired_goal)`` after a
-reset, plus ``(reward, is_success)`` after a step."""
+reset, plus ``(reward, is_success, failed)`` after a step (``failed`` 1.0 from an env's failed step on)."""
 
 
 def make_env(env_id: str, **kwargs: Any) -> gym.Env[Any, Any]:
@@ -88,6 +93,10 @@ class LocalEnvs:
         self.seeds = list(seeds)
         self.seeded = False
         self._result: tuple[npt.NDArray[np.float64], ...] | None = None
+        self._last: list[Mapping[str, npt.NDArray[Any]]] = []
+        """Each env's last good observation (the rows of a failed env repeat it)."""
+        self.failures: list[str | None] = [None] * len(self.envs)
+        """Per env: why it failed in the current episode (``"<type>: <message>"``), or None."""
 
     def __len__(self) -> int:
         return len(self.envs)
@@ -99,17 +108,30 @@ class LocalEnvs:
             obs, _ = env.reset(seed=None if self.seeded else self.seeds[i])
             records.append(obs)
         self.seeded = True
+        self._last = records
+        self.failures = [None] * len(self.envs)
         return _stack(records)
 
     def step(self, action: npt.NDArray[np.float64]) -> StepArrays:
-        """Step env i with ``action[i]``; ``(observation, achieved_goal, desired_goal, reward, is_success)``."""
-        records, reward, success = [], np.zeros(len(self.envs)), np.zeros(len(self.envs))
+        """Step env i with ``action[i]``; ``(observation, achieved_goal, desired_goal, reward, is_success, failed)``.
+
+        An env that fails (module docstring) is not stepped again before the next reset."""
+        count = len(self.envs)
+        reward, success, failed = np.zeros(count), np.zeros(count), np.zeros(count)
         for i, env in enumerate(self.envs):
-            obs, r, _, _, info = env.step(action[i])
-            records.append(obs)
-            reward[i] = r
-            success[i] = float(info.get("is_success", 0.0))
-        return (*_stack(records), reward, success)
+            if self.failures[i] is None:
+                try:
+                    obs, r, _, _, info = env.step(action[i])
+                    if not (math.isfinite(float(r)) and all(np.isfinite(obs[key]).all() for key in _OBS_KEYS)):
+                        raise ValueError(f"non-finite observation or reward (reward {r})")
+                except Exception as error:  # MuJoCo, the env's Python, or the check above
+                    self.failures[i] = f"{type(error).__name__}: {error}"
+                else:
+                    self._last[i] = obs
+                    reward[i] = r
+                    success[i] = float(info.get("is_success", 0.0))
+            failed[i] = float(self.failures[i] is not None)
+        return (*_stack(self._last), reward, success, failed)
 
     def start_reset(self) -> None:
         self._result = self.reset()
@@ -122,6 +144,10 @@ class LocalEnvs:
         if result is None:
             raise RuntimeError("LocalEnvs.finish() without a start_reset() or start_step() before it")
         return result
+
+    def failures_of_episode(self) -> list[str | None]:
+        """Per env of this share: why it failed in the current episode, or None."""
+        return list(self.failures)
 
     def state(self) -> list[dict[str, object]]:
         """Per env: RNG state and MuJoCo integration state (call between episodes)."""
@@ -157,6 +183,7 @@ class EnvShare(Protocol):
     def start_reset(self) -> None: ...
     def start_step(self, action: npt.NDArray[np.float64]) -> None: ...
     def finish(self) -> StepArrays: ...
+    def failures_of_episode(self) -> list[str | None]: ...
     def state(self) -> list[dict[str, object]]: ...
     def load_state(self, states: Sequence[Mapping[str, Any]], seeded: bool) -> None: ...
     def close(self) -> None: ...
@@ -182,6 +209,8 @@ class LockstepEnvs:
         """The envs stepped in this process (all of them when ``processes`` is 1)."""
         self.seeds = list(seeds)
         self.info = task_info(self.envs[0])
+        self.last_failures: list[tuple[int, str]] = []
+        """The envs that failed in the last :meth:`run`: ``(seed, why)``; their episodes were left out."""
         self.shares: list[EnvShare] = [self.local]
         if len(shares) > 1:
             from pher_learner_node.training.env_workers import EnvWorker
@@ -208,7 +237,8 @@ class LockstepEnvs:
         return [np.concatenate(arrays) for arrays in zip(*parts, strict=True)]
 
     def run(self, act: ActFunction) -> tuple[list[Episode], npt.NDArray[np.float64]]:
-        """One episode per env; returns the episodes and each one's final is_success."""
+        """One episode per env; returns the episodes (but those of envs that failed, see ``last_failures``)
+        and each env's final is_success (0 for a failed env)."""
         dims, steps, n = self.info.dims, self.info.max_episode_steps, len(self.seeds)
         observation = np.zeros((n, steps + 1, dims.observation))
         achieved = np.zeros((n, steps + 1, dims.goal))
@@ -216,15 +246,22 @@ class LockstepEnvs:
         actions = np.zeros((n, steps, dims.action))
         reward = np.zeros((n, steps))
         success = np.zeros((n, steps))
+        failed = np.zeros(n)
         observation[:, 0], achieved[:, 0], goal_now = self._gather(lambda share, _: share.start_reset())
         for t in range(steps):
             desired[:, t] = goal_now
             action = np.asarray(act(observation[:, t], goal_now), dtype=np.float64)
             actions[:, t] = action
             result = self._gather(partial(_start_step, action=action))
-            observation[:, t + 1], achieved[:, t + 1], goal_now, reward[:, t], success[:, t] = result
+            observation[:, t + 1], achieved[:, t + 1], goal_now, reward[:, t], success[:, t], failed = result
+        self.last_failures = []
+        if failed.any():
+            why = [w for share in self.shares for w in share.failures_of_episode()]
+            self.last_failures = [(self.seeds[i], why[i] or "failed") for i in np.flatnonzero(failed)]
         episodes = [
-            Episode(observation[i], achieved[i], desired[i], actions[i], reward[i], success[i]) for i in range(n)
+            Episode(observation[i], achieved[i], desired[i], actions[i], reward[i], success[i])
+            for i in range(n)
+            if not failed[i]
         ]
         return episodes, success[:, -1].copy()
 

@@ -35,7 +35,9 @@ from pher_learner_node.episode import Episode
 from pher_learner_node.training.child_process import RequestChild
 from pher_learner_node.training.rollout import LockstepEnvs, TaskInfo
 
-Round = tuple[list[Episode], float]
+Round = tuple[list[Episode], float, list[tuple[int, str]]]
+"""One lockstep round: its episodes (but those of envs that failed), the mean final success over every env (0 for
+a failed one), and the failed envs as ``(seed, why)``."""
 """One round: ``num_envs`` episodes and their mean final ``is_success``."""
 ActorTensors = Mapping[str, npt.NDArray[np.generic]]
 
@@ -108,7 +110,7 @@ class Rollouts:
         collected: list[Round] = []
         for _ in range(rounds):
             episodes, success = self.envs.run(act)
-            collected.append((list(episodes), float(success.mean())))
+            collected.append((list(episodes), float(success.mean()), list(self.envs.last_failures)))
         return collected
 
     def state(self) -> dict[str, Any]:

@@ -98,6 +98,8 @@ class LocalTrainer:
         """The test episodes' policy (the training rollouts have their own)."""
         self.epoch = 0
         self.env_steps = 0
+        self.env_failures = 0
+        """Episodes lost to env failures in this process (training and test envs; not in the checkpoint)."""
         self.wall_s = 0.0
         self.rows: list[dict[str, float]] = []
         self.tensorboard = TensorBoardLog(self.out_dir, config.replay.capacity_transitions)
@@ -106,12 +108,23 @@ class LocalTrainer:
 
     # -- one epoch -----------------------------------------------------------------------------
     def _store(self, collected: Sequence[Round], train_success: list[float] | None = None) -> None:
-        for episodes, success in collected:
+        for episodes, success, failures in collected:
+            self._report_env_failures("training", failures)
             for episode in episodes:
                 self.core.add_episode(episode)
                 self.env_steps += episode.steps
             if train_success is not None:
                 train_success.append(success)
+
+    def _report_env_failures(self, kind: str, failures: Sequence[tuple[int, str]]) -> None:
+        """An env that failed on a step lost that episode (``rollout``'s module docstring): count it, say so."""
+        for seed, why in failures:
+            self.env_failures += 1
+            line = f"train_local: {kind} env (seed {seed}) failed on a step, its episode left out: {why}"
+            if self.progress is not None:
+                self.progress.write(line, file=sys.stderr)  # above the bar, on stderr
+            else:
+                print(line, file=sys.stderr)
 
     def _cycle(self, train_success: list[float]) -> dict[str, float]:
         """One cycle: collect ``episodes_per_cycle`` episodes and run ``updates_per_cycle`` updates,
@@ -133,6 +146,7 @@ class LocalTrainer:
             return float("nan")
         self.policy.load_tensors(self.core.policy_tensors())
         _, success = self.test_envs.run(lambda o, g: self.policy.act(o, g, explore=False))
+        self._report_env_failures("test", self.test_envs.last_failures)
         return float(success.mean())
 
     def run_epoch(self) -> dict[str, float]:

@@ -1,11 +1,12 @@
-"""``rollout.LocalEnvs``: the in-process share of the lockstep envs."""
+"""``rollout.LocalEnvs``: the in-process share of the lockstep envs; ``LockstepEnvs`` when an env fails."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from pher_learner_node.training.rollout import LocalEnvs
+from pher_learner_node.training.rollout import LocalEnvs, LockstepEnvs
+from tests.pher_sim_node.faults import Fault, FaultyEnv
 
 
 def test_start_and_finish_return_what_reset_and_step_return() -> None:
@@ -37,3 +38,38 @@ def test_finish_without_a_start_raises_a_clear_error() -> None:
             envs.finish()  # a result is returned once
     finally:
         envs.close()
+
+
+def _toward_goal(observation: np.ndarray, goal: np.ndarray) -> np.ndarray:
+    """A row-wise policy: each env's action depends on its own row only (so a frozen row changes no other)."""
+    return np.concatenate([np.clip(10 * (goal - observation[:, :3]), -1, 1), np.zeros((len(goal), 1))], axis=1)
+
+
+@pytest.mark.parametrize("processes", [1, 2])
+@pytest.mark.parametrize("fault", list(Fault))
+def test_a_failed_env_leaves_out_its_episode_and_the_others_are_unchanged(fault: Fault, processes: int) -> None:
+    """Regression: an env exception ended the in-process trainer, and a NaN observation stopped it in the replay
+    buffer. Now the failed env sits out the rest of its episode, which is left out and named; every other
+    episode, and the failed env's next one, equal those of a run without the fault, bit for bit."""
+    seeds = [3, 4, 5, 6]
+    reference, faulty = LockstepEnvs("FetchReach-v4", seeds, processes), LockstepEnvs("FetchReach-v4", seeds, processes)
+    try:
+        faulty.local.envs[1] = FaultyEnv(faulty.local.envs[1], 7, fault)  # seed 4, in this process's share
+        for round_ in range(2):
+            expected, expected_success = reference.run(_toward_goal)
+            episodes, success = faulty.run(_toward_goal)
+            kept = [0, 2, 3] if round_ == 0 else [0, 1, 2, 3]
+            assert len(episodes) == len(kept)
+            for episode, index in zip(episodes, kept, strict=True):
+                for name in ("observation", "achieved_goal", "desired_goal", "action", "reward", "is_success"):
+                    assert getattr(episode, name).tobytes() == getattr(expected[index], name).tobytes(), (round_, name)
+            if round_ == 0:
+                assert [seed for seed, _ in faulty.last_failures] == [4] and success[1] == 0.0
+                cause = "InjectedFaultError" if fault in (Fault.RAISE_BEFORE, Fault.RAISE_AFTER) else "non-finite"
+                assert cause in faulty.last_failures[0][1], faulty.last_failures
+                assert np.array_equal(np.delete(success, 1), np.delete(expected_success, 1))
+            else:
+                assert faulty.last_failures == [] and np.array_equal(success, expected_success)
+    finally:
+        reference.close()
+        faulty.close()

@@ -28,9 +28,9 @@ def actor_tensors(rollouts: Rollouts, seed: int) -> dict[str, np.ndarray]:
 
 def same(a: list[Round], b: list[Round]) -> bool:
     return len(a) == len(b) and all(
-        sa == sb and all(np.array_equal(getattr(ea, f), getattr(eb, f)) for ea, eb in zip(xa, xb, strict=True)
+        sa == sb and fa == fb and all(np.array_equal(getattr(ea, f), getattr(eb, f)) for ea, eb in zip(xa, xb, strict=True)
                          for f in ("observation", "achieved_goal", "desired_goal", "action", "reward", "is_success"))
-        for (xa, sa), (xb, sb) in zip(a, b, strict=True)
+        for (xa, sa, fa), (xb, sb, fb) in zip(a, b, strict=True)
     )  # fmt: skip
 
 

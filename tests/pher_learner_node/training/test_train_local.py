@@ -152,3 +152,31 @@ def test_env_processes_change_only_the_speed_and_may_change_on_resume(
     a = load_checkpoint(straight / "checkpoint.pt")["core"]["agent"]["critic"]
     b = load_checkpoint(split / "checkpoint.pt")["core"]["agent"]["critic"]
     assert all(torch.equal(a[name], b[name]) for name in a)
+
+
+def test_an_env_failure_costs_its_episode_and_the_run_goes_on(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The first training env fails on its 5th step: the run finishes, with one episode (50 env steps) fewer
+    stored than the same run without the fault, and says which env failed and why. Before, it ended the run."""
+    from pher_learner_node.training import rollout
+    from tests.pher_sim_node.faults import Fault, FaultyEnv
+
+    assert main([*TINY, "--epochs", "1", "--out", str(tmp_path / "clean"), "--no-plot"]) == 0
+    real, made = rollout.make_env, [0]
+
+    def first_env_fails(env_id: str, **kwargs: object) -> object:
+        made[0] += 1
+        env = real(env_id, **kwargs)
+        return FaultyEnv(env, 5, Fault.RAISE_AFTER) if made[0] == 1 else env
+
+    monkeypatch.setattr(rollout, "make_env", first_env_fails)
+    capsys.readouterr()
+    assert main([*TINY, "--epochs", "1", "--out", str(tmp_path / "faulty"), "--no-plot"]) == 0
+    err = capsys.readouterr().err
+    assert (
+        "train_local: training env (seed" in err and "failed on a step, its episode left out: InjectedFaultError" in err
+    )
+    clean, faulty = rows(tmp_path / "clean")[-1], rows(tmp_path / "faulty")[-1]
+    assert int(faulty["episodes"]) == int(clean["episodes"]) - 1
+    assert int(faulty["env_steps"]) == int(clean["env_steps"]) - 50
