@@ -51,6 +51,16 @@ def _decode(value: Any) -> Any:
     return value
 
 
+def _reason(error: Exception) -> str:
+    """One line of why ``torch.load`` failed. A weights-only load wraps the unpickler's own reason in a long
+    paragraph that advises ``weights_only=False``, which a checkpoint reader must never take; keep the reason."""
+    text = str(error)
+    marker = "WeightsUnpickler error:"
+    if marker in text:
+        text = text.split(marker, 1)[1].split("Check the documentation", 1)[0]
+    return f"{type(error).__name__}: {' '.join(text.split())}"
+
+
 def save_checkpoint(path: str | Path, payload: Mapping[str, Any]) -> None:
     """Atomically write ``payload`` (tensors, numpy arrays, plain containers and scalars)."""
     target = Path(path)
@@ -76,7 +86,7 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
     try:
         document = torch.load(source, map_location="cpu", weights_only=True)
     except Exception as error:  # torch raises many types for bad files
-        raise CheckpointError(f"checkpoint {source} is corrupted or not a torch file: {error}") from error
+        raise CheckpointError(f"checkpoint {source} is corrupted or not a torch file ({_reason(error)})") from error
     if not isinstance(document, dict) or document.get("schema") != SCHEMA:
         schema = document.get("schema") if isinstance(document, dict) else type(document).__name__
         raise CheckpointError(f"checkpoint {source} has schema {schema!r}, expected {SCHEMA!r}")

@@ -3,7 +3,9 @@
 Exit codes: 0 after SIGINT/SIGTERM (within 2 s, no traceback); 2 for a bad parameter or an unsupported env id
 (one line on stderr naming the problem and, for env ids, listing the supported ones); 1 if a worker thread
 died, for example on :class:`~pher_sim_node.outcomes.EnvResetError` (an env that cannot reset; after the thread's
-traceback, a last stderr line names it), which a supervisor answers with a respawn. The ROS teardown runs
+traceback, a last stderr line names it), which a supervisor answers with a respawn. Before it ends so, the process
+publishes its ``/diagnostics`` once more, so that the counters since the last periodic report (the env failure
+that preceded a failed reset, say) reach the supervisor. The ROS teardown runs
 under :func:`pher_msgs_py.teardown.arm_teardown_watchdog`: should it hang in the middleware, the process
 still ends with its exit code after 5 s, its log ending with every thread's stack.
 """
@@ -23,6 +25,8 @@ if TYPE_CHECKING:
 
 EXIT_OK = 0
 EXIT_BAD_PARAMETER = 2
+LAST_DIAGNOSTICS_WAIT_S = 1.0
+"""How long a dying sim waits for its last ``/diagnostics`` report to be acknowledged."""
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -86,6 +90,10 @@ def _run(argv: list[str], stop: threading.Event) -> int:
         while not stop.wait(0.5):
             if not all(thread.is_alive() for thread in threads):
                 reason = f": {failures[0]}" if failures else ""
+                try:  # the counters since the last periodic report (e.g. the env failure before a failed reset)
+                    sim.publish_diagnostics(wait_acked_s=LAST_DIAGNOSTICS_WAIT_S)
+                except Exception as error:  # the exit line and code matter more than the report
+                    print(f"pher_sim_node: could not publish the last diagnostics: {error}", file=sys.stderr)
                 print(f"pher_sim_node: error: a worker thread died{reason}", file=sys.stderr)
                 code = 1
                 return code

@@ -28,6 +28,7 @@ from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.duration import Duration
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -92,7 +93,7 @@ class SimBatchNode(SimShell):
         for j, core in enumerate(self.cores):
             node.create_service(Trigger, topics.reset_service(core.spec.sim_id), functools.partial(self._on_reset, j))
         node.add_on_set_parameters_callback(self._on_set_parameters)
-        node.create_timer(extra["diagnostics_period_s"], self._publish_diagnostics)
+        node.create_timer(extra["diagnostics_period_s"], self.publish_diagnostics)
         self.requests = RequestQueue(self.reader.wake)
         node.get_logger().info(
             f"{config.env_id} x{len(self.cores)} as /pher/{self.batch_id} ({', '.join(self.sim_ids)}; "
@@ -142,7 +143,9 @@ class SimBatchNode(SimShell):
         self.step_pub.publish(self._steps.encode([(j, core.current) for j, core in enumerate(self.cores)]))
         return "republished"
 
-    def _publish_diagnostics(self) -> None:
+    def publish_diagnostics(self, wait_acked_s: float = 0.0) -> None:
+        """Publish this process's ``/diagnostics`` now (the timer does so every period); with ``wait_acked_s``,
+        wait that long at most for every reader to acknowledge it (a last report before the process ends)."""
         statuses = [env_topics.status(NODE_NAME, f" (batch {self.batch_id})") for env_topics in self.topics]
         batch_status = DiagnosticStatus(
             level=DiagnosticStatus.OK, name=f"{NODE_NAME}: batch {self.batch_id}", hardware_id=self.batch_id,
@@ -153,6 +156,8 @@ class SimBatchNode(SimShell):
         array = DiagnosticArray(status=[*statuses, batch_status, drops])
         array.header.stamp = self.node.get_clock().now().to_msg()
         self.diagnostics_pub.publish(array)
+        if wait_acked_s > 0:
+            self.diagnostics_pub.wait_for_all_acked(Duration(nanoseconds=int(wait_acked_s * 1e9)))
 
     # ---- lockstep thread (SimShell) -----------------------------------------------------------------
     def _publish_current(self) -> None:

@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.context import Context
+from rclpy.duration import Duration
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -142,7 +143,7 @@ class SimNode(SimShell):
         self._command_codec = RawCommandCodec(self.core.spec.action_size)
         node.create_service(Trigger, topics.reset_service(sim_id), self._on_reset)
         node.add_on_set_parameters_callback(self._on_set_parameters)
-        node.create_timer(self.extra["diagnostics_period_s"], self._publish_diagnostics)
+        node.create_timer(self.extra["diagnostics_period_s"], self.publish_diagnostics)
         self._encoder = RawStepCodec(self.core.spec.sizes)
         self.requests = RequestQueue(self.reader.wake)
         node.get_logger().info(
@@ -186,12 +187,16 @@ class SimNode(SimShell):
         self.step_pub.publish(self._encoder.encode(self.core.current))
         return "republished"
 
-    def _publish_diagnostics(self) -> None:
+    def publish_diagnostics(self, wait_acked_s: float = 0.0) -> None:
+        """Publish this process's ``/diagnostics`` now (the timer does so every period); with ``wait_acked_s``,
+        wait that long at most for every reader to acknowledge it (a last report before the process ends)."""
         status = self.topics.status(NODE_NAME)
         drops = self.reader.drops.status(f"sim_{self.config.sim_id}", str(os.getpid()))  # command messages never taken
         array = DiagnosticArray(status=[status, drops])
         array.header.stamp = self.node.get_clock().now().to_msg()
         self.diagnostics_pub.publish(array)
+        if wait_acked_s > 0:
+            self.diagnostics_pub.wait_for_all_acked(Duration(nanoseconds=int(wait_acked_s * 1e9)))
 
     # ---- lockstep thread (SimShell) -----------------------------------------------------------------
     def _publish_current(self) -> None:

@@ -48,7 +48,8 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import ok, try_shutdown
 from std_msgs.msg import Float64MultiArray, String, UInt8MultiArray
 
-from pher_learner_node.checkpoint import load_checkpoint
+from pher_learner_node.checkpoint import CheckpointError, load_checkpoint
+from pher_learner_node.config import ConfigError
 from pher_learner_node.front_door import EXIT_CONFIG_ERROR
 from pher_learner_node.learner.core import LearnerCore
 from pher_learner_node.learner.episode_assembly import EpisodeAssembler
@@ -111,7 +112,7 @@ class LearnerNode(Node):
         self.resume_state: dict[str, Any] | None = None
         if self.resume:
             if self.out_dir is None:
-                raise ValueError("resume:=true needs out_dir")
+                raise ConfigError("resume:=true needs out_dir (the run folder holding checkpoint.pt)")
             self.resume_state = load_checkpoint(self.out_dir / CHECKPOINT_NAME)
             saved = unflatten_recorded(type(self.config), self.resume_state["config"])
             # the run's own config wins, except that train.epochs may be raised
@@ -353,7 +354,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         try:
             node = LearnerNode()
-        except NODE_CONFIG_ERRORS as error:
+        except (CheckpointError, *NODE_CONFIG_ERRORS) as error:  # a respawn would fail the same way
             print(f"pher_learner_node: error: {error}", file=sys.stderr)
             code = EXIT_CONFIG_ERROR
             return code

@@ -66,8 +66,9 @@ class EnvFailureTally:
     """Each sim's env failures over all its processes, from its ``/diagnostics`` reports.
 
     A sim's counter is monotone within a process and restarts at 0 in a respawned one, so a report below the
-    last one banks the last one: total = banked + latest. (Failures after a process's last report, less than a
-    diagnostics period before it died, are not seen.)
+    last one banks the last one: total = banked + latest. A sim process that ends on an error (an env that cannot
+    reset) reports once more before it exits; only one killed outright (SIGKILL, a segfault) takes the failures
+    of its last diagnostics period with it.
     """
 
     def __init__(self) -> None:

@@ -27,7 +27,7 @@ import torch
 import yaml
 
 from pher_learner_node.agent.policy import ActorPolicy
-from pher_learner_node.checkpoint import load_checkpoint, save_checkpoint
+from pher_learner_node.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from pher_learner_node.config import SPEED_ONLY_FIELDS, ConfigError, LearnerConfig, seed_of_test_episode
 from pher_learner_node.front_door import FrontDoorError, check_env_id, check_input_file, check_output_dir
 from pher_learner_node.learner.bag_ingest import BagIngestError, episodes_from_bags
@@ -99,7 +99,7 @@ class LocalTrainer:
         self.epoch = 0
         self.env_steps = 0
         self.env_failures = 0
-        """Episodes lost to env failures in this process (training and test envs; not in the checkpoint)."""
+        """Episodes lost to env failures over the run (training and test envs; kept in the checkpoint)."""
         self.wall_s = 0.0
         self.rows: list[dict[str, float]] = []
         self.tensorboard = TensorBoardLog(self.out_dir, config.replay.capacity_transitions)
@@ -234,6 +234,7 @@ class LocalTrainer:
             "trainer": {
                 "epoch": self.epoch,
                 "env_steps": self.env_steps,
+                "env_failures": self.env_failures,
                 "wall_s": self.wall_s,
                 "rows": self.rows,
                 **self.rollouts.state(),  # "rollout_rng" and "envs"
@@ -247,6 +248,7 @@ class LocalTrainer:
         trainer = state["trainer"]
         self.epoch = int(trainer["epoch"])
         self.env_steps = int(trainer["env_steps"])
+        self.env_failures = int(trainer.get("env_failures", 0))  # absent from checkpoints before session 19
         self.wall_s = float(trainer["wall_s"])
         self.rows = [dict(row) for row in trainer["rows"]]
         self.tensorboard.logged = len(self.rows)  # the resumed rows are in the earlier event files
@@ -351,6 +353,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                     f"--out {out} holds the checkpoint of an earlier run: --resume continues it, "
                     "or choose another --out"
                 )
+        if args.offline_updates and not args.from_bag:
+            raise FrontDoorError("--offline-updates needs --from-bag")
         for bag in args.from_bag or []:
             if not bag.is_dir():
                 raise FrontDoorError(f"--from-bag {bag}: no such folder")
@@ -360,7 +364,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     state: dict[str, Any] | None = None
     if args.resume:
-        state = load_checkpoint(out / CHECKPOINT_NAME)
+        try:
+            state = load_checkpoint(out / CHECKPOINT_NAME)
+        except CheckpointError as error:
+            print(f"train_local: error: --resume: {error}", file=sys.stderr)
+            return 2
         config = unflatten_recorded(LearnerConfig, state["config"])
         adjustable = {"train.epochs", *SPEED_ONLY_FIELDS}
         changed = {k: v for k, v in overrides.items() if k not in adjustable and flatten(config)[k] != v}
@@ -373,9 +381,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         config = unflatten(LearnerConfig, overrides)
     out.mkdir(parents=True, exist_ok=True)
     (out / "config.yaml").write_text(yaml.safe_dump(nested(flatten(config)), sort_keys=False))
-    if args.offline_updates and not args.from_bag:
-        print("--offline-updates needs --from-bag", file=sys.stderr)
-        return 2
     trainer = LocalTrainer(config, out)
     try:
         if state is not None:
@@ -394,6 +399,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             rows = trainer.train(show_progress=not args.no_progress)
     finally:
         trainer.close()
+    if trainer.env_failures:
+        print(f"train_local: {trainer.env_failures} episode(s) lost to env failures in this run", file=sys.stderr)
     if not args.no_plot and rows:
         from pher_learner_node.plotting import plot_success
 

@@ -78,6 +78,22 @@ def test_pickled_objects_are_never_loaded(tmp_path: Path) -> None:
         load_checkpoint(path)
 
 
+def test_a_bad_file_is_reported_in_one_line_without_torchs_advice(tmp_path: Path) -> None:
+    """Regression: a corrupted checkpoint's error carried torch's weights-only paragraph (six lines, advising
+    ``weights_only=False``), so the learner node's one-line start-up error was six lines long."""
+    garbage, evil = tmp_path / "garbage.pt", tmp_path / "evil.pt"
+    garbage.write_bytes(b"not a checkpoint")
+    torch.save({"schema": "pher_learner_checkpoint", "version": VERSION, "payload": {"x": Arbitrary()}}, evil)
+    for path, reason in (
+        (garbage, "UnpicklingError: Unsupported operand"),
+        (evil, "UnpicklingError: Unsupported global"),
+    ):
+        with pytest.raises(CheckpointError) as caught:
+            load_checkpoint(path)
+        message = str(caught.value)
+        assert "\n" not in message and reason in message and "weights_only" not in message, message
+
+
 def test_wrong_schema_or_version(tmp_path: Path) -> None:
     path = tmp_path / "checkpoint.pt"
     torch.save({"schema": "pher_learner_checkpoint", "version": VERSION + 1, "payload": {}}, path)

@@ -3,12 +3,17 @@
 Regression: a parameter out of range (ConfigError) or of the wrong type for rclpy (ParameterException) ended the
 learner node, and a wrong-typed one the policy node, with a traceback and exit code 1, which a supervisor
 respawns (three times, failing the same way) instead of reporting a config error.
+
+Regression: the learner node started with ``resume:=true`` and no ``out_dir``, or an ``out_dir`` without a
+readable checkpoint, ended with a ValueError or CheckpointError traceback and exit code 1 (respawned, failing the
+same way).
 """
 
 from __future__ import annotations
 
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -22,6 +27,14 @@ CASES = [("learner", *OUT_OF_RANGE), ("learner", *WRONG_TYPE),
          ("policy", "wait_for_learner:=maybe", "Trying to set parameter 'wait_for_learner' to 'maybe'")]  # fmt: skip
 
 
+def _one_error_line(arguments: list[str], name: str) -> str:
+    result = subprocess.run([sys.executable, "-m", *arguments], capture_output=True, text=True, timeout=60)
+    assert result.returncode == 2, result.stderr[-2000:]
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"{name}: error: "), lines
+    return lines[0]
+
+
 @pytest.mark.parametrize(("node", "parameter", "message"), CASES, ids=[f"{n}-{p.split(':=')[0]}" for n, p, _ in CASES])
 def test_a_bad_parameter_ends_the_node_with_exit_2_and_one_line(node: str, parameter: str, message: str) -> None:
     module, name = NODES[node]
@@ -30,3 +43,20 @@ def test_a_bad_parameter_ends_the_node_with_exit_2_and_one_line(node: str, param
     assert result.returncode == 2, result.stderr[-2000:]
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith(f"{name}: error: ") and message in lines[0], lines
+
+
+def test_a_learner_resumed_without_out_dir_ends_with_exit_2_and_one_line() -> None:
+    line = _one_error_line(["pher_learner_node.learner.node", "--ros-args", "-p", "resume:=true"], "pher_learner_node")
+    assert "resume:=true needs out_dir" in line
+
+
+@pytest.mark.parametrize("content", [None, b"not a checkpoint"], ids=["missing", "corrupted"])
+def test_a_learner_resumed_from_a_folder_without_a_good_checkpoint_ends_with_exit_2(
+    tmp_path: Path, content: bytes | None
+) -> None:
+    if content is not None:
+        (tmp_path / "checkpoint.pt").write_bytes(content)
+    arguments = ["pher_learner_node.learner.node", "--ros-args", "-p", "resume:=true", "-p", f"out_dir:={tmp_path}"]
+    line = _one_error_line(arguments, "pher_learner_node")
+    expected = "no checkpoint file at" if content is None else "is corrupted or not a torch file"
+    assert expected in line and str(tmp_path) in line

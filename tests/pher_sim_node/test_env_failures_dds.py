@@ -77,8 +77,16 @@ def test_a_failed_env_of_a_batch_abandons_its_episode_and_the_others_go_on(spawn
 
 
 def test_a_sim_whose_env_cannot_reset_after_a_failure_exits_1_naming_it(spawn: Any, ros_node: Any) -> None:
-    process = start_faulty(spawn, "fail_reset", "0:2:raise_before:resets_fail", {"sim_id": "fail_reset"})
-    wait_for_publishers(ros_node, [topics.step_topic("fail_reset")], 60.0, [process])
+    """...and reports the failure first. Regression: the env failure that preceded the failed reset was counted
+    only in the sim's next periodic ``/diagnostics`` report, which never came, so run_stack never saw it. The period
+    here (30 s) is longer than the test: the report that names the failure can only be the dying process's last."""
+    process = start_faulty(spawn, "fail_reset", "0:2:raise_before:resets_fail",
+                           {"sim_id": "fail_reset", "diagnostics_period_s": 30.0})  # fmt: skip
+    reported: list[dict[str, str]] = []
+    ros_node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS_TOPIC, lambda message: reported.extend(
+        {kv.key: kv.value for kv in status.values} for status in message.status if status.hardware_id == "fail_reset"
+    ), 10)  # fmt: skip
+    wait_for_publishers(ros_node, [topics.step_topic("fail_reset"), topics.DIAGNOSTICS_TOPIC], 60.0, [process])
     records: list[StepRecord] = []
     ros_node.create_subscription(Float64MultiArray, topics.step_topic("fail_reset"),
                                  lambda m: records.append(StepRecord.from_msg(m)), topics.STEP_QOS)  # fmt: skip
@@ -97,6 +105,8 @@ def test_a_sim_whose_env_cannot_reset_after_a_failure_exits_1_naming_it(spawn: A
     assert sorted(answered) == [(0, 0), (0, 1)], "step (0, 1)'s command failed; nothing followed"
     log = process.log()
     assert "pher_sim_node: error: a worker thread died: fail_reset: env.reset failed: InjectedFaultError" in log, log
+    assert spin_until(ros_node, lambda: bool(reported), 2.0), "no last diagnostics report"
+    assert [report["env_failures"] for report in reported] == ["1"], reported
 
 
 def test_ros_goal_env_raises_episode_abandoned_and_its_reset_returns_the_sims_next_episode(

@@ -102,6 +102,25 @@ def test_a_new_run_refuses_a_folder_with_a_checkpoint(tmp_path: Path, capsys: py
     assert {path.name: path.read_bytes() for path in run.iterdir() if path.is_file()} == before
 
 
+def test_bad_resume_or_bag_options_end_with_one_line_and_write_nothing(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Regression: ``--resume`` on a folder whose checkpoint is corrupted ended with a CheckpointError traceback,
+    and ``--offline-updates`` without ``--from-bag`` was refused only after config.yaml had been written, without
+    the ``train_local: error:`` prefix."""
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "checkpoint.pt").write_bytes(b"not a checkpoint")
+    assert main([*TINY, "--out", str(run), "--resume"]) == 2
+    error = capsys.readouterr().err.strip().splitlines()
+    assert len(error) == 1 and error[0].startswith("train_local: error: --resume: checkpoint "), error
+    assert "is corrupted or not a torch file" in error[0]
+    fresh = tmp_path / "fresh"
+    assert main([*TINY, "--out", str(fresh), "--offline-updates", "5"]) == 2
+    assert capsys.readouterr().err.strip() == "train_local: error: --offline-updates needs --from-bag"
+    assert sorted(path.name for path in run.iterdir()) == ["checkpoint.pt"] and not fresh.exists()
+
+
 def test_overlapped_updates_resume_bit_for_bit_and_differ_from_the_sequential_loop(tmp_path: Path) -> None:
     """``train.overlap_updates``: deterministic (a resumed run equals the straight one bit for bit),
     and not the sequential loop under another name (the updates see one cycle less of data)."""
@@ -177,6 +196,12 @@ def test_an_env_failure_costs_its_episode_and_the_run_goes_on(
     assert (
         "train_local: training env (seed" in err and "failed on a step, its episode left out: InjectedFaultError" in err
     )
+    assert "train_local: 1 episode(s) lost to env failures in this run" in err
     clean, faulty = rows(tmp_path / "clean")[-1], rows(tmp_path / "faulty")[-1]
     assert int(faulty["episodes"]) == int(clean["episodes"]) - 1
     assert int(faulty["env_steps"]) == int(clean["env_steps"]) - 50
+    # the count survives a resume (regression: it lived in the process only, so a resumed run forgot it)
+    assert load_checkpoint(tmp_path / "faulty" / "checkpoint.pt")["trainer"]["env_failures"] == 1
+    monkeypatch.setattr(rollout, "make_env", real)
+    assert main([*TINY, "--epochs", "2", "--out", str(tmp_path / "faulty"), "--no-plot", "--resume"]) == 0
+    assert "train_local: 1 episode(s) lost to env failures in this run" in capsys.readouterr().err
