@@ -30,8 +30,8 @@ LEARNER_HOSTS_TOPIC = f"{NAMESPACE}/learner/hosts"
 POLICY_STATS_TOPIC = f"{NAMESPACE}/policy/stats"
 DIAGNOSTICS_TOPIC = "/diagnostics"
 LEARNER_NODE_NAME = "pher_learner"
-"""The learner node's name: the policy starts a training episode only once a node of this name subscribes to
-the sim's step stream (``wait_for_learner``), so that no episode is acted and lost while no learner listens."""
+"""The learner node's name (a user may remap it: the policy's ``wait_for_learner`` knows a learner by its stats
+writer on ``LEARNER_STATS_TOPIC``, not by this name)."""
 
 
 def check_sim_id(sim_id: str) -> str:

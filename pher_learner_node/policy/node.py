@@ -13,7 +13,7 @@ used; the others are accepted so one params file serves learner and policy), plu
 - ``max_backlog_episodes`` (int, 0 = off): see :mod:`pher_learner_node.policy.core`.
 - ``stats_period_s`` (float): period of ``/pher/policy/stats``.
 - ``wait_for_learner`` (bool, default true): start a training episode only on a sim whose step stream a
-  live learner (a node named ``pher_learner``) subscribes to. The node checks the ROS graph every
+  live learner subscribes to (a node that also writes ``LEARNER_STATS_TOPIC``, whatever its name). The node checks the ROS graph every
   ``LEARNER_CHECK_PERIOD_S`` and the learner's liveliness on its stats topic (``LEARNER_STATS_QOS``: a killed
   learner is known gone within ``LEARNER_LIVELINESS_S``, while its endpoints stay in the graph for 20 s).
   Until then each training sim waits at step 0 (its lockstep sim republishes it), so no episode is acted and
@@ -73,7 +73,6 @@ from pher_msgs_py.teardown import arm_teardown_watchdog
 from pher_msgs_py.topics import (
     COMMAND_QOS,
     LATCHED_QOS,
-    LEARNER_NODE_NAME,
     LEARNER_STATS_QOS,
     LEARNER_STATS_TOPIC,
     POLICY_STATS_TOPIC,
@@ -216,18 +215,28 @@ class PolicyNode(Node):
         self._learner_alive = info.alive_count > 0
         self._check_learner()
 
+    def _learner_nodes(self) -> set[tuple[str, str]]:
+        """(namespace, name) of the nodes that write the learner's stats topic: learners by role, whatever a
+        remap named them (a recorder or an echo also subscribes to the steps, but writes no learner stats)."""
+        return {
+            (info.node_namespace, info.node_name) for info in self.get_publishers_info_by_topic(LEARNER_STATS_TOPIC)
+        }
+
     def _check_learner(self) -> None:
         """``wait_for_learner``: the training sims a live learner listens to (a graph query per step stream)."""
         listening: set[str] = set()
         heard: dict[str, bool] = {}
+        learners: set[tuple[str, str]] | None = None
         for sim_id, mode in self.core.modes.items():
             if mode is not PolicyMode.TRAIN:
                 continue
             batch_id = self.batch_of.get(sim_id)
             topic = step_batch_topic(batch_id) if batch_id is not None else step_topic(sim_id)
             if self._learner_alive and topic not in heard:
+                if learners is None:
+                    learners = self._learner_nodes()
                 readers = self.get_subscriptions_info_by_topic(topic)
-                heard[topic] = any(reader.node_name == LEARNER_NODE_NAME for reader in readers)
+                heard[topic] = any((reader.node_namespace, reader.node_name) in learners for reader in readers)
             if heard.get(topic, False):
                 listening.add(sim_id)
             elif sim_id not in self._waiting_logged:

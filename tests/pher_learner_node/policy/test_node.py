@@ -115,8 +115,8 @@ writer (the real learner needs torch and a run folder; only these two endpoints 
 
 
 def test_training_episodes_wait_for_a_live_learner_subscribed_to_the_sims_steps(ros_node, spawn) -> None:
-    """wait_for_learner (the default): a training sim's step 0 is answered only while a node named pher_learner
-    subscribes to its step topic and its stats writer is alive; when it leaves, an episode under way goes on but
+    """wait_for_learner (the default): a training sim's step 0 is answered only while a node that writes the
+    learner stats topic subscribes to its step topic and that writer is alive; when it leaves, an episode under way goes on but
     a new one waits. A SIGKILLed learner is known gone within its liveliness lease (2 s), not the 20 s its
     endpoints stay in the ROS graph. Regression: the policy acted before the learner subscribed and while it
     was respawned, and every such episode was lost without being counted (more than ten per env at the start
@@ -145,11 +145,18 @@ def test_training_episodes_wait_for_a_live_learner_subscribed_to_the_sims_steps(
 
     assert not answered(0, 0, 2.0), "a training episode started with no learner listening"
     assert "no learner listens to /pher/train_w/step" in policy.log()
-    # a subscriber named pher_learner without a live stats writer is not a learner
-    learner = rclpy.create_node(LEARNER_NODE_NAME, context=node.context)
-    learner.create_subscription(Float64MultiArray, step_topic(sim), lambda _m: None, STEP_QOS)
+    # a subscriber without a stats writer (a recorder, say) is not a learner, even one named pher_learner
+    recorder = rclpy.create_node(LEARNER_NODE_NAME, context=node.context)
+    recorder.create_subscription(Float64MultiArray, step_topic(sim), lambda _m: None, STEP_QOS)
     assert not answered(0, 0, 1.5)
+    # nor is a stats writer that does not subscribe to this sim's steps (regression: a live stats writer anywhere
+    # and a subscriber named pher_learner made a learner); a learner is known by its stats writer, not its name,
+    # so a remapped one counts (regression: one started with -r __node:=my_learner never opened the gate)
+    learner = rclpy.create_node("my_learner", context=node.context)
     learner.create_publisher(Float64MultiArray, LEARNER_STATS_TOPIC, LEARNER_STATS_QOS)
+    assert not answered(0, 0, 1.5)
+    recorder.destroy_node()
+    learner.create_subscription(Float64MultiArray, step_topic(sim), lambda _m: None, STEP_QOS)
     assert answered(0, 0, 10.0), policy.log()
     assert answered(0, 1, 5.0)
     learner.destroy_node()
