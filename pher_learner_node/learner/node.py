@@ -1,7 +1,7 @@
 """The learner node: assembles every sim's episodes and trains PHER on them (thin shell over LearnerLoop).
 
-    python -m pher_learner_node.learner.node --ros-args -p sim_ids:="[fetch_reach_0]" \
-        -p eval_sim_ids:="[fetch_reach_eval]" -p out_dir:=runs/x -p train.epochs:=5
+    python -m pher_learner_node.learner.node --ros-args -p train.env_id:=FetchReach-v4 \
+        -p sim_ids:="[fetch_reach_0]" -p eval_sim_ids:="[fetch_reach_eval]" -p out_dir:=runs/x -p train.epochs:=5
 
 Parameters: every LearnerConfig field as ``<section>.<field>`` (``replay.mode``, ``ddpg.batch_size``,
 ``train.epochs``…, see ``pher_learner_node/config.py``), plus the node's own:
@@ -21,8 +21,9 @@ A sim whose spec names a batch (a sim process stepping several envs, :mod:`pher_
 ``/pher/<batch>/step_batch`` (one subscription per batch), each batch split into its sims' records, which then
 take the per-sim path unchanged.
 
-The reward function comes from the env itself: ``gymnasium.make(spec.env_id).unwrapped.compute_reward``
-for the env id in the first training sim's spec. Training runs in its own thread (see learner_loop).
+A sim whose spec names another env than ``train.env_id`` (which the checkpoint and exported policies record),
+or sizes other than the local env's, or another env or sizes than the first sim's, is ignored with an error
+in the log. The reward function comes from the env itself: ``gymnasium.make(spec.env_id).unwrapped.compute_reward``. Training runs in its own thread (see learner_loop).
 SIGINT/SIGTERM: the training thread stops after its current update, writes the checkpoint, exit 0.
 """
 
@@ -184,6 +185,12 @@ class LearnerNode(Node):
         except ContractError as error:
             self.log.error(f"ignoring {sim_id}: bad spec: {error}")
             return
+        if spec.env_id != self.config.train.env_id:  # the run's checkpoint and exports name train.env_id
+            self.log.error(
+                f"ignoring {sim_id}: it runs {spec.env_id}, this learner trains {self.config.train.env_id} "
+                f"(train.env_id)"
+            )
+            return
         if self.specs:
             first = next(iter(self.specs.values()))
             if (spec.env_id, spec.sizes, spec.max_episode_steps) != (
@@ -193,11 +200,11 @@ class LearnerNode(Node):
             ):
                 self.log.error(f"ignoring {sim_id}: {spec.env_id} differs from {first.env_id}")
                 return
+        if self.loop is None and not self._start_training(spec):
+            return
         self.specs[sim_id] = spec
         self.codecs[sim_id] = StepCodec(spec)
         self._spec_json[sim_id] = message.data
-        if self.loop is None:
-            self._start_training(spec)
         if spec.batch:
             self._join_batch(spec)
             return
@@ -213,15 +220,18 @@ class LearnerNode(Node):
         )
         self.log.info(f"listening to {sim_id} ({'eval' if sim_id in self.eval_sim_ids else 'training'})")
 
-    def _start_training(self, spec: EnvSpec) -> None:
-        if spec.env_id != self.config.train.env_id:
-            self.log.warning(f"train.env_id is {self.config.train.env_id}, the sims run {spec.env_id}")
+    def _start_training(self, spec: EnvSpec) -> bool:
+        """Build the learning core for the first sim's spec; False (the sim ignored) if its sizes are not the
+        local env's (another gymnasium-robotics version on a sim host, say)."""
         env = make_env(spec.env_id)
         info = task_info(env)
         if (info.dims.observation, info.dims.goal, info.dims.action) != (
             spec.observation_size, spec.goal_size, spec.action_size
         ):  # fmt: skip
-            raise ValueError(f"spec sizes {spec.sizes} differ from the local {spec.env_id}: {info.dims}")
+            env.close()
+            self.log.error(f"ignoring {spec.sim_id}: its spec sizes {spec.sizes} differ from the local "
+                           f"{spec.env_id}'s {info.dims}")  # fmt: skip
+            return False
         self._env = env  # keeps compute_reward's env alive
         core = LearnerCore(self.config, info.dims, spec.max_episode_steps, info.compute_reward, self.config.train.seed)
         self.assembler = EpisodeAssembler(expected_steps=spec.max_episode_steps)
@@ -235,6 +245,7 @@ class LearnerNode(Node):
             self.out_dir.mkdir(parents=True, exist_ok=True)
         self.thread = threading.Thread(target=self.loop.run, args=(self.stop,), name="pher_training", daemon=True)
         self.thread.start()
+        return True
 
     def _join_batch(self, spec: EnvSpec) -> None:
         """Hear a batched sim through its batch's one subscription (made with the batch's first sim)."""

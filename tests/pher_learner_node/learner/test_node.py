@@ -139,3 +139,47 @@ def test_learner_stores_drops_trains_evaluates_checkpoints_and_resumes(ros_node,
     assert spin_until(node, lambda: stats[-1].episodes_stored == 6, 20.0), resumed.log()
     assert stats[-1].dropped_incomplete == dropped + 1  # the cut episode 13; episode id 0 is no duplicate
     assert resumed.stop(signal.SIGTERM, timeout=30.0) == 0, resumed.log()
+
+
+def test_a_sim_of_another_env_or_sizes_is_ignored_and_the_right_one_trains(ros_node, spawn, tmp_path: Path) -> None:
+    """Regression: the first sim's spec chose the env. A FetchPush sim heard first by a learner configured for
+    FetchReach (``train.env_id``) was trained on with a warning, the FetchReach sims were then refused, and the
+    checkpoint recorded FetchReach-v4 for a FetchPush actor (so ``pher-export`` wrote a wrong sidecar); a spec
+    whose sizes differ from the local env's raised in the spec callback and ended the node. Now both are
+    ignored with an error line, and a matching sim heard after them trains."""
+    node = ros_node
+    env = make_env("FetchReach-v4")
+    push = replace(make_spec("push_0", env), env_id="FetchPush-v4", observation_size=25)
+    wrong_sizes = replace(make_spec("reach_bad", env), observation_size=11)
+    good = make_spec(TRAIN, env)
+    publishers = {spec.sim_id: node.create_publisher(String, spec_topic(spec.sim_id), LATCHED_QOS)
+                  for spec in (push, wrong_sizes, good)}  # fmt: skip
+    stats: list[LearnerStats] = []
+    node.create_subscription(
+        Float64MultiArray, LEARNER_STATS_TOPIC, lambda m: stats.append(LearnerStats.from_msg(m)), STATS_QOS
+    )
+    publishers["push_0"].publish(push.to_msg())
+    publishers["reach_bad"].publish(wrong_sizes.to_msg())
+    argv = [sys.executable, "-m", "pher_learner_node.learner.node", "--ros-args",
+            "-p", f"sim_ids:=[push_0, reach_bad, {TRAIN}]", "-p", f"out_dir:={tmp_path}"]  # fmt: skip
+    for param in PARAMS:
+        argv += ["-p", param]
+    learner = spawn(argv, "learner")
+
+    def logged() -> bool:
+        log = learner.log()
+        return ("ignoring push_0: it runs FetchPush-v4, this learner trains FetchReach-v4 (train.env_id)" in log
+                and "ignoring reach_bad: its spec sizes" in log)  # fmt: skip
+
+    assert spin_until(node, logged, 40.0), learner.log()
+    assert learner.returncode is None and not stats, learner.log()  # alive, and not training (no stats yet)
+    publishers[TRAIN].publish(good.to_msg())
+    assert spin_until(node, lambda: node.get_subscriptions_info_by_topic(step_topic(TRAIN)) != [], 20.0)
+    assert node.get_subscriptions_info_by_topic(step_topic("push_0")) == []
+    assert node.get_subscriptions_info_by_topic(step_topic("reach_bad")) == []
+    publisher = node.create_publisher(Float64MultiArray, step_topic(TRAIN), STEP_QOS)
+    for record in episode_records(env, 0, np.random.default_rng(1)):
+        publisher.publish(record.to_msg())
+        spin_until(node, lambda: False, 0.001)
+    assert spin_until(node, lambda: stats[-1].episodes_stored == 1, 20.0), learner.log()
+    assert learner.stop(signal.SIGTERM, timeout=30.0) == 0, learner.log()
