@@ -396,7 +396,7 @@ class TrainConfig:
         _require(isinstance(self.overlap_updates, bool), "train.overlap_updates",
                  f"must be a bool, got {self.overlap_updates!r}")  # fmt: skip
         _check_int("train.seed", self.seed, 0)
-        _check_int("train.epochs", self.epochs, 0)
+        _check_int("train.epochs", self.epochs, 1)
         _check_int("train.cycles_per_epoch", self.cycles_per_epoch, 1)
         _check_int("train.episodes_per_cycle", self.episodes_per_cycle, 1)
         _check_int("train.num_envs", self.num_envs, 1)

@@ -65,10 +65,17 @@ def check_input_file(path: Path, what: str) -> Path:
 
 
 def check_new_or_empty_dir(path: Path, what: str) -> Path:
-    """``path`` does not exist yet (its parent is writable; nothing is created) or is an empty folder."""
+    """``path`` is an empty folder, or does not exist yet and could be made (it and its missing parents are made,
+    probed and removed again: nothing is left behind)."""
     if path.exists():
         if not path.is_dir() or any(path.iterdir()):
             raise FrontDoorError(f"{what} {path}: must be a new or empty folder")
         return check_output_dir(path, what)
-    check_output_dir(path.parent, what)
+    missing = [path, *(parent for parent in path.parents if not parent.exists())]
+    try:
+        check_output_dir(path, what)
+    finally:
+        for folder in missing:  # deepest first
+            if folder.is_dir():
+                folder.rmdir()
     return path

@@ -32,6 +32,8 @@ from pher_learner_node.config import (
         (lambda: TrainConfig(env_id=""), "train.env_id"),
         (lambda: TrainConfig(overlap_updates=1), "train.overlap_updates"),  # type: ignore[arg-type]
         (lambda: TrainConfig(env_processes=0), "train.env_processes"),
+        # regression: train.epochs 0 was accepted, and run_stack started every node to train nothing
+        (lambda: TrainConfig(epochs=0), "train.epochs"),
         (lambda: TrainConfig(env_processes=True), "train.env_processes"),  # type: ignore[arg-type]
     ],
 )
