@@ -213,6 +213,10 @@ def main(argv: list[str] | None = None) -> int:
     except (BagError, ValueError) as error:
         print(f"pher-record: error: {error}", file=sys.stderr)
         return 1
+    except OSError as error:  # the folder cannot be made or written
+        print(f"pher-record: error: {args.directory}: cannot create or write there ({error.strerror or error})",
+              file=sys.stderr)  # fmt: skip
+        return 1
     try:
         with tool_node(NODE_NAME) as (node, executor, stop):
             recorder = Recorder(node, core, args.topics or DEFAULT_TOPICS, args.discovery_period, previous)

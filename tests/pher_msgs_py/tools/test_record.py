@@ -106,3 +106,14 @@ def test_refuses_to_overwrite(tmp_path: Path) -> None:
     result = run_tool("pher_msgs_py.tools.record", [str(tmp_path / "bag")])
     assert result.returncode == 1
     assert result.stderr == f"pher-record: error: {tmp_path / 'bag'}: exists and is not empty, not overwriting\n"
+
+
+def test_a_folder_that_cannot_be_made_is_one_error_line() -> None:
+    """Regression: ``pher-record /proc/z`` ended with a FileNotFoundError traceback."""
+    from tests.pher_msgs_py.tools.cli import run_tool
+
+    result = run_tool("pher_msgs_py.tools.record", ["/proc/z/bag"])
+    assert result.returncode == 1
+    assert (
+        result.stderr == "pher-record: error: /proc/z/bag: cannot create or write there (No such file or directory)\n"
+    )
