@@ -51,7 +51,7 @@ from std_msgs.msg import Float64MultiArray, String, UInt8MultiArray
 
 from pher_learner_node.checkpoint import CheckpointError, load_checkpoint
 from pher_learner_node.config import ConfigError
-from pher_learner_node.front_door import EXIT_CONFIG_ERROR
+from pher_learner_node.front_door import EXIT_CONFIG_ERROR, FrontDoorError, check_env_id
 from pher_learner_node.learner.core import LearnerCore
 from pher_learner_node.learner.episode_assembly import EpisodeAssembler
 from pher_learner_node.learner.loop import CHECKPOINT_NAME, LearnerLoop, LoopSettings
@@ -96,6 +96,7 @@ class LearnerNode(Node):
         super().__init__(LEARNER_NODE_NAME, start_parameter_services=False)
         self.log: Any = self.get_logger()  # type: ignore[no-untyped-call]
         self.config = declare_learner_config(self)
+        check_env_id(self.config.train.env_id, "train.env_id")  # no sim of another env is trained on
         self.sim_ids = string_list(self, "sim_ids")
         self.eval_sim_ids = string_list(self, "eval_sim_ids")
         self.run_id = str(self.declare_parameter("run_id", "").value)
@@ -365,7 +366,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         try:
             node = LearnerNode()
-        except (CheckpointError, *NODE_CONFIG_ERRORS) as error:  # a respawn would fail the same way
+        except (CheckpointError, FrontDoorError, *NODE_CONFIG_ERRORS) as error:  # a respawn would fail the same way
             print(f"pher_learner_node: error: {error}", file=sys.stderr)
             code = EXIT_CONFIG_ERROR
             return code

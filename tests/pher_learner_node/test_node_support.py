@@ -60,3 +60,11 @@ def test_a_learner_resumed_from_a_folder_without_a_good_checkpoint_ends_with_exi
     line = _one_error_line(arguments, "pher_learner_node")
     expected = "no checkpoint file at" if content is None else "is corrupted or not a torch file"
     assert expected in line and str(tmp_path) in line
+
+
+def test_a_learner_for_an_env_this_stack_does_not_serve_ends_with_exit_2() -> None:
+    """``train.env_id:=FetchPush-v9`` is refused at start-up: the learner trains only sims of train.env_id, so it
+    would otherwise run and ignore every sim."""
+    line = _one_error_line(["pher_learner_node.learner.node", "--ros-args", "-p", "train.env_id:=FetchPush-v9"],
+                           "pher_learner_node")  # fmt: skip
+    assert "train.env_id: env_id 'FetchPush-v9' is not a supported goal environment" in line
