@@ -98,7 +98,7 @@ class SimBatchNode(SimShell):
         node.get_logger().info(
             f"{config.env_id} x{len(self.cores)} as /pher/{self.batch_id} ({', '.join(self.sim_ids)}; "
             f"{config.mode.value}, seeds {config.seed}..{config.seed + len(self.cores) - 1}, "
-            f"timeout {config.step_timeout_s}s {config.timeout_policy.value})"
+            f"{config.timeout_summary})"
         )
 
     @property

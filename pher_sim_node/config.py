@@ -61,6 +61,13 @@ class SimConfig:
     batch: str = ""
     """The batch process stepping this env (announced in the spec, :mod:`pher_msgs_py.batch`); "" for a sim of its own."""
 
+    @property
+    def timeout_summary(self) -> str:
+        """The step timeout for the start-up log: ``timeout 1.0s republish``, or ``no step timeout`` (0)."""
+        if self.step_timeout_s == 0:
+            return "no step timeout"
+        return f"timeout {self.step_timeout_s}s {self.timeout_policy.value}"
+
     def __post_init__(self) -> None:
         envs.check_env_id(self.env_id)
         if not self.sim_id:

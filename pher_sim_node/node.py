@@ -148,7 +148,7 @@ class SimNode(SimShell):
         self.requests = RequestQueue(self.reader.wake)
         node.get_logger().info(
             f"{self.config.env_id} as /pher/{sim_id} ({self.config.mode.value}, seed {self.config.seed}, "
-            f"timeout {self.config.step_timeout_s}s {self.config.timeout_policy.value})"
+            f"{self.config.timeout_summary})"
         )
 
     # ---- parameters ---------------------------------------------------------------------------------

@@ -349,6 +349,14 @@ def test_config_validation(overrides: dict[str, object], match: str) -> None:
         SimConfig(**settings)  # type: ignore[arg-type]
 
 
+def test_the_start_up_log_says_when_timeouts_are_off() -> None:
+    """Regression: ``step_timeout_s:=0.0`` (no timeouts) was logged as "timeout 0.0s republish"."""
+    assert SimConfig(env_id=ENV_ID).timeout_summary == "timeout 1.0s republish"
+    truncating = SimConfig(env_id=ENV_ID, step_timeout_s=0.5, timeout_policy=TimeoutPolicy.TRUNCATE)
+    assert truncating.timeout_summary == "timeout 0.5s truncate"
+    assert SimConfig(env_id=ENV_ID, step_timeout_s=0.0).timeout_summary == "no step timeout"
+
+
 def test_physics_cpu_counts_env_steps_and_resets_only() -> None:
     """``physics_cpu_s`` (benchmarks subtract it from the sim process's CPU) grows with every applied
     command and reset, and not with a rejected command or a timeout republish."""
