@@ -13,8 +13,10 @@ from rclpy.node import Node
 
 from pher_learner_node.config import ConfigError, LearnerConfig
 from pher_learner_node.params import ParameterError, flatten, unflatten
+from pher_learner_node.stack.roles import check_run_id
+from pher_msgs_py.parameters import NodeParameterError
 
-NODE_CONFIG_ERRORS = (ConfigError, ParameterError, ParameterException)
+NODE_CONFIG_ERRORS = (ConfigError, ParameterError, NodeParameterError, ParameterException)
 """What a bad parameter raises while a node declares and reads its config (out of range, unknown, or of the
 wrong type for rclpy): the node prints one line and exits with ``front_door.EXIT_CONFIG_ERROR``, which the
 supervisor never respawns."""
@@ -28,6 +30,17 @@ def declare_learner_config(node: Node, base: LearnerConfig | None = None) -> Lea
     for name, value in defaults.items():
         node.declare_parameter(name, value)
     return unflatten(LearnerConfig, {name: node.get_parameter(name).value for name in defaults}, base=start)
+
+
+def run_id_parameter(node: Node) -> str:
+    """The node's ``run_id`` parameter ("" for a single-host run), checked like run_stack's ``--run-id``."""
+    run_id = str(node.declare_parameter("run_id", "").value)
+    if run_id:
+        try:
+            check_run_id(run_id, "parameter run_id")
+        except ValueError as error:
+            raise NodeParameterError(str(error)) from None
+    return run_id
 
 
 def make_executor() -> Executor:

@@ -55,14 +55,20 @@ from pher_learner_node.front_door import EXIT_CONFIG_ERROR, FrontDoorError, chec
 from pher_learner_node.learner.core import LearnerCore
 from pher_learner_node.learner.episode_assembly import EpisodeAssembler
 from pher_learner_node.learner.loop import CHECKPOINT_NAME, LearnerLoop, LoopSettings
-from pher_learner_node.node_support import NODE_CONFIG_ERRORS, declare_learner_config, make_executor, stop_on_signals
+from pher_learner_node.node_support import (
+    NODE_CONFIG_ERRORS,
+    declare_learner_config,
+    make_executor,
+    run_id_parameter,
+    stop_on_signals,
+)
 from pher_learner_node.params import unflatten, unflatten_recorded
-from pher_learner_node.stack.roles import run_prefix, sim_host
+from pher_learner_node.stack.roles import check_host_label, run_prefix, sim_host
 from pher_learner_node.step_codec import BatchCodec, StepCodec
 from pher_learner_node.training.rollout import make_env, task_info
 from pher_msgs_py import ContractError, EnvSpec, StepRecord, WeightsPayload
 from pher_msgs_py.drops import DropCounters
-from pher_msgs_py.parameters import string_list
+from pher_msgs_py.parameters import NodeParameterError, positive_float_parameter, sim_id_list
 from pher_msgs_py.ros_env import ensure_ros_isolation
 from pher_msgs_py.stack_key import load_stack_key
 from pher_msgs_py.stats import host_counts_to_msg
@@ -97,10 +103,14 @@ class LearnerNode(Node):
         self.log: Any = self.get_logger()  # type: ignore[no-untyped-call]
         self.config = declare_learner_config(self)
         check_env_id(self.config.train.env_id, "train.env_id")  # no sim of another env is trained on
-        self.sim_ids = string_list(self, "sim_ids")
-        self.eval_sim_ids = string_list(self, "eval_sim_ids")
-        self.run_id = str(self.declare_parameter("run_id", "").value)
+        self.sim_ids = sim_id_list(self, "sim_ids")
+        self.eval_sim_ids = sim_id_list(self, "eval_sim_ids")
+        self.run_id = run_id_parameter(self)
         self.host_label = str(self.declare_parameter("host_label", "local").value)
+        try:
+            check_host_label(self.host_label, "parameter host_label")
+        except ValueError as error:
+            raise NodeParameterError(str(error)) from None
         self.episodes_per_host: Counter[str] = Counter()
         out_dir = str(self.declare_parameter("out_dir", "").value)
         self.out_dir = Path(out_dir) if out_dir else None
@@ -110,7 +120,7 @@ class LearnerNode(Node):
             checkpoint_period_s=float(self.declare_parameter("checkpoint_period_s", 120.0).value),
             eval_round_timeout_s=float(self.declare_parameter("eval_round_timeout_s", 10.0).value),
         )
-        stats_period = float(self.declare_parameter("stats_period_s", 0.5).value)
+        stats_period = positive_float_parameter(self, "stats_period_s", 0.5)
         self.resume_state: dict[str, Any] | None = None
         if self.resume:
             if self.out_dir is None:

@@ -59,14 +59,20 @@ from std_msgs.msg import Float64MultiArray, String, UInt8MultiArray
 
 from pher_learner_node.config import DDPGConfig, LearnerConfig, MatmulPrecision
 from pher_learner_node.front_door import EXIT_CONFIG_ERROR
-from pher_learner_node.node_support import NODE_CONFIG_ERRORS, declare_learner_config, make_executor, stop_on_signals
+from pher_learner_node.node_support import (
+    NODE_CONFIG_ERRORS,
+    declare_learner_config,
+    make_executor,
+    run_id_parameter,
+    stop_on_signals,
+)
 from pher_learner_node.policy.blas_threads import limit_blas_threads
 from pher_learner_node.policy.core import PolicyCore, PolicyMode, RejectReason
 from pher_learner_node.policy.file import LoadedPolicy, PolicyFileError, load_policy_file
 from pher_learner_node.stack.roles import run_prefix
 from pher_learner_node.step_codec import BatchCodec
 from pher_msgs_py import ContractError, EnvSpec
-from pher_msgs_py.parameters import string_list
+from pher_msgs_py.parameters import int_parameter, positive_float_parameter, sim_id_list
 from pher_msgs_py.ros_env import ensure_ros_isolation
 from pher_msgs_py.stack_key import load_stack_key
 from pher_msgs_py.teardown import arm_teardown_watchdog
@@ -101,12 +107,12 @@ class PolicyNode(Node):
         super().__init__("pher_policy", start_parameter_services=False)
         self.log: Any = self.get_logger()  # type: ignore[no-untyped-call]
         self.config = declare_learner_config(self, ACTING_DEFAULTS)
-        self.sim_ids = string_list(self, "sim_ids")
-        self.eval_sim_ids = string_list(self, "eval_sim_ids")
-        self.sim_prefix = run_prefix(str(self.declare_parameter("run_id", "").value))
-        seed = int(self.declare_parameter("seed", 0).value)
-        backlog = int(self.declare_parameter("max_backlog_episodes", 0).value)
-        stats_period = float(self.declare_parameter("stats_period_s", 1.0).value)
+        self.sim_ids = sim_id_list(self, "sim_ids")
+        self.eval_sim_ids = sim_id_list(self, "eval_sim_ids")
+        self.sim_prefix = run_prefix(run_id_parameter(self))
+        seed = int_parameter(self, "seed", 0, minimum=0)
+        backlog = int_parameter(self, "max_backlog_episodes", 0, minimum=0)
+        stats_period = positive_float_parameter(self, "stats_period_s", 1.0)
         policy_file = str(self.declare_parameter("policy_file", "").value)
         wait_for_learner = bool(self.declare_parameter("wait_for_learner", True).value)  # rclpy checks the type
         self.core = PolicyCore(self.config, seed, backlog, load_stack_key())

@@ -54,19 +54,15 @@ def sim_base_name(env_id: str) -> str:
     return "".join(out)[:40]
 
 
-def check_run_id(run_id: str) -> str:
+def check_run_id(run_id: str, what: str = "--run-id") -> str:
     if not RUN_ID_PATTERN.match(run_id):
-        raise ValueError(
-            f"--run-id {run_id!r} must be 1-16 of a-z, 0-9, single '_', starting with a letter (e.g. 'r1')"
-        )
+        raise ValueError(f"{what} {run_id!r} must be 1-16 of a-z, 0-9, single '_', starting with a letter (e.g. 'r1')")
     return run_id
 
 
-def check_host_label(label: str) -> str:
+def check_host_label(label: str, what: str = "--host-label") -> str:
     if not HOST_LABEL_PATTERN.match(label):
-        raise ValueError(
-            f"--host-label {label!r} must be 1-{MAX_HOST_LABEL} of a-z, 0-9, single '_', starting with a letter"
-        )
+        raise ValueError(f"{what} {label!r} must be 1-{MAX_HOST_LABEL} of a-z, 0-9, single '_', starting with a letter")
     return label
 
 

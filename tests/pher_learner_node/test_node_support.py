@@ -24,7 +24,20 @@ WRONG_TYPE = ("network.hidden_size:=1.5", "Trying to set parameter 'network.hidd
 CASES = [("learner", *OUT_OF_RANGE), ("learner", *WRONG_TYPE),
          ("learner", "checkpoint_period_s:=soon", "Trying to set parameter 'checkpoint_period_s' to 'soon'"),
          ("policy", *OUT_OF_RANGE), ("policy", *WRONG_TYPE),
-         ("policy", "wait_for_learner:=maybe", "Trying to set parameter 'wait_for_learner' to 'maybe'")]  # fmt: skip
+         ("policy", "wait_for_learner:=maybe", "Trying to set parameter 'wait_for_learner' to 'maybe'"),
+         # the nodes' own parameters (regression: each ended with a ValueError traceback and exit 1, and a zero
+         # stats period ran a timer with period 0, a busy loop)
+         ("policy", "sim_ids:=[BadName]", "parameter sim_ids: sim_id 'BadName' must match"),
+         ("policy", "eval_sim_ids:=[x-y]", "parameter eval_sim_ids: sim_id 'x-y' must match"),
+         ("policy", "seed:=-1", "parameter seed must be >= 0, got -1"),
+         ("policy", "max_backlog_episodes:=-1", "parameter max_backlog_episodes must be >= 0, got -1"),
+         ("policy", "stats_period_s:=0.0", "parameter stats_period_s must be a finite number > 0, got 0.0"),
+         ("learner", "sim_ids:=[BadName]", "parameter sim_ids: sim_id 'BadName' must match"),
+         ("learner", "stats_period_s:=0.0", "parameter stats_period_s must be a finite number > 0, got 0.0"),
+         # a run id no sim id can start with (regression: the node ran and never found a sim)
+         ("policy", "run_id:=Bad-Run", "parameter run_id 'Bad-Run' must be 1-16 of a-z"),
+         ("learner", "run_id:=Bad-Run", "parameter run_id 'Bad-Run' must be 1-16 of a-z"),
+         ("learner", "host_label:=Lab-PC", "parameter host_label 'Lab-PC' must be 1-20 of a-z")]  # fmt: skip
 
 
 def _one_error_line(arguments: list[str], name: str) -> str:

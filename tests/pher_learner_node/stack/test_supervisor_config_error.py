@@ -54,7 +54,7 @@ def run_stack(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
         (["--env", "FetchPush-v9"], "run_stack: --env: env_id 'FetchPush-v9' is not a supported goal environment; "
                                     "supported ids: FetchPickAndPlace-v4, "),
         (["--env", "FetchReach-v4", "--out", "/proc/x"], "run_stack: --out /proc/x: cannot create or write there"),
-        (["--env", "FetchReach-v4", "--record", "/proc/bag"], "run_stack: --record /proc: cannot create or write"),
+        (["--env", "FetchReach-v4", "--record", "/proc/bag"], "run_stack: --record /proc/bag: cannot create or write"),
     ],
 )  # fmt: skip
 def test_run_stack_refuses_bad_input_before_starting_anything(args: list[str], message: str, tmp_path: Path) -> None:
