@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import signal
 import threading
+from collections.abc import Callable
 
 from rclpy.exceptions import ParameterException
 from rclpy.executors import Executor, SingleThreadedExecutor
@@ -13,7 +14,7 @@ from rclpy.node import Node
 
 from pher_learner_node.config import ConfigError, LearnerConfig
 from pher_learner_node.params import ParameterError, flatten, unflatten
-from pher_learner_node.stack.roles import check_run_id
+from pher_learner_node.stack.roles import check_host_label, check_run_id
 from pher_msgs_py.parameters import NodeParameterError
 
 NODE_CONFIG_ERRORS = (ConfigError, ParameterError, NodeParameterError, ParameterException)
@@ -35,12 +36,19 @@ def declare_learner_config(node: Node, base: LearnerConfig | None = None) -> Lea
 def run_id_parameter(node: Node) -> str:
     """The node's ``run_id`` parameter ("" for a single-host run), checked like run_stack's ``--run-id``."""
     run_id = str(node.declare_parameter("run_id", "").value)
-    if run_id:
-        try:
-            check_run_id(run_id, "parameter run_id")
-        except ValueError as error:
-            raise NodeParameterError(str(error)) from None
-    return run_id
+    return _checked(check_run_id, run_id, "parameter run_id") if run_id else run_id
+
+
+def host_label_parameter(node: Node) -> str:
+    """The learner's ``host_label`` parameter (default ``local``), checked like run_stack's ``--host-label``."""
+    return _checked(check_host_label, str(node.declare_parameter("host_label", "local").value), "parameter host_label")
+
+
+def _checked(check: Callable[[str, str], str], value: str, what: str) -> str:
+    try:
+        return check(value, what)
+    except ValueError as error:
+        raise NodeParameterError(str(error)) from None
 
 
 def make_executor() -> Executor:

@@ -23,7 +23,8 @@ take the per-sim path unchanged.
 
 A sim whose spec names another env than ``train.env_id`` (which the checkpoint and exported policies record),
 or sizes other than the local env's, or another env or sizes than the first sim's, is ignored with an error
-in the log. The reward function comes from the env itself: ``gymnasium.make(spec.env_id).unwrapped.compute_reward``. Training runs in its own thread (see learner_loop).
+in the log. The reward function comes from the env itself:
+``gymnasium.make(spec.env_id).unwrapped.compute_reward``. Training runs in its own thread (see learner_loop).
 SIGINT/SIGTERM: the training thread stops after its current update, writes the checkpoint, exit 0.
 """
 
@@ -58,17 +59,18 @@ from pher_learner_node.learner.loop import CHECKPOINT_NAME, LearnerLoop, LoopSet
 from pher_learner_node.node_support import (
     NODE_CONFIG_ERRORS,
     declare_learner_config,
+    host_label_parameter,
     make_executor,
     run_id_parameter,
     stop_on_signals,
 )
 from pher_learner_node.params import unflatten, unflatten_recorded
-from pher_learner_node.stack.roles import check_host_label, run_prefix, sim_host
+from pher_learner_node.stack.roles import run_prefix, sim_host
 from pher_learner_node.step_codec import BatchCodec, StepCodec
 from pher_learner_node.training.rollout import make_env, task_info
 from pher_msgs_py import ContractError, EnvSpec, StepRecord, WeightsPayload
 from pher_msgs_py.drops import DropCounters
-from pher_msgs_py.parameters import NodeParameterError, positive_float_parameter, sim_id_list
+from pher_msgs_py.parameters import positive_float_parameter, sim_id_list
 from pher_msgs_py.ros_env import ensure_ros_isolation
 from pher_msgs_py.stack_key import load_stack_key
 from pher_msgs_py.stats import host_counts_to_msg
@@ -106,11 +108,7 @@ class LearnerNode(Node):
         self.sim_ids = sim_id_list(self, "sim_ids")
         self.eval_sim_ids = sim_id_list(self, "eval_sim_ids")
         self.run_id = run_id_parameter(self)
-        self.host_label = str(self.declare_parameter("host_label", "local").value)
-        try:
-            check_host_label(self.host_label, "parameter host_label")
-        except ValueError as error:
-            raise NodeParameterError(str(error)) from None
+        self.host_label = host_label_parameter(self)
         self.episodes_per_host: Counter[str] = Counter()
         out_dir = str(self.declare_parameter("out_dir", "").value)
         self.out_dir = Path(out_dir) if out_dir else None

@@ -13,9 +13,10 @@ used; the others are accepted so one params file serves learner and policy), plu
 - ``max_backlog_episodes`` (int, 0 = off): see :mod:`pher_learner_node.policy.core`.
 - ``stats_period_s`` (float): period of ``/pher/policy/stats``.
 - ``wait_for_learner`` (bool, default true): start a training episode only on a sim whose step stream a
-  live learner subscribes to (a node that also writes ``LEARNER_STATS_TOPIC``, whatever its name). The node checks the ROS graph every
-  ``LEARNER_CHECK_PERIOD_S`` and the learner's liveliness on its stats topic (``LEARNER_STATS_QOS``: a killed
-  learner is known gone within ``LEARNER_LIVELINESS_S``, while its endpoints stay in the graph for 20 s).
+  live learner subscribes to (a node that also writes ``LEARNER_STATS_TOPIC``, whatever its name). The node
+  checks the ROS graph every ``LEARNER_CHECK_PERIOD_S`` and the learner's liveliness on its stats topic
+  (``LEARNER_STATS_QOS``: a killed learner is known gone within ``LEARNER_LIVELINESS_S``, while its endpoints
+  stay in the graph for 20 s).
   Until then each training sim waits at step 0 (its lockstep sim republishes it), so no episode is acted and
   lost before the learner listens or while it is respawned. ``false`` acts without a learner (e.g. driving
   sims only for a recorder). Eval sims wait for the learner's eval rounds anyway.
