@@ -238,7 +238,8 @@ class LockstepEnvs:
 
     def run(self, act: ActFunction) -> tuple[list[Episode], npt.NDArray[np.float64]]:
         """One episode per env; returns the episodes (but those of envs that failed, see ``last_failures``)
-        and each env's final is_success (0 for a failed env)."""
+        and each returned episode's final is_success. A failed env's episode counts in neither, as a sim's
+        abandoned episode counts in none of the stack's success rates (the learner never stores it)."""
         dims, steps, n = self.info.dims, self.info.max_episode_steps, len(self.seeds)
         observation = np.zeros((n, steps + 1, dims.observation))
         achieved = np.zeros((n, steps + 1, dims.goal))
@@ -258,12 +259,9 @@ class LockstepEnvs:
         if failed.any():
             why = [w for share in self.shares for w in share.failures_of_episode()]
             self.last_failures = [(self.seeds[i], why[i] or "failed") for i in np.flatnonzero(failed)]
-        episodes = [
-            Episode(observation[i], achieved[i], desired[i], actions[i], reward[i], success[i])
-            for i in range(n)
-            if not failed[i]
-        ]
-        return episodes, success[:, -1].copy()
+        kept = np.flatnonzero(failed == 0)
+        episodes = [Episode(observation[i], achieved[i], desired[i], actions[i], reward[i], success[i]) for i in kept]
+        return episodes, success[kept, -1].copy()
 
     def state(self) -> dict[str, object]:
         """Per env (in seed order): RNG state and MuJoCo integration state (call between episodes)."""

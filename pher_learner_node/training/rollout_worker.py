@@ -20,6 +20,7 @@ it exits when its pipe closes, so it does not outlive the trainer, even one kill
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from functools import partial
@@ -36,9 +37,8 @@ from pher_learner_node.training.child_process import RequestChild
 from pher_learner_node.training.rollout import LockstepEnvs, TaskInfo
 
 Round = tuple[list[Episode], float, list[tuple[int, str]]]
-"""One lockstep round: its episodes (but those of envs that failed), the mean final success over every env (0 for
-a failed one), and the failed envs as ``(seed, why)``."""
-"""One round: ``num_envs`` episodes and their mean final ``is_success``."""
+"""One lockstep round: its episodes (but those of envs that failed), their mean final ``is_success`` (NaN if every
+env failed), and the failed envs as ``(seed, why)``."""
 ActorTensors = Mapping[str, npt.NDArray[np.generic]]
 
 
@@ -110,7 +110,8 @@ class Rollouts:
         collected: list[Round] = []
         for _ in range(rounds):
             episodes, success = self.envs.run(act)
-            collected.append((list(episodes), float(success.mean()), list(self.envs.last_failures)))
+            mean = float(success.mean()) if success.size else math.nan
+            collected.append((list(episodes), mean, list(self.envs.last_failures)))
         return collected
 
     def state(self) -> dict[str, Any]:

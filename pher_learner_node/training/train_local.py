@@ -15,6 +15,7 @@ run_stack applies for that env), the command line overriding it.
 from __future__ import annotations
 
 import argparse
+import math
 import random
 import sys
 import time
@@ -113,7 +114,7 @@ class LocalTrainer:
             for episode in episodes:
                 self.core.add_episode(episode)
                 self.env_steps += episode.steps
-            if train_success is not None:
+            if train_success is not None and not math.isnan(success):  # NaN: every env of the round failed
                 train_success.append(success)
 
     def _report_env_failures(self, kind: str, failures: Sequence[tuple[int, str]]) -> None:
@@ -147,7 +148,7 @@ class LocalTrainer:
         self.policy.load_tensors(self.core.policy_tensors())
         _, success = self.test_envs.run(lambda o, g: self.policy.act(o, g, explore=False))
         self._report_env_failures("test", self.test_envs.last_failures)
-        return float(success.mean())
+        return float(success.mean()) if success.size else float("nan")  # over the episodes that did not fail
 
     def run_epoch(self) -> dict[str, float]:
         train = self.config.train
@@ -172,7 +173,7 @@ class LocalTrainer:
             "updates": self.core.updates,
             "episodes": self.core.episodes,
             "test_success": success,
-            "train_success": float(np.mean(train_success)),
+            "train_success": float(np.mean(train_success)) if train_success else float("nan"),
             **{
                 name: sums.get(name, float("nan")) / cycles
                 for name in ("mean_q", "mean_abs_td", "critic_loss", "actor_loss")

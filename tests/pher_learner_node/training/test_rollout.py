@@ -64,12 +64,26 @@ def test_a_failed_env_leaves_out_its_episode_and_the_others_are_unchanged(fault:
                 for name in ("observation", "achieved_goal", "desired_goal", "action", "reward", "is_success"):
                     assert getattr(episode, name).tobytes() == getattr(expected[index], name).tobytes(), (round_, name)
             if round_ == 0:
-                assert [seed for seed, _ in faulty.last_failures] == [4] and success[1] == 0.0
+                assert [seed for seed, _ in faulty.last_failures] == [4]
                 cause = "InjectedFaultError" if fault in (Fault.RAISE_BEFORE, Fault.RAISE_AFTER) else "non-finite"
                 assert cause in faulty.last_failures[0][1], faulty.last_failures
-                assert np.array_equal(np.delete(success, 1), np.delete(expected_success, 1))
+                # the success of the kept episodes only (regression: the failed env counted as a failure, 0, in
+                # train_local's train and test success, where the stack counts only episodes it stored)
+                assert np.array_equal(success, expected_success[kept])
             else:
                 assert faulty.last_failures == [] and np.array_equal(success, expected_success)
     finally:
         reference.close()
         faulty.close()
+
+
+def test_a_round_whose_every_env_failed_has_no_episode_and_no_success() -> None:
+    """Every env failed: no episode and no success value (train_local then leaves the round out of its train
+    success and reports a test success of NaN, as for an epoch without test episodes)."""
+    envs = LockstepEnvs("FetchReach-v4", [3])
+    try:
+        envs.local.envs[0] = FaultyEnv(envs.local.envs[0], 2, Fault.RAISE_AFTER)
+        episodes, success = envs.run(_toward_goal)
+        assert episodes == [] and success.shape == (0,) and [seed for seed, _ in envs.last_failures] == [3]
+    finally:
+        envs.close()
