@@ -116,11 +116,11 @@ writer (the real learner needs torch and a run folder; only these two endpoints 
 
 def test_training_episodes_wait_for_a_live_learner_subscribed_to_the_sims_steps(ros_node, spawn) -> None:
     """wait_for_learner (the default): a training sim's step 0 is answered only while a node that writes the
-    learner stats topic subscribes to its step topic and that writer is alive; when it leaves, an episode under way goes on but
-    a new one waits. A SIGKILLed learner is known gone within its liveliness lease (2 s), not the 20 s its
-    endpoints stay in the ROS graph. Regression: the policy acted before the learner subscribed and while it
-    was respawned, and every such episode was lost without being counted (more than ten per env at the start
-    of a FetchReach stack run here)."""
+    learner stats topic subscribes to its step topic and that writer is alive; when it leaves, an episode under
+    way goes on but a new one waits. A hung (SIGSTOPped) or SIGKILLed learner is known gone within its liveliness
+    lease (2 s), not the 20 s its endpoints stay in the ROS graph. Regression: the policy acted before the learner
+    subscribed and while it was respawned, and every such episode was lost without being counted (more than ten
+    per env at the start of a FetchReach stack run here)."""
     sim = "train_w"
     node = ros_node
     node.create_publisher(String, spec_topic(sim), LATCHED_QOS).publish(spec(sim).to_msg())
@@ -163,16 +163,34 @@ def test_training_episodes_wait_for_a_live_learner_subscribed_to_the_sims_steps(
     assert spin_until(node, lambda: "no learner listens to its steps any more" in policy.log(), 10.0), policy.log()
     assert answered(0, 2, 5.0), "an episode under way goes on"
     assert not answered(1, 0, 2.0), "a new training episode started after the learner left"
-    # a learner process killed with SIGKILL: its endpoints stay in the graph, its liveliness ends in 2 s
+    # A learner process that hangs (SIGSTOP): its endpoints stay in the graph, its liveliness ends in 2 s, and
+    # the gate closes on that alone; it opens again when the learner goes on (SIGCONT).
     fake = spawn([sys.executable, "-c", FAKE_LEARNER, sim], "fake_learner")
     assert answered(1, 0, 20.0), policy.log() + fake.log()
-    warned = policy.log().count("no learner listens to its steps any more")
+
+    def fake_in_graph() -> bool:
+        readers = node.get_subscriptions_info_by_topic(step_topic(sim))
+        return any(reader.node_name == LEARNER_NODE_NAME for reader in readers)
+
+    # this process discovers the fake on its own schedule, which may be later than the policy's (regression: the
+    # check below failed now and then in CI, taken for endpoints gone early; they had not been discovered yet)
+    assert spin_until(node, fake_in_graph, 20.0), "this test's node never saw the fake learner's subscription"
+
+    def gate_closes_within(seconds: float) -> None:
+        warned = policy.log().count("no learner listens to its steps any more")
+        started = time.monotonic()
+        assert spin_until(node, lambda: policy.log().count("no learner listens to its steps any more") > warned, 10.0)
+        assert time.monotonic() - started < seconds, "the policy took the ROS graph's 20 s to see the learner gone"
+
+    fake.send(signal.SIGSTOP)
+    gate_closes_within(5.0)
+    assert fake_in_graph(), "the stopped learner left the graph: the gate did not close on liveliness alone"
+    assert not answered(2, 0, 2.0), "a new training episode started while the learner hung"
+    fake.send(signal.SIGCONT)
+    assert answered(2, 0, 10.0), "the learner went on, and the gate did not open again"
+    # a learner killed with SIGKILL: the gate closes within the lease too, while its endpoints stay in the graph
     fake.send(signal.SIGKILL)
-    killed = time.monotonic()
-    assert spin_until(node, lambda: policy.log().count("no learner listens to its steps any more") > warned, 10.0)
-    assert time.monotonic() - killed < 5.0, "the policy took the ROS graph's 20 s to see the learner gone"
-    assert any(
-        reader.node_name == LEARNER_NODE_NAME for reader in node.get_subscriptions_info_by_topic(step_topic(sim))
-    )
-    assert not answered(2, 0, 2.0), "a new training episode started after the learner was killed"
+    gate_closes_within(5.0)
+    assert fake_in_graph()
+    assert not answered(3, 0, 2.0), "a new training episode started after the learner was killed"
     policy.stop()
