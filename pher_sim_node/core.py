@@ -124,13 +124,14 @@ class SimCore:
             self.spec = replace(self.spec, seed=seed)
         start = time.thread_time()
         try:
-            observation, info = self.env.reset(seed=seed)
+            try:
+                observation, info = self.env.reset(seed=seed)
+            finally:  # the physics alone: benchmarks subtract it from the process's CPU
+                self.counters.physics_cpu_s += time.thread_time() - start
             self._episode += 1
             record = self._record(0, observation, self._zero_action, 0.0, False, False, info)
         except Exception as error:
             raise EnvResetError(f"{self.config.sim_id}: env.reset failed: {type(error).__name__}: {error}") from error
-        finally:
-            self.counters.physics_cpu_s += time.thread_time() - start
         self.counters.episodes += 1
         self._consecutive_timeouts = 0
         self._held_action = self._zero_action
@@ -167,12 +168,13 @@ class SimCore:
         step = self.current.step
         start = time.thread_time()
         try:
-            observation, reward, terminated, truncated, info = self.env.step(action)
+            try:
+                observation, reward, terminated, truncated, info = self.env.step(action)
+            finally:  # the physics alone, as in _reset
+                self.counters.physics_cpu_s += time.thread_time() - start
             record = self._record(step + 1, observation, action, float(reward), terminated, truncated, info)
         except Exception as error:  # MuJoCo, the env's Python, or the record's finiteness check
-            self.counters.physics_cpu_s += time.thread_time() - start
             return self._abandon(error)
-        self.counters.physics_cpu_s += time.thread_time() - start
         self.sim_time_s += self.spec.dt
         self.counters.applied += 1
         self._last_applied = (self._episode, step)

@@ -370,3 +370,30 @@ def test_physics_cpu_counts_env_steps_and_resets_only() -> None:
     core.on_timeout()
     assert core.counters.physics_cpu_s == after_episode
     assert "physics_cpu_s" not in core.counters.as_dict(), "as_dict holds counts, compared across runs"
+
+
+def test_physics_cpu_is_the_env_calls_alone(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Regression: since the env-failure handling (a998686), building and checking the step record (~15 µs per
+    step for FetchPush) was timed with ``env.step`` and ``env.reset``, so bench_ros_overhead's "sim beyond the
+    physics" left it out. A fake thread clock that only the env calls (1 s each) and the record (100 s) advance
+    shows what is counted."""
+    from pher_sim_node import core as core_module
+
+    core = make_core(timeout_policy=TimeoutPolicy.REPUBLISH)
+    clock = [0.0]
+    monkeypatch.setattr(core_module.time, "thread_time", lambda: clock[0])
+    env_step, env_reset, record = core.env.step, core.env.reset, core._record
+
+    def advancing(function: Callable[..., object], seconds: float) -> Callable[..., object]:
+        def call(*args: object, **kwargs: object) -> object:
+            clock[0] += seconds
+            return function(*args, **kwargs)
+
+        return call
+
+    monkeypatch.setattr(core.env, "step", advancing(env_step, 1.0))
+    monkeypatch.setattr(core.env, "reset", advancing(env_reset, 1.0))
+    monkeypatch.setattr(core, "_record", advancing(record, 100.0))
+    before = core.counters.physics_cpu_s
+    answer(core, EPISODE_STEPS)  # EPISODE_STEPS steps, the last one closing the episode, then one reset
+    assert core.counters.physics_cpu_s - before == EPISODE_STEPS + 1.0
