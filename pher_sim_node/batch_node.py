@@ -28,7 +28,6 @@ from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.duration import Duration
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -143,9 +142,7 @@ class SimBatchNode(SimShell):
         self.step_pub.publish(self._steps.encode([(j, core.current) for j, core in enumerate(self.cores)]))
         return "republished"
 
-    def publish_diagnostics(self, wait_acked_s: float = 0.0) -> None:
-        """Publish this process's ``/diagnostics`` now (the timer does so every period); with ``wait_acked_s``,
-        wait that long at most for every reader to acknowledge it (a last report before the process ends)."""
+    def _diagnostic_statuses(self) -> list[DiagnosticStatus]:
         statuses = [env_topics.status(NODE_NAME, f" (batch {self.batch_id})") for env_topics in self.topics]
         batch_status = DiagnosticStatus(
             level=DiagnosticStatus.OK, name=f"{NODE_NAME}: batch {self.batch_id}", hardware_id=self.batch_id,
@@ -153,11 +150,7 @@ class SimBatchNode(SimShell):
             values=[KeyValue(key=f"rejected_batches_{kind.value}", value=str(n)) for kind, n in self.rejected_batches.items()],
         )  # fmt: skip
         drops = self.reader.drops.status(f"sim_{self.batch_id}", str(os.getpid()))
-        array = DiagnosticArray(status=[*statuses, batch_status, drops])
-        array.header.stamp = self.node.get_clock().now().to_msg()
-        self.diagnostics_pub.publish(array)
-        if wait_acked_s > 0:
-            self.diagnostics_pub.wait_for_all_acked(Duration(nanoseconds=int(wait_acked_s * 1e9)))
+        return [*statuses, batch_status, drops]
 
     # ---- lockstep thread (SimShell) -----------------------------------------------------------------
     def _publish_current(self) -> None:

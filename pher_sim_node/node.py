@@ -15,10 +15,9 @@ import os
 import time
 from typing import TYPE_CHECKING, Any
 
-from diagnostic_msgs.msg import DiagnosticArray
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.context import Context
-from rclpy.duration import Duration
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -29,7 +28,7 @@ from std_srvs.srv import Trigger
 
 from pher_msgs_py import StepRecord, topics
 from pher_msgs_py.fast_codec import RawCommandCodec, RawStepCodec
-from pher_msgs_py.parameters import string_list
+from pher_msgs_py.parameters import sim_id_list
 from pher_sim_node.config import Mode, SimConfig, TimeoutPolicy
 from pher_sim_node.core import SimCore
 from pher_sim_node.direct import DirectReader
@@ -94,7 +93,7 @@ def read_parameters(node: Node) -> tuple[SimConfig, dict[str, Any]]:
         first_episode=values["first_episode"],
     )
     extra = {"camera_rate_hz": values["camera_rate_hz"], "diagnostics_period_s": values["diagnostics_period_s"],
-             "tools_rate_hz": values["tools_rate_hz"], "batch_sim_ids": string_list(node, "batch_sim_ids")}  # fmt: skip
+             "tools_rate_hz": values["tools_rate_hz"], "batch_sim_ids": sim_id_list(node, "batch_sim_ids")}  # fmt: skip
     return config, extra
 
 
@@ -187,16 +186,10 @@ class SimNode(SimShell):
         self.step_pub.publish(self._encoder.encode(self.core.current))
         return "republished"
 
-    def publish_diagnostics(self, wait_acked_s: float = 0.0) -> None:
-        """Publish this process's ``/diagnostics`` now (the timer does so every period); with ``wait_acked_s``,
-        wait that long at most for every reader to acknowledge it (a last report before the process ends)."""
+    def _diagnostic_statuses(self) -> list[DiagnosticStatus]:
         status = self.topics.status(NODE_NAME)
         drops = self.reader.drops.status(f"sim_{self.config.sim_id}", str(os.getpid()))  # command messages never taken
-        array = DiagnosticArray(status=[status, drops])
-        array.header.stamp = self.node.get_clock().now().to_msg()
-        self.diagnostics_pub.publish(array)
-        if wait_acked_s > 0:
-            self.diagnostics_pub.wait_for_all_acked(Duration(nanoseconds=int(wait_acked_s * 1e9)))
+        return [status, drops]
 
     # ---- lockstep thread (SimShell) -----------------------------------------------------------------
     def _publish_current(self) -> None:

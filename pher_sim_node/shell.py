@@ -7,7 +7,8 @@ several) builds its cores, its topics, the command reader (:mod:`pher_sim_node.d
 - ``run()`` publishes every env's current record, then loops until ``stop()``: lockstep (the node's own loop,
   since the single and the batched timeouts differ) or free-running (here: one tick of every env each
   ``1 / rate_hz`` s, commands and requests served in between);
-- ``log_outcome`` logs a rejected command (warning) or an env failure (error), each throttled to once a second.
+- ``log_outcome`` logs a rejected command (warning) or an env failure (error), each throttled to once a second;
+- ``publish_diagnostics`` publishes the node's ``/diagnostics`` statuses (each node says which).
 """
 
 from __future__ import annotations
@@ -16,7 +17,10 @@ import threading
 import time
 from abc import ABC, abstractmethod
 
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rclpy.duration import Duration
 from rclpy.node import Node
+from rclpy.publisher import Publisher
 from std_msgs.msg import Float64MultiArray
 
 from pher_sim_node.config import Mode, SimConfig
@@ -26,10 +30,12 @@ from pher_sim_node.requests import RequestQueue
 
 
 class SimShell(ABC):
-    """The lockstep thread of a sim node; subclasses set ``reader`` and ``requests`` in their ``__init__``."""
+    """The lockstep thread of a sim node; subclasses set ``reader``, ``requests`` and ``diagnostics_pub`` in their
+    ``__init__``."""
 
     reader: DirectReader[Float64MultiArray]
     requests: RequestQueue
+    diagnostics_pub: Publisher
 
     def __init__(self, node: Node, config: SimConfig) -> None:
         self.node = node
@@ -73,6 +79,19 @@ class SimShell(ABC):
             )
         elif outcome.kind is OutcomeKind.ABANDONED:
             self.node.get_logger().error(f"{sim_id}: {outcome.detail}", throttle_duration_sec=1.0)
+
+    def publish_diagnostics(self, wait_acked_s: float = 0.0) -> None:
+        """Publish this process's ``/diagnostics`` now (the timer does so every period); with ``wait_acked_s``,
+        wait that long at most for every reader to acknowledge it (a last report before the process ends)."""
+        array = DiagnosticArray(status=self._diagnostic_statuses())
+        array.header.stamp = self.node.get_clock().now().to_msg()
+        self.diagnostics_pub.publish(array)
+        if wait_acked_s > 0:
+            self.diagnostics_pub.wait_for_all_acked(Duration(nanoseconds=int(wait_acked_s * 1e9)))
+
+    @abstractmethod
+    def _diagnostic_statuses(self) -> list[DiagnosticStatus]:
+        """The statuses of one ``/diagnostics`` message: each env's, and the command reader's drops."""
 
     @abstractmethod
     def _publish_current(self) -> None:

@@ -169,7 +169,7 @@ def test_each_env_times_out_alone_a_bad_batch_is_rejected_whole_and_resets_are_p
 @pytest.mark.parametrize(
     ("batch_sims", "message"),
     [("[bat_b9, bat_1]", "must differ from batch_sim_ids"), ("[bat_0, bat_0]", "repeats a sim id"),
-     ("[Bad-Sim]", "must match")],
+     ("[Bad-Sim]", "parameter batch_sim_ids: sim_id 'Bad-Sim' must match")],
 )  # fmt: skip
 def test_bad_batch_parameters_fail_with_one_clear_line(batch_sims: str, message: str) -> None:
     result = subprocess.run(
