@@ -4,8 +4,8 @@
 one of the ways a physics run can: the env raises before or after stepping, or it returns a NaN observation or
 reward. With ``resets_fail`` every reset after the fault raises too.
 
-Run as a module, it is a real ``pher_sim_node`` process whose env number ``PHER_TEST_FAULT_ENV`` (0 = the first
-the process makes; in a batch, env ``j`` of ``batch_sim_ids``) is wrapped so::
+Run as a module, it is a real ``pher_sim_node`` process whose env number ``<env index>`` of ``PHER_TEST_FAULT``
+(0 = the first the process makes; in a batch, env ``j`` of ``batch_sim_ids``) is wrapped so::
 
     PHER_TEST_FAULT="1:3:raise_after" python -m tests.pher_sim_node.faults --ros-args -p env_id:=FetchReach-v4 ...
 
