@@ -185,7 +185,9 @@ def test_bad_batch_parameters_fail_with_one_clear_line(batch_sims: str, message:
 def test_free_running_batch_ticks_every_env_in_one_batch_and_holds_each_envs_command(spawn: Any, ros_node: Any) -> None:
     """Free-running (SimShell's loop with the batch's tick): every tick moves every env, in one step batch; a
     command for env 1's newest step is held by env 1 alone, from the next tick on."""
-    process = start_batch(spawn, "bat_fr", 3, mode="free_running", rate_hz=40.0)
+    # Diagnostics every 0.1 s: the test waits for the report that the command was accepted, and with the default 1 s
+    # that wait could outlast the rest of the episode (regression: CI failed once with no record of the episode left)
+    process = start_batch(spawn, "bat_fr", 3, mode="free_running", rate_hz=40.0, diagnostics_period_s=0.1)
     wait_for_publishers(ros_node, [topics.step_batch_topic("bat_fr")], 60.0, [process])
     client = BatchClient(ros_node, "bat_fr", SIMS)
     client.ready(60.0)
@@ -196,7 +198,7 @@ def test_free_running_batch_ticks_every_env_in_one_batch_and_holds_each_envs_com
     assert all(d.action.tolist() == [0.0] * 4 for records in ticks for _, d in records)
     while True:  # early in an episode, so that the held action shows before the episode ends
         latest = {i: d for i, d in client.next_batch()}
-        if 2 <= latest[1].step <= 30:
+        if 2 <= latest[1].step <= 10:
             break
     held = np.array([0.25, -0.5, 0.75, -1.0])
     client.publisher.publish(client.commands.encode([(1, latest[1].episode, latest[1].step, held)]))
