@@ -11,9 +11,13 @@
       beta0: 0.4
       beta_annealing_updates: 25000
       priority_epsilon: 1.0e-06
+      relabel: future
+      future_fraction: 0.4
+      actual_fraction: 0.4
     network:
       hidden_size: 256
       hidden_layers: 3
+      layer_norm: false
     ddpg:
       gamma: 0.98
       polyak: 0.95
@@ -25,7 +29,8 @@
       batch_size: 1024
       target_update_interval: 20
       clip_target: true
-      # matmul_precision is not set here: its default is this CPU's fastest (bf16 where the CPU has
+      target_clip: auto
+      # matmul_precision is not set here: its default is the CPU's fastest (bf16 where the CPU has
       # native bf16, AVX512-BF16 or AMX; fp32 elsewhere: config.fastest_matmul_precision).
       update_path: fused
     exploration:
@@ -33,6 +38,7 @@
       noise_eps: 0.2
     train:
       env_id: FetchPush-v4
+      env_module: ''
       seed: 0
       epochs: 50
       cycles_per_epoch: 25

@@ -11,8 +11,8 @@ i.e. 0.4 updates of 256 samples per env step) are known not to solve FetchPush; 
 the same update rule sees an *effective* batch of 19x256 = 4864 and learns. mrl reaches ~0.85 at
 250k env steps with 3x512, batch 2000, 8 envs and one update per 16 env steps. What matters is a
 large effective batch and roughly 100 replayed samples per collected transition, not many small
-updates. A 3x512 network at batch 2000 costs ~15 GFLOP per update (~0.15 s here), too slow on 2
-cores, so the default is the compromise:
+updates. A 3x512 network at batch 2000 costs ~15 GFLOP per update (~0.15 s on 2 AVX-512 cores), too
+slow there, so the default is the compromise:
 
 * 3x256 networks (baselines' width), batch 1024 (4x baselines, half of mrl);
 * 4 envs in lockstep, 4 episodes per cycle (200 transitions), 20 updates per cycle, so
@@ -49,7 +49,7 @@ class ReplayMode(Enum):
     with β annealed linearly from β0 to 1 (β0 = 0 is the PHER paper's schedule); which rows the
     max runs over is stated per mode.
 
-    The ``pher_weighted*`` modes are the hindsight-weighting variants (issue 13's ablation): all
+    The ``pher_weighted*`` modes are the hindsight-weighting variants (an ablation of PHER): all
     draw ``n_her ~ Binomial(B, future_p)`` hindsight rows from a second priority tree and differ
     only in how those rows are weighted or what the second tree's priorities are attached to.
     """
@@ -122,6 +122,31 @@ class ReplayMode(Enum):
         )
 
 
+class RelabelStrategy(Enum):
+    """Which goals the hindsight rows of a batch get (``replay.relabel``; modes that relabel only).
+
+    The modes of :class:`ReplayMode` draw a fraction ``h`` of each batch as hindsight rows
+    (Bernoulli per row, or ``Binomial(B, h)`` from the hindsight tree); this strategy sets ``h`` and
+    the goal each hindsight row gets. Every row's reward is then recomputed by the env's own
+    ``compute_reward(ag_{e,t+1}, g', info)``.
+    """
+
+    FUTURE = "future"
+    """HER *future* (the modes' "relabel"): ``h = future_p = 1 - 1/(1+k)``, ``k = replay_k``; each
+    hindsight row gets ``ag_{e,t'}``, ``t' ~ U{t+1..T}`` of its own episode. Every run before the
+    field existed."""
+
+    FUTURE_ACTUAL = "future_actual"
+    """mrl's ``futureactual``: ``h = future_fraction + actual_fraction`` (replay_k unused); a
+    hindsight row gets another stored episode's desired goal (``g_{e',0}``, ``e'`` uniform over the
+    stored episodes other than e) with probability ``actual_fraction / h``, else a future achieved
+    goal as in FUTURE, so each row is future with probability future_fraction, "actual" with
+    actual_fraction, real with the rest. The actual rows are hindsight rows like the future ones:
+    w = 1 in pher; drawn, weighted and prioritized by the hindsight tree in the pher_weighted*
+    modes (refused for pher_weighted_pairs, whose hindsight leaves are (t, t') future pairs).
+    While fewer than two episodes are stored, the actual rows take a future goal instead."""
+
+
 class MatmulPrecision(Enum):
     """Arithmetic of the learner update's matrix products (``ddpg.matmul_precision``).
 
@@ -158,6 +183,25 @@ class UpdatePath(Enum):
     FUSED = "fused"
     """The MLP gradients written out by hand (:mod:`pher_learner_node.agent.fused_update`): no
     autograd graph, bf16 ReLU as an int16 clamp, oneDNN linear for the bf16 hidden layers."""
+
+
+class TargetClip(Enum):
+    """Which interval ``ddpg.clip_target`` clips the TD target ``y = r + γ Q'`` to.
+
+    For rewards bounded by ``r_low <= r <= r_high``, the interval ``I = [r_low/(1-γ), r_high/(1-γ)]`` is the
+    one the Bellman backup keeps: ``Q' ∈ I`` gives ``r + γ Q' ∈ [r_low + γ r_low/(1-γ), r_high + γ r_high/(1-γ)]
+    = I``. So every true Q-value (the discounted return of any policy) lies in ``I``, and clipping to it only
+    removes what the bootstrapped estimate overshoots. An infinite bound leaves that side open.
+    """
+
+    AUTO = "auto"
+    """``I`` of the env's reward bounds (:func:`pher_sim_node.env_catalog.reward_bounds`: ``(-1, 0)`` for the
+    paper's envs, so ``[-1/(1-γ), 0]``; ``(0, 1)`` for PointMaze's sparse reward, so ``[0, 1/(1-γ)]``); no clip
+    when the bounds are unknown (a shaped reward)."""
+
+    MINUS_ONE_ZERO = "minus_one_zero"
+    """``[-1/(1-γ), 0]`` whatever the env: the range of a {-1, 0} reward. Every run recorded before the field
+    trained a paper env, where ``auto`` gives this same interval, so such a record reads as ``auto``."""
 
 
 def fastest_matmul_precision() -> MatmulPrecision:
@@ -216,6 +260,16 @@ class ReplayConfig:
     (50 epochs x 25 cycles x 20 updates)."""
     priority_epsilon: float = 1e-6
     """ε in ``p_i = |δ_i| + ε``, keeps every transition drawable."""
+    relabel: RelabelStrategy = RelabelStrategy.FUTURE
+    """Goals of the hindsight rows: future (HER future, replay_k's fraction) or future_actual
+    (future_fraction future goals, actual_fraction other episodes' desired goals); see
+    :class:`RelabelStrategy`."""
+    future_fraction: float = 0.4
+    """relabel future_actual only: fraction of each batch relabelled with a future achieved goal of
+    its own episode (mrl's futureactual_2_2: 0.4). future_fraction + actual_fraction <= 1."""
+    actual_fraction: float = 0.4
+    """relabel future_actual only: fraction of each batch relabelled with the desired goal of another
+    stored episode (mrl's futureactual_2_2: 0.4); the rest of the batch stays real."""
 
     def __post_init__(self) -> None:
         _require(isinstance(self.mode, ReplayMode), "replay.mode", f"must be a ReplayMode, got {self.mode!r}")
@@ -225,11 +279,48 @@ class ReplayConfig:
         _check_float("replay.beta0", self.beta0, 0.0, 1.0)
         _check_int("replay.beta_annealing_updates", self.beta_annealing_updates, 1)
         _check_float("replay.priority_epsilon", self.priority_epsilon, 0.0, 1.0, low_open=True)
+        _require(isinstance(self.relabel, RelabelStrategy), "replay.relabel",
+                 f"must be a RelabelStrategy, got {self.relabel!r}")  # fmt: skip
+        _check_float("replay.future_fraction", self.future_fraction, 0.0, 1.0)
+        _check_float("replay.actual_fraction", self.actual_fraction, 0.0, 1.0)
+        _require(
+            self.future_fraction + self.actual_fraction <= 1.0,
+            "replay.actual_fraction",
+            f"replay.future_fraction + replay.actual_fraction must be <= 1, got "
+            f"{self.future_fraction!r} + {self.actual_fraction!r}",
+        )
+        _require(
+            not (self.relabel is RelabelStrategy.FUTURE_ACTUAL and self.mode is ReplayMode.PHER_WEIGHTED_PAIRS),
+            "replay.relabel",
+            "future_actual is not defined for replay.mode pher_weighted_pairs (its hindsight tree's leaves are "
+            "(t, t') future-goal pairs; another episode's goal has no leaf): use relabel future or another mode",
+        )
 
     @property
     def future_p(self) -> float:
-        """Probability that a sample is relabelled: ``1 - 1/(1+k)``."""
+        """HER future's relabelled fraction for ``replay_k``: ``1 - 1/(1+k)``."""
         return 1.0 - 1.0 / (1.0 + self.replay_k)
+
+    @property
+    def hindsight_p(self) -> float:
+        """Probability that a sample is a hindsight row: future_p (relabel future) or
+        ``future_fraction + actual_fraction`` (future_actual)."""
+        if self.relabel is RelabelStrategy.FUTURE_ACTUAL:
+            return self.future_fraction + self.actual_fraction
+        return self.future_p
+
+    @property
+    def actual_share(self) -> float:
+        """Probability that a hindsight row gets another episode's desired goal rather than a future
+        achieved goal: 0 (future) or ``actual_fraction / hindsight_p`` (future_actual; 0 when h = 0)."""
+        if self.relabel is not RelabelStrategy.FUTURE_ACTUAL or self.hindsight_p == 0.0:
+            return 0.0
+        return self.actual_fraction / self.hindsight_p
+
+    @property
+    def future_goal_p(self) -> float:
+        """Probability that a sample gets a future achieved goal: future_p or future_fraction."""
+        return self.future_fraction if self.relabel is RelabelStrategy.FUTURE_ACTUAL else self.future_p
 
     def beta(self, updates: int) -> float:
         """β after ``updates`` updates: ``β0 + (1-β0) min(1, updates / beta_annealing_updates)``."""
@@ -245,10 +336,16 @@ class NetworkConfig:
     """Units per hidden layer (baselines: 256; mrl: 512, 4x the cost)."""
     hidden_layers: int = 3
     """Number of hidden ReLU layers."""
+    layer_norm: bool = False
+    """LayerNorm after each hidden linear layer, before its ReLU, in actor and critic:
+    ``h = relu(γ ⊙ (z - mean(z)) / sqrt(var(z) + ε) + β)`` over the layer's units, statistics in
+    float32 at every ``ddpg.matmul_precision`` (mrl's layer-normed MLPs). False: plain ReLU layers,
+    as every run before the field existed."""
 
     def __post_init__(self) -> None:
         _check_int("network.hidden_size", self.hidden_size, 1)
         _check_int("network.hidden_layers", self.hidden_layers, 1)
+        _require(isinstance(self.layer_norm, bool), "network.layer_norm", f"must be a bool, got {self.layer_norm!r}")
 
 
 @dataclass(frozen=True)
@@ -256,7 +353,7 @@ class DDPGConfig:
     """DDPG with the settings that make HER work (baselines)."""
 
     gamma: float = 0.98
-    """Discount γ; targets are clipped to ``[-1/(1-γ), 0]`` (rewards are in {-1, 0})."""
+    """Discount γ; targets are clipped to the env's return range (``[-1/(1-γ), 0]`` for rewards in {-1, 0})."""
     polyak: float = 0.95
     """Target update ``θ' ← polyak θ' + (1-polyak) θ``."""
     actor_lr: float = 1e-3
@@ -274,7 +371,10 @@ class DDPGConfig:
     target_update_interval: int = 20
     """Polyak-update the target networks every this many updates (baselines: once per cycle)."""
     clip_target: bool = True
-    """Clip the TD target to ``[-1/(1-γ), 0]``."""
+    """Clip the TD target to the interval ``target_clip`` names (false: never clip)."""
+    target_clip: TargetClip = TargetClip.AUTO
+    """The clip interval: ``auto`` (from the env's reward bounds; none when unknown) or ``minus_one_zero``
+    (``[-1/(1-γ), 0]``); see :class:`TargetClip`."""
     matmul_precision: MatmulPrecision = field(default_factory=fastest_matmul_precision)
     """Arithmetic of the update's matrix products: fp32, bf32 or bf16 (see :class:`MatmulPrecision`).
     The default is this CPU's fastest (:func:`fastest_matmul_precision`): bf16 where the CPU has
@@ -295,6 +395,8 @@ class DDPGConfig:
         _check_int("ddpg.batch_size", self.batch_size, 1)
         _check_int("ddpg.target_update_interval", self.target_update_interval, 1)
         _require(isinstance(self.clip_target, bool), "ddpg.clip_target", f"must be a bool, got {self.clip_target!r}")
+        _require(isinstance(self.target_clip, TargetClip), "ddpg.target_clip",
+                 f"must be a TargetClip, got {self.target_clip!r}")  # fmt: skip
         _require(
             isinstance(self.matmul_precision, MatmulPrecision),
             "ddpg.matmul_precision",
@@ -310,6 +412,19 @@ class DDPGConfig:
     def target_range(self) -> tuple[float, float]:
         """``(-1/(1-γ), 0)``: the range of returns of a {-1, 0} reward."""
         return (-1.0 / (1.0 - self.gamma), 0.0)
+
+    def target_bounds(self, reward_bounds: tuple[float, float] | None) -> tuple[float, float] | None:
+        """The TD target's clip interval for rewards in ``reward_bounds`` (None: unknown), or None for no clip.
+
+        ``(r_low/(1-γ), r_high/(1-γ))`` (see :class:`TargetClip`); for ``(-1, 0)`` exactly :attr:`target_range`."""
+        if not self.clip_target:
+            return None
+        if self.target_clip is TargetClip.MINUS_ONE_ZERO:
+            return self.target_range
+        if reward_bounds is None:
+            return None
+        low, high = reward_bounds
+        return (low / (1.0 - self.gamma), high / (1.0 - self.gamma))
 
 
 @dataclass(frozen=True)
@@ -347,7 +462,10 @@ class TrainConfig:
     """The in-process training loop (the ROS stack reuses env_id, seed and the update ratio)."""
 
     env_id: str = "FetchPush-v4"
-    """gymnasium-robotics environment id."""
+    """Registered gymnasium goal env id (any goal env, see pher_sim_node.envs); ``MODULE:ID`` sets env_module too."""
+    env_module: str = ""
+    """Module imported before the env is made, so that it registers env_id (every process that makes the env
+    imports it: sims, the learner, env workers, rollout workers); empty: none."""
     seed: int = 0
     """Seed of the learner's RNGs and of the environments."""
     epochs: int = 50
@@ -392,6 +510,14 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         _require(isinstance(self.env_id, str) and bool(self.env_id), "train.env_id", f"empty: {self.env_id!r}")
+        _require(isinstance(self.env_module, str), "train.env_module", f"must be a str, got {self.env_module!r}")
+        module, colon, bare = self.env_id.rpartition(":")
+        if colon:  # gymnasium's MODULE:ID form: kept as the two fields, so that env_id is always the bare id
+            _require(bool(bare), "train.env_id", f"no id after the module in {self.env_id!r}")
+            _require(not self.env_module or module in ("", self.env_module), "train.env_id",
+                     f"names module {module!r}, train.env_module names {self.env_module!r}")  # fmt: skip
+            object.__setattr__(self, "env_id", bare)
+            object.__setattr__(self, "env_module", module or self.env_module)
         _check_int("train.env_processes", self.env_processes, 1)
         _require(isinstance(self.overlap_updates, bool), "train.overlap_updates",
                  f"must be a bool, got {self.overlap_updates!r}")  # fmt: skip
@@ -409,6 +535,11 @@ class TrainConfig:
             "train.episodes_per_cycle",
             f"must be a multiple of train.num_envs={self.num_envs}, got {self.episodes_per_cycle}",
         )
+
+    @property
+    def env_ref(self) -> str:
+        """``MODULE:ID`` (or the bare id without a module): what the env factory and every env-id option take."""
+        return f"{self.env_module}:{self.env_id}" if self.env_module else self.env_id
 
 
 @dataclass(frozen=True)

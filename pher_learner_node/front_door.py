@@ -2,33 +2,42 @@
 train_local, compare, config_search).
 
 Each check raises :class:`FrontDoorError` with one line naming the option and the problem; the entry
-point prints it and exits with :data:`EXIT_CONFIG_ERROR` (2) before it starts any process or
+point prints it and exits with :attr:`~pher_msgs_py.exit_codes.ExitCode.CONFIG_ERROR` (2) before it starts any process or
 writes anything else. The supervisor treats a child's exit code 2 the same way: a config error,
 never respawned (:mod:`pher_learner_node.stack.supervisor`).
 """
 
 from __future__ import annotations
 
+import argparse
 import os
 from pathlib import Path
-
-EXIT_CONFIG_ERROR = 2
 
 
 class FrontDoorError(ValueError):
     """Bad user input (env id, path, file); the message is the one line to print."""
 
 
-def check_env_id(env_id: str, what: str = "--env") -> str:
-    """``env_id`` if this stack serves it, else FrontDoorError listing the supported ids."""
+def check_env_id(env_id: str, what: str = "--env", module: str = "") -> str:
+    """``env_id`` if it names a goal env this stack serves (importing ``module`` first, or the ``MODULE:`` of
+    ``env_id``), else FrontDoorError naming the rule it breaks (:mod:`pher_sim_node.envs`)."""
     from pher_sim_node.envs import UnsupportedEnvError
     from pher_sim_node.envs import check_env_id as check_served
 
     try:
-        check_served(env_id)
+        check_served(env_id, module)
     except UnsupportedEnvError as error:
         raise FrontDoorError(f"{what}: {error}") from None
     return env_id
+
+
+def add_env_arguments(parser: argparse.ArgumentParser, required: bool = True, env_help: str = "") -> None:
+    """``--env ID`` (or ``MODULE:ID``) and ``--env-module MODULE``, as every entry point that makes an env takes them."""
+    parser.add_argument("--env", required=required, default=None,
+                        help=env_help or "registered gymnasium goal env id (or MODULE:ID), e.g. FetchPush-v4")  # fmt: skip
+    parser.add_argument("--env-module", default="", metavar="MODULE",
+                        help="module imported before the env is made (it registers --env); every process that "
+                        "makes the env imports it")  # fmt: skip
 
 
 def check_output_dir(path: Path, what: str = "--out") -> Path:

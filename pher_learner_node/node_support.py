@@ -19,7 +19,7 @@ from pher_msgs_py.parameters import NodeParameterError
 
 NODE_CONFIG_ERRORS = (ConfigError, ParameterError, NodeParameterError, ParameterException)
 """What a bad parameter raises while a node declares and reads its config (out of range, unknown, or of the
-wrong type for rclpy): the node prints one line and exits with ``front_door.EXIT_CONFIG_ERROR``, which the
+wrong type for rclpy): the node prints one line and exits with ``ExitCode.CONFIG_ERROR`` (2), which the
 supervisor never respawns."""
 
 

@@ -5,32 +5,32 @@ Both methods use the contract's fast decoder (:class:`pher_msgs_py.fast_codec.St
 the sim and ``RosGoalEnv`` use), which accepts only the canonical layout with valid values; anything
 else is handed to ``StepRecord.from_msg``, which raises the precise :class:`~pher_msgs_py.ContractError`
 (or, for a valid record in a non-canonical layout, returns it). So both accept and reject exactly what
-``StepRecord.from_msg`` does (tested). :meth:`StepCodec.command` builds the JointCommand message from a
-cached layout (the same bytes as ``JointCommand.to_msg``).
+``StepRecord.from_msg`` does (tested). :meth:`StepCodec.command` builds the JointCommand's fields from a
+cached layout (the same as ``JointCommand.to_labelled``; :func:`pher_msgs_py.ros_messages.to_msg` makes the
+message). No ROS is imported here: a message is anything shaped like a ``Float64MultiArray``.
 
 The policy node reads its step subscriptions raw and publishes serialized commands: :meth:`StepCodec.decode`
-also takes the CDR bytes (:class:`~pher_msgs_py.fast_codec.RawStepCodec`; bytes in any other layout are
-deserialized and take the path above), and :meth:`StepCodec.command_bytes` writes the command's CDR bytes.
-That skips building ten ``MultiArrayDimension`` objects per record and three per command in Python.
+also takes the CDR bytes (:class:`~pher_msgs_py.fast_codec.RawStepCodec`; bytes in any other layout are read
+by :mod:`pher_msgs_py.cdr` and take the path above), and :meth:`StepCodec.command_bytes` writes the command's
+CDR bytes. That skips building ten ``MultiArrayDimension`` objects per record and three per command in Python.
 
 :class:`BatchCodec` does the same for the sims of one step batch (a sim process stepping several envs).
 """
 
 from __future__ import annotations
 
-import array
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-from rclpy.serialization import deserialize_message
-from std_msgs.msg import Float64MultiArray, MultiArrayLayout
 
 from pher_msgs_py import ContractError, EnvSpec, StepRecord
 from pher_msgs_py.batch_codec import RawCommandBatchCodec, RawStepBatchCodec
+from pher_msgs_py.cdr import record_array
 from pher_msgs_py.errors import Violation
 from pher_msgs_py.fast_codec import DecodedStep, RawCommandCodec, RawStepCodec, StepDecoder, command_dims
+from pher_msgs_py.labelled import LabelledArray, Layout, MultiArray
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -61,23 +61,20 @@ class StepCodec:
         self.spec = spec
         self._decoder = StepDecoder(spec.sizes)
         self._raw_decoder = RawStepCodec(spec.sizes)
-        self._command_dims = command_dims(spec.action_size)
+        self._command_layout = Layout(tuple(command_dims(spec.action_size)))
         self._raw_command = RawCommandCodec(spec.action_size)
 
-    def _decoded(self, message: Float64MultiArray | bytes) -> DecodedStep | StepRecord:
+    def _decoded(self, message: MultiArray | bytes) -> DecodedStep | StepRecord:
         """The fast decode, else the reference one (which raises the precise ContractError)."""
         if isinstance(message, bytes):
             decoded = self._raw_decoder.decode(message)
             if decoded is not None:
                 return decoded
-            try:
-                message = deserialize_message(message, Float64MultiArray)
-            except Exception as error:  # not a Float64MultiArray at all
-                raise ContractError("StepRecord", "data", Violation.BAD_LAYOUT, f"undecodable bytes: {error}") from None
+            message = record_array(message, "StepRecord")
         decoded = self._decoder.decode(message)
         return decoded if decoded is not None else StepRecord.from_msg(message, self.spec.sizes)
 
-    def decode(self, message: Float64MultiArray | bytes, received_s: float) -> StepView:
+    def decode(self, message: MultiArray | bytes, received_s: float) -> StepView:
         """The checked record, sliced for acting; ContractError if it is no valid record of this sim's spec.
 
         ``message`` may be the serialized CDR bytes of a raw subscription."""
@@ -86,22 +83,17 @@ class StepCodec:
             raise ContractError("StepRecord", "layout", Violation.BAD_LAYOUT, "does not match the sim's spec")
         return StepView.of(self.spec.sim_id, decoded, received_s)
 
-    def record(self, message: Float64MultiArray | bytes) -> StepRecord:
+    def record(self, message: MultiArray | bytes) -> StepRecord:
         """The full, validated StepRecord: what ``StepRecord.from_msg`` returns, faster."""
         decoded = self._decoded(message)
         return decoded if isinstance(decoded, StepRecord) else decoded.to_record()
 
-    def command(self, episode: int, step: int, action: npt.NDArray[Any]) -> Float64MultiArray:
-        """The JointCommand message for (episode, step) (same bytes as ``JointCommand.to_msg``)."""
-        message = Float64MultiArray()
-        message.layout = MultiArrayLayout(dim=self._command_dims, data_offset=0)
+    def command(self, episode: int, step: int, action: npt.NDArray[Any]) -> LabelledArray:
+        """The JointCommand fields for (episode, step) (equal to ``JointCommand.to_labelled``'s)."""
         values = np.empty(2 + self.spec.action_size, dtype=np.float64)
         values[0], values[1] = episode, step
         values[2:] = action
-        data = array.array("d")
-        data.frombytes(values.tobytes())
-        message.data = data
-        return message
+        return LabelledArray(self._command_layout, values)
 
     def command_bytes(self, episode: int, step: int, action: npt.NDArray[Any]) -> bytes:
         """The serialized CDR bytes of :meth:`command`'s message, for a raw publish (equal but for padding)."""

@@ -27,7 +27,9 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-FOLDER = "tensorboard"
+from pher_learner_node.run_folder import TENSORBOARD_FOLDER
+
+FOLDER = TENSORBOARD_FOLDER
 TAGS = {
     "test_success": "test/success",
     "train_success": "train/success",

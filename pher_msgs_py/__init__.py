@@ -8,7 +8,9 @@ Every record maps onto a common_interfaces type (see docs/topics.md):
 - :class:`WeightsPayload` ↔ ``std_msgs/UInt8MultiArray`` (JSON manifest + raw little-endian tensors)
 - :class:`LearnerStats`, :class:`PolicyStats` ↔ ``std_msgs/Float64MultiArray`` (labelled scalars)
 
-A malformed message raises :class:`ContractError`.
+A malformed message raises :class:`ContractError`. The records and codecs import no ROS: they encode to plain
+data (:class:`~pher_msgs_py.labelled.LabelledArray`, JSON) and decode anything shaped like the message;
+:func:`pher_msgs_py.ros_messages.to_msg` builds the rclpy message for the node shells and tools.
 """
 
 from pher_msgs_py.command import JointCommand

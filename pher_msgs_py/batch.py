@@ -18,7 +18,8 @@ DDS message between the sims of one process, which divides the messages per env 
 Decoding splits a batch into per-sim records and validates each exactly as :meth:`StepRecord.from_msg` /
 :meth:`JointCommand.from_msg` do; an error is re-raised as a :class:`ContractError` of ``StepBatch`` /
 ``CommandBatch`` whose field names the sim (``fetch_push_1/observation``). A batch is accepted or rejected
-whole. The fast paths are in :mod:`pher_msgs_py.batch_codec`.
+whole. The fast paths are in :mod:`pher_msgs_py.batch_codec`. Encoding returns the message's fields as a
+:class:`~pher_msgs_py.labelled.LabelledArray` (:func:`pher_msgs_py.ros_messages.to_msg` makes the message).
 """
 
 from __future__ import annotations
@@ -27,11 +28,11 @@ from collections.abc import Callable, Mapping, Sequence
 from typing import Any, TypeVar
 
 import numpy as np
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension, MultiArrayLayout
 
 from pher_msgs_py import labelled
 from pher_msgs_py.command import JointCommand
 from pher_msgs_py.errors import ContractError, Violation
+from pher_msgs_py.labelled import Dimension, LabelledArray, Layout, MultiArray
 from pher_msgs_py.step import SEGMENTS, SegmentSizes, StepRecord
 from pher_msgs_py.topics import check_sim_id
 
@@ -48,7 +49,7 @@ def batch_label(sim_id: str, segment: str) -> str:
     return f"{sim_id}{SEPARATOR}{segment}"
 
 
-def _prefixed(record_type: str, entries: Sequence[tuple[str, Float64MultiArray]]) -> Float64MultiArray:
+def _prefixed(record_type: str, entries: Sequence[tuple[str, LabelledArray]]) -> LabelledArray:
     if not entries:
         raise ContractError(record_type, "layout.dim", Violation.WRONG_SIZE, "a batch holds at least one record")
     segments: list[tuple[str, np.ndarray]] = []
@@ -57,24 +58,24 @@ def _prefixed(record_type: str, entries: Sequence[tuple[str, Float64MultiArray]]
             check_sim_id(sim_id)
         except ValueError as error:
             raise ContractError(record_type, "sim_id", Violation.BAD_TYPE, str(error)) from None
-        data = np.frombuffer(message.data, dtype=np.float64)
+        data = message.data
         segments.extend(
             (batch_label(sim_id, dim.label), data[dim.stride : dim.stride + dim.size]) for dim in message.layout.dim
         )
-    return labelled.encode(Float64MultiArray, segments)
+    return labelled.encode(segments)
 
 
-def encode_steps(entries: Sequence[tuple[str, StepRecord]]) -> Float64MultiArray:
-    """The ``StepBatch`` message of ``(sim_id, record)`` pairs, in order (see the module docstring)."""
-    return _prefixed(STEP_BATCH, [(sim_id, record.to_msg()) for sim_id, record in entries])
+def encode_steps(entries: Sequence[tuple[str, StepRecord]]) -> LabelledArray:
+    """The ``StepBatch`` fields of ``(sim_id, record)`` pairs, in order (see the module docstring)."""
+    return _prefixed(STEP_BATCH, [(sim_id, record.to_labelled()) for sim_id, record in entries])
 
 
-def encode_commands(entries: Sequence[tuple[str, JointCommand]]) -> Float64MultiArray:
-    """The ``CommandBatch`` message of ``(sim_id, command)`` pairs, in order."""
-    return _prefixed(COMMAND_BATCH, [(sim_id, command.to_msg()) for sim_id, command in entries])
+def encode_commands(entries: Sequence[tuple[str, JointCommand]]) -> LabelledArray:
+    """The ``CommandBatch`` fields of ``(sim_id, command)`` pairs, in order."""
+    return _prefixed(COMMAND_BATCH, [(sim_id, command.to_labelled()) for sim_id, command in entries])
 
 
-def split(message: Float64MultiArray, record_type: str, names: Sequence[str]) -> list[tuple[str, Float64MultiArray]]:
+def split(message: MultiArray, record_type: str, names: Sequence[str]) -> list[tuple[str, LabelledArray]]:
     """Cut a batch into ``(sim_id, message)`` with each record's own (unprefixed) labels and strides.
 
     Checks the batch's layout: ``data_offset`` 0, at least one record, every record's labels ``<sim>/<name>``
@@ -90,8 +91,8 @@ def split(message: Float64MultiArray, record_type: str, names: Sequence[str]) ->
             record_type, "layout.dim", Violation.WRONG_SIZE,
             f"has {len(dims)} dimensions, expected a positive multiple of {len(names)} ({', '.join(names)} per sim)",
         )  # fmt: skip
-    data = np.frombuffer(message.data, dtype=np.float64)
-    out: list[tuple[str, Float64MultiArray]] = []
+    data = np.asarray(labelled.values_of(message), dtype=np.float64)
+    out: list[tuple[str, LabelledArray]] = []
     offset = 0
     for first in range(0, len(dims), len(names)):
         group = dims[first : first + len(names)]
@@ -115,13 +116,11 @@ def split(message: Float64MultiArray, record_type: str, names: Sequence[str]) ->
                 raise ContractError(
                     record_type, expected, Violation.BAD_LAYOUT, f"stride (offset) is {dim.stride}, expected {offset}"
                 )
-            sub_dims.append(MultiArrayDimension(label=name, size=dim.size, stride=offset - start))
+            sub_dims.append(Dimension(name, dim.size, offset - start))
             offset += dim.size
         if offset > data.size:
             break  # reported below, with the totals
-        sub = Float64MultiArray(layout=MultiArrayLayout(dim=sub_dims, data_offset=0))
-        sub.data = data[start:offset].tolist()
-        out.append((sim_id, sub))
+        out.append((sim_id, LabelledArray(Layout(tuple(sub_dims)), data[start:offset])))
     if data.size != offset:
         raise ContractError(
             record_type, "data", Violation.WRONG_SIZE, f"has {data.size} values, the layout describes {offset}"
@@ -130,11 +129,11 @@ def split(message: Float64MultiArray, record_type: str, names: Sequence[str]) ->
 
 
 def _decode(
-    message: Float64MultiArray,
+    message: MultiArray,
     record_type: str,
     names: Sequence[str],
     known: Mapping[str, object] | None,
-    decode_one: Callable[[str, Float64MultiArray], RecordT],
+    decode_one: Callable[[str, LabelledArray], RecordT],
 ) -> list[tuple[str, RecordT]]:
     out = []
     for sim_id, sub in split(message, record_type, names):
@@ -150,9 +149,7 @@ def _decode(
     return out
 
 
-def decode_steps(
-    message: Float64MultiArray, sizes: Mapping[str, SegmentSizes] | None = None
-) -> list[tuple[str, StepRecord]]:
+def decode_steps(message: MultiArray, sizes: Mapping[str, SegmentSizes] | None = None) -> list[tuple[str, StepRecord]]:
     """``(sim_id, record)`` pairs; ``sizes`` (the batch's sims, from their specs) pins sims and vector lengths."""
     return _decode(
         message, STEP_BATCH, SEGMENTS, sizes,
@@ -161,7 +158,7 @@ def decode_steps(
 
 
 def decode_commands(
-    message: Float64MultiArray, action_sizes: Mapping[str, int] | None = None
+    message: MultiArray, action_sizes: Mapping[str, int] | None = None
 ) -> list[tuple[str, JointCommand]]:
     """``(sim_id, command)`` pairs; ``action_sizes`` pins the sims and their action lengths."""
     return _decode(

@@ -20,11 +20,9 @@ import struct
 from collections.abc import Sequence
 
 import numpy as np
-from rclpy.serialization import deserialize_message
-from std_msgs.msg import Float64MultiArray
 
 from pher_msgs_py import batch
-from pher_msgs_py.errors import ContractError, Violation
+from pher_msgs_py.cdr import record_array
 from pher_msgs_py.fast_codec import (
     DecodedStep,
     LayoutPrefix,
@@ -98,7 +96,7 @@ class RawStepBatchCodec:
         self._layouts.get(tuple(i for i in every for _ in range(2)))
 
     def encode(self, entries: Sequence[tuple[int, StepRecord]]) -> bytes:
-        """``(sim index, record)`` pairs, in order; equal to ``serialize_message(batch.encode_steps(...))``
+        """``(sim index, record)`` pairs, in order; equal to ``serialize_message(to_msg(batch.encode_steps(...)))``
         in every byte but alignment padding (tested)."""
         prefix, _offsets = self._layouts.get(tuple(i for i, _ in entries))
         return prefix.data + np.concatenate([record_values(record) for _, record in entries]).tobytes()
@@ -123,7 +121,7 @@ class RawStepBatchCodec:
         fast = self.decode(raw)
         if fast is not None:
             return fast
-        decoded = batch.decode_steps(_deserialized(raw, batch.STEP_BATCH), self.sizes)
+        decoded = batch.decode_steps(record_array(raw, batch.STEP_BATCH), self.sizes)
         indices = _indices(self.sim_ids, [sim_id for sim_id, _ in decoded])
         self._layouts.get(indices)  # learned: the next batch of this shape takes the fast path
         return [(i, DecodedStep.from_record(record)) for i, (_, record) in zip(indices, decoded, strict=True)]
@@ -171,15 +169,7 @@ class RawCommandBatchCodec:
         fast = self.decode(raw)
         if fast is not None:
             return fast
-        decoded = batch.decode_commands(_deserialized(raw, batch.COMMAND_BATCH), self.action_sizes)
+        decoded = batch.decode_commands(record_array(raw, batch.COMMAND_BATCH), self.action_sizes)
         indices = _indices(self.sim_ids, [sim_id for sim_id, _ in decoded])
         self._layouts.get(indices)
         return [(i, c.episode, c.step, c.action) for i, (_, c) in zip(indices, decoded, strict=True)]
-
-
-def _deserialized(raw: bytes, record_type: str) -> Float64MultiArray:
-    try:
-        message: Float64MultiArray = deserialize_message(raw, Float64MultiArray)
-    except Exception as error:  # not a Float64MultiArray at all
-        raise ContractError(record_type, "data", Violation.BAD_LAYOUT, f"undecodable bytes: {error}") from None
-    return message

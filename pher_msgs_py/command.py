@@ -10,10 +10,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from std_msgs.msg import Float64MultiArray
-
 from pher_msgs_py import labelled
-from pher_msgs_py.labelled import FloatArray
+from pher_msgs_py.labelled import FloatArray, LabelledArray, MultiArray
 
 RECORD = "JointCommand"
 
@@ -33,13 +31,12 @@ class JointCommand:
         labelled.require_finite(RECORD, "action", action)
         object.__setattr__(self, "action", action)
 
-    def to_msg(self) -> Float64MultiArray:
-        return labelled.encode(
-            Float64MultiArray, [("episode", [self.episode]), ("step", [self.step]), ("action", self.action)]
-        )
+    def to_labelled(self) -> LabelledArray:
+        """The ``Float64MultiArray`` fields (:func:`pher_msgs_py.ros_messages.to_msg` makes the message)."""
+        return labelled.encode([("episode", [self.episode]), ("step", [self.step]), ("action", self.action)])
 
     @classmethod
-    def from_msg(cls, message: Float64MultiArray, action_size: int | None = None) -> JointCommand:
+    def from_msg(cls, message: MultiArray, action_size: int | None = None) -> JointCommand:
         segments = labelled.decode(message, RECORD, [("episode", 1), ("step", 1), ("action", action_size)])
         for name in ("episode", "step", "action"):
             labelled.require_finite(RECORD, name, segments[name])

@@ -1,7 +1,7 @@
 """Counting every message a subscription never received: publication sequence numbers and rmw QoS events.
 
 **Why not the QoS event alone.** rclpy offers a ``message_lost`` subscription event (``SubscriptionEventCallbacks``),
-which rmw_fastrtps maps to Fast DDS' ``on_sample_lost``. Measured here (rmw_fastrtps_cpp, Fast DDS 2.14, shared
+which rmw_fastrtps maps to Fast DDS' ``on_sample_lost``. Measured with rmw_fastrtps_cpp (Fast DDS 2.14, shared
 memory and UDPv4, reliable and best effort, keep_last 10, a reader 2 ms per message against a 2000-message
 burst): the reader missed 1956 of 2000 messages and the event fired 0 times. Samples a keep_last reader
 history overwrites, or a keep_last writer drops before a slow reliable reader got them, are not "lost" for

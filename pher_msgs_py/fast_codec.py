@@ -23,22 +23,20 @@ import math
 import struct
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Protocol
 
 import numpy as np
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from pher_msgs_py import SegmentSizes, StepRecord
-from pher_msgs_py.labelled import MAX_EXACT_INTEGER, FloatArray
+from pher_msgs_py.labelled import MAX_EXACT_INTEGER, Dimension, DimensionLike, FloatArray, MultiArray
 from pher_msgs_py.step import SEGMENTS
 
 
-def _layout(segments: list[tuple[str, int]]) -> tuple[list[MultiArrayDimension], list[tuple[str, int, int]], int]:
+def _layout(segments: list[tuple[str, int]]) -> tuple[list[Dimension], list[tuple[str, int, int]], int]:
     dims = []
     expected = []
     offset = 0
     for label, size in segments:
-        dims.append(MultiArrayDimension(label=label, size=size, stride=offset))
+        dims.append(Dimension(label, size, offset))
         expected.append((label, size, offset))
         offset += size
     return dims, expected, offset
@@ -59,12 +57,12 @@ def command_segments(action_size: int) -> list[tuple[str, int]]:
     return [("episode", 1), ("step", 1), ("action", action_size)]
 
 
-def command_dims(action_size: int) -> list[MultiArrayDimension]:
-    """The canonical JointCommand layout dimensions (fresh objects), as ``JointCommand.to_msg`` writes them."""
+def command_dims(action_size: int) -> list[Dimension]:
+    """The canonical JointCommand layout dimensions, as ``JointCommand.to_labelled`` writes them."""
     return _layout(command_segments(action_size))[0]
 
 
-def _matches(message: Float64MultiArray, expected: list[tuple[str, int, int]], total: int) -> FloatArray | None:
+def _matches(message: MultiArray, expected: list[tuple[str, int, int]], total: int) -> FloatArray | None:
     layout = message.layout
     if layout.data_offset != 0:
         return None
@@ -92,7 +90,7 @@ class CommandDecoder:
     def __init__(self, action_size: int) -> None:
         _dims, self._expected, self._total = _layout(command_segments(action_size))
 
-    def decode(self, message: Float64MultiArray) -> tuple[int, int, FloatArray] | None:
+    def decode(self, message: MultiArray) -> tuple[int, int, FloatArray] | None:
         data = _matches(message, self._expected, self._total)
         if data is None or not np.isfinite(data).all():
             return None
@@ -160,7 +158,7 @@ class StepDecoder:
         slices = {label: slice(stride, stride + size) for label, size, stride in self._expected}
         self._vector_slices = tuple(slices[name] for name in ("observation", "achieved_goal", "desired_goal", "action"))
 
-    def decode(self, message: Float64MultiArray) -> DecodedStep | None:
+    def decode(self, message: MultiArray) -> DecodedStep | None:
         data = _matches(message, self._expected, self._total)  # layout and length; values: decode_data
         return None if data is None else self.decode_data(data)
 
@@ -194,17 +192,6 @@ class StepDecoder:
 # parsing that directly skips rclpy's per-field (de)serialization of the ten MultiArrayDimension objects.
 
 
-class Dimension(Protocol):
-    """A ``MultiArrayDimension``, rclpy's or rosbags'."""
-
-    @property
-    def label(self) -> str: ...
-    @property
-    def size(self) -> int: ...
-    @property
-    def stride(self) -> int: ...
-
-
 class LayoutPrefix:
     """The CDR bytes before the doubles, and a mask of the bytes that carry meaning (not alignment padding).
 
@@ -214,8 +201,8 @@ class LayoutPrefix:
     here; other writers (Fast CDR) may leave anything there, which the mask ignores when reading.
     """
 
-    def __init__(self, dims: Sequence[Dimension], total: int) -> None:
-        """``dims``: the layout's dimensions (rclpy's or rosbags' ``MultiArrayDimension``); ``total``: the doubles."""
+    def __init__(self, dims: Sequence[DimensionLike], total: int) -> None:
+        """``dims``: the layout's dimensions (plain, rclpy's or rosbags' ``MultiArrayDimension``); ``total``: the doubles."""
         body = bytearray()
         meaningful: list[bool] = []
 
@@ -257,7 +244,7 @@ class LayoutPrefix:
 
 
 def record_values(record: StepRecord) -> FloatArray:
-    """The record's ``data`` vector in the canonical segment order (what ``record.to_msg().data`` holds)."""
+    """The record's ``data`` vector in the canonical segment order (what ``record.to_labelled().data`` holds)."""
     tail = np.array(
         [record.reward, float(record.terminated), float(record.truncated), float(record.is_success)], dtype=np.float64
     )
@@ -268,7 +255,7 @@ def record_values(record: StepRecord) -> FloatArray:
 class RawStepCodec:
     """Step records ↔ serialized ``Float64MultiArray`` bytes, for raw publishers and subscriptions.
 
-    ``encode`` equals ``serialize_message(record.to_msg())`` in every byte but alignment padding (tested).
+    ``encode`` equals ``serialize_message(to_msg(record))`` in every byte but alignment padding (tested).
     ``decode`` accepts only bytes with exactly this layout and length (then the same value checks as :class:`StepDecoder`) and
     returns None otherwise, so the caller deserializes and uses the reference decoder.
     """

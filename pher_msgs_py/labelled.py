@@ -1,4 +1,4 @@
-"""Labelled segments on top of ``std_msgs/*MultiArray`` (this project's convention).
+"""Labelled segments on top of ``std_msgs/*MultiArray`` (this project's convention), as plain data.
 
 A record is a flat ``data`` vector cut into named segments. For segment ``i``:
 
@@ -13,57 +13,118 @@ codec validates labels (order, missing, extra), sizes, offsets, and finiteness, 
 
 Integers (episode and step ids, counters) travel as float64, which is exact for every integer up to
 2**53; :func:`integer_value` rejects anything that is not such an integer.
+
+This module imports no ROS: :func:`encode` builds a :class:`LabelledArray` (the message's fields as plain
+tuples and a numpy ``data`` vector), and :func:`decode` reads anything shaped like a ``*MultiArray`` (a
+:class:`LabelledArray`, an rclpy message, a rosbags one). :mod:`pher_msgs_py.ros_messages` turns a
+:class:`LabelledArray` into the rclpy message, field for field, so the wire bytes are those of the message.
 """
 
 from __future__ import annotations
 
-import array
 from collections.abc import Sequence
-from typing import Protocol, TypeVar
+from dataclasses import dataclass, field
+from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 import numpy.typing as npt
-from std_msgs.msg import Float32MultiArray, Float64MultiArray, MultiArrayDimension
 
 from pher_msgs_py.errors import ContractError, Violation
 
 FloatArray = npt.NDArray[np.float64]
 MAX_EXACT_INTEGER = 2**53
+FLOAT64 = np.dtype(np.float64)
+"""The ``data`` type of a ``Float64MultiArray``; ``float32`` is a ``Float32MultiArray``, ``uint8`` a ``UInt8MultiArray``."""
 
 
-class _MultiArray(Protocol):
-    layout: object
-    data: object
+class Dimension(NamedTuple):
+    """One ``std_msgs/MultiArrayDimension``: a segment's label, size and offset (``stride``) in ``data``."""
+
+    label: str
+    size: int
+    stride: int
 
 
-MultiArrayT = TypeVar("MultiArrayT", Float64MultiArray, Float32MultiArray)
+@dataclass(frozen=True)
+class Layout:
+    """``std_msgs/MultiArrayLayout``: the segments, in order, and ``data_offset``."""
+
+    dim: tuple[Dimension, ...]
+    data_offset: int = 0
 
 
-def encode(message_type: type[MultiArrayT], segments: Sequence[tuple[str, npt.ArrayLike]]) -> MultiArrayT:
-    """Build a labelled message from ``(label, values)`` pairs, in order; every segment must be non-empty."""
-    typecode, dtype = ("d", np.float64) if message_type is Float64MultiArray else ("f", np.float32)
-    message = message_type()
+@dataclass(frozen=True, eq=False)
+class LabelledArray:
+    """A ``*MultiArray`` message as plain data; ``data.dtype`` says which (see :data:`FLOAT64`)."""
+
+    layout: Layout
+    data: npt.NDArray[Any] = field(repr=False)
+
+
+class DimensionLike(Protocol):
+    """A ``MultiArrayDimension``: :class:`Dimension`, rclpy's or rosbags'."""
+
+    @property
+    def label(self) -> str: ...
+    @property
+    def size(self) -> int: ...
+    @property
+    def stride(self) -> int: ...
+
+
+class LayoutLike(Protocol):
+    @property
+    def dim(self) -> Sequence[DimensionLike]: ...
+    @property
+    def data_offset(self) -> int: ...
+
+
+class MultiArray(Protocol):
+    """Anything shaped like a ``std_msgs/*MultiArray``: a :class:`LabelledArray`, an rclpy or a rosbags message."""
+
+    @property
+    def layout(self) -> LayoutLike: ...
+    @property
+    def data(self) -> Any: ...
+
+
+def values_of(message: MultiArray) -> npt.NDArray[Any]:
+    """``message.data`` as a numpy array of its own type (no copy for numpy data or an rclpy ``array.array``)."""
+    data = message.data
+    return data if isinstance(data, np.ndarray) else np.asarray(data)
+
+
+def layout_of(sizes: Sequence[tuple[str, int]]) -> Layout:
+    """The layout of non-empty segments ``(label, size)`` laid end to end, in order."""
+    dims = []
+    offset = 0
+    for label, size in sizes:
+        dims.append(Dimension(label, size, offset))
+        offset += size
+    return Layout(tuple(dims))
+
+
+def encode(segments: Sequence[tuple[str, npt.ArrayLike]], dtype: npt.DTypeLike = FLOAT64) -> LabelledArray:
+    """Build a labelled array from ``(label, values)`` pairs, in order; every segment must be non-empty."""
+    dtype = np.dtype(dtype)
     dims = []
     parts = []
     offset = 0
     for label, values in segments:
-        flat = np.ascontiguousarray(np.asarray(values, dtype=dtype).reshape(-1))
+        flat = np.asarray(values, dtype=dtype).reshape(-1)
         if flat.size == 0:
             # An empty float sequence is also what rosbags cannot read back from rclpy's CDR (docs/topics.md).
-            raise ContractError(message_type.__name__, label, Violation.WRONG_SIZE, "segments must not be empty")
-        dims.append(MultiArrayDimension(label=label, size=int(flat.size), stride=offset))
+            record = "Float32MultiArray" if dtype == np.float32 else "Float64MultiArray"
+            raise ContractError(record, label, Violation.WRONG_SIZE, "segments must not be empty")
+        dims.append(Dimension(label, int(flat.size), offset))
         parts.append(flat)
         offset += int(flat.size)
-    message.layout.dim = dims
-    message.layout.data_offset = 0
-    data = array.array(typecode)
-    data.frombytes(np.concatenate(parts).tobytes() if parts else b"")
-    message.data = data
-    return message
+    data = np.concatenate(parts) if parts else np.empty(0, dtype=dtype)
+    return LabelledArray(Layout(tuple(dims)), data)
 
 
 def decode(
-    message: Float64MultiArray | Float32MultiArray,
+    message: MultiArray,
     record: str,
     expected: Sequence[tuple[str, int | None]],
 ) -> dict[str, FloatArray]:
@@ -93,7 +154,7 @@ def decode(
         raise ContractError(
             record, "layout.dim", Violation.BAD_LAYOUT, f"labels {labels} are out of order, expected {expected_labels}"
         )
-    data = np.frombuffer(message.data, dtype=np.float64 if isinstance(message, Float64MultiArray) else np.float32)
+    data = values_of(message)
     offset = 0
     out: dict[str, FloatArray] = {}
     for dim, (label, size) in zip(dims, expected, strict=True):
@@ -142,7 +203,7 @@ def flag_value(record: str, label: str, value: float) -> bool:
 
 
 def check_integer_field(record: str, label: str, value: int, minimum: int = 0) -> None:
-    """Validate an integer on the way out (so that to_msg never writes what from_msg would reject)."""
+    """Validate an integer on the way out (so that no encoder writes what from_msg would reject)."""
     if isinstance(value, bool) or not isinstance(value, int | np.integer):
         raise ContractError(record, label, Violation.NON_INTEGER, f"must be an int, got {type(value).__name__}")
     if not minimum <= int(value) <= MAX_EXACT_INTEGER:

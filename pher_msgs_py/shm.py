@@ -7,7 +7,7 @@ the lock file; the kernel drops it when the process dies, however it dies. A pro
 never unlinks its files, so they pile up (hundreds after many runs).
 
 :func:`clean_zombies` applies the rule of ``fastdds shm clean`` (the Fast DDS CLI, whose wheel binary
-needs ``LD_LIBRARY_PATH`` here, see facts.md): a segment or port whose lock file can be locked is
+needs ``LD_LIBRARY_PATH`` for its libraries): a segment or port whose lock file can be locked is
 unused and is removed, with its companions. It can be limited to entries that were not there before
 (``keep``, a :func:`snapshot` taken earlier: ``run_stack`` removes only what its own run left), and it
 leaves lock files younger than ``min_age_s`` alone (a participant that is just starting creates the

@@ -5,7 +5,10 @@ Keys (all required, no others): ``contract_version``, ``sim_id``, ``env_id``, ``
 ``mode``, ``step_timeout_s``, ``joint_names``, ``segments`` (the step record's ``[label, size]`` pairs, derived,
 for self-description); optional: ``batch``, present only for a sim served by a batch process (the batch id:
 its records and commands travel on ``/pher/<batch>/step_batch`` and ``/pher/<batch>/command_batch``, see
-:mod:`pher_msgs_py.batch`), so a sim with its own topics announces what it always did. Floats are written
+:mod:`pher_msgs_py.batch`); ``env_module``, present only when the env is registered by a module that must be
+imported before ``gym.make(env_id)`` (a learner makes the same env from ``env_module``, ``env_id`` and
+``max_episode_steps``); ``joint_states``, present (``false``) only for an env without a MuJoCo model, whose sim
+publishes no joint_states topic. So a sim of the paper's envs announces what it always did. Floats are written
 with ``repr`` precision, so they round-trip exactly.
 """
 
@@ -14,10 +17,9 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import asdict, dataclass, fields
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
-from std_msgs.msg import String
 
 from pher_msgs_py.errors import ContractError, Violation
 from pher_msgs_py.labelled import FloatArray
@@ -25,7 +27,15 @@ from pher_msgs_py.step import SEGMENTS, SegmentSizes
 from pher_msgs_py.topics import CONTRACT_VERSION, check_sim_id
 
 RECORD = "EnvSpec"
-OPTIONAL_KEYS = ("batch",)
+OPTIONAL_KEYS = ("batch", "env_module", "joint_states")
+"""Keys written only when they differ from their defaults (``""``, ``""``, ``true``)."""
+
+
+class _StringMessage(Protocol):
+    """A ``std_msgs/String``: rclpy's or rosbags'."""
+
+    @property
+    def data(self) -> str: ...
 
 
 def _segments(observation: int, goal: int, action: int) -> list[list[Any]]:
@@ -54,6 +64,10 @@ class EnvSpec:
     contract_version: int = CONTRACT_VERSION
     batch: str = ""
     """The batch process serving this sim (``""``: the sim's own step and joint_command topics)."""
+    env_module: str = ""
+    """The module that registers ``env_id`` (imported before ``gym.make``); ``""``: none needed."""
+    joint_states: bool = True
+    """Whether the sim publishes ``/pher/<sim>/joint_states`` (false for an env without a MuJoCo model)."""
 
     def __post_init__(self) -> None:
         try:
@@ -88,6 +102,12 @@ class EnvSpec:
             except ValueError as error:
                 raise ContractError(RECORD, "batch", Violation.BAD_TYPE, str(error)) from None
         object.__setattr__(self, "joint_names", tuple(self.joint_names))
+        if not isinstance(self.env_module, str):
+            raise ContractError(RECORD, "env_module", Violation.BAD_TYPE, f"must be a string, got {self.env_module!r}")
+        if not isinstance(self.joint_states, bool):
+            raise ContractError(
+                RECORD, "joint_states", Violation.BAD_TYPE, f"must be a bool, got {self.joint_states!r}"
+            )
         for low, high in zip(self.action_low, self.action_high, strict=True):
             if not (math.isfinite(low) and math.isfinite(high) and low < high):
                 raise ContractError(
@@ -127,8 +147,9 @@ class EnvSpec:
 
     def to_json(self) -> str:
         payload = asdict(self)
-        if not self.batch:
-            del payload["batch"]
+        for key in OPTIONAL_KEYS:
+            if payload[key] == getattr(EnvSpec, key):  # the default: left out, as before the key existed
+                del payload[key]
         payload["segments"] = _segments(self.observation_size, self.goal_size, self.action_size)
         return json.dumps(payload, allow_nan=False, sort_keys=True)
 
@@ -170,14 +191,16 @@ class EnvSpec:
         for name in ("action_names", "joint_names"):
             if not isinstance(values[name], list) or not all(isinstance(v, str) for v in values[name]):
                 raise ContractError(RECORD, name, Violation.BAD_TYPE, "must be a list of strings")
-        for name in ("sim_id", "env_id", "mode", *(key for key in OPTIONAL_KEYS if key in values)):
+        if "joint_states" in values and not isinstance(values["joint_states"], bool):
+            raise ContractError(
+                RECORD, "joint_states", Violation.BAD_TYPE, f"must be a bool, got {values['joint_states']!r}"
+            )
+        for name in ("sim_id", "env_id", "mode", *(key for key in ("batch", "env_module") if key in values)):
             if not isinstance(values[name], str):
                 raise ContractError(RECORD, name, Violation.BAD_TYPE, f"must be a string, got {values[name]!r}")
         return cls(**values)
 
-    def to_msg(self) -> String:
-        return String(data=self.to_json())
-
     @classmethod
-    def from_msg(cls, message: String) -> EnvSpec:
+    def from_msg(cls, message: _StringMessage) -> EnvSpec:
+        """From a ``std_msgs/String`` (rclpy's or rosbags'); :func:`pher_msgs_py.ros_messages.to_msg` writes one."""
         return cls.from_json(message.data)

@@ -5,12 +5,19 @@ anyone on the LAN could publish a valid-looking weights payload. The learner the
 payload with a key shared by the learner and the policy, and the policy loads only payloads whose tag
 verifies:
 
-    tag = HMAC-SHA256(key, DOMAIN_TAG ‖ u64_le(len(manifest)) ‖ manifest ‖ payload)
+    tag = HMAC-SHA256(key, DOMAIN_TAG ‖ u64_le(len(run_id)) ‖ run_id ‖ u64_le(incarnation_ns) ‖ u64_le(version)
+                           ‖ u64_le(len(manifest)) ‖ manifest ‖ payload)
 
-``manifest`` and ``payload`` are the two byte segments of the message (see :mod:`pher_msgs_py.weights`);
-the length prefix makes the split point part of what is signed, and the domain tag keeps the tag from
-being valid for anything else signed with the same key. The tag travels as a third labelled segment
-``hmac_sha256`` (32 bytes). It is compared in constant time (:func:`hmac.compare_digest`).
+``manifest`` and ``payload`` are the two byte segments of the message (see :mod:`pher_msgs_py.weights`).
+``run_id`` (UTF-8) is the stack run's id that signer and verifier are configured with (``run_stack --run-id``
+of a multi-host run; ``""`` on a single host), so a payload of another run signed with the same key does not
+verify. ``incarnation_ns`` (the learner process's start) and ``version`` (its payload counter) are the
+payload's order as its manifest states it, so a tag is bound to exactly one order: the policy accepts a
+payload only if it orders strictly after the loaded one (:mod:`pher_msgs_py.weights`, "Order"). The length
+prefixes make the split points part of what is signed, and the domain tag keeps the tag from being valid for
+anything else signed with the same key; its version (``v2``, since the run and order are bound) keeps a tag
+of the older scheme (``v1``: manifest and payload only) from verifying. The tag travels as a third labelled
+segment ``hmac_sha256`` (32 bytes). It is compared in constant time (:func:`hmac.compare_digest`).
 
 Where the key comes from (:func:`load_stack_key`), first match wins:
 
@@ -19,8 +26,9 @@ Where the key comes from (:func:`load_stack_key`), first match wins:
    file readable by its owner only (mode ``0600`` or ``0400``): a key that others can read is no key.
 
 No key: payloads are sent unsigned, and a receiver without a key ignores any tag (localhost only; run_stack
-requires a key with ``--discovery subnet``). What a tag does not stop: replaying an older signed payload
-(the policy keeps the newest version it loaded, see policy_core), and anyone who holds the key.
+requires a key with ``--discovery subnet``). What a tag alone does not stop: replaying a recorded signed
+payload (the policy refuses one that is not newer than the one it loaded, see the policy core), and anyone
+who holds the key.
 """
 
 from __future__ import annotations
@@ -38,7 +46,8 @@ KEY_FILE_VARIABLE = "PHER_STACK_KEY_FILE"
 MIN_KEY_BYTES = 16
 TAG_LABEL = "hmac_sha256"
 TAG_BYTES = hashlib.sha256().digest_size
-DOMAIN_TAG = b"pher_weights/hmac-sha256/v1\x00"
+DOMAIN_TAG = b"pher_weights/hmac-sha256/v2\x00"
+MAX_U64 = 2**64 - 1
 
 
 class StackKeyError(ValueError):
@@ -79,15 +88,25 @@ def load_stack_key(environ: Mapping[str, str] | None = None) -> bytes | None:
     return None
 
 
-def weights_tag(key: bytes, manifest: bytes, payload: bytes) -> bytes:
-    """``HMAC-SHA256(key, DOMAIN_TAG ‖ u64_le(len(manifest)) ‖ manifest ‖ payload)``."""
+def weights_tag(key: bytes, manifest: bytes, payload: bytes, run_id: str, incarnation_ns: int, version: int) -> bytes:
+    """The tag of the module docstring; ``ValueError`` unless ``incarnation_ns`` and ``version`` are unsigned
+    64-bit integers."""
+    if not (0 <= incarnation_ns <= MAX_U64 and 0 <= version <= MAX_U64):
+        raise ValueError(f"incarnation_ns {incarnation_ns} and version {version} must be unsigned 64-bit integers")
+    run = run_id.encode("utf-8")
     mac = hmac.new(key, DOMAIN_TAG, hashlib.sha256)
-    mac.update(struct.pack("<Q", len(manifest)))
+    mac.update(struct.pack("<Q", len(run)))
+    mac.update(run)
+    mac.update(struct.pack("<QQQ", incarnation_ns, version, len(manifest)))
     mac.update(manifest)
     mac.update(payload)
     return mac.digest()
 
 
-def tag_matches(key: bytes, manifest: bytes, payload: bytes, tag: bytes) -> bool:
-    """Constant-time check of ``tag`` against :func:`weights_tag`."""
-    return hmac.compare_digest(weights_tag(key, manifest, payload), tag)
+def tag_matches(
+    key: bytes, manifest: bytes, payload: bytes, run_id: str, incarnation_ns: int, version: int, tag: bytes
+) -> bool:
+    """Constant-time check of ``tag`` against :func:`weights_tag` (False for an order out of range)."""
+    if not (0 <= incarnation_ns <= MAX_U64 and 0 <= version <= MAX_U64):
+        return False
+    return hmac.compare_digest(weights_tag(key, manifest, payload, run_id, incarnation_ns, version), tag)

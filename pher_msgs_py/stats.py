@@ -12,10 +12,10 @@ from dataclasses import dataclass, fields
 from typing import ClassVar, Self
 
 import numpy as np
-from std_msgs.msg import Float64MultiArray
 
 from pher_msgs_py import labelled
 from pher_msgs_py.errors import ContractError, Violation
+from pher_msgs_py.labelled import LabelledArray, MultiArray
 
 
 class _ScalarRecord:
@@ -34,11 +34,12 @@ class _ScalarRecord:
                     self.RECORD, f.name, Violation.NON_FINITE, f"must be a finite float or NaN, got {value!r}"
                 )
 
-    def to_msg(self) -> Float64MultiArray:
-        return labelled.encode(Float64MultiArray, [(f.name, [getattr(self, f.name)]) for f in fields(self)])  # type: ignore[arg-type]
+    def to_labelled(self) -> LabelledArray:
+        """The ``Float64MultiArray`` fields (:func:`pher_msgs_py.ros_messages.to_msg` makes the message)."""
+        return labelled.encode([(f.name, [getattr(self, f.name)]) for f in fields(self)])  # type: ignore[arg-type]
 
     @classmethod
-    def from_msg(cls, message: Float64MultiArray) -> Self:
+    def from_msg(cls, message: MultiArray) -> Self:
         names = [f.name for f in fields(cls)]  # type: ignore[arg-type]
         segments = labelled.decode(message, cls.RECORD, [(name, 1) for name in names])
         values: dict[str, int | float] = {}
@@ -133,15 +134,15 @@ class PolicyStats(_ScalarRecord):
 HOSTS_RECORD = "HostCounts"
 
 
-def host_counts_to_msg(counts: Mapping[str, int]) -> Float64MultiArray:
+def host_counts_to_labelled(counts: Mapping[str, int]) -> LabelledArray:
     """``{host: episodes}`` → one size-1 segment per host (label = host label, value an exact integer)."""
     for host, value in counts.items():
         labelled.check_integer_field(HOSTS_RECORD, host, value)
-    return labelled.encode(Float64MultiArray, [(host, [float(n)]) for host, n in sorted(counts.items())])
+    return labelled.encode([(host, [float(n)]) for host, n in sorted(counts.items())])
 
 
-def host_counts_from_msg(message: Float64MultiArray) -> dict[str, int]:
-    """Inverse of :func:`host_counts_to_msg`; raises ContractError for a segment that is not one integer."""
+def host_counts_from_msg(message: MultiArray) -> dict[str, int]:
+    """Inverse of :func:`host_counts_to_labelled`; raises ContractError for a segment that is not one integer."""
     counts: dict[str, int] = {}
     data = list(message.data)
     if len(data) != len(message.layout.dim):

@@ -19,11 +19,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from std_msgs.msg import Float64MultiArray
 
 from pher_msgs_py import labelled
 from pher_msgs_py.errors import ContractError, Violation
-from pher_msgs_py.labelled import FloatArray
+from pher_msgs_py.labelled import FloatArray, LabelledArray, MultiArray
 
 RECORD = "StepRecord"
 SCALAR_SEGMENTS = ("episode", "step")
@@ -84,25 +83,18 @@ class StepRecord:
         """True when this record closes its episode."""
         return self.terminated or self.truncated
 
-    def to_msg(self) -> Float64MultiArray:
-        return labelled.encode(
-            Float64MultiArray,
-            [
-                ("episode", [self.episode]),
-                ("step", [self.step]),
-                ("observation", self.observation),
-                ("achieved_goal", self.achieved_goal),
-                ("desired_goal", self.desired_goal),
-                ("action", self.action),
-                ("reward", [self.reward]),
-                ("terminated", [float(self.terminated)]),
-                ("truncated", [float(self.truncated)]),
-                ("is_success", [float(self.is_success)]),
-            ],
-        )
+    def to_labelled(self) -> LabelledArray:
+        """The ``Float64MultiArray`` fields (:func:`pher_msgs_py.ros_messages.to_msg` makes the message)."""
+        vectors = (self.observation, self.achieved_goal, self.desired_goal, self.action)  # non-empty, float64
+        sizes = [(name, 1) for name in SCALAR_SEGMENTS]
+        sizes += [(name, vector.size) for name, vector in zip(VECTOR_SEGMENTS, vectors, strict=True)]
+        sizes += [(name, 1) for name in ("reward", *FLAG_SEGMENTS)]
+        tail = (self.reward, float(self.terminated), float(self.truncated), float(self.is_success))
+        data = np.concatenate((np.array([self.episode, self.step], dtype=np.float64), *vectors, np.array(tail)))
+        return LabelledArray(labelled.layout_of(sizes), data)
 
     @classmethod
-    def from_msg(cls, message: Float64MultiArray, sizes: SegmentSizes | None = None) -> StepRecord:
+    def from_msg(cls, message: MultiArray, sizes: SegmentSizes | None = None) -> StepRecord:
         """Decode and validate; ``sizes`` (from the spec) pins the vector lengths."""
         vector_sizes: dict[str, int | None] = dict.fromkeys(VECTOR_SEGMENTS)
         if sizes is not None:

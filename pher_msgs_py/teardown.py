@@ -2,9 +2,10 @@
 
 Why it exists. The sim, policy, learner and recorder processes finish their own work on SIGINT (the
 learner writes its checkpoint, the recorder closes its bag) and then tear down their ROS entities:
-``destroy_node`` and the context shutdown, then the Fast DDS participant at interpreter exit. Once in CI,
-and in 1 of about 200 stack stops on this machine, a sim never came back from ``Node.destroy_node`` (Fast
-DDS 2.14.5, the Jazzy wheels) until run_stack's stop timeout killed it (stop exit code -9). rclpy holds
+``destroy_node`` and the context shutdown, then the Fast DDS participant at interpreter exit. In about 1 of
+200 stack stops (on 2-core AVX-512 hosts and on CI runners), a sim never comes back from
+``Node.destroy_node`` (Fast DDS 2.14.5, the Jazzy wheels) until run_stack's stop timeout kills it (stop
+exit code -9). rclpy holds
 the GIL inside that native call, so no Python timer or thread can rescue the process: the rescue has to
 be native too.
 
@@ -32,7 +33,7 @@ import faulthandler
 import sys
 
 DEFAULT_TIMEOUT_S = 5.0
-"""Well inside run_stack's 10 s stop timeout; a normal teardown plus interpreter exit takes ~0.1-1.5 s here."""
+"""Well inside run_stack's 10 s stop timeout; a normal teardown plus interpreter exit takes ~0.1-1.5 s on 2 cores."""
 DUMP_LEAD_S = 0.5
 """Seconds between the stack dump and ``_exit``, for the dump to reach the log."""
 

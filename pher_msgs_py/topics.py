@@ -1,4 +1,5 @@
-"""Topic names, QoS profiles and the contract version: the one place they are defined.
+"""Topic names and the contract version: the one place they are defined (their QoS profiles:
+:mod:`pher_msgs_py.qos_profiles`, the ROS side). Plain Python, so that a core can import it without the ROS wheels.
 
 Each simulator instance is one "robot" with namespace ``/pher/<sim_id>``. See docs/topics.md for the table.
 """
@@ -6,16 +7,6 @@ Each simulator instance is one "robot" with namespace ``/pher/<sim_id>``. See do
 from __future__ import annotations
 
 import re
-
-from rclpy.duration import Duration
-from rclpy.qos import (
-    DurabilityPolicy,
-    HistoryPolicy,
-    LivelinessPolicy,
-    QoSProfile,
-    ReliabilityPolicy,
-    qos_profile_sensor_data,
-)
 
 CONTRACT_VERSION = 1
 """Bumped on any incompatible change of a record's layout or meaning."""
@@ -95,60 +86,3 @@ def sim_id_from_topic(topic: str) -> str | None:
     if match is None or match.group(1) in ("policy", "learner"):
         return None
     return match.group(1)
-
-
-LATCHED_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST,
-    depth=1,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.TRANSIENT_LOCAL,
-)
-"""Spec, goal and weights: late joiners get the last message."""
-
-STEP_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST,
-    depth=100,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.VOLATILE,
-)
-"""Step records: reliable so that no transition of an episode is lost; deep so that a busy learner keeps up."""
-
-COMMAND_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST,
-    depth=10,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.VOLATILE,
-)
-
-STATS_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST,
-    depth=10,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.TRANSIENT_LOCAL,
-)
-
-LEARNER_LIVELINESS_S = 2.0
-"""The lease of the learner's stats publisher: its DDS participant asserts it (threads of its own, not Python's),
-so a subscriber asking for the same lease learns within it that a killed learner is gone, where the ROS graph
-keeps a SIGKILLed node's endpoints until the participant's discovery lease (20 s) ends."""
-
-LEARNER_STATS_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST,
-    depth=10,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.TRANSIENT_LOCAL,
-    liveliness=LivelinessPolicy.AUTOMATIC,
-    liveliness_lease_duration=Duration(seconds=LEARNER_LIVELINESS_S),
-)
-"""The learner's ``/pher/learner/stats``: STATS_QOS with a liveliness lease (compatible with STATS_QOS readers,
-whose lease is infinite; a reader with this profile hears only writers that offer the lease)."""
-
-SENSOR_QOS = qos_profile_sensor_data
-"""joint_states, camera images: best effort, keep last 5."""
-
-CLOCK_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST,
-    depth=1,
-    reliability=ReliabilityPolicy.BEST_EFFORT,
-    durability=DurabilityPolicy.VOLATILE,
-)

@@ -22,9 +22,12 @@ Signed (authenticated) weights carry a third segment,
 
     layout.dim[2] = {label: "hmac_sha256", size: 32, stride: M + P}
 
-the HMAC-SHA256 of manifest and payload under the stack's shared key (:mod:`pher_msgs_py.stack_key`).
-``from_msg(message, key)`` with a key rejects an unsigned or wrongly signed message
-(:attr:`Violation.SIGNATURE`) before it parses anything; without a key the tag is not checked.
+the HMAC-SHA256 of the run id, the payload's order ``(incarnation_ns, version)``, manifest and payload under the
+stack's shared key (:mod:`pher_msgs_py.stack_key`). ``from_msg(message, key, run_id)`` with a key rejects an
+unsigned, wrongly signed or other run's
+message (:attr:`Violation.SIGNATURE`) before it checks anything but the layout and the manifest's JSON (which
+states the order the tag is bound to; a manifest that does not parse cannot verify, and is a SIGNATURE
+violation too); without a key the tag is not checked.
 
 Order. A signature proves who made a payload, not that it is the newest: a recorded payload of the same
 learner is validly signed forever. So every payload is ordered by :attr:`WeightsPayload.order`,
@@ -32,13 +35,12 @@ learner is validly signed forever. So every payload is ordered by :attr:`Weights
 process; ``metadata["incarnation_ns"]`` (:data:`INCARNATION_KEY`) is that process's start, wall-clock
 nanoseconds, so a respawned learner, which resumes ``version`` from an older checkpoint (possibly below what
 its predecessor published), still orders after every payload of its predecessor. A payload without the
-key orders as incarnation 0 (before any learner that sets it). A consumer that has loaded order ``o``
-loads only payloads of order ``>= o`` (equal: the same payload again, e.g. a latched re-read).
+key orders as incarnation 0 (before any learner that sets it). The signature binds the order, and a consumer that has loaded order ``o`` loads only payloads of order ``> o``: an older
+payload, or the loaded one recorded and published again, is refused.
 """
 
 from __future__ import annotations
 
-import array
 import json
 import math
 import zlib
@@ -48,9 +50,9 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-from std_msgs.msg import MultiArrayDimension, UInt8MultiArray
 
 from pher_msgs_py.errors import ContractError, Violation
+from pher_msgs_py.labelled import Dimension, LabelledArray, Layout, MultiArray
 from pher_msgs_py.stack_key import TAG_BYTES, TAG_LABEL, tag_matches, weights_tag
 from pher_msgs_py.topics import CONTRACT_VERSION
 
@@ -198,8 +200,7 @@ class WeightsPayload:
     @property
     def order(self) -> tuple[int, int]:
         """``(incarnation_ns, version)``: a newer payload orders higher (module docstring, "Order")."""
-        incarnation = self.metadata.get(INCARNATION_KEY, 0)
-        return (incarnation if isinstance(incarnation, int) and not isinstance(incarnation, bool) else 0, self.version)
+        return order_of(self.version, self.metadata)
 
     def manifest_and_payload(self) -> tuple[WeightsManifest, bytes]:
         entries = []
@@ -219,27 +220,22 @@ class WeightsPayload:
         manifest = WeightsManifest(self.version, tuple(entries), len(payload), zlib.crc32(payload), dict(self.metadata))
         return manifest, payload
 
-    def to_msg(self, key: bytes | None = None) -> UInt8MultiArray:
-        """The message; with ``key``, signed (a third segment ``hmac_sha256``)."""
+    def to_labelled(self, key: bytes | None = None, run_id: str = "") -> LabelledArray:
+        """The ``UInt8MultiArray`` fields; with ``key``, signed for the run ``run_id`` (a third segment
+        ``hmac_sha256``). :func:`pher_msgs_py.ros_messages.to_msg` makes the message."""
         manifest, payload = self.manifest_and_payload()
         header = manifest.to_json().encode("utf-8")
-        message = UInt8MultiArray()
-        dims = [
-            MultiArrayDimension(label="manifest", size=len(header), stride=0),
-            MultiArrayDimension(label="payload", size=len(payload), stride=len(header)),
-        ]
+        dims = [Dimension("manifest", len(header), 0), Dimension("payload", len(payload), len(header))]
         data = header + payload
         if key is not None:
-            dims.append(MultiArrayDimension(label=TAG_LABEL, size=TAG_BYTES, stride=len(data)))
-            data += weights_tag(key, header, payload)
-        message.layout.dim = dims
-        message.layout.data_offset = 0
-        message.data = array.array("B", data)
-        return message
+            dims.append(Dimension(TAG_LABEL, TAG_BYTES, len(data)))
+            data += weights_tag(key, header, payload, run_id, *self.order)
+        return LabelledArray(Layout(tuple(dims)), np.frombuffer(data, dtype=np.uint8))
 
     @classmethod
-    def from_msg(cls, message: UInt8MultiArray, key: bytes | None = None) -> WeightsPayload:
-        """Decode and check; with ``key``, only a message whose tag verifies (else ``Violation.SIGNATURE``)."""
+    def from_msg(cls, message: MultiArray, key: bytes | None = None, run_id: str = "") -> WeightsPayload:
+        """Decode and check; with ``key``, only a message whose tag verifies for the run ``run_id`` (else
+        ``Violation.SIGNATURE``)."""
         dims = list(message.layout.dim)
         labels = [d.label for d in dims]
         signed = labels == ["manifest", "payload", TAG_LABEL]
@@ -267,14 +263,25 @@ class WeightsPayload:
                 Violation.WRONG_SIZE,
                 f"segments {[d.size for d in dims]} bytes at {[d.stride for d in dims]} do not match {len(data)} data bytes",
             )
+        header = data[:header_size]
+        try:
+            manifest = WeightsManifest.from_json(
+                header.decode("utf-8", errors="strict") if _is_utf8(header) else "\x00"
+            )
+        except ContractError:
+            if key is None:
+                raise
+            raise ContractError(
+                RECORD, TAG_LABEL, Violation.SIGNATURE, "does not verify (the manifest is altered)"
+            ) from None
         if key is not None:
             end = header_size + payload_size
-            if not tag_matches(key, data[:header_size], data[header_size:end], data[end:]):
-                raise ContractError(RECORD, TAG_LABEL, Violation.SIGNATURE, "does not verify (wrong key or altered)")
+            order = order_of(manifest.version, manifest.metadata)
+            if not tag_matches(key, header, data[header_size:end], run_id, *order, data[end:]):
+                raise ContractError(
+                    RECORD, TAG_LABEL, Violation.SIGNATURE, "does not verify (wrong key or run id, or altered)"
+                )
         data = data[: header_size + payload_size]
-        manifest = WeightsManifest.from_json(
-            data[:header_size].decode("utf-8", errors="strict") if _is_utf8(data[:header_size]) else "\x00"
-        )
         payload = data[header_size:]
         if len(payload) != manifest.payload_bytes:
             raise ContractError(
@@ -309,6 +316,14 @@ class WeightsPayload:
                 for n in self.tensors
             )
         )
+
+
+def order_of(version: int, metadata: Mapping[str, MetadataValue]) -> tuple[int, int]:
+    """``(incarnation_ns, version)``; an incarnation that is not a non-negative int orders as 0."""
+    incarnation = metadata.get(INCARNATION_KEY, 0)
+    if isinstance(incarnation, int) and not isinstance(incarnation, bool) and incarnation >= 0:
+        return (incarnation, version)
+    return (0, version)
 
 
 def _is_utf8(data: bytes) -> bool:

@@ -34,16 +34,15 @@ from rclpy.parameter import Parameter
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
-from pher_msgs_py import ContractError, StepRecord, topics
+from pher_msgs_py import ContractError, StepRecord, qos_profiles, topics
 from pher_msgs_py.batch_codec import RawCommandBatchCodec, RawStepBatchCodec
 from pher_sim_node.config import SimConfig
 from pher_sim_node.core import SimCore
 from pher_sim_node.direct import DirectReader
 from pher_sim_node.env_topics import EnvTopics
-from pher_sim_node.node import IDLE_WAIT_S, NODE_NAME
 from pher_sim_node.outcomes import PROGRESS, Reject, reject_of
 from pher_sim_node.requests import RequestQueue
-from pher_sim_node.shell import SimShell
+from pher_sim_node.shell import IDLE_WAIT_S, NO_JOINT_STATES, NODE_NAME, SimShell
 
 
 def batch_configs(config: SimConfig, sim_ids: list[str]) -> list[SimConfig]:
@@ -78,12 +77,12 @@ class SimBatchNode(SimShell):
             EnvTopics(node, core, extra["tools_rate_hz"], extra["camera_rate_hz"], render) for core in self.cores
         ]
         self.step_pub = node.create_publisher(
-            Float64MultiArray, topics.step_batch_topic(self.batch_id), topics.STEP_QOS,
+            Float64MultiArray, topics.step_batch_topic(self.batch_id), qos_profiles.STEP_QOS,
             event_callbacks=PublisherEventCallbacks(matched=self._on_step_matched),
         )  # fmt: skip
         self.diagnostics_pub = node.create_publisher(DiagnosticArray, topics.DIAGNOSTICS_TOPIC, 10)
         self.reader: DirectReader[Float64MultiArray] = DirectReader(
-            node, Float64MultiArray, topics.command_batch_topic(self.batch_id), topics.COMMAND_QOS, raw=True
+            node, Float64MultiArray, topics.command_batch_topic(self.batch_id), qos_profiles.COMMAND_QOS, raw=True
         )
         self._steps = RawStepBatchCodec([(core.spec.sim_id, core.spec.sizes) for core in self.cores])
         self._commands = RawCommandBatchCodec([(core.spec.sim_id, core.spec.action_size) for core in self.cores])
@@ -95,9 +94,9 @@ class SimBatchNode(SimShell):
         node.create_timer(extra["diagnostics_period_s"], self.publish_diagnostics)
         self.requests = RequestQueue(self.reader.wake)
         node.get_logger().info(
-            f"{config.env_id} x{len(self.cores)} as /pher/{self.batch_id} ({', '.join(self.sim_ids)}; "
+            f"{config.env_ref} x{len(self.cores)} as /pher/{self.batch_id} ({', '.join(self.sim_ids)}; "
             f"{config.mode.value}, seeds {config.seed}..{config.seed + len(self.cores) - 1}, "
-            f"{config.timeout_summary})"
+            f"{config.timeout_summary}){NO_JOINT_STATES if not self.cores[0].spec.joint_states else ''}"
         )
 
     @property

@@ -37,7 +37,7 @@ class SimConfig:
     """Parameters of one simulator instance (mirrored 1:1 by the node's ROS parameters)."""
 
     env_id: str
-    """A supported gymnasium-robotics goal env id (see :mod:`pher_sim_node.envs`)."""
+    """A registered gymnasium goal env id, or ``MODULE:ID`` (see :mod:`pher_sim_node.envs`); stored bare."""
     sim_id: str = ""
     """Namespace token ``/pher/<sim_id>``; empty derives it from env_id (``FetchPush-v4`` → ``fetch_push_0``)."""
     seed: int = 0
@@ -60,6 +60,13 @@ class SimConfig:
     """Id of the first episode (a respawned sim starts at a fresh range, so episode ids never repeat)."""
     batch: str = ""
     """The batch process stepping this env (announced in the spec, :mod:`pher_msgs_py.batch`); "" for a sim of its own."""
+    env_module: str = ""
+    """A module imported before ``gym.make`` so that it registers ``env_id`` (or the ``MODULE:`` of env_id)."""
+
+    @property
+    def env_ref(self) -> envs.EnvRef:
+        """The env id and its module, as :func:`pher_sim_node.envs.make_env` takes them."""
+        return envs.EnvRef(self.env_id, self.env_module)
 
     @property
     def timeout_summary(self) -> str:
@@ -69,7 +76,9 @@ class SimConfig:
         return f"timeout {self.step_timeout_s}s {self.timeout_policy.value}"
 
     def __post_init__(self) -> None:
-        envs.check_env_id(self.env_id)
+        ref = envs.check_env_id(self.env_id, self.env_module)
+        object.__setattr__(self, "env_id", ref.env_id)
+        object.__setattr__(self, "env_module", ref.module)
         if not self.sim_id:
             object.__setattr__(self, "sim_id", envs.default_sim_id(self.env_id))
         check_sim_id(self.sim_id)

@@ -48,12 +48,11 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-from std_msgs.msg import Float64MultiArray
 
 from pher_msgs_py import ContractError, EnvSpec, JointCommand, StepRecord, Violation
 from pher_msgs_py.fast_codec import CommandDecoder
-from pher_msgs_py.labelled import FloatArray
-from pher_sim_node import envs
+from pher_msgs_py.labelled import FloatArray, MultiArray
+from pher_sim_node import env_catalog, envs
 from pher_sim_node.config import Mode, SimConfig, TimeoutPolicy
 from pher_sim_node.outcomes import Counters, EnvResetError, Outcome, OutcomeKind, Reject, reject_of
 
@@ -63,11 +62,11 @@ class SimCore:
 
     def __init__(self, config: SimConfig) -> None:
         self.config = config
-        self.family = envs.check_env_id(config.env_id)
-        self.env = envs.make_env(config.env_id, config.max_episode_steps, config.render_size)
+        self.env = envs.make_env(config.env_ref, config.max_episode_steps, config.render_size)
         unwrapped: Any = self.env.unwrapped
         self._unwrapped = unwrapped
-        self.joints = envs.robot_joints(unwrapped.model)
+        self.joints = env_catalog.env_joints(config.env_id, unwrapped)
+        """The joints joint_states reports; None: the env has no MuJoCo model and the sim no joint_states."""
         action_space: Any = self.env.action_space
         sizes = envs.segment_sizes(self.env)
         registered = self.env.spec.max_episode_steps if self.env.spec is not None else None
@@ -79,15 +78,17 @@ class SimCore:
             observation_size=sizes.observation,
             goal_size=sizes.goal,
             action_size=sizes.action,
-            action_names=envs.action_names(self.family, unwrapped.model, sizes.action),
+            action_names=env_catalog.action_names(config.env_id, unwrapped, sizes.action),
             action_low=tuple(float(v) for v in action_space.low),
             action_high=tuple(float(v) for v in action_space.high),
             max_episode_steps=max_steps,
-            dt=float(unwrapped.dt),
+            dt=env_catalog.step_seconds(unwrapped),
             mode=config.mode.value,
             step_timeout_s=config.step_timeout_s,
-            joint_names=self.joints.names,
+            joint_names=self.joints.names if self.joints is not None else (),
             batch=config.batch,
+            env_module=config.env_module,
+            joint_states=self.joints is not None,
         )
         self._action_low = np.asarray(self.spec.action_low, dtype=np.float64)
         self._action_high = np.asarray(self.spec.action_high, dtype=np.float64)
@@ -159,7 +160,7 @@ class SimCore:
             reward=float(reward),
             terminated=bool(terminated),
             truncated=bool(truncated),
-            is_success=bool(float(info.get("is_success", 0.0)) == 1.0),
+            is_success=envs.success_of(info) == 1.0,
         )
 
     def _apply(self, action: FloatArray) -> Outcome:
@@ -195,7 +196,7 @@ class SimCore:
         return (record,)
 
     # ---- commands -----------------------------------------------------------------------------------
-    def handle_command(self, command: JointCommand | Float64MultiArray) -> Outcome:
+    def handle_command(self, command: JointCommand | MultiArray) -> Outcome:
         """Validate, classify and (if it is the awaited one) apply a command; never raises on bad input.
 
         A canonical message takes the fast decoder (:mod:`pher_msgs_py.fast_codec`); anything else goes through
@@ -293,7 +294,11 @@ class SimCore:
 
     # ---- views for the node -------------------------------------------------------------------------
     def joint_state(self) -> tuple[Sequence[str], FloatArray, FloatArray, FloatArray]:
-        """(names, positions, velocities, actuator efforts) of the robot's joints, all the same length."""
+        """(names, positions, velocities, actuator efforts) of the robot's joints, all the same length
+        (all empty for an env without joints)."""
+        if self.joints is None:
+            empty = np.zeros(0)
+            return (), empty, empty, empty
         data = self._unwrapped.data
         return (
             self.joints.names,
@@ -303,11 +308,15 @@ class SimCore:
         )
 
     def goal_pose(self) -> tuple[FloatArray, FloatArray]:
-        """(position xyz, orientation quaternion w x y z) of the desired goal (identity rotation for Fetch)."""
+        """(position xyz, orientation quaternion w x y z) of the desired goal (identity rotation for Fetch).
+
+        A goal of fewer than 3 coordinates (PointMaze's x, y) is padded with zeros."""
         goal = self.current.desired_goal
         if goal.size >= 7:
             return goal[:3].copy(), goal[3:7].copy()
-        return goal[:3].copy(), np.array([1.0, 0.0, 0.0, 0.0])
+        position = np.zeros(3)
+        position[: min(3, goal.size)] = goal[:3]
+        return position, np.array([1.0, 0.0, 0.0, 0.0])
 
     def render(self) -> npt.NDArray[np.uint8] | None:
         """An RGB frame (height, width, 3), or None if rendering is disabled."""

@@ -2,8 +2,8 @@
 
 Why: a ``SingleThreadedExecutor.spin_once`` rebuilds its wait set from every entity of the node on each
 call. On the lockstep path (one message in, one out, per env step) that overhead is a large share of the
-round trip (measured here: ~420 µs median ping-pong with the executor, ~250 µs waiting directly, under
-load). So the command subscription (sim) and the step subscription (client) are waited on directly, the
+round trip (2 loaded AVX-512 cores: ~420 µs median ping-pong with the executor, ~250 µs waiting
+directly). So the command subscription (sim) and the step subscription (client) are waited on directly, the
 way ``rclpy.wait_for_message`` does it, while an ordinary executor serves everything else.
 
 The subscription belongs to a callback group that no executor may execute (:class:`DirectCallbackGroup`),

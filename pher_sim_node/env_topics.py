@@ -23,7 +23,8 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Image, JointState
 from std_msgs.msg import String
 
-from pher_msgs_py import StepRecord, topics
+from pher_msgs_py import StepRecord, qos_profiles, topics
+from pher_msgs_py.ros_messages import to_msg
 from pher_sim_node.core import SimCore
 
 
@@ -41,11 +42,18 @@ class EnvTopics:
     ) -> None:
         sim_id = core.spec.sim_id
         self.core = core
-        self.spec_pub = node.create_publisher(String, topics.spec_topic(sim_id), topics.LATCHED_QOS)
-        self.joint_pub = node.create_publisher(JointState, topics.joint_states_topic(sim_id), topics.SENSOR_QOS)
-        self.goal_pub = node.create_publisher(PoseStamped, topics.goal_topic(sim_id), topics.LATCHED_QOS)
-        self.clock_pub = node.create_publisher(Clock, topics.clock_topic(sim_id), topics.CLOCK_QOS)
-        self.image_pub = node.create_publisher(Image, topics.image_topic(sim_id), topics.SENSOR_QOS) if render else None
+        self.spec_pub = node.create_publisher(String, topics.spec_topic(sim_id), qos_profiles.LATCHED_QOS)
+        self.joint_pub = (
+            node.create_publisher(JointState, topics.joint_states_topic(sim_id), qos_profiles.SENSOR_QOS)
+            if core.spec.joint_states
+            else None
+        )
+        """None for an env without a MuJoCo model: no joint_states topic (the spec says ``joint_states: false``)."""
+        self.goal_pub = node.create_publisher(PoseStamped, topics.goal_topic(sim_id), qos_profiles.LATCHED_QOS)
+        self.clock_pub = node.create_publisher(Clock, topics.clock_topic(sim_id), qos_profiles.CLOCK_QOS)
+        self.image_pub = (
+            node.create_publisher(Image, topics.image_topic(sim_id), qos_profiles.SENSOR_QOS) if render else None
+        )
         self._camera_period_s = 1.0 / camera_rate_hz if camera_rate_hz > 0 else 0.0
         self._joint_msg = JointState()
         self._joint_msg.name = list(core.spec.joint_names)
@@ -113,11 +121,11 @@ class EnvTopics:
         if self.clock_pub.get_subscription_count() > 0:
             self._clock_msg.clock.sec, self._clock_msg.clock.nanosec = stamp
             self.clock_pub.publish(self._clock_msg)
-        if self.joint_pub.get_subscription_count() > 0:
+        if self.joint_pub is not None and self.joint_pub.get_subscription_count() > 0:
             self.publish_joint_state(stamp)
 
     def publish_spec(self) -> None:
-        self.spec_pub.publish(self.core.spec.to_msg())
+        self.spec_pub.publish(to_msg(self.core.spec))
         self._logged_spec_seed = self.core.spec.seed
 
     def publish_goal(self, stamp: tuple[int, int]) -> None:
@@ -132,6 +140,8 @@ class EnvTopics:
         self.goal_pub.publish(goal)
 
     def publish_joint_state(self, stamp: tuple[int, int]) -> None:
+        if self.joint_pub is None:
+            return
         _names, position, velocity, effort = self.core.joint_state()
         message = self._joint_msg
         message.header.stamp.sec, message.header.stamp.nanosec = stamp

@@ -43,7 +43,7 @@ from rclpy.serialization import deserialize_message
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 
-from pher_msgs_py import ContractError, EnvSpec, StepRecord, topics
+from pher_msgs_py import ContractError, EnvSpec, StepRecord, qos_profiles, topics
 from pher_msgs_py.fast_codec import DecodedStep, RawCommandCodec, RawStepCodec
 from pher_msgs_py.ros_env import ensure_ros_isolation
 from pher_sim_node.direct import DirectReader
@@ -98,12 +98,14 @@ class RosGoalEnv(gym.Env[Observation, npt.NDArray[np.float32]]):
         self._executor = SingleThreadedExecutor(context=context)
         self._executor.add_node(self.node)
         self._spec_messages: list[String] = []
-        self.node.create_subscription(String, topics.spec_topic(sim_id), self._spec_messages.append, topics.LATCHED_QOS)
+        self.node.create_subscription(
+            String, topics.spec_topic(sim_id), self._spec_messages.append, qos_profiles.LATCHED_QOS
+        )
         self._steps: DirectReader[Float64MultiArray] = DirectReader(
-            self.node, Float64MultiArray, topics.step_topic(sim_id), topics.STEP_QOS, raw=True
+            self.node, Float64MultiArray, topics.step_topic(sim_id), qos_profiles.STEP_QOS, raw=True
         )
         self._command_pub = self.node.create_publisher(
-            Float64MultiArray, topics.command_topic(sim_id), topics.COMMAND_QOS
+            Float64MultiArray, topics.command_topic(sim_id), qos_profiles.COMMAND_QOS
         )
         self._reset_client = self.node.create_client(Trigger, topics.reset_service(sim_id))
         self._parameter_client: Any = None
@@ -186,14 +188,14 @@ class RosGoalEnv(gym.Env[Observation, npt.NDArray[np.float32]]):
     def compute_reward(self, achieved_goal: Any, desired_goal: Any, info: Any) -> Any:
         """The env's own ``compute_reward``, evaluated locally (pure and vectorized: no round trip).
 
-        Built once from ``gym.make(sim_spec.env_id).unwrapped`` (the same task the sim runs), so HER
+        Built once by the env factory from the spec's ``env_id`` and ``env_module`` (the same task the sim runs), so HER
         learners (e.g. Stable-Baselines3's ``HerReplayBuffer``) can relabel goals: for Fetch
         ``r = -(‖ag - g‖ > 0.05)`` per row, for Hand the position/rotation thresholds of the env.
         """
         if self._reward_env is None:
-            import pher_sim_node.envs  # noqa: F401 - registers the gymnasium-robotics envs
+            from pher_sim_node.envs import EnvRef, make_env
 
-            self._reward_env = gym.make(self.sim_spec.env_id)
+            self._reward_env = make_env(EnvRef(self.sim_spec.env_id, self.sim_spec.env_module))
         return self._reward_env.unwrapped.compute_reward(achieved_goal, desired_goal, info)  # type: ignore[attr-defined]
 
     def close(self) -> None:

@@ -9,40 +9,33 @@ The main thread only waits for SIGINT/SIGTERM (see ``__main__``).
 
 from __future__ import annotations
 
-import contextlib
 import functools
 import os
 import time
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.context import Context
 from rclpy.event_handler import PublisherEventCallbacks
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.serialization import deserialize_message
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
-from pher_msgs_py import StepRecord, topics
+from pher_msgs_py import StepRecord, qos_profiles, topics
 from pher_msgs_py.fast_codec import RawCommandCodec, RawStepCodec
 from pher_msgs_py.parameters import sim_id_list
+from pher_sim_node.batch_node import SimBatchNode
 from pher_sim_node.config import Mode, SimConfig, TimeoutPolicy
 from pher_sim_node.core import SimCore
 from pher_sim_node.direct import DirectReader
 from pher_sim_node.env_topics import EnvTopics
 from pher_sim_node.outcomes import PROGRESS, EnvResetError, Outcome, OutcomeKind
 from pher_sim_node.requests import RequestQueue
-from pher_sim_node.shell import SimShell
+from pher_sim_node.shell import IDLE_WAIT_S, NO_JOINT_STATES, NODE_NAME, SimShell
 
-if TYPE_CHECKING:
-    from pher_sim_node.batch_node import SimBatchNode  # imports this module
-
-NODE_NAME = "pher_sim_node"
-IDLE_WAIT_S = 1.0
-"""Longest single wait of the lockstep thread when no deadline is pending (a wake-up per second at most)."""
 FLOAT = ParameterDescriptor(dynamic_typing=True)
 
 
@@ -50,6 +43,7 @@ def read_parameters(node: Node) -> tuple[SimConfig, dict[str, Any]]:
     """Declare and validate the sim node's parameters (both sim nodes): the env's SimConfig and the rest."""
     declared: dict[str, Any] = {
         "env_id": "FetchPush-v4",
+        "env_module": "",
         "sim_id": "",
         "seed": 0,
         "mode": Mode.LOCKSTEP.value,
@@ -81,6 +75,7 @@ def read_parameters(node: Node) -> tuple[SimConfig, dict[str, Any]]:
         raise ValueError(f"parameter tools_rate_hz must be >= 0 (0: every step), got {values['tools_rate_hz']}")
     config = SimConfig(
         env_id=values["env_id"],
+        env_module=values["env_module"],
         sim_id=values["sim_id"],
         seed=values["seed"],
         mode=Mode(values["mode"]),
@@ -103,8 +98,6 @@ def create_sim_node(context: Context | None = None) -> SimNode | SimBatchNode:
     try:
         config, extra = read_parameters(node)
         if extra["batch_sim_ids"]:
-            from pher_sim_node.batch_node import SimBatchNode
-
             return SimBatchNode(node, config, extra)
         return SimNode(node, config, extra)
     except BaseException:
@@ -132,12 +125,12 @@ class SimNode(SimShell):
         self.step_pub = node.create_publisher(
             Float64MultiArray,
             topics.step_topic(sim_id),
-            topics.STEP_QOS,
+            qos_profiles.STEP_QOS,
             event_callbacks=PublisherEventCallbacks(matched=self._on_step_matched),
         )
         self.diagnostics_pub = node.create_publisher(DiagnosticArray, topics.DIAGNOSTICS_TOPIC, 10)
         self.reader: DirectReader[Float64MultiArray] = DirectReader(
-            node, Float64MultiArray, topics.command_topic(sim_id), topics.COMMAND_QOS, raw=True
+            node, Float64MultiArray, topics.command_topic(sim_id), qos_profiles.COMMAND_QOS, raw=True
         )
         self._command_codec = RawCommandCodec(self.core.spec.action_size)
         node.create_service(Trigger, topics.reset_service(sim_id), self._on_reset)
@@ -146,8 +139,8 @@ class SimNode(SimShell):
         self._encoder = RawStepCodec(self.core.spec.sizes)
         self.requests = RequestQueue(self.reader.wake)
         node.get_logger().info(
-            f"{self.config.env_id} as /pher/{sim_id} ({self.config.mode.value}, seed {self.config.seed}, "
-            f"{self.config.timeout_summary})"
+            f"{self.config.env_ref} as /pher/{sim_id} ({self.config.mode.value}, seed {self.config.seed}, "
+            f"{self.config.timeout_summary}){NO_JOINT_STATES if not self.core.spec.joint_states else ''}"
         )
 
     # ---- parameters ---------------------------------------------------------------------------------
@@ -252,9 +245,3 @@ class SimNode(SimShell):
     def destroy(self) -> None:
         self.core.close()
         self.node.destroy_node()
-
-
-def spin_executor(node: Node, executor: SingleThreadedExecutor) -> None:
-    """Executor thread body: spin until shutdown, swallowing the shutdown exceptions."""
-    with contextlib.suppress(ExternalShutdownException, KeyboardInterrupt):
-        executor.spin()

@@ -28,6 +28,11 @@ from pher_sim_node.direct import DirectReader
 from pher_sim_node.outcomes import Outcome, OutcomeKind
 from pher_sim_node.requests import RequestQueue
 
+NODE_NAME = "pher_sim_node"
+IDLE_WAIT_S = 1.0
+NO_JOINT_STATES = "; no joint_states topic: the env has no MuJoCo model (unwrapped.model / data)"
+"""Longest single wait of the lockstep thread when no deadline is pending (a wake-up per second at most)."""
+
 
 class SimShell(ABC):
     """The lockstep thread of a sim node; subclasses set ``reader``, ``requests`` and ``diagnostics_pub`` in their

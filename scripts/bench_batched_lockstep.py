@@ -1,8 +1,8 @@
 #!/usr/bin/env python3
 """What one message for N envs would cost: a lockstep probe with batched step and command messages.
 
-A benchmark for a design decision (issue 12's last lever), not the stack: the contract today has one
-step message and one command per env step. This probe runs, as three real DDS processes:
+A benchmark for a design decision (fewer messages per env step to cut the ROS overhead), not the stack:
+the contract today has one step message and one command per env step. This probe runs, as three real DDS processes:
 
 - a *sim* process with N real MuJoCo envs (``pher_sim_node.envs.make_env``) that publishes one
   ``Float64MultiArray`` per round holding every env's current step record (labels ``<k>/<segment>``,
@@ -77,7 +77,7 @@ def run_sim(args: argparse.Namespace) -> dict[str, float]:
     import numpy as np
     from std_msgs.msg import Float64MultiArray
 
-    from pher_msgs_py import topics
+    from pher_msgs_py import qos_profiles
     from pher_sim_node.direct import DirectReader
     from pher_sim_node.envs import make_env, segment_sizes
 
@@ -86,9 +86,9 @@ def run_sim(args: argparse.Namespace) -> dict[str, float]:
     sizes = segment_sizes(envs[0])
     step_prefix, command_prefix, _step_doubles, command_doubles = _layouts(args.envs, sizes)
     node = _node("bench_batch_sim")
-    publisher = node.create_publisher(Float64MultiArray, STEPS_TOPIC, topics.STEP_QOS)
+    publisher = node.create_publisher(Float64MultiArray, STEPS_TOPIC, qos_profiles.STEP_QOS)
     reader: DirectReader[Float64MultiArray] = DirectReader(node, Float64MultiArray, COMMANDS_TOPIC,
-                                                           topics.COMMAND_QOS, raw=True)  # fmt: skip
+                                                           qos_profiles.COMMAND_QOS, raw=True)  # fmt: skip
     while publisher.get_subscription_count() < 2:  # the policy and the reader
         time.sleep(0.05)
     episodes, steps = [0] * args.envs, [0] * args.envs
@@ -142,7 +142,7 @@ def run_policy(args: argparse.Namespace) -> dict[str, float]:
     from pher_learner_node.config import LearnerConfig
     from pher_learner_node.episode import EpisodeDims
     from pher_learner_node.policy.numpy_actor import NumpyActor
-    from pher_msgs_py import topics
+    from pher_msgs_py import qos_profiles
     from pher_sim_node.direct import DirectReader
     from pher_sim_node.envs import make_env, segment_sizes
 
@@ -159,9 +159,9 @@ def run_policy(args: argparse.Namespace) -> dict[str, float]:
     goal_start = 2 + sizes.observation + sizes.goal
     goal = slice(goal_start, goal_start + sizes.goal)
     node = _node("bench_batch_policy")
-    publisher = node.create_publisher(Float64MultiArray, COMMANDS_TOPIC, topics.COMMAND_QOS)
+    publisher = node.create_publisher(Float64MultiArray, COMMANDS_TOPIC, qos_profiles.COMMAND_QOS)
     reader: DirectReader[Float64MultiArray] = DirectReader(node, Float64MultiArray, STEPS_TOPIC,
-                                                           topics.STEP_QOS, raw=True)  # fmt: skip
+                                                           qos_profiles.STEP_QOS, raw=True)  # fmt: skip
     rounds, cpu_start = 0, 0.0
     while rounds < args.warmup + args.rounds + 1:  # the last round's step message ends the window
         reader.wait(None)
@@ -185,12 +185,12 @@ def run_policy(args: argparse.Namespace) -> dict[str, float]:
 def run_reader(_args: argparse.Namespace) -> dict[str, float]:
     from std_msgs.msg import Float64MultiArray
 
-    from pher_msgs_py import topics
+    from pher_msgs_py import qos_profiles
     from pher_sim_node.direct import DirectReader
 
     node = _node("bench_batch_reader")
     reader: DirectReader[Float64MultiArray] = DirectReader(node, Float64MultiArray, STEPS_TOPIC,
-                                                           topics.STEP_QOS, raw=True)  # fmt: skip
+                                                           qos_profiles.STEP_QOS, raw=True)  # fmt: skip
     while True:  # killed by the parent
         reader.wait(1.0)
         while reader.take() is not None:
@@ -253,7 +253,7 @@ def main(argv: list[str] | None = None) -> int:
         sim_ms, physics_ms, policy_ms, rate = measure(args, envs)
         print(f"{envs:>3}{sim_ms:>15.3f}{physics_ms:>9.3f}{policy_ms:>9.3f}{sim_ms + policy_ms:>14.3f}{rate:>13.0f}",
               flush=True)  # fmt: skip
-    print("ROS overhead = (sim CPU - its env.step/reset CPU) + policy CPU, per env step (issue 12's target <= 0.5 ms)")
+    print("ROS overhead = (sim CPU - its env.step/reset CPU) + policy CPU, per env step (the stack's target <= 0.5 ms)")
     return 0
 
 

@@ -21,6 +21,7 @@ import subprocess
 import sys
 import tempfile
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 REPOSITORY = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPOSITORY))
@@ -28,16 +29,20 @@ sys.path.insert(0, str(REPOSITORY))
 from pher_learner_node.stack.supervisor import die_with_parent  # noqa: E402
 from pher_msgs_py.ros_env import ensure_ros_isolation  # noqa: E402
 
+if TYPE_CHECKING:
+    from rclpy.node import Node
+
 BATCH_ID = "{prefix}_b0"
 
 
-def run_once(code_root: Path, out: Path, env_id: str, epochs: int, node: object) -> dict[str, object]:
+def run_once(code_root: Path, out: Path, env_id: str, epochs: int, node: Node) -> dict[str, object]:
     """One run_stack run of ``code_root``, counted from this process's subscription (see the module docstring)."""
     from rclpy.serialization import deserialize_message
     from std_msgs.msg import Float64MultiArray
 
     from pher_msgs_py import batch
-    from pher_msgs_py.topics import STEP_QOS, step_batch_topic
+    from pher_msgs_py.qos_profiles import STEP_QOS
+    from pher_msgs_py.topics import step_batch_topic
     from pher_sim_node.envs import default_sim_id
 
     closed: dict[str, int] = {}
@@ -48,7 +53,7 @@ def run_once(code_root: Path, out: Path, env_id: str, epochs: int, node: object)
                 closed[sim_id] = closed.get(sim_id, 0) + 1
 
     prefix = default_sim_id(env_id).rsplit("_", 1)[0]
-    subscription = node.create_subscription(  # type: ignore[attr-defined]
+    subscription = node.create_subscription(
         Float64MultiArray, step_batch_topic(BATCH_ID.format(prefix=prefix)), on_batch, STEP_QOS, raw=True
     )
     argv = [sys.executable, str(code_root / "scripts" / "run_stack.py"), "--env", env_id, "--epochs", str(epochs),
@@ -60,7 +65,7 @@ def run_once(code_root: Path, out: Path, env_id: str, epochs: int, node: object)
                                  preexec_fn=die_with_parent(os.getpid()))  # fmt: skip
         while stack.poll() is None:
             rclpy.spin_once(node, timeout_sec=0.1)
-    node.destroy_subscription(subscription)  # type: ignore[attr-defined]
+    node.destroy_subscription(subscription)
     if stack.returncode != 0:
         raise SystemExit(f"bench_lost_episodes.py: run_stack of {code_root} exited {stack.returncode} ({out}.log)")
     rows = list(csv.DictReader((out / "progress.csv").read_text().splitlines()))
@@ -84,6 +89,7 @@ def main(argv: list[str] | None = None) -> int:
             parser.error(f"{root} has no scripts/run_stack.py")
     ensure_ros_isolation()
     import rclpy
+    from rclpy.utilities import try_shutdown
 
     rclpy.init()
     node = rclpy.create_node("bench_lost_episodes")
@@ -99,7 +105,7 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"| {'this' if index == 0 else 'baseline'} ({root.name}) | {run} | {result['closed']} "
                       f"{result['per_sim']} | {result['stored']} | {result['dropped']} | {lost} |", flush=True)  # fmt: skip
     node.destroy_node()
-    rclpy.try_shutdown()
+    try_shutdown()
     return 0
 
 

@@ -24,6 +24,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from pher_msgs_py import JointCommand, StepRecord
 from pher_msgs_py.bag import BagRecorderCore
 from pher_msgs_py.bag.recorder import STEP_TYPE
+from pher_msgs_py.ros_messages import to_msg
 
 
 def main() -> None:
@@ -32,13 +33,13 @@ def main() -> None:
     args = parser.parse_args()
     rng = np.random.default_rng(0)
     step = serialize_message(
-        StepRecord(
+        to_msg(StepRecord(
             episode=1, step=7, observation=rng.normal(size=25), achieved_goal=rng.normal(size=3),
             desired_goal=rng.normal(size=3), action=rng.uniform(-1, 1, 4), reward=-1.0,
             terminated=False, truncated=False, is_success=False,
-        ).to_msg()
+        ))
     )  # fmt: skip
-    command = serialize_message(JointCommand(1, 7, rng.uniform(-1, 1, 4)).to_msg())
+    command = serialize_message(to_msg(JointCommand(1, 7, rng.uniform(-1, 1, 4))))
     with tempfile.TemporaryDirectory() as directory:
         core = BagRecorderCore(Path(directory) / "bag")
         costs: dict[str, float] = {}

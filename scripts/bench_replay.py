@@ -7,7 +7,7 @@ T = 50; random data, the real FetchPush ``compute_reward``). For each mode it ti
 (draw + relabel + reward), the DDPG step, and the priority update (medians per update). The FLOP floor counts the
 matmuls of one update, 2 B (4 M_actor + 7 M_critic) with M = multiply-adds per sample of one
 forward pass (target actor + target critic + critic fwd/bwd + actor fwd/bwd through the critic),
-at ``--peak-gflops`` (facts.md: 330 GFLOP/s fp32 on 2 AVX-512 cores → ≈2.4 ms for 3x256, B=256).
+at ``--peak-gflops`` (about 330 GFLOP/s fp32 on 2 AVX-512 cores → ≈2.4 ms for 3x256, B=256).
 
 It also measures a *GEMM floor* per ``ddpg.matmul_precision``: the matrix products one update needs
 (forward, input-gradient and weight-gradient products of every layer pass, with the update's shapes),
@@ -56,7 +56,7 @@ from pher_learner_node.config import (
 )
 from pher_learner_node.episode import Episode, EpisodeDims
 from pher_learner_node.learner.core import LearnerCore
-from pher_learner_node.training.rollout import make_env
+from pher_sim_node.envs import make_env
 
 DIMS = EpisodeDims(observation=25, goal=3, action=4)
 STEPS = 50

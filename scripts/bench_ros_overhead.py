@@ -13,14 +13,14 @@ of its own ``env.step`` and ``env.reset`` calls over the same steps. Then, per e
 
     sim overhead    = (sim processes' CPU - their physics CPU) / steps
     policy          = policy process CPU / steps
-    ROS overhead    = sim overhead + policy                   (issue 12's target: <= 0.5 ms)
+    ROS overhead    = sim overhead + policy                   (the stack's target: <= 0.5 ms)
 
 Before each round it also times, in this process, ``env.step`` (and the resets at episode ends) of the
-same env with actions of the same actor and exploration (the ``raw`` column). That baseline was the
-only one before the sims reported their physics (session 14) and is used for code that does not report it
-(``--baseline-root`` of an older checkout); it varied by 0.3 ms between rounds on one machine (0.91-1.23 ms),
-so the in-node physics is the measure. ``--num-sims N`` runs N sim processes served by the one policy,
-as run_stack does (its default is 2): the policy then acts for the sims' steps in batches.
+same env with actions of the same actor and exploration (the ``raw`` column). That baseline is
+used for code whose sims do not report their physics (``--baseline-root`` of an older checkout); it varies
+by 0.3 ms between rounds on a Zen 4 EPYC (0.91-1.23 ms), so the in-node physics is the measure.
+``--num-sims N`` runs N sim processes served by the one policy, as run_stack does (its default is 2): the
+policy then acts for the sims' steps in batches.
 
 ``--envs-per-process K [K ...]`` packs the sims K to a process (one step batch and one command batch per
 round, :mod:`pher_msgs_py.batch`; the learner reader then reads the batches); several values run in turn
@@ -58,6 +58,7 @@ from typing import Any
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from pher_learner_node.stack.supervisor import die_with_parent  # SIGTERM to the nodes when the benchmark dies
+from pher_msgs_py.ros_messages import to_msg
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -132,8 +133,9 @@ def raw_step_cpu_s(env_id: str, steps: int, tensors: dict[str, Any], seed: int) 
     record = core.current
     cpu = 0.0
     for _ in range(steps):
-        policy.on_step(core.spec.sim_id, record.to_msg(), 0.0)
+        policy.on_step(core.spec.sim_id, to_msg(record), 0.0)
         ((_sim, command, _received),) = policy.act_pending()
+        assert not isinstance(command, bytes)  # act_pending() without serialized=True returns the fields
         action = np.asarray(command.data, dtype=np.float64)[2:]
         start = time.thread_time()
         observation, _reward, terminated, truncated, _info = env.step(action)
@@ -161,7 +163,7 @@ class Harness:
         from std_msgs.msg import Float64MultiArray, UInt8MultiArray
 
         from pher_learner_node.learner.node import LEARNER_STEP_QOS
-        from pher_msgs_py import WeightsPayload, topics
+        from pher_msgs_py import WeightsPayload, qos_profiles, topics
 
         self.sim_ids = sim_ids
         self.context = Context()
@@ -169,8 +171,10 @@ class Harness:
         self.node = Node("bench_ros_overhead", context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
-        self.weights = WeightsPayload(1, tensors).to_msg()
-        self.weights_pub = self.node.create_publisher(UInt8MultiArray, topics.POLICY_WEIGHTS_TOPIC, topics.LATCHED_QOS)
+        self.weights = to_msg(WeightsPayload(1, tensors))
+        self.weights_pub = self.node.create_publisher(
+            UInt8MultiArray, topics.POLICY_WEIGHTS_TOPIC, qos_profiles.LATCHED_QOS
+        )
         self.weights_pub.publish(self.weights)
         self.samples: list[tuple[int, float, dict[str, float]]] = []
         """(commands applied, physics CPU s) summed over the sims' latest diagnostics, and the processes' CPU"""
@@ -185,8 +189,8 @@ class Harness:
         for topic in step_topics if learner_reader else ():  # every per-sim and batch topic: unused ones cost nothing
             self.node.create_subscription(Float64MultiArray, topic, self._on_step, LEARNER_STEP_QOS, raw=True)
         for sim_id in sim_ids if tools_reader else ():  # a visualizer or `run_stack --record`: tools' topics read
-            for topic, qos in ((topics.joint_states_topic(sim_id), topics.SENSOR_QOS),
-                               (topics.clock_topic(sim_id), topics.CLOCK_QOS)):  # fmt: skip
+            for topic, qos in ((topics.joint_states_topic(sim_id), qos_profiles.SENSOR_QOS),
+                               (topics.clock_topic(sim_id), qos_profiles.CLOCK_QOS)):  # fmt: skip
                 self.node.create_subscription(JointState if "joint" in topic else Clock, topic, self._on_step, qos,
                                               raw=True)  # fmt: skip
 
@@ -253,8 +257,8 @@ class Harness:
 
 
 def policy_module(code_root: Path) -> str:
-    """The policy node's module in ``code_root``: ``pher_learner_node.policy.node``, or in a checkout from
-    before the policy room (session 15) ``pher_learner_node.policy_node``."""
+    """The policy node's module in ``code_root``: ``pher_learner_node.policy.node``, or in an older checkout
+    without the ``policy`` subpackage ``pher_learner_node.policy_node``."""
     if (code_root / "pher_learner_node" / "policy" / "node.py").is_file():
         return "pher_learner_node.policy.node"
     return "pher_learner_node.policy_node"

@@ -5,7 +5,7 @@ For each env id it starts a real ``pher_sim_node`` process (lockstep), then alte
 
 - raw:       ``gym.make(env_id)``; ``step`` with precomputed random actions (reset at episode end);
 - lean:      an in-process client that answers each step record with the next precomputed action, using the
-             contract codecs (``StepRecord.from_msg``, ``JointCommand.to_msg``) and a direct subscription read;
+             contract codecs (``StepRecord.from_msg``, ``to_msg(JointCommand)``) and a direct subscription read;
 - gym:       the same through :class:`pher_sim_node.gym_client.RosGoalEnv` (what a gymnasium learner sees).
 
 It prints the median steps/s of each and the ratios to raw. Timings are wall-clock on a shared machine.
@@ -31,6 +31,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -54,11 +55,11 @@ STEP_SIZED_PAYLOAD = b"\x00\x01\x00\x00" + bytes(600)
 def _direct_pair(node, inbound: str, outbound: str):  # type: ignore[no-untyped-def]
     from std_msgs.msg import Float64MultiArray
 
-    from pher_msgs_py import topics
+    from pher_msgs_py import qos_profiles
     from pher_sim_node.direct import DirectReader
 
-    reader = DirectReader(node, Float64MultiArray, inbound, topics.STEP_QOS, raw=True)
-    publisher = node.create_publisher(Float64MultiArray, outbound, topics.STEP_QOS)
+    reader = DirectReader(node, Float64MultiArray, inbound, qos_profiles.STEP_QOS, raw=True)
+    publisher = node.create_publisher(Float64MultiArray, outbound, qos_profiles.STEP_QOS)
     while publisher.get_subscription_count() == 0 or reader.subscription.get_publisher_count() == 0:
         time.sleep(0.01)
     return reader, publisher
@@ -96,7 +97,9 @@ def echo_main(idle_s: int, work_ms: float) -> int:
         pass
     finally:
         node.destroy_node()
-        rclpy.try_shutdown()
+        from rclpy.utilities import try_shutdown
+
+        try_shutdown()
     return 0
 
 
@@ -142,7 +145,7 @@ def round_trip_s(  # type: ignore[no-untyped-def]
             echo.wait()
 
 
-def raw_loop(env_id: str, actions: list, seed: int) -> float:
+def raw_loop(env_id: str, actions: list[Any], seed: int) -> float:
     import gymnasium as gym
 
     env = gym.make(env_id)
@@ -157,14 +160,14 @@ def raw_loop(env_id: str, actions: list, seed: int) -> float:
     return len(actions) / elapsed
 
 
-def lean_loop(context, sim_id: str, sizes, actions: list, timeout_s: float = 10.0) -> float:
+def lean_loop(context: Any, sim_id: str, sizes: Any, actions: list[Any], timeout_s: float = 10.0) -> float:
     """Answer every record of a fresh episode (and the ones after it) with the next action; returns steps/s."""
     from rclpy.node import Node
     from rclpy.serialization import deserialize_message
     from std_msgs.msg import Float64MultiArray
     from std_srvs.srv import Trigger
 
-    from pher_msgs_py import SegmentSizes, StepRecord, topics
+    from pher_msgs_py import SegmentSizes, StepRecord, qos_profiles, topics
     from pher_msgs_py.fast_codec import RawCommandCodec, RawStepCodec
     from pher_sim_node.direct import DirectReader
 
@@ -172,8 +175,8 @@ def lean_loop(context, sim_id: str, sizes, actions: list, timeout_s: float = 10.
     encoder = RawCommandCodec(sizes[2])
     node = Node("bench_lean_client", context=context)
     try:
-        reader = DirectReader(node, Float64MultiArray, topics.step_topic(sim_id), topics.STEP_QOS, raw=True)
-        publisher = node.create_publisher(Float64MultiArray, topics.command_topic(sim_id), topics.COMMAND_QOS)
+        reader = DirectReader(node, Float64MultiArray, topics.step_topic(sim_id), qos_profiles.STEP_QOS, raw=True)
+        publisher = node.create_publisher(Float64MultiArray, topics.command_topic(sim_id), qos_profiles.COMMAND_QOS)
         reset = node.create_client(Trigger, topics.reset_service(sim_id))
         while publisher.get_subscription_count() == 0 or reader.subscription.get_publisher_count() == 0:
             time.sleep(0.01)
@@ -211,7 +214,7 @@ def lean_loop(context, sim_id: str, sizes, actions: list, timeout_s: float = 10.
         node.destroy_node()
 
 
-def gym_loop(context, sim_id: str, actions: list, seed: int) -> float:
+def gym_loop(context: Any, sim_id: str, actions: list[Any], seed: int) -> float:
     from pher_sim_node.gym_client import RosGoalEnv
 
     env = RosGoalEnv(sim_id, context=context)
@@ -255,10 +258,10 @@ def bench(env_id: str, steps: int, rounds: int, seed: int) -> dict[str, float]:
         from rclpy.node import Node
         from std_msgs.msg import String
 
-        from pher_msgs_py import topics
+        from pher_msgs_py import qos_profiles, topics
 
         probe_node = Node("bench_probe", context=context)
-        probe_node.create_subscription(String, topics.spec_topic(sim_id), lambda _m: None, topics.LATCHED_QOS)
+        probe_node.create_subscription(String, topics.spec_topic(sim_id), lambda _m: None, qos_profiles.LATCHED_QOS)
         deadline = time.monotonic() + 60
         while probe_node.count_publishers(topics.spec_topic(sim_id)) == 0 and time.monotonic() < deadline:
             time.sleep(0.05)

@@ -44,7 +44,8 @@ from pher_learner_node.experiments.grid import (
 )
 from pher_learner_node.experiments.ray_runner import add_executor_arguments, executor_runner
 from pher_learner_node.experiments.report import export_runs, figure_title, load_runs, table_heading, write_report
-from pher_learner_node.front_door import FrontDoorError, check_env_id, check_output_dir
+from pher_learner_node.front_door import FrontDoorError, add_env_arguments, check_env_id, check_output_dir
+from pher_msgs_py.exit_codes import ExitCode
 
 ALL_MODES = tuple(mode.value for mode in ReplayMode)
 DEFAULT_MODES = ("uniform", "per", "pher", "pher_weighted", "none")
@@ -53,7 +54,7 @@ DEFAULT_MODES = ("uniform", "per", "pher", "pher_weighted", "none")
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--env", required=True, help="gymnasium-robotics env id, e.g. FetchPush-v4")
+    add_env_arguments(parser)
     parser.add_argument("--modes", nargs="+", default=list(DEFAULT_MODES), choices=ALL_MODES,
                         help="replay modes (default: %(default)s)")  # fmt: skip
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2], help="seeds (default 0 1 2)")
@@ -87,19 +88,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     status = 0
     if not args.progress_every >= 0:
         print(f"compare.py: error: --progress-every must be >= 0 seconds, got {args.progress_every}", file=sys.stderr)
-        return 2
+        return ExitCode.CONFIG_ERROR
     try:
-        check_env_id(args.env)
+        check_env_id(args.env, module=args.env_module)
+        if args.env_module:  # every train_local run (here or on a Ray worker) imports it too
+            extra = ["--env-module", args.env_module, *extra]
         if not args.plot_only:
             check_output_dir(grid_dir, "--grid-dir")
     except FrontDoorError as error:
         print(f"compare.py: error: {error}", file=sys.stderr)
-        return 2
+        return ExitCode.CONFIG_ERROR
     try:
         if not args.plot_only:
             if args.epochs is None and args.env_steps is None:
                 print("give --env-steps or --epochs (or --plot-only)", file=sys.stderr)
-                return 2
+                return ExitCode.CONFIG_ERROR
             epochs = args.epochs
             if epochs is None:
                 per_epoch, warmup = steps_per_epoch(args.env, extra)
@@ -127,7 +130,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         png, table = write_report(curves, results_dir, figure_title(label), f"{args.env}.png", args.thresholds, header)
     except (GridError, ResultsError) as error:
         print(f"compare.py: {error}", file=sys.stderr)
-        return 2
+        return ExitCode.CONFIG_ERROR
     except KeyboardInterrupt:
         print("interrupted; rerun the same command to continue the grid", file=sys.stderr)
         return 130

@@ -52,7 +52,8 @@ from pher_learner_node.experiments.search import (  # noqa: E402
     run_search,
     summarize_candidate,
 )
-from pher_learner_node.front_door import FrontDoorError, check_env_id, check_output_dir  # noqa: E402
+from pher_learner_node.front_door import FrontDoorError, add_env_arguments, check_env_id, check_output_dir  # noqa: E402
+from pher_msgs_py.exit_codes import ExitCode  # noqa: E402
 
 FETCH_PUSH_CANDIDATES = (
     "default=",
@@ -78,7 +79,7 @@ def parse_candidate(text: str) -> Candidate:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--env", required=True, help="gymnasium-robotics env id, e.g. FetchPush-v4")
+    add_env_arguments(parser)
     parser.add_argument("--mode", default="pher", help="replay mode of every run (default pher)")
     parser.add_argument("--seeds", nargs="+", type=int, default=[0], help="seeds (default 0)")
     parser.add_argument("--target", type=float, default=0.9, help="test success that stops a run (default 0.9)")
@@ -103,12 +104,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     search_dir: Path = args.search_dir or REPOSITORY / "runs" / "search" / args.env
     results_dir: Path = args.results_dir or RESULTS_ROOT / f"{args.env}-search"
     try:
-        check_env_id(args.env)
+        check_env_id(args.env, module=args.env_module)
+        if args.env_module:  # every train_local run (here or on a Ray worker) imports it too
+            extra = ["--env-module", args.env_module, *extra]
         if not args.plot_only:
             check_output_dir(search_dir, "--search-dir")
     except FrontDoorError as error:
         print(f"config_search.py: error: {error}", file=sys.stderr)
-        return 2
+        return ExitCode.CONFIG_ERROR
     try:
         if not args.plot_only:
             per_epoch, warmup = steps_per_epoch(args.env, extra)
@@ -129,12 +132,12 @@ def main(argv: Sequence[str] | None = None) -> int:
             failed = run_search(spec, search_dir, jobs=args.jobs, runner=executor_runner(args))
             if failed:
                 print(f"{len(failed)} run(s) failed: {[job.label for job in failed]}", file=sys.stderr)
-                return 1
+                return ExitCode.FAILURE
             _export(search_dir, results_dir, [c.name for c in candidates], items)
         return _report(results_dir)
     except (GridError, ResultsError) as error:
         print(f"config_search.py: {error}", file=sys.stderr)
-        return 2
+        return ExitCode.CONFIG_ERROR
     except KeyboardInterrupt:
         print("interrupted; rerun the same command to continue the search", file=sys.stderr)
         return 130

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Issue 13's Figure 6 grids (the paper's four tasks and the hindsight-weighting ablation), resumable.
+"""The PHER paper's Figure 6 grids (its four tasks and the hindsight-weighting ablation), resumable.
 
     python scripts/figure6_grids.py --print                 # the exact compare.py commands
     python scripts/figure6_grids.py pickandplace            # run one grid (2 runs at a time)
@@ -31,6 +31,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 REPOSITORY = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPOSITORY))
+
+from pher_msgs_py.exit_codes import ExitCode  # noqa: E402
+
 DEFAULT_RUNS_ROOT = REPOSITORY / "runs" / "figure6"
 DEFAULT_RESULTS_ROOT = REPOSITORY / "docs" / "results"
 
@@ -43,12 +47,12 @@ ABLATION_BEST = "pher_weighted_per_tree"
 """The slide-ablation's best variant (docs/results/FetchSlide-v4-ablation), which slide-best ran at 1M;
 ``--status`` shows slide-best with it when no ``--best`` is given."""
 PINNED = ("--ddpg.update_path", "fused", "--train.overlap_updates", "false")
-"""The fused update (the default since session 7, after its learning check) and the sequential
+"""The fused update (the default, which passed its FetchPush learning check) and the sequential
 loop (three runs at a time already fill both cores, so overlapping a run's rollouts gains nothing)."""
 
 FP32 = ("--ddpg.matmul_precision", "fp32")
-"""The Hand grid's arithmetic: its runs were started on a CPU without native bf16 (AVX2 AMD EPYC,
-session 11), where fp32 is the default and bf16 30x slower; pinned so the grid resumes in fp32 on
+"""The Hand grid's arithmetic: its runs were started on a CPU without native bf16 (an AVX2-only
+AMD EPYC), where fp32 is the default and bf16 30x slower; pinned so the grid resumes in fp32 on
 any CPU (an AMX machine would otherwise default to bf16 and compare.py would refuse the new config)."""
 
 
@@ -173,7 +177,6 @@ def export_interim(name: str, grid: Grid, runs_root: Path, results_root: Path, b
     from pher_learner_node.experiments.grid import (
         GRID_FILE,
         GridSpec,
-        finished_epochs,
         relative_to_repository,
         split_passthrough,
         write_grid_file,
@@ -187,6 +190,7 @@ def export_interim(name: str, grid: Grid, runs_root: Path, results_root: Path, b
         load_runs,
         write_report,
     )
+    from pher_learner_node.run_folder import finished_epochs
 
     folder = runs_root / grid.env_id
     reached = {
@@ -240,11 +244,11 @@ def status_lines(name: str, grid: Grid, runs_root: Path, results_root: Path) -> 
         GridSpec,
         cells,
         epochs_for_budget,
-        finished_epochs,
         run_state,
         split_passthrough,
         steps_per_epoch,
     )
+    from pher_learner_node.run_folder import finished_epochs
 
     extra = split_passthrough(grid.compare_args())[1]
     per_epoch, warmup = steps_per_epoch(grid.env_id, extra)
@@ -269,22 +273,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     unknown = [name for name in args.grids if name not in ORDER]
     if unknown:
         print(f"unknown grid(s) {unknown}; choose from {', '.join(ORDER)}", file=sys.stderr)
-        return 2
+        return ExitCode.CONFIG_ERROR
     names = list(args.grids) or ([name for name in ORDER if name in table] if args.print or args.status else [])
     if not names:
         print("name the grid(s) to run, or --print", file=sys.stderr)
-        return 2
+        return ExitCode.CONFIG_ERROR
     if "slide-best" in names and "slide-best" not in table:
         print("slide-best needs --best VARIANT (the ablation's best, see docs/results/FetchSlide-v4-ablation)",
               file=sys.stderr)  # fmt: skip
-        return 2
+        return ExitCode.CONFIG_ERROR
     if args.interim:
         for name in names:
             try:
                 print(f"wrote {export_interim(name, table[name], args.runs_root, args.results_root, args.best)}")
             except ValueError as error:
                 print(f"figure6_grids.py: {error}", file=sys.stderr)
-                return 2
+                return ExitCode.CONFIG_ERROR
         return 0
     if args.status:
         for name in names:

@@ -29,6 +29,7 @@ from pher_learner_node.experiments.milestones import (
     milestone_table,
 )
 from pher_learner_node.experiments.report import load_runs
+from pher_msgs_py.exit_codes import ExitCode
 
 
 def main() -> int:
@@ -61,7 +62,7 @@ def main() -> int:
             print(f"| {mode} | {values[0]:.2f} | {values[1]:.3f} | {values[2]:.4f} |")
     except ResultsError as error:
         print(f"milestones.py: error: {error}", file=sys.stderr)
-        return 2
+        return ExitCode.CONFIG_ERROR
     return 0
 
 

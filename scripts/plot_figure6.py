@@ -27,6 +27,7 @@ from pher_learner_node.experiments.aggregate import ResultsError  # noqa: E402
 from pher_learner_node.experiments.figure6 import plot_figure6, task_panel  # noqa: E402
 from pher_learner_node.experiments.grid import RESULTS_ROOT as RESULTS  # noqa: E402
 from pher_learner_node.experiments.report import interim_folder  # noqa: E402
+from pher_msgs_py.exit_codes import ExitCode  # noqa: E402
 
 DEFAULT_TASKS = (
     RESULTS / "FetchPush-v4",
@@ -34,9 +35,8 @@ DEFAULT_TASKS = (
     RESULTS / "FetchSlide-v4",
     RESULTS / "HandManipulateBlock-v1",
 )
-"""The Figure 6 grids: Push (issue 8's grid), PickAndPlace and Slide (issue 13's), Hand. A task whose
-grid is unfinished is drawn from its ``<folder>-interim`` (``figure6_grids.py --interim``) while that
-exists (Hand's was, until its 1M grid landed in session 13)."""
+"""The Figure 6 grids: Push, PickAndPlace, Slide and Hand. A task whose grid is unfinished is drawn from
+its ``<folder>-interim`` (``figure6_grids.py --interim``) while that exists."""
 
 
 def drawn_folder(folder: Path) -> Path:
@@ -63,7 +63,7 @@ def main(argv: list[str] | None = None) -> int:
             panel = task_panel(folder, args.window, args.modes)
         except ResultsError as error:
             print(f"error: {error}", file=sys.stderr)
-            return 2
+            return ExitCode.CONFIG_ERROR
         panels.append(panel)
         print(f"{panel.title}: last {args.window}-epoch mean, median [IQR] over seeds")
         for item in panel.bands:
@@ -72,7 +72,7 @@ def main(argv: list[str] | None = None) -> int:
         out = plot_figure6(panels, args.out, args.window, "Figure 6 of the PHER paper, as measured here")
     except ResultsError as error:
         print(f"error: {error}", file=sys.stderr)
-        return 2
+        return ExitCode.CONFIG_ERROR
     print(f"wrote {out}")
     return 0
 

@@ -31,6 +31,7 @@ from pher_learner_node.experiments.learner_stats import (  # noqa: E402
     runs_root,
     stat_bands,
 )
+from pher_msgs_py.exit_codes import ExitCode  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -56,7 +57,7 @@ def main(argv: list[str] | None = None) -> int:
                                  args.window, statistics, args.modes)  # fmt: skip
     except ResultsError as error:
         print(f"error: {error}", file=sys.stderr)
-        return 2
+        return ExitCode.CONFIG_ERROR
     print(f"wrote {out}")
     return 0
 

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""The learning checks of issue 12 as a figure and a table: the committed fp32 FetchPush ``pher`` grid
+"""The precision and update-path learning checks as a figure and a table: the committed fp32 FetchPush ``pher`` grid
 against one or more candidate grids (bf16, the fused path, overlapped updates), median test success
 with IQR bands, and per seed: env steps to 0.9 by the window's last epoch, the mean test success over a window
 of epochs (51-60 by default) and the test success at the window's last epoch, all from the committed CSVs alone,
@@ -31,6 +31,7 @@ sys.path.insert(0, str(REPOSITORY))
 
 from pher_learner_node.experiments.aggregate import RunCurve, band, read_run_csv  # noqa: E402
 from pher_learner_node.experiments.figures import plot_bands  # noqa: E402
+from pher_msgs_py.exit_codes import ExitCode  # noqa: E402
 
 TARGET = 0.9
 LATE_EPOCHS = (51, 60)
@@ -78,7 +79,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         runs = sorted((folder / "runs" / args.mode).glob("seed*/progress.csv"))
         if not runs:
             print(f"plot_precision_check.py: error: no {args.mode} runs under {folder}", file=sys.stderr)
-            return 2
+            return ExitCode.CONFIG_ERROR
         curves = [read_run_csv(path, label, int(path.parent.name[4:])) for path in runs]
         late = [late_mean(curve, window) for curve in curves]
         print(f"| {label} | {', '.join(steps_to(c, TARGET, window[1]) for c in curves)} | "

@@ -20,6 +20,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from pher_msgs_py.exit_codes import ExitCode
+
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -43,20 +45,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     os.environ["MUJOCO_GL"] = backend
     if backend in ("egl", "osmesa"):
         os.environ.setdefault("PYOPENGL_PLATFORM", backend)
-    from pher_learner_node.checkpoint import CheckpointError
-    from pher_learner_node.experiments.render import load_policy, render_episodes, write_animation
+    from pher_learner_node.experiments.render import render_episodes, write_animation
+    from pher_learner_node.policy.file import PolicyFileError, load_policy_file
 
     try:
-        loaded = load_policy(args.checkpoint)
-    except CheckpointError as error:
+        loaded = load_policy_file(args.checkpoint)
+        if loaded.config is None:
+            raise PolicyFileError(f"{args.checkpoint}: not a training checkpoint (an ONNX file? use pher-evaluate)")
+    except PolicyFileError as error:
         print(f"render_policy.py: {error}", file=sys.stderr)
-        return 2
-    env_id = args.env or loaded.config.train.env_id
-    if env_id != loaded.config.train.env_id:
+        return ExitCode.CONFIG_ERROR
+    env_id = args.env or loaded.config.train.env_ref
+    if env_id != loaded.config.train.env_ref:
         print(f"note: checkpoint was trained on {loaded.config.train.env_id}, rendering {env_id}", file=sys.stderr)
     print(f"{args.checkpoint}: {loaded.config.replay.mode.value} seed {loaded.config.train.seed}, "
           f"epoch {loaded.epoch}; GL backend {backend}")  # fmt: skip
-    episodes = render_episodes(loaded.policy, env_id, args.episodes, args.seed, args.width, args.height,
+    episodes = render_episodes(loaded, env_id, args.episodes, args.seed, args.width, args.height,
                                args.max_steps, args.frame_every)  # fmt: skip
     frames = []
     for index, episode in enumerate(episodes):

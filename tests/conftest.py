@@ -25,4 +25,4 @@ os.environ["PYTHONPATH"] = os.pathsep.join(p for p in (_root, os.environ.get("PY
 if _root not in sys.path:
     sys.path.insert(0, _root)
 
-pytest_plugins = ["tests.harness.fixtures"]
+pytest_plugins = ["tests.harness.fixtures", "tests.trained_reach"]

@@ -1,4 +1,4 @@
-# FetchPickAndPlace-v4, issue 13's Figure 6 grid: uniform, pher, pher_weighted, seeds 0-2, 500k env steps.
+# FetchPickAndPlace-v4, the Figure 6 grid: uniform, pher, pher_weighted, seeds 0-2, 500k env steps.
 # The same file for every mode (compare.py passes it as `--params-file`; run_stack applies it for --env).
 #
 # Why these values: everything not set here is the FetchPush config (3x256, batch 1024, 4 envs,

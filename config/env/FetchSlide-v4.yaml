@@ -1,8 +1,8 @@
-# FetchSlide-v4, issue 13's Figure 6 grid (uniform, pher, pher_weighted, seeds 0-2, 1M env steps) and
+# FetchSlide-v4, the Figure 6 grid (uniform, pher, pher_weighted, seeds 0-2, 1M env steps) and
 # its hindsight-weighting ablation (pher_weighted_* at 500k, the best at 1M). The same file for every
 # mode (compare.py passes it as `--params-file`; run_stack applies it for --env).
 #
-# Anchors: DDPG+HER in one process with 8 envs reaches ~0.6 at 1M and ~0.8 at 2.5M env steps (issue 13).
+# Anchors: DDPG+HER in one process with 8 envs reaches ~0.6 at 1M and ~0.8 at 2.5M env steps.
 # The one DDPG+HER Slide config we could read, mrl's `best_slide_config` (which its Fetch benchmark
 # script uses), has 3x512, batch 2000, gamma 0.98, one update per 16 env steps, action L2 0.01 and
 # 10k random-action env steps before learning. From it:
@@ -16,7 +16,7 @@
 #   (98 epochs x 500 updates, after the 10k warm-up steps), so every ablation run sees the whole
 #   schedule and the 1M runs continue the same runs (compare.py resumes them) at beta = 1.
 # - train.epochs 198: 10k warm-up + 198 x 5000 = 1M env steps.
-# Kept from FetchPush: 3x256 and batch 1024 (3x512 at batch 2000 costs ~4x per update, ~0.15 s here:
+# Kept from FetchPush: 3x256 and batch 1024 (3x512 at batch 2000 costs ~4x per update, ~0.15 s on a 2-core AMX Xeon:
 # a 1M-step run would take ~4 h of updates alone), ~100 samples per env step (mrl: ~125), and
 # gamma 0.98: mrl's Slide config uses 0.98 too; we found no published DDPG+HER Slide run with a gamma
 # closer to 1, so changing it would be an untested guess.

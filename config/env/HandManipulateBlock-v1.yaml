@@ -1,4 +1,4 @@
-# HandManipulateBlock-v1, issue 13's Figure 6 grid: uniform, pher, pher_weighted, seeds 0-1, 1M env steps.
+# HandManipulateBlock-v1, the Figure 6 grid: uniform, pher, pher_weighted, seeds 0-1, 1M env steps.
 # The same file for every mode (compare.py passes it as `--params-file`; run_stack applies it for --env).
 #
 # Why these values: episodes are 100 steps (Fetch: 50), so the default cycle (4 episodes, 20 updates)

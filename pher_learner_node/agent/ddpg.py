@@ -2,13 +2,14 @@
 
 One update on a batch (ô, ĝ normalized and clipped; w the IS weights):
 
-    y      = clip(r + γ Q'(x', π'(x')), -1/(1-γ), 0)
+    y      = clip(r + γ Q'(x', π'(x')), r_low/(1-γ), r_high/(1-γ))     (ddpg.clip_target, ddpg.target_clip)
     δ      = y - Q(x, a)
     L_Q    = mean(w δ²)
     L_π    = -mean(Q(x, π(x))) + λ mean(π(x)²)          λ = action_l2
     θ'     ← polyak θ' + (1 - polyak) θ                  every target_update_interval updates
 
-δ is returned for the priority update. The forward and backward passes run in the arithmetic of
+with ``[r_low, r_high]`` the env's reward bounds (``[-1, 0]`` for the paper's sparse rewards, so the clip is
+``[-1/(1-γ), 0]``; see :class:`~pher_learner_node.config.TargetClip`). δ is returned for the priority update. The forward and backward passes run in the arithmetic of
 ``ddpg.matmul_precision`` (:mod:`pher_learner_node.agent.precision`); the optimizer steps, the
 losses, δ and the polyak update are float32 in every setting. ``ddpg.update_path`` picks autograd
 or the hand-written gradients of :mod:`pher_learner_node.agent.fused_update` (same losses).
@@ -35,17 +36,27 @@ from pher_learner_node.episode import EpisodeDims
 from pher_learner_node.replay.her import TransitionBatch
 
 FloatArray = npt.NDArray[np.float64]
+PAPER_REWARD_BOUNDS = (-1.0, 0.0)
+"""The sparse {-1, 0} reward of the paper's envs: the reward bounds an agent assumes unless told others."""
 
 
 class DDPG:
     """Actor, critic, their targets, optimizers and the observation/goal normalizers."""
 
-    def __init__(self, config: DDPGConfig, network: NetworkConfig, dims: EpisodeDims) -> None:
+    def __init__(
+        self,
+        config: DDPGConfig,
+        network: NetworkConfig,
+        dims: EpisodeDims,
+        reward_bounds: tuple[float, float] | None = PAPER_REWARD_BOUNDS,
+    ) -> None:
         warning = emulation_warning(config.matmul_precision, native_bf16())
         if warning is not None:
             warnings.warn(warning, RuntimeWarning, stacklevel=2)
         self.config = config
         self.dims = dims
+        self.target_bounds = config.target_bounds(reward_bounds)
+        """The TD target's clip interval (None: no clip), from the env's ``reward_bounds``."""
         self.actor = Actor(dims, network)
         self.critic = Critic(dims, network)
         self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
@@ -91,10 +102,10 @@ class DDPG:
         return metrics, td
 
     def _td_target(self, reward: torch.Tensor, next_q: torch.Tensor) -> torch.Tensor:
-        """``y = r + γ Q'(x', π'(x'))``, clipped to ``[-1/(1-γ), 0]`` where ``clip_target``."""
+        """``y = r + γ Q'(x', π'(x'))``, clipped to :attr:`target_bounds` (if any)."""
         target = reward + self.config.gamma * next_q
-        if self.config.clip_target:
-            low, high = self.config.target_range
+        if self.target_bounds is not None:
+            low, high = self.target_bounds
             target = target.clamp(low, high)
         return target
 

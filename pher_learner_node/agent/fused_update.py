@@ -9,6 +9,15 @@ and for an upstream gradient ``g_L = ∂L/∂y`` the backward pass is
     ∂L/∂W_l = g_lᵀ h_{l-1}      ∂L/∂b_l = Σ_rows g_l      ∂L/∂h_{l-1} = g_l W_l
     g_{l-1} = ∂L/∂h_{l-1} ⊙ [h_{l-1} > 0]
 
+With ``network.layer_norm`` a hidden layer is ``h_l = relu(n_l)``, ``n_l = γ_l ⊙ x̂_l + β_l``,
+``x̂_l = (z_l - μ_l) ρ_l``, ``μ_l = mean(z_l)``, ``ρ_l = 1 / sqrt(var(z_l) + ε)`` over the H units of
+each row, in float32 (z_l cast up), and the backward pass through it is, per row,
+
+    ∂L/∂γ_l = Σ_rows ĝ ⊙ x̂_l      ∂L/∂β_l = Σ_rows ĝ      (ĝ = ∂L/∂n_l = ∂L/∂h_l ⊙ [h_l > 0])
+    d = ĝ ⊙ γ_l,   ∂L/∂z_l = ρ_l (d - mean(d) - x̂_l mean(d ⊙ x̂_l))
+
+cast to the compute dtype for the layer's GEMMs, as autograd's cast back from float32 does.
+
 The losses are :mod:`pher_learner_node.agent.ddpg`'s, so the upstream gradients are
 
     critic:  L_Q = mean(w δ²),  δ = y - Q          ∂L_Q/∂Q = -2 w δ / B
@@ -25,24 +34,31 @@ adds it inside the GEMM); the target networks' casts between polyak updates.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import torch
 from torch import nn
 
-from pher_learner_node.agent.precision import bf16_supported
+from pher_learner_node.agent.native_bf16 import bf16_supported
 
 
 @dataclass(frozen=True)
 class Gradients:
-    """∂L/∂W_l and ∂L/∂b_l of every Linear layer, in layer order, float32."""
+    """∂L/∂W_l and ∂L/∂b_l of every Linear layer, in layer order, float32; with LayerNorm also
+    ∂L/∂γ_l and ∂L/∂β_l of every hidden layer's norm (empty lists without)."""
 
     weights: list[torch.Tensor]
     biases: list[torch.Tensor]
+    norm_weights: list[torch.Tensor] = field(default_factory=list)
+    norm_biases: list[torch.Tensor] = field(default_factory=list)
 
     def flat(self) -> list[torch.Tensor]:
-        """In ``nn.Sequential.parameters()`` order (weight, bias per layer)."""
-        return [g for pair in zip(self.weights, self.biases, strict=True) for g in pair]
+        """In ``nn.Sequential.parameters()`` order (weight, bias per layer; then γ, β of its norm)."""
+        flat = [g for pair in zip(self.weights, self.biases, strict=True) for g in pair]
+        for index in reversed(range(len(self.norm_weights))):  # layer l's norm follows its bias
+            flat[2 * index + 2 : 2 * index + 2] = [self.norm_weights[index], self.norm_biases[index]]
+        return flat
 
 
 def linear_layers(network: nn.Module) -> list[nn.Linear]:
@@ -53,18 +69,41 @@ def linear_layers(network: nn.Module) -> list[nn.Linear]:
     return layers
 
 
-Casts = list[tuple[torch.Tensor, torch.Tensor]]
-"""(weight, bias) of every Linear layer in the compute dtype, input to output."""
+def norm_layers(network: nn.Module) -> list[nn.LayerNorm]:
+    """The LayerNorm layers of an Actor or Critic MLP, input to output (none without layer_norm)."""
+    return [module for module in network.modules() if isinstance(module, nn.LayerNorm)]
+
+
+class LayerCast(NamedTuple):
+    """One Linear layer's (weight, bias) in the compute dtype and, for a layer-normed hidden layer,
+    its norm's float32 (γ, β, ε)."""
+
+    weight: torch.Tensor
+    bias: torch.Tensor
+    norm: tuple[torch.Tensor, torch.Tensor, float] | None = None
+
+
+Casts = list[LayerCast]
+"""Every Linear layer's :class:`LayerCast`, input to output."""
 
 
 def cast_layers(network: nn.Module, dtype: torch.dtype) -> Casts:
     """The network's hidden-layer parameters in ``dtype`` (float32 ones as detached views; the output
-    layer always float32). Made once per pass, or kept by the caller while the network is unchanged
-    (the target networks between polyak updates). torch's version counters cannot tell: the fused
-    Adam step changes parameters in place without bumping ``_version``."""
-    layers = linear_layers(network)
-    casts = [(layer.weight.detach().to(dtype), layer.bias.detach().to(dtype)) for layer in layers[:-1]]
-    return [*casts, (layers[-1].weight.detach(), layers[-1].bias.detach())]
+    layer and the LayerNorm parameters always float32). Made once per pass, or kept by the caller while
+    the network is unchanged (the target networks between polyak updates). torch's version counters
+    cannot tell: the fused Adam step changes parameters in place without bumping ``_version``."""
+    layers, norms = linear_layers(network), norm_layers(network)
+    if norms and len(norms) != len(layers) - 1:
+        raise ValueError(f"{type(network).__name__} has {len(norms)} LayerNorms for {len(layers) - 1} hidden layers")
+    casts = [
+        LayerCast(
+            layer.weight.detach().to(dtype),
+            layer.bias.detach().to(dtype),
+            (norms[index].weight.detach(), norms[index].bias.detach(), norms[index].eps) if norms else None,
+        )
+        for index, layer in enumerate(layers[:-1])
+    ]
+    return [*casts, LayerCast(layers[-1].weight.detach(), layers[-1].bias.detach())]
 
 
 def _linear(inputs: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
@@ -83,34 +122,65 @@ descriptor for the inner product forward propagation primitive") and addmm's emu
 
 
 def _relu_(hidden: torch.Tensor) -> torch.Tensor:
-    """In-place ReLU; on bf16 a clamp of the int16 view (same bits as relu, ~4x faster here)."""
+    """In-place ReLU; on bf16 a clamp of the int16 view (same bits as relu, ~4x faster on an AMX Xeon)."""
     if hidden.dtype is torch.bfloat16:
         hidden.view(torch.int16).clamp_min_(0)
         return hidden
     return hidden.relu_()
 
 
+class _Norm:
+    """The float32 LayerNorm ``n = γ ⊙ x̂ + β`` of one hidden layer (module docstring), keeping x̂ and ρ."""
+
+    def __init__(self, z: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor, eps: float) -> None:
+        centred = z.float()
+        centred = centred - centred.mean(-1, keepdim=True)
+        self.rstd = torch.rsqrt(centred.square().mean(-1, keepdim=True) + eps)
+        self.normalized = centred.mul_(self.rstd)
+        self.weight = weight
+        self.output = torch.addcmul(bias, self.normalized, weight)
+
+    def backward(self, grad: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(∂L/∂z float32, ∂L/∂γ, ∂L/∂β) for ``grad = ∂L/∂n`` (float32)."""
+        grad_weight = (grad * self.normalized).sum(0)
+        grad_bias = grad.sum(0)
+        scaled = grad * self.weight
+        projection = (scaled * self.normalized).mean(-1, keepdim=True)
+        grad_input = (scaled - scaled.mean(-1, keepdim=True)).sub_(self.normalized * projection).mul_(self.rstd)
+        return grad_input, grad_weight, grad_bias
+
+
 class _Pass:
     """One forward pass through an MLP, keeping what its backward pass needs.
 
     ``inputs[l]`` is the input of layer ``l`` (the compute dtype for the hidden layers, float32 for
-    the output layer), ``activations[l]`` the ReLU output of hidden layer ``l`` (its mask) and
-    ``weights[l]`` the weight as the GEMM used it.
+    the output layer), ``activations[l]`` the ReLU output of hidden layer ``l`` (its mask; float32
+    after a LayerNorm), ``norms[l]`` its LayerNorm (None without) and ``weights[l]`` the weight as
+    the GEMM used it.
     """
 
     def __init__(self, casts: Casts, x: torch.Tensor, dtype: torch.dtype) -> None:
         self.dtype = dtype
         self.inputs: list[torch.Tensor] = []
         self.activations: list[torch.Tensor] = []
+        self.norms: list[_Norm | None] = []
         self.weights: list[torch.Tensor] = []
         hidden = x.to(dtype)
-        for weight, bias in casts[:-1]:
+        activation = hidden
+        for weight, bias, norm in casts[:-1]:
             self.inputs.append(hidden)
             self.weights.append(weight)
-            hidden = _relu_(_linear(hidden, weight, bias))
-            self.activations.append(hidden)
-        weight, bias = casts[-1]
-        hidden = hidden.float()
+            if norm is None:
+                self.norms.append(None)
+                activation = hidden = _relu_(_linear(hidden, weight, bias))
+            else:  # relu in float32 on the float32 norm, cast for the next hidden layer's GEMM
+                layer_norm = _Norm(_linear(hidden, weight, bias), *norm)
+                self.norms.append(layer_norm)
+                activation = layer_norm.output.relu_()
+                hidden = activation.to(dtype)
+            self.activations.append(activation)
+        weight, bias, _ = casts[-1]
+        hidden = activation.float()
         self.inputs.append(hidden)
         self.weights.append(weight)
         self.output = torch.addmm(bias, hidden, weight.t())
@@ -121,11 +191,21 @@ class _Pass:
         """(∂L/∂θ if ``weight_grads``, ∂L/∂x float32 if ``input_grad``) for ``grad_output = ∂L/∂y``."""
         weights: list[torch.Tensor] = []
         biases: list[torch.Tensor] = []
+        norm_weights: list[torch.Tensor] = []
+        norm_biases: list[torch.Tensor] = []
         grad = grad_output
         last = len(self.inputs) - 1
         for index in reversed(range(last + 1)):
-            if index < last:  # ∂/∂z_l from ∂/∂h_l, through the ReLU
+            norm = self.norms[index] if index < last else None
+            if index < last and norm is None:  # ∂/∂z_l from ∂/∂h_l, through the ReLU
                 grad = torch.ops.aten.threshold_backward(grad, self.activations[index], 0)
+            elif norm is not None:  # through the float32 ReLU and LayerNorm, back to the GEMM's dtype
+                grad = torch.ops.aten.threshold_backward(grad.float(), self.activations[index], 0)
+                grad, grad_norm_weight, grad_norm_bias = norm.backward(grad)
+                grad = grad.to(self.dtype)
+                if weight_grads:
+                    norm_weights.append(grad_norm_weight)
+                    norm_biases.append(grad_norm_bias)
             if weight_grads:
                 weights.append(torch.mm(grad.t(), self.inputs[index]).float())
                 biases.append(grad.sum(0).float())
@@ -133,9 +213,11 @@ class _Pass:
                 break
             weight = self.weights[index]  # ∂/∂(this layer's input) = grad W; an outer product for N = 1
             grad = grad * weight if weight.shape[0] == 1 else torch.mm(grad, weight)
-            if index == last:  # the float32 output layer's input was cast up from the compute dtype
+            if index == last and not any(self.norms):  # the float32 output layer's input was cast up
                 grad = grad.to(self.dtype)
-        gradients = Gradients(weights[::-1], biases[::-1]) if weight_grads else None
+        gradients = (
+            Gradients(weights[::-1], biases[::-1], norm_weights[::-1], norm_biases[::-1]) if weight_grads else None
+        )
         return gradients, (grad.float() if input_grad else None)
 
 
@@ -187,7 +269,6 @@ def actor_gradients(
 
 def apply(optimizer: torch.optim.Optimizer, network: nn.Module, gradients: Gradients) -> None:
     """Hand ``gradients`` to ``network``'s parameters and take one optimizer step."""
-    parameters = [p for layer in linear_layers(network) for p in (layer.weight, layer.bias)]
-    for parameter, grad in zip(parameters, gradients.flat(), strict=True):
+    for parameter, grad in zip(network.parameters(), gradients.flat(), strict=True):
         parameter.grad = grad
     optimizer.step()

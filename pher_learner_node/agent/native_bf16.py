@@ -9,7 +9,7 @@ products in hardware, though:
 - ``amx_bf16`` (AMX tiles: Sapphire Rapids and later).
 
 Elsewhere oneDNN emulates the bf16 dot products with fp32 arithmetic plus conversions, which is slower than
-plain fp32: 30-60x on an AVX2-only EPYC (measured here, docs/performance.md), several times on AVX-512
+plain fp32: 30-60x on an AVX2-only AMD EPYC (docs/performance.md), several times on AVX-512
 cores without AVX512-BF16. So the default precision asks for the flags, not for torch's answer, and the
 check reads ``/proc/cpuinfo`` (Linux, x86-64), so that choosing a default never loads torch: run_stack's
 supervisor resolves its learner config without it. On any other platform it falls back to torch's answer.
@@ -52,6 +52,14 @@ def native_bf16() -> bool:
             flags = None
         if flags is not None:
             return has_native_bf16(flags)
-    from pher_learner_node.agent.precision import bf16_supported  # torch's answer (aarch64: its BF16 extension)
+    return bf16_supported()  # torch's answer (aarch64: its BF16 extension)
 
-    return bf16_supported()
+
+@functools.cache
+def bf16_supported() -> bool:
+    """True where oneDNN builds bf16 primitives on this CPU: any AVX-512 core or AVX2-VNNI-2 on x86, natively
+    (AVX512-BF16, AMX) or emulated. Whether bf16 is *native*, and so the faster default, is :func:`native_bf16`'s
+    question. Imports torch (the rest of this module does not, so that the config can import it)."""
+    import torch
+
+    return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())

@@ -19,21 +19,12 @@ accumulated in float32, so a layer's error is ≈ 2^-9 √(fan-in)-scaled noise,
 from __future__ import annotations
 
 import contextlib
-import functools
 from collections.abc import Iterator
 from typing import Any
 
 import torch
 
 from pher_learner_node.config import MatmulPrecision
-
-
-@functools.cache
-def bf16_supported() -> bool:
-    """True where oneDNN builds bf16 primitives on this CPU: any AVX-512 core or AVX2-VNNI-2 on x86, natively
-    (AVX512-BF16, AMX) or emulated. Whether bf16 is *native*, and so the faster default, is
-    :func:`~pher_learner_node.agent.native_bf16.native_bf16`'s question."""
-    return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
 
 
 def emulation_warning(precision: MatmulPrecision, native_bf16: bool) -> str | None:

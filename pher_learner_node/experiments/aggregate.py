@@ -22,7 +22,6 @@ Conventions (all per replay mode, over its seeds ``s = 1..S``):
 
 from __future__ import annotations
 
-import csv
 import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
@@ -31,8 +30,9 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 
+from pher_learner_node.run_folder import REQUIRED_COLUMNS, read_progress
+
 FloatArray = npt.NDArray[np.float64]
-REQUIRED_COLUMNS = ("epoch", "env_steps", "test_success")
 DEFAULT_THRESHOLDS = (0.5, 0.9)
 NEVER = "—"
 
@@ -83,13 +83,11 @@ class RunCurve:
 
 
 def read_run_csv(path: str | Path, mode: str, seed: int) -> RunCurve:
-    """Read a train_local ``progress.csv`` (needs epoch, env_steps, test_success; uses wall_s)."""
+    """Read a run folder's ``progress.csv``, train_local's or the stack's (needs epoch, env_steps, test_success;
+    uses wall_s)."""
     source = Path(path)
     try:
-        with open(source, newline="") as handle:
-            reader = csv.DictReader(handle)
-            columns = reader.fieldnames or []
-            rows = list(reader)
+        columns, rows = read_progress(source)
     except OSError as error:
         raise ResultsError(f"cannot read {source}: {error}") from error
     missing = [name for name in REQUIRED_COLUMNS if name not in columns]

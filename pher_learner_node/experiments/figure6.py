@@ -28,6 +28,7 @@ from pher_learner_node.experiments.aggregate import Band, ResultsError, RunCurve
 from pher_learner_node.experiments.figures import draw_band, mode_order, panel_grid
 from pher_learner_node.experiments.report import RUNS, load_runs
 from pher_learner_node.plotting import save_figure
+from pher_learner_node.run_folder import CONFIG_NAME
 
 
 def smoothed(curve: RunCurve, window: int) -> RunCurve:
@@ -40,7 +41,7 @@ def beta_schedule(results_dir: Path, curves: Sequence[RunCurve]) -> str:
     """``"β0 = 0 → 1"``-style text from the runs' ``config.yaml`` (all runs must agree)."""
     values = set()
     for curve in curves:
-        path = results_dir / RUNS / curve.mode / f"seed{curve.seed}" / "config.yaml"
+        path = results_dir / RUNS / curve.mode / f"seed{curve.seed}" / CONFIG_NAME
         try:
             config = yaml.safe_load(path.read_text())
             values.add(float(config["replay"]["beta0"]))

@@ -20,7 +20,6 @@ T is the env's ``max_episode_steps``.
 
 from __future__ import annotations
 
-import csv
 import math
 import os
 import signal
@@ -37,17 +36,16 @@ from typing import TYPE_CHECKING, Any
 import yaml
 
 from pher_learner_node.config import SPEED_ONLY_FIELDS
+from pher_learner_node.experiments.grid_progress import GridProgress
+from pher_learner_node.run_folder import CHECKPOINT_NAME, CONFIG_NAME, finished_epochs, flat_config
 
 if TYPE_CHECKING:
     from pher_learner_node.config import LearnerConfig
-    from pher_learner_node.experiments.grid_progress import GridProgress
 
 REPOSITORY = Path(__file__).resolve().parents[2]
 RESULTS_ROOT = REPOSITORY / "docs" / "results"
 """The committed results: one folder per grid (``runs/<mode>/seed<k>/progress.csv``, ``table.md``, the figure)."""
 GRID_FILE = "grid.yaml"
-CHECKPOINT_NAME = "checkpoint.pt"
-PROGRESS_NAME = "progress.csv"
 LOG_NAME = "train.log"
 
 
@@ -109,15 +107,6 @@ def cells(spec: GridSpec, grid_dir: Path) -> list[Cell]:
     """Seed-major order (all modes of seed 0, then seed 1, ...), so an interrupted grid has
     comparable seeds for every mode."""
     return [Cell(mode, seed, grid_dir / mode / f"seed{seed}") for seed in spec.seeds for mode in spec.modes]
-
-
-def finished_epochs(folder: Path) -> int:
-    """Rows in ``folder/progress.csv`` (0 if absent)."""
-    path = folder / PROGRESS_NAME
-    if not path.is_file():
-        return 0
-    with open(path, newline="") as handle:
-        return sum(1 for _ in csv.DictReader(handle))
 
 
 def run_state(cell: Cell, epochs: int) -> RunState:
@@ -197,8 +186,7 @@ def recorded_config(config_text: str) -> dict[str, object]:
     from pher_learner_node.config import LearnerConfig
     from pher_learner_node.params import ParameterError, flatten, unflatten_recorded
 
-    nested = yaml.safe_load(config_text) or {}
-    flat = {f"{section}.{name}": value for section, fields in nested.items() for name, value in fields.items()}
+    flat = flat_config(config_text)
     try:
         return dict(flatten(unflatten_recorded(LearnerConfig, flat)))
     except (ParameterError, ValueError) as error:
@@ -225,7 +213,7 @@ def check_new_runs_share_the_config(spec: GridSpec, grid_dir: Path, new_folders:
 
     wanted = dict(flatten(train_local_config(["--env", spec.env_id, *spec.extra_args])))
     fresh = {folder.resolve() for folder in new_folders}
-    for path in sorted(grid_dir.glob("*/seed*/config.yaml")):
+    for path in sorted(grid_dir.glob(f"*/seed*/{CONFIG_NAME}")):
         if path.parent.resolve() in fresh:
             continue
         recorded = recorded_config(path.read_text())
@@ -239,10 +227,10 @@ def check_new_runs_share_the_config(spec: GridSpec, grid_dir: Path, new_folders:
 
 def steps_per_epoch(env_id: str, extra_args: Sequence[str]) -> tuple[int, int]:
     """``(env steps per epoch, warm-up env steps)`` of the config that train_local would build."""
-    from pher_learner_node.training.rollout import make_env
+    from pher_sim_node.envs import make_env
 
     config = train_local_config(["--env", env_id, *extra_args])
-    env = make_env(env_id)
+    env = make_env(config.train.env_ref)
     try:
         horizon = env.spec.max_episode_steps if env.spec is not None else None
     finally:
@@ -290,8 +278,6 @@ def run_grid(spec: GridSpec, grid_dir: Path, jobs: int = 1, report: Reporter = p
     (:mod:`~pher_learner_node.experiments.grid_progress`) is reported that often. Returns the cells
     that failed (non-zero exit); the others are done.
     """
-    from pher_learner_node.experiments.grid_progress import GridProgress
-
     if jobs < 1:
         raise GridError(f"jobs must be >= 1, got {jobs}")
     if progress_period_s < 0:

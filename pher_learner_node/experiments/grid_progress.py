@@ -7,7 +7,7 @@ A grid of six 1M-step runs takes many hours, and its runs print nothing to the g
     [progress] 124/600 epochs (20.7 %); 1.9 epochs/min over 1 h 05 min; about 4 h 10 min left;
     running: uniform seed 0 21/100, pher seed 0 20/100
 
-The counts come from the runs' own ``progress.csv`` rows (``grid.finished_epochs``), so epochs done
+The counts come from the runs' own ``progress.csv`` rows (``run_folder.finished_epochs``), so epochs done
 before this invocation count as done, and the rate is that of this invocation only:
 
     rate = (E_now - E_start) / (t_now - t_start),      time left = (E_target - E_now) / rate,
@@ -22,7 +22,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from pher_learner_node.experiments.grid import finished_epochs
+from pher_learner_node.run_folder import finished_epochs
 
 
 def duration_text(seconds: float) -> str:

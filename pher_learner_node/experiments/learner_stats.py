@@ -18,7 +18,6 @@ smoothing of :mod:`pher_learner_node.experiments.figure6`).
 
 from __future__ import annotations
 
-import csv
 from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import Enum
@@ -31,6 +30,7 @@ from pher_learner_node.experiments.aggregate import ResultsError, trailing_mean
 from pher_learner_node.experiments.figures import draw_band, mode_order, panel_grid
 from pher_learner_node.experiments.report import RUNS, SEED_FOLDER
 from pher_learner_node.plotting import save_figure
+from pher_learner_node.run_folder import PROGRESS_NAME, read_progress
 
 FloatArray = NDArray[np.float64]
 
@@ -85,10 +85,7 @@ class StatBand:
 def read_series(path: Path, mode: str, seed: int, statistic: Statistic) -> SeedSeries:
     """One column of a ``progress.csv``; ResultsError for a missing column or a non-numeric value."""
     try:
-        with open(path, newline="") as handle:
-            reader = csv.DictReader(handle)
-            rows = list(reader)
-            columns = reader.fieldnames or []
+        columns, rows = read_progress(path)
     except OSError as error:
         raise ResultsError(f"cannot read {path}: {error}") from error
     for name in ("env_steps", statistic.value):
@@ -125,10 +122,10 @@ def stat_bands(root: Path, statistic: Statistic, window: int, modes: Sequence[st
     found = sorted(path.name for path in root.iterdir() if path.is_dir())
     chosen = [mode for mode in modes if mode in found] if modes is not None else found
     series = [
-        read_series(run / "progress.csv", mode, int(match.group(1)), statistic)
+        read_series(run / PROGRESS_NAME, mode, int(match.group(1)), statistic)
         for mode in chosen
         for run in sorted((root / mode).iterdir())
-        if (match := SEED_FOLDER.match(run.name)) and (run / "progress.csv").is_file()
+        if (match := SEED_FOLDER.match(run.name)) and (run / PROGRESS_NAME).is_file()
     ]
     series = [item for item in series if len(item.values)]
     if not series:

@@ -14,13 +14,13 @@ and env seeds, different replay).
 
 from __future__ import annotations
 
-import csv
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
 
 from pher_learner_node.experiments.aggregate import ResultsError, RunCurve, first_crossing
+from pher_learner_node.run_folder import read_progress
 
 
 def window_mean(curve: RunCurve, budget: float, window: int) -> float:
@@ -91,8 +91,7 @@ def final_statistics(
     run_csv: Path, window: int, columns: Sequence[str] = ("mean_q", "mean_abs_td", "critic_loss")
 ) -> dict[str, float]:
     """Mean of ``columns`` over the last ``window`` rows of a progress.csv (the learner's Q / TD stats)."""
-    with open(run_csv, newline="") as handle:
-        rows = list(csv.DictReader(handle))
+    _, rows = read_progress(run_csv)
     if not rows:
         raise ResultsError(f"{run_csv} has no rows")
     missing = [name for name in columns if name not in rows[0]]

@@ -11,7 +11,7 @@ stop rule) the task SIGTERMs the group (train_local writes its checkpoint after 
 it after a grace period, and the child also dies with the worker (``PR_SET_PDEATHSIG``). A cancel is
 sent twice: ``ray.cancel`` (a KeyboardInterrupt in the task) and a ``STOP_FILE`` written into the run
 folder, which the task polls every 0.2 s. So a run stops even when Ray's interrupt is late or lost
-(seen once in CI: the run went on to its end). The runner removes a stale ``STOP_FILE`` before it
+(a run that misses it would otherwise go on to its end). The runner removes a stale ``STOP_FILE`` before it
 submits the job.
 
 Resume semantics are the local runner's: the caller skips finished runs and passes ``--resume`` to
@@ -56,7 +56,7 @@ class Executor(Enum):
     """Where a grid's runs execute (``--executor``)."""
 
     LOCAL = "local"
-    """Subprocesses on this machine, ``--jobs`` at a time (grid.run_jobs)."""
+    """Subprocesses on the local host, ``--jobs`` at a time (grid.run_jobs)."""
     RAY = "ray"
     """Ray tasks on the cluster at ``--ray-address`` (default: a private local Ray)."""
 

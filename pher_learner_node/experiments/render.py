@@ -1,82 +1,27 @@
 """Offscreen rendering of deterministic evaluation episodes of a trained actor.
 
-The actor comes from a ``train_local`` checkpoint, read with ``torch.load(weights_only=True)``
-through :func:`pher_learner_node.checkpoint.load_checkpoint`: the flat config rebuilds the
-:class:`ActorPolicy` shape, and the actor weights and normalizer mean/std are loaded through
-:meth:`ActorPolicy.load_tensors` (which validates names, shapes, dtypes and finiteness).
+The actor is a policy file (:func:`pher_learner_node.policy.file.load_policy_file`): a train_local or
+learner-node checkpoint, read with ``torch.load(weights_only=True)`` through the one checkpoint loader, or an
+exported ONNX file. It acts as the policy node's EVAL mode does, ``a = π(clip((o - μ_o)/σ_o), clip((g - μ_g)/σ_g))``.
 MuJoCo picks its GL backend from ``MUJOCO_GL`` when it is first imported, so callers set it
 (``egl`` or ``osmesa``) before importing this module's env code (``scripts/render_policy.py`` does).
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-import torch
 
-from pher_learner_node.agent.policy import ActorPolicy
-from pher_learner_node.checkpoint import CheckpointError, load_checkpoint
-from pher_learner_node.config import LearnerConfig
-from pher_learner_node.params import unflatten_recorded
-from pher_learner_node.training.rollout import make_env, task_info
+from pher_learner_node.episode import EpisodeDims
+from pher_learner_node.policy.file import LoadedPolicy
+from pher_learner_node.training.rollout import task_info
+from pher_sim_node.envs import make_env
 
 Frame = npt.NDArray[np.uint8]
-
-
-@dataclass(frozen=True)
-class LoadedPolicy:
-    """An actor ready to act, and the config of the run it comes from."""
-
-    policy: ActorPolicy
-    config: LearnerConfig
-    epoch: int
-    """Epochs the run had finished when the checkpoint was written (-1 if unknown)."""
-
-
-def _as_array(value: Any, dtype: type[np.generic]) -> npt.NDArray[Any]:
-    if isinstance(value, torch.Tensor):
-        value = value.detach().cpu().numpy()
-    return np.asarray(value).astype(dtype, copy=True)
-
-
-def policy_tensors_from_payload(payload: Mapping[str, Any]) -> dict[str, npt.NDArray[Any]]:
-    """``actor.*`` (float32) and normalizer mean/std (float64) out of a train_local checkpoint
-    payload (``payload["core"]["agent"]``), named as :meth:`ActorPolicy.load_tensors` wants."""
-    try:
-        agent = payload["core"]["agent"]
-        tensors = {f"actor.{name}": _as_array(value, np.float32) for name, value in agent["actor"].items()}
-        for prefix in ("observation_normalizer", "goal_normalizer"):
-            for statistic in ("mean", "std"):
-                tensors[f"{prefix}.{statistic}"] = _as_array(agent[prefix][statistic], np.float64)
-    except (KeyError, TypeError, AttributeError) as error:
-        raise CheckpointError(f"checkpoint payload has no actor/normalizer state: missing {error}") from error
-    return tensors
-
-
-def load_policy(checkpoint: str | Path) -> LoadedPolicy:
-    """Rebuild the actor of a train_local checkpoint (never unpickles: weights_only=True)."""
-    payload = load_checkpoint(checkpoint)
-    if "config" not in payload:
-        raise CheckpointError(f"checkpoint {checkpoint} has no config")
-    config = unflatten_recorded(LearnerConfig, payload["config"])
-    env = make_env(config.train.env_id)
-    try:
-        dims = task_info(env).dims
-    finally:
-        env.close()
-    policy = ActorPolicy(config.network, dims, config.exploration, config.ddpg.observation_clip)
-    try:
-        policy.load_tensors(policy_tensors_from_payload(payload))
-    except ValueError as error:
-        raise CheckpointError(f"checkpoint {checkpoint}: {error}") from error
-    trainer = payload.get("trainer")
-    epoch = int(trainer["epoch"]) if isinstance(trainer, Mapping) and "epoch" in trainer else -1
-    return LoadedPolicy(policy, config, epoch)
 
 
 @dataclass(frozen=True)
@@ -89,7 +34,7 @@ class EpisodeRender:
 
 
 def render_episodes(
-    policy: ActorPolicy,
+    policy: LoadedPolicy,
     env_id: str,
     episodes: int,
     seed: int,
@@ -102,11 +47,12 @@ def render_episodes(
     ``seed + i``, rendering every ``frame_every``-th step (and always the first and last)."""
     if episodes < 1 or frame_every < 1:
         raise ValueError(f"episodes and frame_every must be >= 1, got {episodes}, {frame_every}")
-    env = make_env(env_id, render_mode="rgb_array", width=width, height=height)
+    env = make_env(env_id, render_size=(width, height))
     info = task_info(env)
-    if info.dims != policy.dims:
+    served = EpisodeDims(policy.info.observation_size, policy.info.goal_size, policy.info.action_size)
+    if info.dims != served:
         env.close()
-        raise ValueError(f"{env_id} has dims {info.dims}, the policy was built for {policy.dims}")
+        raise ValueError(f"{env_id} has dims {info.dims}, the policy was built for {served}")
     horizon = info.max_episode_steps if max_steps is None else min(max_steps, info.max_episode_steps)
     results = []
     try:
@@ -115,7 +61,8 @@ def render_episodes(
             frames = [np.asarray(env.render(), dtype=np.uint8)]
             success = False
             for step in range(horizon):
-                action = policy.act(observation["observation"], observation["desired_goal"], explore=False)[0]
+                rows = (np.asarray(observation[key], dtype=np.float64)[None] for key in ("observation", "desired_goal"))
+                action = policy.actor(*rows)[0]
                 observation, _, terminated, truncated, step_info = env.step(action)
                 success = bool(step_info.get("is_success", 0.0))
                 if (step + 1) % frame_every == 0 or step + 1 == horizon:

@@ -27,6 +27,7 @@ from pher_learner_node.experiments.aggregate import (
     summaries_by_mode,
 )
 from pher_learner_node.experiments.figures import plot_bands
+from pher_learner_node.run_folder import CONFIG_NAME, PROGRESS_NAME
 
 RUNS = "runs"
 TABLE_NAME = "table.md"
@@ -50,7 +51,7 @@ def export_runs(
     wanted = set(modes) if modes is not None else None
     wanted_seeds = {f"seed{seed}" for seed in seeds} if seeds is not None else None
     copied = 0
-    for progress in sorted(grid_dir.glob("*/seed*/progress.csv")):
+    for progress in sorted(grid_dir.glob(f"*/seed*/{PROGRESS_NAME}")):
         run = progress.parent
         mode = run.parent.name
         if (wanted is not None and mode not in wanted) or not SEED_FOLDER.match(run.name):
@@ -60,12 +61,12 @@ def export_runs(
         target = results_dir / RUNS / mode / run.name
         target.mkdir(parents=True, exist_ok=True)
         if epochs is None:
-            shutil.copyfile(progress, target / "progress.csv")
+            shutil.copyfile(progress, target / PROGRESS_NAME)
         else:
             lines = progress.read_text().splitlines(keepends=True)
-            (target / "progress.csv").write_text("".join(lines[: epochs + 1]))
-        if (run / "config.yaml").is_file():
-            shutil.copyfile(run / "config.yaml", target / "config.yaml")
+            (target / PROGRESS_NAME).write_text("".join(lines[: epochs + 1]))
+        if (run / CONFIG_NAME).is_file():
+            shutil.copyfile(run / CONFIG_NAME, target / CONFIG_NAME)
         copied += 1
     return copied
 
@@ -82,8 +83,8 @@ def load_runs(results_dir: Path, modes: Sequence[str] | None = None) -> list[Run
     for mode in order:
         for run in sorted((root / mode).iterdir()):
             match = SEED_FOLDER.match(run.name)
-            if match and (run / "progress.csv").is_file():
-                curve = read_run_csv(run / "progress.csv", mode, int(match.group(1)))
+            if match and (run / PROGRESS_NAME).is_file():
+                curve = read_run_csv(run / PROGRESS_NAME, mode, int(match.group(1)))
                 if len(curve):
                     curves.append(curve)
     return curves

@@ -34,8 +34,6 @@ import yaml
 from pher_learner_node.config import SPEED_ONLY_FIELDS
 from pher_learner_node.experiments.aggregate import RunCurve, first_crossing, read_run_csv
 from pher_learner_node.experiments.grid import (
-    CHECKPOINT_NAME,
-    PROGRESS_NAME,
     Cell,
     GridError,
     GridSpec,
@@ -45,12 +43,12 @@ from pher_learner_node.experiments.grid import (
     RunState,
     check_extra_args,
     config_differences,
-    finished_epochs,
     recorded_config,
     run_jobs,
     train_local_config,
 )
 from pher_learner_node.experiments.grid import train_command as grid_train_command
+from pher_learner_node.run_folder import CHECKPOINT_NAME, CONFIG_NAME, PROGRESS_NAME, finished_epochs
 
 SEARCH_FILE = "search.yaml"
 _NAME = re.compile(r"^[a-z0-9][a-z0-9_.-]*$")
@@ -169,7 +167,7 @@ def reuse_run(spec: SearchSpec, candidate: Candidate, seed: int, source: Path, s
     if (destination / PROGRESS_NAME).exists():
         raise GridError(f"{destination} already has a run; not overwriting it with {source}")
     try:
-        config_text = (source / "config.yaml").read_text()
+        config_text = (source / CONFIG_NAME).read_text()
         lines = (source / PROGRESS_NAME).read_text().splitlines(keepends=True)
     except OSError as error:
         raise GridError(f"cannot reuse {source}: {error}") from error
@@ -183,7 +181,7 @@ def reuse_run(spec: SearchSpec, candidate: Candidate, seed: int, source: Path, s
     hits = np.flatnonzero(curve.test_success >= spec.target)
     keep = int(hits[0]) + 1 if hits.size else len(curve)
     destination.mkdir(parents=True, exist_ok=True)
-    (destination / "config.yaml").write_text(config_text)
+    (destination / CONFIG_NAME).write_text(config_text)
     (destination / PROGRESS_NAME).write_text("".join(lines[: keep + 1]))
     return destination
 

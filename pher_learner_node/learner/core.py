@@ -6,8 +6,8 @@
     tensors = core.policy_tensors()    # for ActorPolicy.load_tensors / the weights topic
 
 Normalizer statistics follow baselines: after storing an episode, its T transitions are passed
-through the same goal relabelling as training batches (future_p of them get a future achieved
-goal, in modes that relabel) and the observations and goals of those samples update the running
+through the same goal relabelling as training batches (``replay.future_goal_p`` of them get a future
+achieved goal, in modes that relabel) and the observations and goals of those samples update the running
 statistics. All randomness comes from one numpy Generator seeded with ``seed`` (plus torch's
 global generator, seeded here, for the network initialisation); both are in :meth:`state_dict`.
 """
@@ -21,7 +21,7 @@ import numpy as np
 import numpy.typing as npt
 import torch
 
-from pher_learner_node.agent.ddpg import DDPG
+from pher_learner_node.agent.ddpg import DDPG, PAPER_REWARD_BOUNDS
 from pher_learner_node.config import LearnerConfig
 from pher_learner_node.episode import Episode, EpisodeDims
 from pher_learner_node.replay.her import ComputeReward, relabel_goals
@@ -41,14 +41,17 @@ class LearnerCore:
         max_episode_steps: int,
         compute_reward: ComputeReward,
         seed: int,
+        reward_bounds: tuple[float, float] | None = PAPER_REWARD_BOUNDS,
     ) -> None:
+        """``reward_bounds``: the env's (:attr:`pher_learner_node.training.rollout.TaskInfo.reward_bounds`), for the
+        TD target's clip (``ddpg.target_clip``); None where unknown."""
         self.config = config
         self.dims = dims
         self.max_episode_steps = max_episode_steps
         self.rng = np.random.default_rng(seed)
         torch.manual_seed(seed)
         self.replay = Replay(config.replay, dims, max_episode_steps, compute_reward, self.rng)
-        self.agent = DDPG(config.ddpg, config.network, dims)
+        self.agent = DDPG(config.ddpg, config.network, dims, reward_bounds)
         self.updates = 0
         """Gradient updates done."""
         self.episodes = 0
@@ -66,7 +69,7 @@ class LearnerCore:
         steps = episode.steps
         time = np.arange(steps, dtype=np.int64)
         relabel = (
-            self.rng.random(steps) < self.config.replay.future_p
+            self.rng.random(steps) < self.config.replay.future_goal_p
             if self.config.replay.mode.relabels
             else np.zeros(steps, dtype=bool)
         )

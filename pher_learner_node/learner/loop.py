@@ -45,21 +45,12 @@ from pher_learner_node.config import ConfigError, LearnerConfig
 from pher_learner_node.episode import Episode
 from pher_learner_node.learner.core import LearnerCore
 from pher_learner_node.params import flatten
-from pher_learner_node.run_csv import write_csv
+from pher_learner_node.run_folder import CHECKPOINT_NAME, METRICS, STACK_COLUMNS, epoch_row, write_progress
 from pher_learner_node.tensorboard_log import TensorBoardLog
 from pher_msgs_py import LearnerStats, WeightsPayload
 from pher_msgs_py.weights import INCARNATION_KEY
 
-CSV_COLUMNS = (
-    "epoch", "env_steps", "updates", "episodes", "test_success", "train_success", "mean_q",
-    "mean_abs_td", "critic_loss", "actor_loss", "beta", "buffer_transitions", "wall_s",
-    "test_episodes", "dropped_episodes", "weights_version",
-)  # fmt: skip
-"""train_local's columns first (same names and meaning), then the stack's own."""
-CHECKPOINT_NAME = "checkpoint.pt"
-CSV_NAME = "progress.csv"
 LOOP_STATE_VERSION = 1
-METRICS = ("mean_q", "mean_abs_td", "critic_loss", "actor_loss")
 
 
 @dataclass(frozen=True)
@@ -272,17 +263,19 @@ class LearnerLoop:
             return
         self.boundaries = epoch
         count = max(1, self._epoch_updates)
-        row: dict[str, float] = {
-            "epoch": epoch,
-            "env_steps": self.env_steps,
-            "updates": self.core.updates,
-            "episodes": self.episodes_stored,
-            "train_success": float(np.mean(self._epoch_train_success)) if self._epoch_train_success else math.nan,
-            **{name: self._epoch_sums.get(name, math.nan) / count for name in METRICS},
-            "beta": self.config.replay.beta(self.core.updates),
-            "buffer_transitions": self.core.transitions_stored,
-            "weights_version": self.weights_version,
-        }
+        row = epoch_row(  # test_success and wall_s are set when the epoch's evaluation round completes
+            epoch=epoch,
+            env_steps=self.env_steps,
+            updates=self.core.updates,
+            episodes=self.episodes_stored,
+            test_success=math.nan,
+            train_successes=self._epoch_train_success,
+            metrics={name: total / count for name, total in self._epoch_sums.items()},
+            beta=self.config.replay.beta(self.core.updates),
+            buffer_transitions=self.core.transitions_stored,
+            wall_s=math.nan,
+        )
+        row["weights_version"] = self.weights_version
         self._epoch_sums, self._epoch_updates, self._epoch_train_success = {}, 0, []
         self._rounds.append(EvalRound(epoch, dict(self.core.policy_tensors()), row))
         if self.config.train.test_episodes == 0:
@@ -339,7 +332,7 @@ class LearnerLoop:
         self.rows.append(row)
         self.epoch = done.epoch
         if self.out_dir is not None:
-            write_csv(self.out_dir / CSV_NAME, self.rows, CSV_COLUMNS)
+            write_progress(self.out_dir, self.rows, STACK_COLUMNS)
         if self.tensorboard is not None:
             self.tensorboard.log_rows(self.rows)
         if self._rounds and self.config.train.test_episodes:

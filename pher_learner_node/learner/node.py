@@ -43,7 +43,6 @@ import rclpy
 import torch
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.event_handler import SubscriptionEventCallbacks
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from rclpy.signals import SignalHandlerOptions
@@ -52,10 +51,10 @@ from std_msgs.msg import Float64MultiArray, String, UInt8MultiArray
 
 from pher_learner_node.checkpoint import CheckpointError, load_checkpoint
 from pher_learner_node.config import ConfigError
-from pher_learner_node.front_door import EXIT_CONFIG_ERROR, FrontDoorError, check_env_id
+from pher_learner_node.front_door import FrontDoorError, check_env_id
 from pher_learner_node.learner.core import LearnerCore
 from pher_learner_node.learner.episode_assembly import EpisodeAssembler
-from pher_learner_node.learner.loop import CHECKPOINT_NAME, LearnerLoop, LoopSettings
+from pher_learner_node.learner.loop import LearnerLoop, LoopSettings
 from pher_learner_node.node_support import (
     NODE_CONFIG_ERRORS,
     declare_learner_config,
@@ -65,31 +64,30 @@ from pher_learner_node.node_support import (
     stop_on_signals,
 )
 from pher_learner_node.params import unflatten, unflatten_recorded
+from pher_learner_node.run_folder import CHECKPOINT_NAME
+from pher_learner_node.sim_discovery import SimDiscovery
 from pher_learner_node.stack.roles import run_prefix, sim_host
-from pher_learner_node.step_codec import BatchCodec, StepCodec
-from pher_learner_node.training.rollout import make_env, task_info
+from pher_learner_node.step_codec import StepCodec
+from pher_learner_node.training.rollout import task_info
 from pher_msgs_py import ContractError, EnvSpec, StepRecord, WeightsPayload
 from pher_msgs_py.drops import DropCounters
+from pher_msgs_py.exit_codes import ExitCode
+from pher_msgs_py.node_lifecycle import run_node
 from pher_msgs_py.parameters import positive_float_parameter, sim_id_list
+from pher_msgs_py.qos_profiles import LATCHED_QOS, LEARNER_STATS_QOS, STATS_QOS, STEP_QOS
 from pher_msgs_py.ros_env import ensure_ros_isolation
+from pher_msgs_py.ros_messages import host_counts_to_msg, to_msg
 from pher_msgs_py.stack_key import load_stack_key
-from pher_msgs_py.stats import host_counts_to_msg
-from pher_msgs_py.teardown import arm_teardown_watchdog
 from pher_msgs_py.topics import (
     DIAGNOSTICS_TOPIC,
-    LATCHED_QOS,
     LEARNER_HOSTS_TOPIC,
     LEARNER_NODE_NAME,
-    LEARNER_STATS_QOS,
     LEARNER_STATS_TOPIC,
     POLICY_WEIGHTS_TOPIC,
-    STATS_QOS,
-    STEP_QOS,
-    sim_id_from_topic,
-    spec_topic,
     step_batch_topic,
     step_topic,
 )
+from pher_sim_node.envs import EnvRef, make_env
 
 SWITCH_INTERVAL_S = 0.0005
 LEARNER_STEP_QOS = QoSProfile(
@@ -104,7 +102,7 @@ class LearnerNode(Node):
         super().__init__(LEARNER_NODE_NAME, start_parameter_services=False)
         self.log: Any = self.get_logger()  # type: ignore[no-untyped-call]
         self.config = declare_learner_config(self)
-        check_env_id(self.config.train.env_id, "train.env_id")  # no sim of another env is trained on
+        check_env_id(self.config.train.env_id, "train.env_id", self.config.train.env_module)  # the env sims must run
         self.sim_ids = sim_id_list(self, "sim_ids")
         self.eval_sim_ids = sim_id_list(self, "eval_sim_ids")
         self.run_id = run_id_parameter(self)
@@ -135,7 +133,6 @@ class LearnerNode(Node):
         self.specs: dict[str, EnvSpec] = {}
         self._spec_json: dict[str, str] = {}
         self.codecs: dict[str, StepCodec] = {}
-        self.batches: dict[str, BatchCodec] = {}
         self.assembler: EpisodeAssembler | None = None
         self.loop: LearnerLoop | None = None
         self.malformed_records = 0
@@ -144,11 +141,11 @@ class LearnerNode(Node):
         self._last_record: dict[str, StepRecord] = {}
         self.stop = threading.Event()
         self.thread: threading.Thread | None = None
-        self._spec_subscriptions: dict[str, object] = {}
-        for sim_id in [*self.sim_ids, *self.eval_sim_ids]:
-            self._watch(sim_id)
+        self.sims = SimDiscovery(self, self._on_spec, run_prefix(self.run_id))
+        self.batches = self.sims.batches
+        self.sims.watch_all([*self.sim_ids, *self.eval_sim_ids])
         if not self.sim_ids:
-            self.create_timer(1.0, self._discover)
+            self.sims.start_discovering()
         self.create_timer(stats_period, self._publish_stats)
         self.create_timer(10.0, self._log_progress)
         self.create_timer(2.0, self._drop_vanished_sims)
@@ -157,12 +154,6 @@ class LearnerNode(Node):
         self.create_timer(1.0, self._publish_diagnostics)
 
     # -- sims ------------------------------------------------------------------------------------
-    def _discover(self) -> None:
-        for topic, _types in self.get_topic_names_and_types():
-            sim_id = sim_id_from_topic(topic)
-            if sim_id is not None and topic.endswith("/spec") and sim_id.startswith(run_prefix(self.run_id)):
-                self._watch(sim_id)
-
     def _drop_vanished_sims(self) -> None:
         """A sim (host) gone from the graph costs only its open episode: dropped, counted as incomplete."""
         if self.assembler is None:
@@ -173,12 +164,6 @@ class LearnerNode(Node):
             if self.count_publishers(topic) == 0:
                 self.assembler.drop_open(sim_id)
                 self.log.warning(f"{sim_id} left the graph: its open episode is dropped")
-
-    def _watch(self, sim_id: str) -> None:
-        if sim_id not in self._spec_subscriptions:
-            self._spec_subscriptions[sim_id] = self.create_subscription(
-                String, spec_topic(sim_id), functools.partial(self._on_spec, sim_id), LATCHED_QOS
-            )
 
     def _on_spec(self, sim_id: str, message: String) -> None:
         if sim_id in self.specs:
@@ -232,7 +217,7 @@ class LearnerNode(Node):
     def _start_training(self, spec: EnvSpec) -> bool:
         """Build the learning core for the first sim's spec; False (the sim ignored) if its sizes are not the
         local env's (another gymnasium-robotics version on a sim host, say)."""
-        env = make_env(spec.env_id)
+        env = make_env(EnvRef(spec.env_id, spec.env_module), spec.max_episode_steps)  # the sim's env, as its spec says
         info = task_info(env)
         if (info.dims.observation, info.dims.goal, info.dims.action) != (
             spec.observation_size, spec.goal_size, spec.action_size
@@ -242,7 +227,10 @@ class LearnerNode(Node):
                            f"{spec.env_id}'s {info.dims}")  # fmt: skip
             return False
         self._env = env  # keeps compute_reward's env alive
-        core = LearnerCore(self.config, info.dims, spec.max_episode_steps, info.compute_reward, self.config.train.seed)
+        core = LearnerCore(self.config, info.dims, spec.max_episode_steps, info.compute_reward, self.config.train.seed,
+                           info.reward_bounds)  # fmt: skip
+        self.log.info(f"TD target clip {core.agent.target_bounds} (ddpg.target_clip "
+                      f"{self.config.ddpg.target_clip.value}, reward bounds {info.reward_bounds})")  # fmt: skip
         self.assembler = EpisodeAssembler(expected_steps=spec.max_episode_steps)
         self.loop = LearnerLoop(self.config, core, self._publish_weights, self.out_dir, self.settings)
         self.loop.dropped_episodes = lambda: self.assembler.counters.dropped_total if self.assembler else 0
@@ -258,22 +246,21 @@ class LearnerNode(Node):
 
     def _join_batch(self, spec: EnvSpec) -> None:
         """Hear a batched sim through its batch's one subscription (made with the batch's first sim)."""
-        batch_id = spec.batch
-        if batch_id not in self.batches:
-            self.batches[batch_id] = BatchCodec(batch_id)
-            topic = step_batch_topic(batch_id)
-            self.create_subscription(
-                Float64MultiArray, topic, functools.partial(self._on_step_batch, batch_id), LEARNER_STEP_QOS,
-                event_callbacks=SubscriptionEventCallbacks(
-                    message_lost=lambda event: self.drops.on_message_lost(topic, event.total_count_change)  # type: ignore[attr-defined]
-                ),
-                raw=True,
-            )  # fmt: skip
-        self.batches[batch_id].add(spec)
+        self.sims.join_batch(spec, self._subscribe_batch)
         self.log.info(
             f"listening to {spec.sim_id} ({'eval' if spec.sim_id in self.eval_sim_ids else 'training'}) "
-            f"through batch {batch_id}"
+            f"through batch {spec.batch}"
         )
+
+    def _subscribe_batch(self, batch_id: str) -> None:
+        topic = step_batch_topic(batch_id)
+        self.create_subscription(
+            Float64MultiArray, topic, functools.partial(self._on_step_batch, batch_id), LEARNER_STEP_QOS,
+            event_callbacks=SubscriptionEventCallbacks(
+                message_lost=lambda event: self.drops.on_message_lost(topic, event.total_count_change)  # type: ignore[attr-defined]
+            ),
+            raw=True,
+        )  # fmt: skip
 
     # -- step stream ----------------------------------------------------------------------------
     def _on_step_batch(self, batch_id: str, message: bytes) -> None:
@@ -319,7 +306,7 @@ class LearnerNode(Node):
             self.loop.submit_training(assembled.episode)
 
     def _publish_weights(self, payload: WeightsPayload) -> None:
-        self.weights_publisher.publish(payload.to_msg(self.weights_key))
+        self.weights_publisher.publish(to_msg(payload, self.weights_key, self.run_id))
 
     def dropped(self) -> dict[str, int]:
         counts = {reason.value: n for reason, n in self.assembler.counters.dropped.items()} if self.assembler else {}
@@ -328,7 +315,7 @@ class LearnerNode(Node):
 
     def _publish_stats(self) -> None:
         if self.loop is not None:
-            self.stats_publisher.publish(self.loop.stats(self.dropped()).to_msg())
+            self.stats_publisher.publish(to_msg(self.loop.stats(self.dropped())))
             self.hosts_publisher.publish(host_counts_to_msg(self.episodes_per_host))
 
     def _publish_diagnostics(self) -> None:
@@ -369,30 +356,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     sys.setswitchinterval(SWITCH_INTERVAL_S)
     stop = stop_on_signals()
     rclpy.init(args=list(argv) if argv is not None else sys.argv, signal_handler_options=SignalHandlerOptions.NO)
-    node = None
-    code = 1  # the interpreter's status for an exception escaping from here
-    try:
-        try:
-            node = LearnerNode()
-        except (CheckpointError, FrontDoorError, *NODE_CONFIG_ERRORS) as error:  # a respawn would fail the same way
-            print(f"pher_learner_node: error: {error}", file=sys.stderr)
-            code = EXIT_CONFIG_ERROR
-            return code
+
+    def run(node: LearnerNode) -> int:
         executor = make_executor()
         executor.add_node(node)
         while ok() and not stop.is_set():
             executor.spin_once(timeout_sec=0.2)
-        code = 0
-    except (KeyboardInterrupt, ExternalShutdownException):
-        code = 0
-    finally:
-        if node is not None:
-            node.shutdown()  # the training thread writes the final checkpoint
-        arm_teardown_watchdog(code)  # only the ROS teardown is left, and it must not hang the stop
-        if node is not None:
-            node.destroy_node()  # type: ignore[no-untyped-call]
-        try_shutdown()
-    return code
+        return ExitCode.OK
+
+    return run_node(
+        "pher_learner_node", LearnerNode, run,
+        config_errors=(CheckpointError, FrontDoorError, *NODE_CONFIG_ERRORS),
+        finish=LearnerNode.shutdown,  # the training thread writes the final checkpoint
+        destroy=LearnerNode.destroy_node, shutdown=try_shutdown,
+    )  # fmt: skip
 
 
 if __name__ == "__main__":

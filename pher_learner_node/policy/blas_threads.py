@@ -1,10 +1,10 @@
 """One BLAS thread for the policy's numpy actor, however the node was started.
 
 The actor multiplies a few rows (one per sim waiting) by 256×256 weights. OpenBLAS, numpy's BLAS, splits a
-product over its threads once it is large enough, and at 8 rows it is: on this 2-core machine, with both cores
+product over its threads once it is large enough, and at 8 rows it is: on a 2-core AVX2-only AMD EPYC, with both cores
 busy (the sims and the learner beside it, as in every stack), an 8-row forward of the default actor took
 634 µs of process CPU with OpenBLAS's 2 threads against 93 µs with one, and a policy core acting for 8 envs
-spent 527 µs per env step in the actor instead of 47 (session 17, `OPENBLAS_NUM_THREADS=1` against unset).
+spent 527 µs per env step in the actor instead of 47 (`OPENBLAS_NUM_THREADS` unset against 1).
 run_stack and the benchmarks set ``OPENBLAS_NUM_THREADS=1`` for their nodes, but a node started by hand
 (``pher-policy-node``) would not have it, and by the time the node's code runs numpy has loaded OpenBLAS, so
 the variable is too late: :func:`limit_blas_threads` asks the loaded library itself, through its

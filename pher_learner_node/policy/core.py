@@ -54,7 +54,6 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-from std_msgs.msg import Float64MultiArray, UInt8MultiArray
 
 from pher_learner_node.agent.actor_tensors import TensorManifest, actor_tensor_manifest, validate_actor_tensors
 from pher_learner_node.config import LearnerConfig
@@ -64,6 +63,7 @@ from pher_learner_node.policy.numpy_actor import NumpyActor
 from pher_learner_node.step_codec import StepCodec, StepView
 from pher_msgs_py import ContractError, EnvSpec, PolicyStats, WeightsPayload
 from pher_msgs_py.fast_codec import DecodedStep
+from pher_msgs_py.labelled import LabelledArray, MultiArray
 
 FloatArray = npt.NDArray[np.float64]
 THROTTLE_TIMEOUT_S = 2.0
@@ -86,8 +86,9 @@ class RejectReason(Enum):
     MALFORMED_WEIGHTS = "malformed_weights"
     MISMATCHED_WEIGHTS = "mismatched_weights"
     STALE_WEIGHTS = "stale_weights"
-    """Validly decoded (and signed) weights that order before the loaded ones (``WeightsPayload.order``):
-    a replayed or late payload, or one of a learner older than the loaded one's."""
+    """Validly decoded (and signed) weights that do not order after the loaded ones (``WeightsPayload.order``):
+    a replayed payload (the loaded one or an older one, recorded and published again), a late one, or one of a
+    learner older than the loaded one's."""
 
 
 @dataclass
@@ -124,13 +125,20 @@ class PolicyCore:
     """Serves many sims; see the module docstring."""
 
     def __init__(
-        self, config: LearnerConfig, seed: int, max_backlog_episodes: int = 0, weights_key: bytes | None = None
+        self,
+        config: LearnerConfig,
+        seed: int,
+        max_backlog_episodes: int = 0,
+        weights_key: bytes | None = None,
+        run_id: str = "",
     ) -> None:
         if max_backlog_episodes < 0:
             raise ValueError(f"max_backlog_episodes must be >= 0, got {max_backlog_episodes}")
         self.config = config
         self.weights_key = weights_key
         """With a key, only weights signed with it load (pher_msgs_py.stack_key); others count as malformed."""
+        self.run_id = run_id
+        """The run whose weights the key's tags must be bound to (``""``: a single-host run)."""
         self.rng = np.random.default_rng(seed)
         self.max_backlog_episodes = max_backlog_episodes
         self.codecs: dict[str, StepCodec] = {}
@@ -152,7 +160,7 @@ class PolicyCore:
         self.training_done = False
         """The learner stored its last training episode (weights metadata ``training_done``)."""
         self.loaded_order: tuple[int, int] | None = None
-        """``WeightsPayload.order`` of the loaded weights; an older payload is rejected as stale."""
+        """``WeightsPayload.order`` of the loaded weights; a payload not newer is rejected as stale."""
         self._backlog: int | None = None
         self._finished_since_payload = 0
         self._payload_time_s = 0.0
@@ -181,7 +189,7 @@ class PolicyCore:
         self.eval_actor = actor
 
     # -- steps -----------------------------------------------------------------------------------
-    def on_step(self, sim_id: str, message: Float64MultiArray | bytes, received_s: float) -> None:
+    def on_step(self, sim_id: str, message: MultiArray | bytes, received_s: float) -> None:
         """Decode and queue the record for acting (or hold it, or count it as rejected); ``message`` may be
         the serialized bytes of a raw subscription."""
         codec = self.codecs.get(sim_id)
@@ -256,11 +264,12 @@ class PolicyCore:
                 del self.held[sim_id]
                 self.pending[sim_id] = view
 
-    def act_pending(self, serialized: bool = False) -> list[tuple[str, Float64MultiArray | bytes, float]]:
+    def act_pending(self, serialized: bool = False) -> list[tuple[str, LabelledArray | bytes, float]]:
         """Commands for every pending record: ``(sim_id, message, received_s)``; one batch per mode.
 
-        ``serialized``: each message is the command's CDR bytes (for a raw publish), not a message object."""
-        out: list[tuple[str, Float64MultiArray | bytes, float]] = []
+        ``serialized``: each message is the command's CDR bytes (for a raw publish), not the command's fields as a
+        :class:`~pher_msgs_py.labelled.LabelledArray` (``pher_msgs_py.ros_messages.to_msg`` makes the message)."""
+        out: list[tuple[str, LabelledArray | bytes, float]] = []
         for view, action in self.act_pending_actions():
             codec = self.codecs[view.sim_id]
             message = (codec.command_bytes if serialized else codec.command)(view.episode, view.step, action)
@@ -310,14 +319,14 @@ class PolicyCore:
         self.latency.add(sent_s - received_s)
 
     # -- weights ---------------------------------------------------------------------------------
-    def on_weights(self, message: UInt8MultiArray, now_s: float | None = None) -> bool:
+    def on_weights(self, message: MultiArray, now_s: float | None = None) -> bool:
         """Decode, check against the network and load; False (counted) on any problem."""
         if self.fixed_actor is not None:
             return False  # standalone: the policy file is the policy
         if self.manifest is None:
             return False  # no spec yet: the latched payload is re-read when the first sim is added
         try:
-            payload = WeightsPayload.from_msg(message, self.weights_key)
+            payload = WeightsPayload.from_msg(message, self.weights_key, self.run_id)
         except ContractError:
             self.counters.weights_rejected += 1
             self.counters.rejected[RejectReason.MALFORMED_WEIGHTS] += 1
@@ -325,9 +334,10 @@ class PolicyCore:
         return self.load_payload(payload, now_s)
 
     def load_payload(self, payload: WeightsPayload, now_s: float | None = None) -> bool:
-        """Load ``payload`` unless it orders before the loaded one (:attr:`WeightsPayload.order`) or does not fit."""
+        """Load ``payload`` unless it does not order after the loaded one (:attr:`WeightsPayload.order`: strictly
+        newer only, so a replayed payload never loads again) or does not fit."""
         assert self.manifest is not None
-        if self.loaded_order is not None and payload.order < self.loaded_order:
+        if self.loaded_order is not None and payload.order <= self.loaded_order:
             self.counters.weights_rejected += 1
             self.counters.rejected[RejectReason.STALE_WEIGHTS] += 1
             return False

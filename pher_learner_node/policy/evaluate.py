@@ -4,7 +4,9 @@
     python scripts/evaluate.py runs/x/checkpoint.pt --episodes 20 --record runs/eval_bag --render eval.gif
 
 POLICY is an ONNX file written by ``pher-export`` (with its ``.json`` sidecar) or a training
-checkpoint. ``--env`` defaults to the policy's env id and must match it. The run_stack supervisor
+checkpoint. ``--env`` defaults to the policy's env id and must match it; ``--env-module`` defaults to
+the module the policy was trained with (recorded in the sidecar or the checkpoint's config), and one that
+differs from it is refused. The run_stack supervisor
 starts ``--num-sims`` sims (``<base>_eval<i>``, seeds ``S·1000 + i``) and the standalone policy node
 (``policy_file:=POLICY``, every episode deterministic), plus the recorder with ``--record``. The policy
 node starts only once every sim's step stream reaches this process (and the recorder), so no episode
@@ -33,8 +35,8 @@ from pathlib import Path
 from typing import Any
 
 from pher_learner_node.front_door import (
-    EXIT_CONFIG_ERROR,
     FrontDoorError,
+    add_env_arguments,
     check_env_id,
     check_input_file,
     check_new_or_empty_dir,
@@ -44,7 +46,9 @@ from pher_learner_node.front_door import (
 from pher_learner_node.policy.evaluation import EpisodeTally, split_quota
 from pher_learner_node.policy.file import LoadedPolicy, PolicyFileError, load_policy_file
 from pher_learner_node.stack.supervisor import ChildRole, ChildSpec, EventKind, Supervisor
+from pher_msgs_py.exit_codes import ExitCode
 from pher_msgs_py.ros_env import Discovery, child_environment
+from pher_sim_node.envs import EnvRef, UnsupportedEnvError
 
 EVAL_NAME = "eval.json"
 MONITOR_DEPTH = 2000
@@ -55,7 +59,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="evaluate.py", description=__doc__, allow_abbrev=False,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
     parser.add_argument("policy", type=Path, help="policy.onnx (pher-export) or a checkpoint.pt")
-    parser.add_argument("--env", default=None, help="env id (default: the policy's; must match it)")
+    add_env_arguments(parser, required=False, env_help="env id (default: the policy's; must match it)")
     parser.add_argument("--episodes", type=int, default=10, help="episodes to count (default 10)")
     parser.add_argument("--seed", type=int, default=0, help="sim i is seeded S*1000 + i (default 0)")
     parser.add_argument("--num-sims", type=int, default=1, help="sims run in parallel (default 1)")
@@ -72,13 +76,31 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def check_arguments(args: argparse.Namespace) -> tuple[LoadedPolicy, str, Path]:
+def env_of(args: argparse.Namespace, policy: LoadedPolicy) -> EnvRef:
+    """The env to evaluate on: ``--env`` (default: the policy's id) with ``--env-module`` (or ``--env``'s
+    ``MODULE:``), the policy's recorded module where neither names one; FrontDoorError if a module named here
+    differs from the recorded one, or the id from the policy's."""
+    try:
+        ref = EnvRef.parse(args.env or policy.info.env_id, args.env_module)
+    except UnsupportedEnvError as error:
+        raise FrontDoorError(f"--env: {error}") from None
+    recorded = policy.info.env_module
+    if ref.module and recorded and ref.module != recorded:
+        raise FrontDoorError(f"--env-module {ref.module}: the policy's env {policy.info.env_id} was trained with "
+                             f"env module {recorded}")  # fmt: skip
+    ref = EnvRef(ref.env_id, ref.module or recorded)
+    check_env_id(str(ref))
+    if ref.env_id != policy.info.env_id:
+        raise FrontDoorError(f"--env {ref.env_id}: the policy was trained on {policy.info.env_id}")
+    return ref
+
+
+def check_arguments(args: argparse.Namespace) -> tuple[LoadedPolicy, EnvRef, Path]:
     """Every up-front check; FrontDoorError / PolicyFileError with one line."""
     check_input_file(args.policy, "POLICY")
     policy = load_policy_file(args.policy)
-    env_id = check_env_id(args.env or policy.info.env_id)
-    if env_id != policy.info.env_id:
-        raise FrontDoorError(f"--env {env_id}: the policy was trained on {policy.info.env_id}")
+    ref = env_of(args, policy)
+    env_id = ref.env_id
     for name in ("episodes", "num_sims", "render_episodes"):
         if getattr(args, name) < 1:
             raise FrontDoorError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
@@ -92,13 +114,15 @@ def check_arguments(args: argparse.Namespace) -> tuple[LoadedPolicy, str, Path]:
         check_output_file(args.render, "--render")
         if args.render.suffix.lower() not in (".gif", ".mp4"):
             raise FrontDoorError(f"--render {args.render}: must end in .gif or .mp4")
-    return policy, env_id, out
+    return policy, ref, out
 
 
-def child_specs(policy: Path, env_id: str, sim_ids: list[str], seed: int, record: Path | None) -> list[ChildSpec]:
+def child_specs(policy: Path, env_id: str, sim_ids: list[str], seed: int, record: Path | None,
+                env_module: str = "") -> list[ChildSpec]:  # fmt: skip
     def sim_argv(sim_id: str, sim_seed: int, respawns: int) -> list[str]:
         return [sys.executable, "-m", "pher_sim_node", "--ros-args", "-r", f"__node:=sim_{sim_id}",
-                "-p", f"env_id:={env_id}", "-p", f"sim_id:={sim_id}", "-p", f"seed:={sim_seed}"]  # fmt: skip
+                "-p", f"env_id:={env_id}", "-p", f"sim_id:={sim_id}", "-p", f"seed:={sim_seed}",
+                *(["-p", f"env_module:={env_module}"] if env_module else [])]  # fmt: skip
 
     ids = "[" + ", ".join(sim_ids) + "]"
     specs = [
@@ -131,7 +155,8 @@ def _watch(supervisor: Supervisor, tally: EpisodeTally, timeout_s: float, show_p
     from tqdm import tqdm
 
     from pher_msgs_py import ContractError, StepRecord
-    from pher_msgs_py.topics import STEP_QOS, step_topic
+    from pher_msgs_py.qos_profiles import STEP_QOS
+    from pher_msgs_py.topics import step_topic
 
     total = sum(tally.quota.values())
     bar = tqdm(total=total, desc="evaluate", unit="episode", disable=not show_progress)
@@ -194,20 +219,9 @@ def render(policy: LoadedPolicy, env_id: str, out: Path, episodes: int, seed: in
     os.environ.setdefault("MUJOCO_GL", "egl")
     if os.environ["MUJOCO_GL"] in ("egl", "osmesa"):
         os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
-    import numpy as np
-
-    from pher_learner_node.episode import EpisodeDims
     from pher_learner_node.experiments.render import render_episodes, write_animation
 
-    class _Acting:  # what render_episodes uses of an ActorPolicy
-        dims = EpisodeDims(policy.info.observation_size, policy.info.goal_size, policy.info.action_size)
-
-        @staticmethod
-        def act(observation: Any, goal: Any, explore: bool = False) -> Any:
-            rows = np.asarray(observation, dtype=np.float64).reshape(1, -1)
-            return policy.actor(rows, np.asarray(goal, dtype=np.float64).reshape(1, -1))
-
-    results = render_episodes(_Acting(), env_id, episodes, seed)  # type: ignore[arg-type]
+    results = render_episodes(policy, env_id, episodes, seed)
     write_animation([frame for result in results for frame in result.frames], out, fps=25.0)
     return f"rendered {episodes} episode(s) to {out} (success {sum(r.success for r in results)}/{episodes})"
 
@@ -215,10 +229,11 @@ def render(policy: LoadedPolicy, env_id: str, out: Path, episodes: int, seed: in
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        policy, env_id, out = check_arguments(args)
+        policy, ref, out = check_arguments(args)
     except (FrontDoorError, PolicyFileError) as error:
         print(f"evaluate.py: error: {error}", file=sys.stderr)
-        return EXIT_CONFIG_ERROR
+        return ExitCode.CONFIG_ERROR
+    env_id = ref.env_id
     from pher_learner_node.stack.roles import sim_base_name
 
     sim_ids = [f"{sim_base_name(env_id)}_eval{i}" for i in range(args.num_sims)]
@@ -229,30 +244,30 @@ def main(argv: Sequence[str] | None = None) -> int:
     env.setdefault("OPENBLAS_NUM_THREADS", "1")
     root = str(Path(__file__).resolve().parents[1])
     env["PYTHONPATH"] = root + (":" + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
-    specs = child_specs(args.policy, env_id, sim_ids, args.seed, args.record)
+    specs = child_specs(args.policy, env_id, sim_ids, args.seed, args.record, ref.module)
     supervisor = Supervisor(specs, out / "logs", env, max_respawns=0, status_path=out / "supervisor.json")
-    print(f"evaluate.py: {policy.kind} policy {args.policy} on {env_id}, {args.episodes} episode(s) over "
+    print(f"evaluate.py: {policy.kind} policy {args.policy} on {ref}, {args.episodes} episode(s) over "
           f"{len(sim_ids)} sim(s), seed {args.seed}; output in {out}", file=sys.stderr)  # fmt: skip
     start = time.monotonic()
     reason, failure = watch(supervisor, tally, discovery, args.timeout_s, not args.no_progress)
     summary = tally.summary()
     document = {
-        **summary, "env_id": env_id, "policy": str(args.policy.resolve()), "policy_kind": policy.kind,
-        "policy_sha256": policy.sha256, "policy_source": dict(policy.info.source), "seed": args.seed,
-        "sim_ids": sim_ids, "requested_episodes": args.episodes, "reason": reason,
+        **summary, "env_id": env_id, "env_module": ref.module, "policy": str(args.policy.resolve()),
+        "policy_kind": policy.kind, "policy_sha256": policy.sha256, "policy_source": dict(policy.info.source),
+        "seed": args.seed, "sim_ids": sim_ids, "requested_episodes": args.episodes, "reason": reason,
         "wall_s": round(time.monotonic() - start, 3), **({"failed": failure} if failure else {}),
     }  # fmt: skip
     (out / EVAL_NAME).write_text(json.dumps(document, indent=2, default=str, allow_nan=True) + "\n")
     if reason != "finished":
         detail = f" ({failure['child']} exited {failure['exit_code']}: {failure['error']})" if failure else ""
         print(f"evaluate.py: {reason}{detail} after {summary['episodes']} episode(s); see {out}", file=sys.stderr)
-        return EXIT_CONFIG_ERROR if failure.get("exit_code") == EXIT_CONFIG_ERROR else 1
+        return ExitCode.CONFIG_ERROR if failure.get("exit_code") == ExitCode.CONFIG_ERROR else 1
     low, high = summary["success_rate_95"]
     print(f"success rate {summary['success_rate']:.3f} (95 % interval {low:.3f}-{high:.3f}) over "
           f"{summary['episodes']} episodes, mean return {summary['mean_return']:.2f}, mean episode length "
           f"{summary['mean_episode_length']:.1f}; wrote {out / EVAL_NAME}")  # fmt: skip
     if args.render is not None:
-        print(render(policy, env_id, args.render, args.render_episodes, args.seed * 1000), file=sys.stderr)
+        print(render(policy, str(ref), args.render, args.render_episodes, args.seed * 1000), file=sys.stderr)
     return 0
 
 

@@ -7,11 +7,14 @@ folded in::
     ĝ = clip((desired_goal - μ_g) / σ_g, -c, c)     in float64, then cast to float32
     action = tanh(W_L relu(… relu(W_1 [ô, ĝ] + b_1)) + b_L)        float32, [B, action] in [-1, 1]
 
+(each ``relu(z)`` is ``relu(LN(z))`` for a ``network.layer_norm`` actor: ONNX LayerNormalization)
+
 with a dynamic batch dimension. After writing, the file is run by onnxruntime on a batch of inputs
 and compared with the numpy policy (:class:`~pher_learner_node.policy.core.NumpyActor`); an export
 that differs by more than ``VERIFY_ATOL`` is refused. Both files are written atomically. The
-sidecar (:class:`~pher_learner_node.policy.file.PolicyInfo`) records the env id, contract version,
-sizes, action bounds, clip, network and the training run (checkpoint SHA-256, mode, seed, epoch).
+sidecar (:class:`~pher_learner_node.policy.file.PolicyInfo`) records the env id and its module
+(``train.env_module``, so ``scripts/evaluate.py`` needs no ``--env-module``), contract version, sizes, action
+bounds, clip, network (``layer_norm`` included) and the training run (checkpoint SHA-256, mode, seed, epoch).
 """
 
 from __future__ import annotations
@@ -22,7 +25,7 @@ import os
 import sys
 import tempfile
 import warnings
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -32,10 +35,6 @@ from torch import nn
 
 from pher_learner_node.agent.networks import Actor
 from pher_learner_node.agent.policy import ActorPolicy
-from pher_learner_node.checkpoint import CheckpointError, load_checkpoint
-from pher_learner_node.config import ConfigError, LearnerConfig
-from pher_learner_node.episode import EpisodeDims
-from pher_learner_node.params import unflatten
 from pher_learner_node.policy.file import (
     INPUT_NAMES,
     OUTPUT_NAME,
@@ -43,69 +42,15 @@ from pher_learner_node.policy.file import (
     PolicyFileError,
     PolicyInfo,
     load_policy_file,
+    policy_from_checkpoint,
     sha256_of,
     sidecar_path,
 )
+from pher_msgs_py.exit_codes import ExitCode
 
 VERIFY_ATOL = 1e-5
 """Largest |onnxruntime - numpy| accepted when verifying an export (float32 rounding of a 3-layer MLP)."""
 OPSET = 18
-EXIT_CONFIG_ERROR = 2
-
-
-def policy_from_checkpoint(path: Path) -> tuple[ActorPolicy, PolicyInfo]:
-    """The actor and normalizer statistics of a train_local or learner-node checkpoint (``weights_only``)."""
-    try:
-        payload = load_checkpoint(path)
-        config = unflatten(LearnerConfig, payload["config"])
-        agent = payload["core"]["agent"]
-        actor_state: Mapping[str, torch.Tensor] = agent["actor"]
-        statistics = {
-            f"{name}.{key}": np.asarray(agent[name][key], dtype=np.float64)
-            for name in ("observation_normalizer", "goal_normalizer")
-            for key in ("mean", "std")
-        }
-    except CheckpointError as error:
-        text = str(error).splitlines()[0]
-        if "Weights only load failed" in text:  # torch's multi-line explanation: it holds more than tensors
-            text = (
-                text[: text.index("Weights only load failed")] + "it holds objects other than tensors (never unpickled)"
-            )
-        raise PolicyFileError(text) from None
-    except (KeyError, TypeError, ConfigError) as error:
-        raise PolicyFileError(f"{path}: not a training checkpoint of this stack ({error!r})") from None
-    dims = EpisodeDims(
-        statistics["observation_normalizer.mean"].shape[0],
-        statistics["goal_normalizer.mean"].shape[0],
-        int(actor_state[f"net.{2 * config.network.hidden_layers}.weight"].shape[0]),
-    )
-    policy = ActorPolicy(config.network, dims, config.exploration, config.ddpg.observation_clip)
-    tensors = {f"actor.{k}": v.detach().numpy().astype(np.float32) for k, v in actor_state.items()}
-    try:
-        policy.load_tensors({**tensors, **statistics})
-    except ValueError as error:
-        raise PolicyFileError(f"{path}: {error}") from None
-    progress = payload.get("trainer") or payload.get("loop") or {}
-    info = PolicyInfo(
-        env_id=config.train.env_id,
-        observation_size=dims.observation,
-        goal_size=dims.goal,
-        action_size=dims.action,
-        action_low=(-1.0,) * dims.action,
-        action_high=(1.0,) * dims.action,
-        observation_clip=float(config.ddpg.observation_clip),
-        hidden_layers=config.network.hidden_layers,
-        hidden_size=config.network.hidden_size,
-        source={
-            "checkpoint": str(path.resolve()),
-            "checkpoint_sha256": sha256_of(path),
-            "replay_mode": config.replay.mode.value,
-            "seed": config.train.seed,
-            "epoch": int(progress.get("epoch", 0)),
-            "env_steps": int(progress.get("env_steps", 0)),
-        },
-    )
-    return policy, info
 
 
 class ExportedPolicy(nn.Module):
@@ -140,7 +85,8 @@ def _network_of(policy: ActorPolicy) -> Any:
     from pher_learner_node.config import NetworkConfig
 
     linear = [m for m in policy.actor.net if isinstance(m, nn.Linear)]
-    return NetworkConfig(hidden_size=linear[0].out_features, hidden_layers=len(linear) - 1)
+    layer_norm = any(isinstance(m, nn.LayerNorm) for m in policy.actor.net)
+    return NetworkConfig(hidden_size=linear[0].out_features, hidden_layers=len(linear) - 1, layer_norm=layer_norm)
 
 
 def export_onnx(policy: ActorPolicy, out: Path) -> None:
@@ -189,7 +135,7 @@ def export_checkpoint(checkpoint: Path, out: Path) -> tuple[LoadedPolicy, float]
     """Checkpoint → ``out`` (.onnx) + ``out.json``, verified; returns the loaded export and its max error."""
     if out.suffix != ".onnx":
         raise PolicyFileError(f"--out {out} must end in .onnx")
-    policy, info = policy_from_checkpoint(checkpoint)
+    policy, info, _config = policy_from_checkpoint(checkpoint)
     export_onnx(policy, out)
     info = PolicyInfo(**{**info.__dict__, "onnx_sha256": sha256_of(out)})
     info.write_sidecar(sidecar_path(out))
@@ -218,14 +164,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         exported, error = export_checkpoint(args.checkpoint, args.out)
     except (FrontDoorError, PolicyFileError) as problem:
         print(f"pher-export: error: {problem}", file=sys.stderr)
-        return EXIT_CONFIG_ERROR
+        return ExitCode.CONFIG_ERROR
     except ImportError as missing:
         print(f"pher-export: error: {missing.name} is not installed: pip install 'pher-stack[export]'", file=sys.stderr)
-        return EXIT_CONFIG_ERROR
+        return ExitCode.CONFIG_ERROR
     info = exported.info
-    print(f"pher-export: wrote {args.out} and {sidecar_path(args.out)} ({info.env_id}, obs {info.observation_size} "
+    print(f"pher-export: wrote {args.out} and {sidecar_path(args.out)} ({info.env_ref}, obs {info.observation_size} "
           f"+ goal {info.goal_size} → action {info.action_size}; onnxruntime vs numpy max error {error:.2g})")  # fmt: skip
-    return 0
+    return ExitCode.OK
 
 
 if __name__ == "__main__":

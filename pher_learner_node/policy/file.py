@@ -7,10 +7,14 @@ EVAL mode does, ``a = π(clip((o - μ_o)/σ_o, -c, c), clip((g - μ_g)/σ_g, -c,
   onnxruntime. Inputs ``observation`` ``[B, obs]`` and ``desired_goal`` ``[B, goal]`` in float64 (the
   contract's type; normalized in float64 like the numpy path, then cast to float32), output ``action``
   ``[B, action]`` float32 in [-1, 1]. Next to it, ``<name>.json`` (the *sidecar*, :class:`PolicyInfo`):
-  env id, contract version, segment sizes, action names and bounds, normalizer clip, network, the
-  training run it came from, and the ONNX file's SHA-256 (checked on load);
+  env id and the module that registers it (``train.env_module``), contract version, segment sizes, action
+  names and bounds, normalizer clip, network (``layer_norm`` included), the training run it came from, and the
+  ONNX file's SHA-256 (checked on load). A sidecar written before ``env_module`` and ``layer_norm`` were
+  recorded loads with ``""`` and ``False``, the values such runs had;
 - a **checkpoint** (``checkpoint.pt`` of train_local or the learner node), read with
-  ``torch.load(weights_only=True)`` and run in numpy (:class:`~pher_learner_node.policy.core.NumpyActor`).
+  ``torch.load(weights_only=True)`` and run in numpy (:class:`~pher_learner_node.policy.numpy_actor.NumpyActor`).
+  :func:`policy_from_checkpoint` is the one checkpoint → actor loader: export, evaluate, render and the
+  standalone policy node all read checkpoints through it.
 
 Nothing is ever unpickled. :meth:`PolicyInfo.check_spec` compares a file with a sim's spec (env id,
 contract version, sizes, action bounds) and raises :class:`PolicyFileError` naming the first mismatch.
@@ -24,13 +28,17 @@ import os
 from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import numpy.typing as npt
 
 from pher_msgs_py import EnvSpec
 from pher_msgs_py.topics import CONTRACT_VERSION
+
+if TYPE_CHECKING:
+    from pher_learner_node.agent.policy import ActorPolicy
+    from pher_learner_node.config import LearnerConfig
 
 FloatArray = npt.NDArray[np.float64]
 ActorFunction = Callable[[FloatArray, FloatArray], npt.NDArray[np.float32]]
@@ -39,6 +47,8 @@ SIDECAR_FORMAT = "pher_policy"
 SIDECAR_VERSION = 1
 INPUT_NAMES = ("observation", "desired_goal")
 OUTPUT_NAME = "action"
+OPTIONAL_FIELDS = ("source", "onnx_sha256", "action_names", "env_module", "layer_norm")
+"""Sidecar fields that may be absent (older sidecars): they load with their defaults."""
 
 
 class PolicyFileError(ValueError):
@@ -76,6 +86,10 @@ class PolicyInfo:
     source: Mapping[str, Any] = field(default_factory=dict)
     """The training run: checkpoint path and SHA-256, replay mode, seed, epoch, env steps."""
     onnx_sha256: str = ""
+    env_module: str = ""
+    """The module imported before the env is made (the training run's ``train.env_module``; ``""``: none)."""
+    layer_norm: bool = False
+    """The training run's ``network.layer_norm`` (a LayerNorm after each hidden linear layer)."""
 
     def __post_init__(self) -> None:
         for name in ("observation_size", "goal_size", "action_size", "hidden_layers", "hidden_size"):
@@ -86,6 +100,15 @@ class PolicyInfo:
             raise PolicyFileError(f"policy action bounds must have {self.action_size} values each")
         if not (np.isfinite(self.observation_clip) and self.observation_clip > 0):
             raise PolicyFileError(f"policy observation_clip must be > 0, got {self.observation_clip}")
+        if not isinstance(self.env_module, str):
+            raise PolicyFileError(f"policy env_module must be a str, got {self.env_module!r}")
+        if not isinstance(self.layer_norm, bool):
+            raise PolicyFileError(f"policy layer_norm must be a bool, got {self.layer_norm!r}")
+
+    @property
+    def env_ref(self) -> str:
+        """``MODULE:ID`` (or the bare id without a module), the form every env-id option takes."""
+        return f"{self.env_module}:{self.env_id}" if self.env_module else self.env_id
 
     def check_spec(self, spec: EnvSpec) -> None:
         """Raise :class:`PolicyFileError` naming the first difference between this policy and ``spec``."""
@@ -123,7 +146,7 @@ class PolicyInfo:
             )
         names = {f for f in cls.__dataclass_fields__}
         values = {k: v for k, v in document.items() if k not in ("format", "format_version")}
-        missing = sorted(n for n in names if n not in values and n not in ("source", "onnx_sha256", "action_names"))
+        missing = sorted(n for n in names if n not in values and n not in OPTIONAL_FIELDS)
         unknown = sorted(set(values) - names)
         if missing or unknown:
             raise PolicyFileError(f"{where}: missing fields {missing}, unknown fields {unknown}")
@@ -152,6 +175,13 @@ class LoadedPolicy:
     sha256: str
     kind: str
     """``onnx`` or ``checkpoint``."""
+    config: LearnerConfig | None = None
+    """The training run's config (a checkpoint's; ``None`` for an ONNX file)."""
+
+    @property
+    def epoch(self) -> int:
+        """Epochs the training run had finished when the file was written (from :attr:`PolicyInfo.source`)."""
+        return int(self.info.source.get("epoch", 0))
 
 
 class OnnxActor:
@@ -203,8 +233,78 @@ def load_policy_file(path: str | Path) -> LoadedPolicy:
                 f"{source}: SHA-256 {digest[:12]}… differs from its sidecar's {info.onnx_sha256[:12]}…"
             )
         return LoadedPolicy(source, info, OnnxActor(source, info), digest, "onnx")
-    from pher_learner_node.policy.export import policy_from_checkpoint
     from pher_learner_node.policy.numpy_actor import NumpyActor
 
-    policy, info = policy_from_checkpoint(source)
-    return LoadedPolicy(source, info, NumpyActor.from_policy(policy), sha256_of(source), "checkpoint")
+    policy, info, config = policy_from_checkpoint(source)
+    return LoadedPolicy(source, info, NumpyActor.from_policy(policy), sha256_of(source), "checkpoint", config)
+
+
+def policy_from_checkpoint(path: Path) -> tuple[ActorPolicy, PolicyInfo, LearnerConfig]:
+    """The actor (with its normalizer statistics), its :class:`PolicyInfo` and the training config of a
+    train_local or learner-node checkpoint, read with ``torch.load(weights_only=True)``.
+
+    The sizes come from the checkpoint's own tensors (no env is built). The config is read with
+    :func:`~pher_learner_node.params.unflatten_recorded`, so a checkpoint written before a config field existed
+    loads with the value such runs had. Any problem is a :class:`PolicyFileError` of one line.
+    """
+    from pher_learner_node.agent.actor_tensors import actor_layer_names
+    from pher_learner_node.agent.policy import ActorPolicy
+    from pher_learner_node.checkpoint import CheckpointError, load_checkpoint
+    from pher_learner_node.config import ConfigError, LearnerConfig
+    from pher_learner_node.episode import EpisodeDims
+    from pher_learner_node.params import ParameterError, unflatten_recorded
+
+    try:
+        payload = load_checkpoint(path)
+        config = unflatten_recorded(LearnerConfig, payload["config"])
+        agent = payload["core"]["agent"]
+        actor_state: Mapping[str, Any] = agent["actor"]
+        statistics = {
+            f"{name}.{key}": np.asarray(agent[name][key], dtype=np.float64)
+            for name in ("observation_normalizer", "goal_normalizer")
+            for key in ("mean", "std")
+        }
+    except CheckpointError as error:
+        text = str(error).splitlines()[0]
+        if "Weights only load failed" in text:  # torch's multi-line explanation: it holds more than tensors
+            text = (
+                text[: text.index("Weights only load failed")] + "it holds objects other than tensors (never unpickled)"
+            )
+        raise PolicyFileError(text) from None
+    except (KeyError, TypeError, AttributeError, ConfigError, ParameterError) as error:
+        raise PolicyFileError(f"{path}: not a training checkpoint of this stack ({error!r})") from None
+    output_layer = actor_layer_names(config.network.hidden_layers, config.network.layer_norm)[-1].removeprefix("actor.")
+    dims = EpisodeDims(
+        statistics["observation_normalizer.mean"].shape[0],
+        statistics["goal_normalizer.mean"].shape[0],
+        int(actor_state[f"{output_layer}.weight"].shape[0]),
+    )
+    policy = ActorPolicy(config.network, dims, config.exploration, config.ddpg.observation_clip)
+    tensors = {f"actor.{k}": v.detach().numpy().astype(np.float32) for k, v in actor_state.items()}
+    try:
+        policy.load_tensors({**tensors, **statistics})
+    except ValueError as error:
+        raise PolicyFileError(f"{path}: {error}") from None
+    progress = payload.get("trainer") or payload.get("loop") or {}
+    info = PolicyInfo(
+        env_id=config.train.env_id,
+        observation_size=dims.observation,
+        goal_size=dims.goal,
+        action_size=dims.action,
+        action_low=(-1.0,) * dims.action,
+        action_high=(1.0,) * dims.action,
+        observation_clip=float(config.ddpg.observation_clip),
+        hidden_layers=config.network.hidden_layers,
+        hidden_size=config.network.hidden_size,
+        env_module=config.train.env_module,
+        layer_norm=config.network.layer_norm,
+        source={
+            "checkpoint": str(path.resolve()),
+            "checkpoint_sha256": sha256_of(path),
+            "replay_mode": config.replay.mode.value,
+            "seed": config.train.seed,
+            "epoch": int(progress.get("epoch", 0)),
+            "env_steps": int(progress.get("env_steps", 0)),
+        },
+    )
+    return policy, info, config

@@ -51,7 +51,7 @@ from typing import Any
 
 import rclpy
 from rclpy.event_handler import SubscriptionEventCallbacks
-from rclpy.executors import Executor, ExternalShutdownException
+from rclpy.executors import Executor
 from rclpy.node import Node
 from rclpy.publisher import Publisher
 from rclpy.signals import SignalHandlerOptions
@@ -59,7 +59,6 @@ from rclpy.utilities import ok, try_shutdown
 from std_msgs.msg import Float64MultiArray, String, UInt8MultiArray
 
 from pher_learner_node.config import DDPGConfig, LearnerConfig, MatmulPrecision
-from pher_learner_node.front_door import EXIT_CONFIG_ERROR
 from pher_learner_node.node_support import (
     NODE_CONFIG_ERRORS,
     declare_learner_config,
@@ -70,26 +69,22 @@ from pher_learner_node.node_support import (
 from pher_learner_node.policy.blas_threads import limit_blas_threads
 from pher_learner_node.policy.core import PolicyCore, PolicyMode, RejectReason
 from pher_learner_node.policy.file import LoadedPolicy, PolicyFileError, load_policy_file
+from pher_learner_node.sim_discovery import SimDiscovery
 from pher_learner_node.stack.roles import run_prefix
-from pher_learner_node.step_codec import BatchCodec
 from pher_msgs_py import ContractError, EnvSpec
+from pher_msgs_py.exit_codes import ExitCode
+from pher_msgs_py.node_lifecycle import run_node
 from pher_msgs_py.parameters import int_parameter, positive_float_parameter, sim_id_list
+from pher_msgs_py.qos_profiles import COMMAND_QOS, LATCHED_QOS, LEARNER_STATS_QOS, STATS_QOS, STEP_QOS
 from pher_msgs_py.ros_env import ensure_ros_isolation
+from pher_msgs_py.ros_messages import to_msg
 from pher_msgs_py.stack_key import load_stack_key
-from pher_msgs_py.teardown import arm_teardown_watchdog
 from pher_msgs_py.topics import (
-    COMMAND_QOS,
-    LATCHED_QOS,
-    LEARNER_STATS_QOS,
     LEARNER_STATS_TOPIC,
     POLICY_STATS_TOPIC,
     POLICY_WEIGHTS_TOPIC,
-    STATS_QOS,
-    STEP_QOS,
     command_batch_topic,
     command_topic,
-    sim_id_from_topic,
-    spec_topic,
     step_batch_topic,
     step_topic,
 )
@@ -110,13 +105,14 @@ class PolicyNode(Node):
         self.config = declare_learner_config(self, ACTING_DEFAULTS)
         self.sim_ids = sim_id_list(self, "sim_ids")
         self.eval_sim_ids = sim_id_list(self, "eval_sim_ids")
-        self.sim_prefix = run_prefix(run_id_parameter(self))
+        run_id = run_id_parameter(self)
+        self.sim_prefix = run_prefix(run_id)
         seed = int_parameter(self, "seed", 0, minimum=0)
         backlog = int_parameter(self, "max_backlog_episodes", 0, minimum=0)
         stats_period = positive_float_parameter(self, "stats_period_s", 1.0)
         policy_file = str(self.declare_parameter("policy_file", "").value)
         wait_for_learner = bool(self.declare_parameter("wait_for_learner", True).value)  # rclpy checks the type
-        self.core = PolicyCore(self.config, seed, backlog, load_stack_key())
+        self.core = PolicyCore(self.config, seed, backlog, load_stack_key(), run_id)
         self.standalone: LoadedPolicy | None = None
         self.fatal_error: str | None = None
         """A config error found while running (a listed sim that does not match the policy file)."""
@@ -124,10 +120,8 @@ class PolicyNode(Node):
             self.standalone = load_policy_file(policy_file)
             self.core.serve_fixed(self.standalone.actor)
         self.command_publishers: dict[str, Publisher] = {}
-        self._spec_subscriptions: dict[str, object] = {}
         self._step_subscriptions: dict[str, Any] = {}
         """Per-sim step subscriptions, and one per batch (keyed by the batch id)."""
-        self.batches: dict[str, BatchCodec] = {}
         self.batch_of: dict[str, str] = {}
         """Batched sims → their batch id."""
         self.batch_publishers: dict[str, Publisher] = {}
@@ -145,12 +139,13 @@ class PolicyNode(Node):
                 event_callbacks=SubscriptionEventCallbacks(liveliness=self._on_learner_liveliness),
             )  # fmt: skip
         self.create_timer(stats_period, self._publish_stats)
+        self.sims = SimDiscovery(self, self._on_spec, self.sim_prefix)
+        self.batches = self.sims.batches
         self.discover = not self.sim_ids
-        for sim_id in [*self.sim_ids, *self.eval_sim_ids]:
-            self._watch(sim_id)
+        self.sims.watch_all([*self.sim_ids, *self.eval_sim_ids])
         if self.discover:
-            self.create_timer(1.0, self._discover)
-            self._discover()
+            self.sims.start_discovering()
+            self.sims.discover()
         if self.standalone is not None:
             info = self.standalone.info
             self.log.info(
@@ -161,19 +156,6 @@ class PolicyNode(Node):
             self.log.info(f"serving {self.sim_ids or 'discovered sims'} (train) and {self.eval_sim_ids} (eval)")
 
     # -- sims ------------------------------------------------------------------------------------
-    def _discover(self) -> None:
-        for topic, _types in self.get_topic_names_and_types():
-            sim_id = sim_id_from_topic(topic)
-            if sim_id is not None and topic.endswith("/spec") and sim_id.startswith(self.sim_prefix):
-                self._watch(sim_id)
-
-    def _watch(self, sim_id: str) -> None:
-        if sim_id in self._spec_subscriptions:
-            return
-        self._spec_subscriptions[sim_id] = self.create_subscription(
-            String, spec_topic(sim_id), functools.partial(self._on_spec, sim_id), LATCHED_QOS
-        )
-
     def _on_spec(self, sim_id: str, message: String) -> None:
         if sim_id in self._step_subscriptions or sim_id in self.batch_of:
             return  # a respawned sim re-announces the same spec
@@ -204,18 +186,17 @@ class PolicyNode(Node):
             self._on_weights(self._last_weights)
 
     def _join_batch(self, spec: EnvSpec) -> None:
-        batch_id = spec.batch
-        if batch_id not in self.batches:
-            self.batches[batch_id] = BatchCodec(batch_id)
-            self.batch_publishers[batch_id] = self.create_publisher(
-                Float64MultiArray, command_batch_topic(batch_id), COMMAND_QOS
-            )
-            self._step_subscriptions[batch_id] = self.create_subscription(
-                Float64MultiArray, step_batch_topic(batch_id), functools.partial(self._on_step_batch, batch_id),
-                STEP_QOS, raw=True,
-            )  # fmt: skip
-        self.batches[batch_id].add(spec)
-        self.batch_of[spec.sim_id] = batch_id
+        self.sims.join_batch(spec, self._serve_batch)
+        self.batch_of[spec.sim_id] = spec.batch
+
+    def _serve_batch(self, batch_id: str) -> None:
+        self.batch_publishers[batch_id] = self.create_publisher(
+            Float64MultiArray, command_batch_topic(batch_id), COMMAND_QOS
+        )
+        self._step_subscriptions[batch_id] = self.create_subscription(
+            Float64MultiArray, step_batch_topic(batch_id), functools.partial(self._on_step_batch, batch_id),
+            STEP_QOS, raw=True,
+        )  # fmt: skip
 
     def _on_learner_liveliness(self, info: Any) -> None:
         """The learner's stats writer is alive (its lease, ``LEARNER_LIVELINESS_S``) or not."""
@@ -298,12 +279,19 @@ class PolicyNode(Node):
         if self.core.manifest is None:
             return
         round_before, done_before = self.core.eval_round, self.core.training_done
+        stale_before = self.core.counters.rejected[RejectReason.STALE_WEIGHTS]
         loaded = self.core.on_weights(message, time.perf_counter())
         if self.core.eval_round != round_before:
             self.log.info(f"evaluation round {self.core.eval_round}: {self.core.eval_remaining} episode(s)")
         if self.core.training_done and not done_before:
             self.log.info("the learner is done training: no new training episodes")
-        if not loaded:
+        if not loaded and stale_before == 0 and self.core.counters.rejected[RejectReason.STALE_WEIGHTS] == 1:
+            self.log.warning(  # once: later ones are only counted (weights_rejected, stale_weights)
+                f"refused a validly signed weights payload that is not newer than the loaded version "
+                f"{self.core.counters.weights_version} (replayed or late); every such payload is counted in "
+                "weights_rejected, and this is logged once"
+            )
+        elif not loaded:
             self.log.warning(
                 f"rejected a weights payload (rejected so far: {self.core.counters.weights_rejected}); "
                 f"keeping weights version {self.core.counters.weights_version}",
@@ -311,7 +299,7 @@ class PolicyNode(Node):
             )
 
     def _publish_stats(self) -> None:
-        self.stats_publisher.publish(self.core.stats().to_msg())
+        self.stats_publisher.publish(to_msg(self.core.stats()))
 
     def _take_waiting_steps(self) -> None:
         """Take the step records other sims have already delivered (one non-blocking take each).
@@ -347,30 +335,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     limit_blas_threads(1)  # the actor's few-row products: OpenBLAS's threads only cost (blas_threads.py)
     stop = stop_on_signals()
     rclpy.init(args=list(argv) if argv is not None else sys.argv, signal_handler_options=SignalHandlerOptions.NO)
-    node = None
-    code = 1  # the interpreter's status for an exception escaping from here
-    try:
-        try:
-            node = PolicyNode()
-        except (PolicyFileError, *NODE_CONFIG_ERRORS) as error:
-            print(f"pher_policy_node: error: {error}", file=sys.stderr)
-            code = EXIT_CONFIG_ERROR
-            return code
+
+    def run(node: PolicyNode) -> int:
         executor = make_executor()
         executor.add_node(node)
         node.spin(executor, stop)
-        code = 0
         if node.fatal_error is not None:
             print(f"pher_policy_node: error: {node.fatal_error}", file=sys.stderr)
-            code = EXIT_CONFIG_ERROR
-    except (KeyboardInterrupt, ExternalShutdownException):
-        code = 0
-    finally:
-        arm_teardown_watchdog(code)  # nothing to save: only the ROS teardown is left, and it must not hang
-        if node is not None:
-            node.destroy_node()  # type: ignore[no-untyped-call]
-        try_shutdown()
-    return code
+            return ExitCode.CONFIG_ERROR
+        return ExitCode.OK
+
+    # nothing to save at the end: only the ROS teardown is left
+    return run_node(
+        "pher_policy_node", PolicyNode, run, config_errors=(PolicyFileError, *NODE_CONFIG_ERRORS),
+        destroy=PolicyNode.destroy_node, shutdown=try_shutdown,
+    )  # fmt: skip
 
 
 if __name__ == "__main__":

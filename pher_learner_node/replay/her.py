@@ -1,4 +1,4 @@
-"""Hindsight relabelling, *future* strategy, as pure functions (OpenAI baselines' her_sampler).
+"""Hindsight relabelling, *future* and *actual* goals, as pure functions (OpenAI baselines' her_sampler).
 
 For a sampled transition (episode e, step t) with ``relabel = True`` the goal becomes the goal
 achieved at a later step of the same episode,
@@ -10,6 +10,11 @@ and every reward (relabelled or not) is recomputed by the environment's own vect
 ``r = compute_reward(achieved_goal[e, t+1], g, info)`` — never reimplemented here. The fraction of
 relabelled samples is ``future_p = 1 - 1/(1+k)``; the caller draws the mask, and may give t'
 itself (``goal_time``: pher_weighted_pairs draws (t, t') pairs from a priority tree).
+
+With ``replay.relabel = future_actual`` some relabelled rows are *actual* rows instead: their goal is
+the desired goal of another stored episode, ``g' = desired_goal[e', 0]`` with
+``e' = (e + 1 + floor(U (n - 1))) mod n ~ U({0..n-1} ∖ {e})`` over the n stored episode slots
+(:func:`other_episodes`); the caller draws which rows (``goal_episode``).
 """
 
 from __future__ import annotations
@@ -45,10 +50,14 @@ class TransitionBatch:
     transition_id: IntArray
     """Flat buffer id ``episode T + time`` of each sample (for priority updates)."""
     relabelled: BoolArray
-    """True where the goal was replaced by a future achieved goal."""
+    """True on the hindsight rows: the goal was replaced by a future achieved goal (or, an actual
+    row, by another episode's desired goal)."""
     goal_time: IntArray | None = None
     """Step t' of the achieved goal ``achieved_goal[e, t']`` that replaced the goal of each
-    relabelled row (-1 on the other rows); None where the batch was not built by :func:`make_batch`."""
+    future-relabelled row (-1 on the other rows); None where the batch was not built by :func:`make_batch`."""
+    goal_episode: IntArray | None = None
+    """Episode slot e' whose desired goal ``desired_goal[e', 0]`` replaced the goal of each actual row
+    (-1 on the other rows); None where no row is an actual row by construction (relabel future)."""
 
     @property
     def size(self) -> int:
@@ -59,6 +68,15 @@ def future_time(time: IntArray, steps: int, rng: np.random.Generator) -> IntArra
     """``t' ~ U{t+1, ..., T}`` for each t (index into the T+1 achieved goals)."""
     offset = (rng.random(time.shape) * (steps - time)).astype(np.int64)
     return np.asarray(time + 1 + offset, dtype=np.int64)
+
+
+def other_episodes(episode: IntArray, stored: int, rng: np.random.Generator) -> IntArray:
+    """``e' ~ U({0..stored-1} ∖ {e})`` for each e: ``(e + 1 + floor(U (stored - 1))) mod stored``
+    (needs ``stored >= 2``)."""
+    if stored < 2:
+        raise ValueError(f"other episodes need at least 2 stored episodes, got {stored}")
+    offset = (rng.random(episode.shape) * (stored - 1)).astype(np.int64)
+    return np.asarray((episode + 1 + offset) % stored, dtype=np.int64)
 
 
 def relabel_goals(
@@ -126,13 +144,16 @@ def make_batch(
     rng: np.random.Generator,
     compute_reward: ComputeReward,
     goal_time: IntArray | None = None,
+    goal_episode: IntArray | None = None,
 ) -> TransitionBatch:
     """Gather transitions ``(episode, time)`` from the buffer's records, relabel, recompute rewards.
 
-    The relabelled rows' goal steps t' are drawn (``t' ~ U{t+1..T}``) unless ``goal_time`` gives
-    them (then ``relabel`` must be exactly ``goal_time >= 0``). Each transition's two records
-    (steps t and t+1) come from one gather (:meth:`EpisodeBuffer.transition_rows`), a relabelled
-    row's goal from one more; every field of the batch is a C-contiguous array of its own.
+    ``goal_episode`` (-1 or an episode slot e' per row) marks the actual rows, a subset of
+    ``relabel``: they get ``desired_goal[e', 0]``. The other relabelled rows (the future rows) get
+    their goal steps t' drawn (``t' ~ U{t+1..T}``) unless ``goal_time`` gives them (then the future
+    rows must be exactly ``goal_time >= 0``). Each transition's two records (steps t and t+1) come
+    from one gather (:meth:`EpisodeBuffer.transition_rows`), a relabelled row's goal from one more;
+    every field of the batch is a C-contiguous array of its own.
     """
     steps = buffer.steps
     if episode.shape != time.shape or relabel.shape != time.shape or weight.shape != time.shape:
@@ -141,10 +162,18 @@ def make_batch(
         raise IndexError(f"time index out of [0, {steps})")
     if episode.size and (episode.min() < 0 or episode.max() >= buffer.capacity_episodes):
         raise IndexError(f"episode index out of [0, {buffer.capacity_episodes})")
+    future = relabel
+    if goal_episode is not None:
+        actual = goal_episode >= 0
+        if goal_episode.shape != time.shape or np.any(actual & ~relabel):
+            raise ValueError("goal_episode must have the batch's shape and be >= 0 only on relabelled rows")
+        if np.any(goal_episode >= buffer.size):
+            raise IndexError(f"goal_episode out of the {buffer.size} stored episodes")
+        future = relabel & ~actual
     if goal_time is None:
-        goal_time = draw_goal_time(time, relabel, steps, rng)
-    elif goal_time.shape != time.shape or not np.array_equal(goal_time >= 0, relabel):
-        raise ValueError("goal_time must have the batch's shape and be >= 0 exactly on the relabelled rows")
+        goal_time = draw_goal_time(time, future, steps, rng)
+    elif goal_time.shape != time.shape or not np.array_equal(goal_time >= 0, future):
+        raise ValueError("goal_time must have the batch's shape and be >= 0 exactly on the future-relabelled rows")
     records = buffer.transition_rows(episode, time)
     current, following = records[:, 0], records[:, 1]
     columns = buffer.columns
@@ -152,6 +181,9 @@ def make_batch(
         np.ascontiguousarray(current[:, columns.desired_goal]), episode, time, goal_time, steps,
         buffer.achieved_goal_rows,
     )  # fmt: skip
+    if goal_episode is not None:
+        rows = np.flatnonzero(goal_episode >= 0)
+        goals[rows] = buffer.desired_goal[goal_episode[rows], 0]
     next_achieved = np.ascontiguousarray(following[:, columns.achieved_goal])
     reward = np.asarray(compute_reward(next_achieved, goals, {}), dtype=np.float32).reshape(-1)
     if reward.shape != time.shape:
@@ -166,4 +198,5 @@ def make_batch(
         transition_id=episode * steps + time,
         relabelled=relabel,
         goal_time=goal_time,
+        goal_episode=goal_episode,
     )

@@ -17,6 +17,12 @@
 * pher_weighted_pairs: the hindsight tree has a leaf per (transition, goal step) pair
   (:mod:`~pher_learner_node.replay.goal_pairs`); hindsight rows are drawn as pairs, their goal is
   the pair's, w = (N (T - t) P_her)^-β; real rows as in pher_weighted; max over the whole batch.
+
+"future_p" above is ``config.hindsight_p``: future_p under ``replay.relabel = future``,
+``future_fraction + actual_fraction`` under future_actual, where each hindsight row is then an
+actual row (another stored episode's desired goal) with probability ``actual_share`` and a future
+row otherwise (:class:`~pher_learner_node.config.RelabelStrategy`). Actual rows are hindsight rows
+in every respect: weights, trees and priority updates as the future rows'.
 """
 
 from __future__ import annotations
@@ -26,11 +32,11 @@ from collections.abc import Mapping
 import numpy as np
 import numpy.typing as npt
 
-from pher_learner_node.config import ReplayConfig, ReplayMode
+from pher_learner_node.config import RelabelStrategy, ReplayConfig, ReplayMode
 from pher_learner_node.episode import Episode, EpisodeDims
 from pher_learner_node.replay.episode_buffer import EpisodeBuffer
 from pher_learner_node.replay.goal_pairs import GoalPairs
-from pher_learner_node.replay.her import ComputeReward, TransitionBatch, make_batch
+from pher_learner_node.replay.her import ComputeReward, TransitionBatch, make_batch, other_episodes
 from pher_learner_node.replay.prioritized import PrioritizedSampler, UniformSampler
 
 IntArray = npt.NDArray[np.int64]
@@ -92,7 +98,7 @@ class Replay:
 
     def _draw(self, batch_size: int, beta: float) -> tuple[IntArray, FloatArray, npt.NDArray[np.bool_]]:
         """(transition ids, IS weights, relabel mask) for the one-tree modes."""
-        rng, future_p = self._rng, self.config.future_p
+        rng, future_p = self._rng, self.config.hindsight_p
         if self.uniform is not None:
             ids, weight = self.uniform.sample(batch_size)
             relabel = rng.random(batch_size) < future_p if self.mode.relabels else np.zeros(batch_size, bool)
@@ -116,7 +122,7 @@ class Replay:
         hindsight rows (module docstring)."""
         assert self.real is not None and self.hindsight is not None
         rng = self._rng
-        n_her = int(rng.binomial(batch_size, self.config.future_p))
+        n_her = int(rng.binomial(batch_size, self.config.hindsight_p))
         n_real = batch_size - n_her
         real_ids = self.real.tree.sample_stratified(n_real, rng) if n_real > 0 else np.zeros(0, np.int64)
         real_raw = np.power(self.real.population * self.real.probability(real_ids), -beta)
@@ -149,7 +155,24 @@ class Replay:
         else:
             ids, weight, relabel = self._draw(batch_size, beta)
         episode, time = self.buffer.split(ids)
-        return make_batch(self.buffer, episode, time, relabel, weight, self._rng, self.compute_reward, goal_time)
+        goal_episode = self._actual_goal_episodes(episode, relabel)
+        return make_batch(
+            self.buffer, episode, time, relabel, weight, self._rng, self.compute_reward, goal_time, goal_episode
+        )
+
+    def _actual_goal_episodes(self, episode: IntArray, relabel: npt.NDArray[np.bool_]) -> IntArray | None:
+        """relabel future_actual: for each hindsight row, with probability ``actual_share``, another
+        stored episode slot e' whose desired goal it gets (-1 on the other rows); None under relabel
+        future (no draw, so its batches are those of before the option). With one episode stored,
+        no row is an actual row."""
+        if self.config.relabel is not RelabelStrategy.FUTURE_ACTUAL:
+            return None
+        goal_episode = np.full(episode.shape, -1, dtype=np.int64)
+        hindsight = np.flatnonzero(relabel)
+        actual = hindsight[self._rng.random(hindsight.size) < self.config.actual_share]
+        if actual.size and self.buffer.size >= 2:
+            goal_episode[actual] = other_episodes(episode[actual], self.buffer.size, self._rng)
+        return goal_episode
 
     def update_priorities(self, batch: TransitionBatch, td_error: npt.ArrayLike) -> None:
         """Feed |δ| back to the tree(s) the rows came from (see module docstring)."""

@@ -36,14 +36,18 @@ from typing import Any
 from pher_learner_node.config import LearnerConfig, seed_of_test_episode
 from pher_learner_node.front_door import check_env_id, check_new_or_empty_dir, check_output_dir
 from pher_learner_node.params import add_arguments, overrides_from_args
+from pher_learner_node.run_folder import PROGRESS_NAME, SUCCESS_PLOT_NAME, SUMMARY_NAME
 from pher_learner_node.stack import roles
 from pher_learner_node.stack.roles import StackRole, sim_base_name
 from pher_learner_node.stack.settings import CONFIG_DIR, SettingsError, StackSettings, resolve
+from pher_learner_node.stack.settings import overlay_path as settings_overlay
 from pher_learner_node.stack.supervisor import ArgvFactory, ChildRole, ChildSpec, Supervisor
+from pher_msgs_py.exit_codes import ExitCode
 from pher_msgs_py.ros_env import DiscoveryMode, discovery_environment, ensure_ros_isolation
 from pher_msgs_py.stack_key import KEY_FILE_VARIABLE, KEY_VARIABLE, StackKeyError, load_stack_key
 
-ALIASES = {"--env": "train.env_id", "--replay": "replay.mode", "--seed": "train.seed", "--epochs": "train.epochs"}
+ALIASES = {"--env": "train.env_id", "--env-module": "train.env_module", "--replay": "replay.mode", "--seed": "train.seed",
+           "--epochs": "train.epochs"}  # fmt: skip
 EPISODE_ID_STRIDE = 1_000_000
 """A respawned sim starts its episode ids at ``respawns · EPISODE_ID_STRIDE`` (never reused)."""
 RECORDER_MODULE = Path(__file__).resolve().parents[2] / "pher_msgs_py" / "tools" / "record.py"
@@ -136,6 +140,7 @@ class Stack:
     def _sim_argv(self, sim_id: str, seed: int, respawns: int) -> list[str]:
         params = {
             "env_id": self.settings.learner_config.train.env_id,
+            **({"env_module": module} if (module := self.settings.learner_config.train.env_module) else {}),
             "sim_id": sim_id,
             "seed": seed + 100 * respawns,
             "first_episode": respawns * EPISODE_ID_STRIDE,
@@ -300,19 +305,23 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         role, run_id, host, variables = distribution(args)
         settings, run_dir = prepare(args)
-        check_env_id(settings.learner_config.train.env_id)  # before any child starts (they would exit 2)
+        train = settings.learner_config.train
+        check_env_id(train.env_id, module=train.env_module)  # before any child starts (they would exit 2)
+        overlay = settings_overlay(args.config_dir, train.env_id)
+        if not args.resume and not overlay.is_file():
+            print(f"run_stack: no task overlay {overlay}: the default learner config applies", file=sys.stderr)
         if args.record is not None:
             check_new_or_empty_dir(args.record, "--record")
         check_output_dir(run_dir)  # last: it creates the run folder
     except (SettingsError, ValueError) as error:  # FrontDoorError is a ValueError
         print(f"run_stack: {error}", file=sys.stderr)
-        return 2
+        return ExitCode.CONFIG_ERROR
     if args.record is not None and not RECORDER_MODULE.is_file():
         print("run_stack: --record is not available yet (pher_msgs_py/tools/record.py is missing)", file=sys.stderr)
-        return 2
+        return ExitCode.CONFIG_ERROR
     if args.record is not None and args.record.exists() and any(args.record.iterdir()):
         print(f"run_stack: --record {args.record} must be a new or empty folder", file=sys.stderr)
-        return 2
+        return ExitCode.CONFIG_ERROR
     run_dir.mkdir(parents=True, exist_ok=True)
     settings.write(run_dir)
     env = {**os.environ, **variables}
@@ -343,12 +352,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     shm = clean_zombies(keep=shm_before, min_age_s=0.0, ignore_own_process=True)
     summary = {**outcome, "run_dir": str(run_dir), "respawns": {n: s.respawns for n, s in supervisor.children.items()}}
     summary["shm_cleaned"] = {"segments": shm.zombie_segments, "ports": shm.zombie_ports, "files": len(shm.removed)}
-    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=str))
-    if not args.no_plot and (run_dir / "progress.csv").is_file():
+    (run_dir / SUMMARY_NAME).write_text(json.dumps(summary, indent=2, default=str))
+    if not args.no_plot and (run_dir / PROGRESS_NAME).is_file():
         try:
             from pher_learner_node.plotting import plot_success
 
-            plot_success([run_dir / "progress.csv"], run_dir / "success.png",
+            plot_success([run_dir / PROGRESS_NAME], run_dir / SUCCESS_PLOT_NAME,
                          f"{config.train.env_id} {config.replay.mode.value} seed {config.train.seed} (ROS stack)")  # fmt: skip
         except (ValueError, OSError) as error:
             print(f"run_stack: no plot: {error}", file=sys.stderr)

@@ -16,33 +16,27 @@ from __future__ import annotations
 
 import contextlib
 import math
-import signal
+import os
 import time
 from collections.abc import Iterator, Mapping
 from typing import Any
 
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import Float64MultiArray
 
 from pher_learner_node.stack.progress import Progress
 from pher_learner_node.stack.settings import StackSettings
-from pher_learner_node.stack.supervisor import EXIT_CONFIG_ERROR, EventKind, Supervisor
+from pher_learner_node.stack.supervisor import EventKind, Supervisor
 from pher_msgs_py import ContractError, LearnerStats, PolicyStats
 from pher_msgs_py.drops import drops_from_status
+from pher_msgs_py.exit_codes import ExitCode
+from pher_msgs_py.qos_profiles import STATS_QOS
 from pher_msgs_py.ros_env import DISCOVERY_VARIABLE, Discovery
 from pher_msgs_py.stats import host_counts_from_msg
-from pher_msgs_py.topics import (
-    DIAGNOSTICS_TOPIC,
-    LEARNER_HOSTS_TOPIC,
-    LEARNER_STATS_TOPIC,
-    POLICY_STATS_TOPIC,
-    STATS_QOS,
-)
+from pher_msgs_py.tools.graph import tool_node
+from pher_msgs_py.topics import DIAGNOSTICS_TOPIC, LEARNER_HOSTS_TOPIC, LEARNER_STATS_TOPIC, POLICY_STATS_TOPIC
 from pher_sim_node.outcomes import ENV_FAILURES_KEY
 
 
@@ -97,31 +91,17 @@ def supervisor_client(
 ) -> Iterator[tuple[Node, SingleThreadedExecutor, list[int]]]:
     """The supervising process's own rclpy node in a private context, for run_stack and evaluate.py.
 
-    Sets the discovery variables (a range, or every variable of the run) before rclpy starts; SIGINT and
-    SIGTERM are appended to the yielded list instead of raising (the caller stops its children cleanly
-    and then returns); on exit the executor, node and context are shut down and the signal handlers restored.
+    Sets the discovery variables (a range, or every variable of the run) before rclpy starts, then runs the
+    tools' node manager (:func:`pher_msgs_py.tools.graph.tool_node`): SIGINT and SIGTERM are appended to the
+    yielded list instead of raising (the caller stops its children cleanly and then returns); on exit the
+    executor, node and context are shut down and the signal handlers restored.
     """
-    import os
-
     if isinstance(discovery, Discovery):
         os.environ[DISCOVERY_VARIABLE] = discovery.value
     else:
         os.environ.update(discovery)
-    received: list[int] = []
-    previous = {sig: signal.signal(sig, lambda s, _f: received.append(s)) for sig in (signal.SIGINT, signal.SIGTERM)}
-    context = Context()
-    rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
-    node = rclpy.create_node(name, context=context)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
-    try:
-        yield node, executor, received
-    finally:
-        executor.shutdown()
-        node.destroy_node()
-        context.try_shutdown()
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+    with tool_node(name, parameter_services=True) as (node, executor, stop):
+        yield node, executor, stop.signals
 
 
 def run_monitor(
@@ -204,7 +184,7 @@ def _monitor(
                               "error": event.error_line}  # fmt: skip
             if failed:
                 reason = "failed"
-                why = ("a config error, never respawned" if failed["exit_code"] == EXIT_CONFIG_ERROR
+                why = ("a config error, never respawned" if failed["exit_code"] == ExitCode.CONFIG_ERROR
                        else f"may not be respawned (respawns {failed['respawns']}/{supervisor.max_respawns})")  # fmt: skip
                 progress.write(
                     f"run_stack: {failed['child']} exited with {failed['exit_code']} ({why}); stopping. "

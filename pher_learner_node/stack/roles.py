@@ -44,14 +44,16 @@ class StackRole(Enum):
 
 
 def sim_base_name(env_id: str) -> str:
-    """``FetchReach-v4`` → ``fetch_reach``; ``HandManipulateBlockRotateZ-v1`` → ``hand_manipulate_block_rotate_z``."""
-    name = env_id.split("-")[0]
+    """``FetchReach-v4`` → ``fetch_reach``; ``HandManipulateBlockRotateZ-v1`` → ``hand_manipulate_block_rotate_z``;
+    ``PointMaze_UMaze-v3`` → ``point_maze_u_maze`` (a ``MODULE:`` prefix is left out; runs of ``_`` become one,
+    as ROS names allow no ``__``)."""
+    name = env_id.rpartition(":")[2].split("-")[0]
     out = []
     for i, char in enumerate(name):
         if char.isupper() and i:
             out.append("_")
         out.append(char.lower() if char.isalnum() else "_")
-    return "".join(out)[:40]
+    return re.sub("_+", "_", "".join(out)).strip("_")[:40]
 
 
 def check_run_id(run_id: str, what: str = "--run-id") -> str:

@@ -137,6 +137,11 @@ class StackSettings:
         return params
 
 
+def overlay_path(config_dir: Path, env_id: str) -> Path:
+    """``<config_dir>/env/<ID>.yaml``, the task overlay of env ``ID`` (a ``MODULE:`` prefix is left out)."""
+    return config_dir / "env" / f"{env_id.rpartition(':')[2]}.yaml"
+
+
 def resolve(
     env_id: str | None,
     learner_overrides: Mapping[str, object],
@@ -155,7 +160,7 @@ def resolve(
             if path.is_file():
                 base_env = read_params_file(path).get(WILDCARD, {}).get("train.env_id", base_env)
     if base_env is not None:
-        files.append(config_dir / "env" / f"{base_env}.yaml")
+        files.append(overlay_path(config_dir, str(base_env)))
     for path in files:
         if not path.is_file():
             continue

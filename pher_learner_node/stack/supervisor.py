@@ -5,7 +5,8 @@ terminal's Ctrl-C reaches only run_stack, which then stops the children in order
 ``<log_dir>/<name>.log`` (appended to across respawns). A child whose spec allows it is respawned
 after an unexpected exit, at most ``max_respawns`` times; its argv is rebuilt with the respawn count,
 so a respawned sim gets fresh episode ids and seeds and a respawned learner resumes from its checkpoint.
-Any other unexpected exit is a failure of the run, and so is an exit with :data:`EXIT_CONFIG_ERROR`
+Any other unexpected exit is a failure of the run, and so is an exit with
+:attr:`~pher_msgs_py.exit_codes.ExitCode.CONFIG_ERROR`
 (2, a bad parameter or input: a respawn would fail the same way), whatever the role; its event carries
 the child's last error line from its log. Each child also asks the kernel for SIGTERM when the
 supervisor dies (``PR_SET_PDEATHSIG``), and a :class:`~pher_learner_node.stack.guardian.Guardian` process
@@ -34,10 +35,9 @@ from enum import Enum
 from pathlib import Path
 
 from pher_learner_node.stack.guardian import ABORT_GRACE_S, Guardian
+from pher_msgs_py.exit_codes import ExitCode
 
 ArgvFactory = Callable[[int], Sequence[str]]
-EXIT_CONFIG_ERROR = 2
-"""A child's exit code for a config error (bad parameter, unsupported env id, bad file): never respawned."""
 
 
 class ChildRole(Enum):
@@ -159,7 +159,7 @@ class Supervisor:
                 continue
             state.exit_codes.append(code)
             _kill_group(process.pid)
-            config_error = code == EXIT_CONFIG_ERROR
+            config_error = code == ExitCode.CONFIG_ERROR
             if state.spec.role.respawnable and state.respawns < self.max_respawns and not config_error:
                 state.respawns += 1
                 self._start(state)

@@ -1,4 +1,8 @@
-"""In-process rollouts: N gymnasium-robotics envs stepped in lockstep with batched actions.
+"""In-process rollouts: N goal envs (any the env factory :mod:`pher_sim_node.envs` serves) stepped in lockstep.
+
+Each env is made by :func:`pher_sim_node.envs.make_env` from an env reference (``ID`` or ``MODULE:ID``, the
+form :attr:`pher_learner_node.config.TrainConfig.env_ref` gives), in this process or an env worker's, and its
+step's success is read through :func:`pher_sim_node.envs.success_of`, as the sim reads it.
 
 All N envs run one episode of ``max_episode_steps`` at the same time; the caller's
 ``act(observation[N, obs], desired_goal[N, goal]) -> action[N, act]`` is called once per step.
@@ -35,6 +39,9 @@ import numpy.typing as npt
 
 from pher_learner_node.episode import Episode, EpisodeDims
 from pher_learner_node.replay.her import ComputeReward
+from pher_learner_node.training.env_workers import EnvWorker
+from pher_sim_node import env_catalog
+from pher_sim_node.envs import make_env, success_of
 
 ActFunction = Callable[[npt.NDArray[np.float64], npt.NDArray[np.float64]], npt.NDArray[Any]]
 _MJ_STATE = mujoco.mjtState.mjSTATE_INTEGRATION
@@ -44,14 +51,6 @@ StepArrays = tuple[npt.NDArray[np.float64], ...]
 reset, plus ``(reward, is_success, failed)`` after a step (``failed`` 1.0 from an env's failed step on)."""
 
 
-def make_env(env_id: str, **kwargs: Any) -> gym.Env[Any, Any]:
-    """``gym.make`` after registering the gymnasium-robotics envs."""
-    import gymnasium_robotics
-
-    gym.register_envs(gymnasium_robotics)
-    return gym.make(env_id, **kwargs)
-
-
 @dataclass(frozen=True)
 class TaskInfo:
     """What the learner needs to know about a task."""
@@ -59,10 +58,12 @@ class TaskInfo:
     dims: EpisodeDims
     max_episode_steps: int
     compute_reward: ComputeReward
+    reward_bounds: tuple[float, float] | None = None
+    """Bounds of every reward (:func:`pher_sim_node.env_catalog.reward_bounds`), for the TD target clip; None: unknown."""
 
 
 def task_info(env: gym.Env[Any, Any]) -> TaskInfo:
-    """Dims, episode length and the env's own vectorized ``compute_reward``."""
+    """Dims, episode length, the env's own vectorized ``compute_reward`` and its reward bounds."""
     space = env.observation_space
     assert isinstance(space, gym.spaces.Dict)
     dims = EpisodeDims(
@@ -73,7 +74,9 @@ def task_info(env: gym.Env[Any, Any]) -> TaskInfo:
     steps = env.spec.max_episode_steps if env.spec is not None else None
     if steps is None:
         raise ValueError("env has no max_episode_steps")
-    return TaskInfo(dims, int(steps), env.unwrapped.compute_reward)  # type: ignore[attr-defined]
+    unwrapped: Any = env.unwrapped
+    bounds = env_catalog.reward_bounds(env.spec.id if env.spec is not None else "", unwrapped, dims.goal)
+    return TaskInfo(dims, int(steps), unwrapped.compute_reward, bounds)
 
 
 def _stack(records: Sequence[Mapping[str, npt.NDArray[Any]]]) -> StepArrays:
@@ -129,7 +132,7 @@ class LocalEnvs:
                 else:
                     self._last[i] = obs
                     reward[i] = r
-                    success[i] = float(info.get("is_success", 0.0))
+                    success[i] = success_of(info)
             failed[i] = float(self.failures[i] is not None)
         return (*_stack(self._last), reward, success, failed)
 
@@ -150,14 +153,17 @@ class LocalEnvs:
         return list(self.failures)
 
     def state(self) -> list[dict[str, object]]:
-        """Per env: RNG state and MuJoCo integration state (call between episodes)."""
+        """Per env: RNG state and MuJoCo integration state (call between episodes). An env without a MuJoCo
+        model has its RNG state alone: its reset must then determine its episode from the RNG."""
         states: list[dict[str, object]] = []
         for env in self.envs:
-            base = env.unwrapped
-            model, data = base.model, base.data  # type: ignore[attr-defined]
-            mj_state = np.zeros(mujoco.mj_stateSize(model, _MJ_STATE))
-            mujoco.mj_getState(model, data, mj_state, _MJ_STATE)
-            states.append({"rng": base.np_random.bit_generator.state, "mujoco": mj_state})
+            base: Any = env.unwrapped
+            state: dict[str, object] = {"rng": base.np_random.bit_generator.state}
+            if env_catalog.has_mujoco_model(base):
+                mj_state = np.zeros(mujoco.mj_stateSize(base.model, _MJ_STATE))
+                mujoco.mj_getState(base.model, base.data, mj_state, _MJ_STATE)
+                state["mujoco"] = mj_state
+            states.append(state)
         return states
 
     def load_state(self, states: Sequence[Mapping[str, Any]], seeded: bool) -> None:
@@ -168,7 +174,8 @@ class LocalEnvs:
             generator = np.random.Generator(np.random.PCG64())
             generator.bit_generator.state = env_state["rng"]
             base.np_random = generator
-            mujoco.mj_setState(base.model, base.data, np.asarray(env_state["mujoco"], np.float64), _MJ_STATE)  # type: ignore[attr-defined]
+            if "mujoco" in env_state:
+                mujoco.mj_setState(base.model, base.data, np.asarray(env_state["mujoco"], np.float64), _MJ_STATE)  # type: ignore[attr-defined]
         self.seeded = seeded
 
     def close(self) -> None:
@@ -213,11 +220,9 @@ class LockstepEnvs:
         """The envs that failed in the last :meth:`run`: ``(seed, why)``; their episodes were left out."""
         self.shares: list[EnvShare] = [self.local]
         if len(shares) > 1:
-            from pher_learner_node.training.env_workers import EnvWorker
-
             try:
                 for share in shares[1:]:
-                    self.shares.append(EnvWorker(env_id, [int(seed) for seed in share]))
+                    self.shares.append(EnvWorker(LocalEnvs, env_id, [int(seed) for seed in share]))
             except BaseException:
                 self.close()
                 raise

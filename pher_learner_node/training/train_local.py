@@ -23,9 +23,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch
-import yaml
 
 from pher_learner_node.agent.policy import ActorPolicy
 from pher_learner_node.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
@@ -41,14 +39,25 @@ from pher_learner_node.params import (
     unflatten,
     unflatten_recorded,
 )
-from pher_learner_node.run_csv import write_csv
+from pher_learner_node.run_folder import (
+    CHECKPOINT_NAME,
+    PROGRESS_NAME,
+    SUCCESS_PLOT_NAME,
+    TRAIN_COLUMNS,
+    epoch_row,
+    write_config,
+    write_progress,
+)
 from pher_learner_node.stack.settings import WILDCARD, SettingsError, read_params_file
 from pher_learner_node.tensorboard_log import TensorBoardLog
-from pher_learner_node.training.rollout import LockstepEnvs, make_env, task_info
+from pher_learner_node.training.rollout import LockstepEnvs, task_info
 from pher_learner_node.training.rollout_worker import RolloutProcess, Rollouts, RolloutSpec, Round
+from pher_msgs_py.exit_codes import ExitCode
+from pher_sim_node.envs import make_env
 
 ALIASES = {
     "--env": "train.env_id",
+    "--env-module": "train.env_module",
     "--replay": "replay.mode",
     "--seed": "train.seed",
     "--epochs": "train.epochs",
@@ -60,11 +69,6 @@ ALIASES = {
     "--batch-size": "ddpg.batch_size",
     "--torch-threads": "train.torch_threads",
 }
-CSV_COLUMNS = (
-    "epoch", "env_steps", "updates", "episodes", "test_success", "train_success", "mean_q",
-    "mean_abs_td", "critic_loss", "actor_loss", "beta", "buffer_transitions", "wall_s",
-)  # fmt: skip
-CHECKPOINT_NAME = "checkpoint.pt"
 
 
 class LocalTrainer:
@@ -76,7 +80,7 @@ class LocalTrainer:
         train = config.train
         torch.set_num_threads(train.torch_threads)
         random.seed(train.seed)
-        spec = RolloutSpec(train.env_id, tuple(train.seed * 1000 + i for i in range(train.num_envs)),
+        spec = RolloutSpec(train.env_ref, tuple(train.seed * 1000 + i for i in range(train.num_envs)),
                            config.network, config.exploration, config.ddpg.observation_clip, (train.seed, 1),
                            train.torch_threads, train.env_processes)  # fmt: skip
         self.rollouts: Rollouts | RolloutProcess
@@ -84,17 +88,18 @@ class LocalTrainer:
         self._reward_env: Any = None
         if train.overlap_updates:
             self.rollouts = RolloutProcess(spec)
-            self._reward_env = make_env(train.env_id)  # compute_reward and dims; the child's envs stay there
+            self._reward_env = make_env(train.env_ref)  # compute_reward and dims; the child's envs stay there
             info = task_info(self._reward_env)
         else:
             self.rollouts = Rollouts(spec)
             info = self.rollouts.info
         self.info = info
         self.test_envs = LockstepEnvs(
-            train.env_id, [seed_of_test_episode(train.seed, i) for i in range(train.test_episodes)],
+            train.env_ref, [seed_of_test_episode(train.seed, i) for i in range(train.test_episodes)],
             train.env_processes,
         ) if train.test_episodes else None  # fmt: skip
-        self.core = LearnerCore(config, info.dims, info.max_episode_steps, info.compute_reward, train.seed)
+        self.core = LearnerCore(config, info.dims, info.max_episode_steps, info.compute_reward, train.seed,
+                                info.reward_bounds)  # fmt: skip
         self.policy = ActorPolicy(config.network, info.dims, config.exploration, config.ddpg.observation_clip)
         """The test episodes' policy (the training rollouts have their own)."""
         self.epoch = 0
@@ -167,21 +172,7 @@ class LocalTrainer:
         self.epoch += 1
         self.wall_s += time.perf_counter() - start
         cycles = train.cycles_per_epoch
-        row = {
-            "epoch": self.epoch,
-            "env_steps": self.env_steps,
-            "updates": self.core.updates,
-            "episodes": self.core.episodes,
-            "test_success": success,
-            "train_success": float(np.mean(train_success)) if train_success else float("nan"),
-            **{
-                name: sums.get(name, float("nan")) / cycles
-                for name in ("mean_q", "mean_abs_td", "critic_loss", "actor_loss")
-            },
-            "beta": self.config.replay.beta(self.core.updates),
-            "buffer_transitions": self.core.transitions_stored,
-            "wall_s": round(self.wall_s, 3),
-        }
+        row = self._row(success, train_success, {name: value / cycles for name, value in sums.items()})
         self.rows.append(row)
         return row
 
@@ -217,15 +208,26 @@ class LocalTrainer:
         success = self.test_success()
         self.epoch += 1
         self.wall_s += time.perf_counter() - start
-        row = {
-            "epoch": self.epoch, "env_steps": self.env_steps, "updates": self.core.updates,
-            "episodes": self.core.episodes, "test_success": success, "train_success": float("nan"),
-            **{name: metrics.get(name, float("nan")) for name in ("mean_q", "mean_abs_td", "critic_loss", "actor_loss")},
-            "beta": self.config.replay.beta(self.core.updates),
-            "buffer_transitions": self.core.transitions_stored, "wall_s": round(self.wall_s, 3),
-        }  # fmt: skip
+        row = self._row(success, [], metrics)
         self.rows.append(row)
         return row
+
+    def _row(
+        self, test_success: float, train_successes: Sequence[float], metrics: dict[str, float]
+    ) -> dict[str, float]:
+        """The ``progress.csv`` row of the epoch just finished (:func:`pher_learner_node.run_folder.epoch_row`)."""
+        return epoch_row(
+            epoch=self.epoch,
+            env_steps=self.env_steps,
+            updates=self.core.updates,
+            episodes=self.core.episodes,
+            test_success=test_success,
+            train_successes=train_successes,
+            metrics=metrics,
+            beta=self.config.replay.beta(self.core.updates),
+            buffer_transitions=self.core.transitions_stored,
+            wall_s=self.wall_s,
+        )
 
     # -- persistence ---------------------------------------------------------------------------
     def state_dict(self) -> dict[str, Any]:
@@ -249,7 +251,7 @@ class LocalTrainer:
         trainer = state["trainer"]
         self.epoch = int(trainer["epoch"])
         self.env_steps = int(trainer["env_steps"])
-        self.env_failures = int(trainer.get("env_failures", 0))  # absent from checkpoints before session 19
+        self.env_failures = int(trainer.get("env_failures", 0))  # absent from checkpoints of older versions: 0
         self.wall_s = float(trainer["wall_s"])
         self.rows = [dict(row) for row in trainer["rows"]]
         self.tensorboard.logged = len(self.rows)  # the resumed rows are in the earlier event files
@@ -260,7 +262,7 @@ class LocalTrainer:
 
     def save(self) -> None:
         save_checkpoint(self.out_dir / CHECKPOINT_NAME, self.state_dict())
-        write_csv(self.out_dir / "progress.csv", self.rows, CSV_COLUMNS)
+        write_progress(self.out_dir, self.rows, TRAIN_COLUMNS)
         self.tensorboard.log_rows(self.rows)
 
     def train(self, show_progress: bool = True) -> list[dict[str, float]]:
@@ -286,15 +288,6 @@ class LocalTrainer:
         self.tensorboard.close()
         if self.test_envs is not None:
             self.test_envs.close()
-
-
-def nested(flat: dict[str, Any]) -> dict[str, Any]:
-    """``{"replay.alpha": 1}`` → ``{"replay": {"alpha": 1}}`` (for config.yaml)."""
-    tree: dict[str, Any] = {}
-    for key, value in flat.items():
-        section, name = key.split(".", 1)
-        tree.setdefault(section, {})[name] = value
-    return tree
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -342,13 +335,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         unflatten(LearnerConfig, overrides)
     except (SettingsError, ParameterError, ConfigError) as error:
         print(f"train_local: error: {error}", file=sys.stderr)
-        return 2
+        return ExitCode.CONFIG_ERROR
     out: Path = args.out
     try:  # before anything is built or written: one line, exit 2
         if args.resume:
             check_input_file(out / CHECKPOINT_NAME, "--resume")
         else:
-            check_env_id(str(overrides.get("train.env_id", LearnerConfig().train.env_id)))
+            check_env_id(str(overrides.get("train.env_id", LearnerConfig().train.env_id)),
+                         module=str(overrides.get("train.env_module", "")))  # fmt: skip
             if (out / CHECKPOINT_NAME).exists():  # a new run would overwrite it epoch by epoch
                 raise FrontDoorError(
                     f"--out {out} holds the checkpoint of an earlier run: --resume continues it, "
@@ -362,14 +356,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         check_output_dir(out)  # last: it creates the run folder
     except FrontDoorError as error:
         print(f"train_local: error: {error}", file=sys.stderr)
-        return 2
+        return ExitCode.CONFIG_ERROR
     state: dict[str, Any] | None = None
     if args.resume:
         try:
             state = load_checkpoint(out / CHECKPOINT_NAME)
         except CheckpointError as error:
             print(f"train_local: error: --resume: {error}", file=sys.stderr)
-            return 2
+            return ExitCode.CONFIG_ERROR
         config = unflatten_recorded(LearnerConfig, state["config"])
         adjustable = {"train.epochs", *SPEED_ONLY_FIELDS}
         changed = {k: v for k, v in overrides.items() if k not in adjustable and flatten(config)[k] != v}
@@ -381,7 +375,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     else:
         config = unflatten(LearnerConfig, overrides)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "config.yaml").write_text(yaml.safe_dump(nested(flatten(config)), sort_keys=False))
+    write_config(out, flatten(config))
     trainer = LocalTrainer(config, out)
     try:
         if state is not None:
@@ -391,7 +385,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 ingested = trainer.ingest_bags(args.from_bag)
             except BagIngestError as error:
                 print(f"--from-bag: {error}", file=sys.stderr)
-                return 2
+                return ExitCode.CONFIG_ERROR
             print(f"--from-bag: stored {ingested} episode(s)", file=sys.stderr)
         if args.offline_updates:
             rows = [trainer.train_offline(args.offline_updates)]
@@ -405,7 +399,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not args.no_plot and rows:
         from pher_learner_node.plotting import plot_success
 
-        plot_success([out / "progress.csv"], out / "success.png",
+        plot_success([out / PROGRESS_NAME], out / SUCCESS_PLOT_NAME,
                      f"{config.train.env_id} {config.replay.mode.value} seed {config.train.seed}")  # fmt: skip
     if rows:
         last = rows[-1]

@@ -35,7 +35,8 @@ from dataclasses import dataclass
 from typing import Any
 
 from pher_msgs_py.batch import SEPARATOR
-from pher_msgs_py.fast_codec import Dimension, LayoutPrefix
+from pher_msgs_py.fast_codec import LayoutPrefix
+from pher_msgs_py.labelled import DimensionLike
 from pher_msgs_py.step import SEGMENTS
 from pher_msgs_py.topics import SIM_ID_PATTERN
 
@@ -48,7 +49,7 @@ BatchEpisodeEnds = tuple[tuple[str, tuple[int, ...]], ...]
 """Per record of a step batch, in order: its sim id and where its ``terminated`` and ``truncated`` values sit."""
 
 
-def episode_end_strides(dims: Sequence[Dimension], total: int) -> tuple[int, ...]:
+def episode_end_strides(dims: Sequence[DimensionLike], total: int) -> tuple[int, ...]:
     """Where a step record's ``terminated`` and ``truncated`` values sit in its data: the strides of the
     size-1 segments with those labels inside ``total`` doubles (the one definition the recorder's two
     paths share: :meth:`KnownLayout.closes_episode` and :func:`pher_msgs_py.bag.recorder.closes_episode`)."""
@@ -57,7 +58,7 @@ def episode_end_strides(dims: Sequence[Dimension], total: int) -> tuple[int, ...
     )
 
 
-def batch_episode_end_strides(dims: Sequence[Dimension], total: int) -> BatchEpisodeEnds:
+def batch_episode_end_strides(dims: Sequence[DimensionLike], total: int) -> BatchEpisodeEnds:
     """Where each record of a step batch (:mod:`pher_msgs_py.batch`) keeps its ``terminated`` and ``truncated``
     values: per record, in order, its sim id (the labels' prefix) and the strides of its size-1
     ``<sim>/terminated`` and ``<sim>/truncated`` segments inside ``total`` doubles.

@@ -35,11 +35,9 @@ from pher_msgs_py.bag import BagError, open_bag_set
 from pher_msgs_py.bag.reader import BagSet
 from pher_msgs_py.bag.recorder import STEP_TYPE, is_step_batch_topic, is_step_topic
 from pher_msgs_py.errors import ContractError
+from pher_msgs_py.exit_codes import ExitCode
 from pher_msgs_py.step import StepRecord
 from pher_msgs_py.topics import sim_id_from_topic
-
-EXIT_PROBLEMS = 1
-EXIT_NOT_A_BAG = 2
 
 
 @dataclass(frozen=True)
@@ -146,7 +144,7 @@ def cmd_reindex(directory: Path) -> int:
     print(f"episodes incomplete in the bag: {len(report.incomplete_episodes)}")
     for episode in report.incomplete_episodes:
         print(f"  {episode.describe()}")
-    return EXIT_PROBLEMS if unrecoverable else 0
+    return ExitCode.FAILURE if unrecoverable else 0
 
 
 def build_parser(extra_verbs: Sequence[BagVerb] = ()) -> argparse.ArgumentParser:
@@ -173,19 +171,19 @@ def main(argv: list[str] | None = None, extra_verbs: Sequence[BagVerb] = ()) -> 
             return cmd_reindex(args.directory)
         except BagError as error:
             print(f"pher-bag: error: {error}", file=sys.stderr)
-            return EXIT_NOT_A_BAG
+            return ExitCode.CONFIG_ERROR
     try:
         bag_set = open_bag_set(args.directory)
     except BagError as error:
         print(f"pher-bag: error: {error}", file=sys.stderr)
-        return EXIT_NOT_A_BAG
+        return ExitCode.CONFIG_ERROR
     if args.verb == "info":
         cmd_info(bag_set)
     else:
         next(verb for verb in extra_verbs if verb.name == args.verb).run(bag_set, args)
     for problem in bag_set.problems:
         print(f"pher-bag: warning: {problem}", file=sys.stderr)
-    return EXIT_PROBLEMS if bag_set.problems else 0
+    return ExitCode.FAILURE if bag_set.problems else 0
 
 
 if __name__ == "__main__":

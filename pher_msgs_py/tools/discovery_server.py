@@ -21,6 +21,8 @@ import sysconfig
 from collections.abc import Sequence
 from pathlib import Path
 
+from pher_msgs_py.exit_codes import ExitCode
+
 DEFAULT_PORT = 11811
 
 
@@ -62,7 +64,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         command = server_command(args.address, args.port)
     except FileNotFoundError as error:
         print(f"discovery_server: {error}", file=sys.stderr)
-        return 2
+        return ExitCode.CONFIG_ERROR
     # Its own process group: the server (a grandchild, under fastdds.py) stops on SIGINT to the group.
     process = subprocess.Popen(command, env=server_environment(), start_new_session=True)
     for sig in (signal.SIGINT, signal.SIGTERM):

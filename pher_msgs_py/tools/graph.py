@@ -1,4 +1,5 @@
-"""ROS graph helpers shared by the tools: node setup, topic discovery, QoS matching publishers."""
+"""ROS graph helpers shared by the tools and run_stack's own node: node setup, topic discovery, QoS matching
+publishers."""
 
 from __future__ import annotations
 
@@ -28,21 +29,30 @@ class Stop:
     """Set by SIGINT / SIGTERM; the tools' spin loops poll it and finish cleanly."""
 
     def __init__(self) -> None:
-        self.requested = False
+        self.signals: list[int] = []
+        """The signals received, in order."""
+
+    @property
+    def requested(self) -> bool:
+        return bool(self.signals)
 
     def __call__(self, signum: int, frame: FrameType | None) -> None:
-        self.requested = True
+        self.signals.append(signum)
 
 
 @contextmanager
-def tool_node(name: str) -> Iterator[tuple[Node, SingleThreadedExecutor, Stop]]:
-    """An rclpy node in its own context, with SIGINT/SIGTERM turned into :class:`Stop`."""
+def tool_node(name: str, parameter_services: bool = False) -> Iterator[tuple[Node, SingleThreadedExecutor, Stop]]:
+    """An rclpy node in its own context, with SIGINT/SIGTERM turned into :class:`Stop` instead of raising.
+
+    The discovery range defaults to LOCALHOST (:func:`~pher_msgs_py.ros_env.ensure_ros_isolation`; set the
+    variables before to choose another). On exit the executor, node and context are shut down and the previous
+    signal handlers restored."""
     ensure_ros_isolation()
     stop = Stop()
     previous = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
     context = Context()
     rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
-    node = rclpy.create_node(name, context=context, start_parameter_services=False)
+    node = rclpy.create_node(name, context=context, start_parameter_services=parameter_services)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
     try:

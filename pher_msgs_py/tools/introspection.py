@@ -1,7 +1,7 @@
 """Generic message introspection for echo: any rclpy message → plain YAML-able data, field paths, CSV,
 and the decoded view (``--decode``) of this project's records.
 
-Works from ``get_fields_and_field_types()`` alone (rosidl_runtime_py is not available here).
+Works from ``get_fields_and_field_types()`` alone (the ROS 2 wheels this stack installs have no rosidl_runtime_py).
 """
 
 from __future__ import annotations

@@ -43,6 +43,7 @@ from pher_msgs_py.bag.cdr import import_message_class
 from pher_msgs_py.bag.recorder import SplitState
 from pher_msgs_py.bag.reindex import last_sequences
 from pher_msgs_py.drops import DropCounters, SequenceGaps
+from pher_msgs_py.exit_codes import ExitCode
 from pher_msgs_py.teardown import arm_teardown_watchdog
 from pher_msgs_py.tools.graph import matching_qos, to_rosbags_qos, tool_node
 from pher_msgs_py.topics import DIAGNOSTICS_TOPIC, LEARNER_STATS_TOPIC, NAMESPACE, POLICY_STATS_TOPIC
@@ -212,11 +213,11 @@ def main(argv: list[str] | None = None) -> int:
         )  # fmt: skip
     except (BagError, ValueError) as error:
         print(f"pher-record: error: {error}", file=sys.stderr)
-        return 1
+        return ExitCode.FAILURE
     except OSError as error:  # the folder cannot be made or written
         print(f"pher-record: error: {args.directory}: cannot create or write there ({error.strerror or error})",
               file=sys.stderr)  # fmt: skip
-        return 1
+        return ExitCode.FAILURE
     try:
         with tool_node(NODE_NAME) as (node, executor, stop):
             recorder = Recorder(node, core, args.topics or DEFAULT_TOPICS, args.discovery_period, previous)

@@ -1,4 +1,4 @@
-"""Reserve a ROS domain id no other live test process on this machine holds."""
+"""Reserve a ROS domain id no other live test process on this host holds."""
 
 from __future__ import annotations
 

@@ -8,11 +8,23 @@ import os
 import signal
 import subprocess
 import sys
-import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 
 from rclpy.node import Node
+
+from tests.harness.waiting import spin_until, wait_for
+
+__all__ = [
+    "MARKER",
+    "NodeProcess",
+    "alive",
+    "executor_for",
+    "marked_processes",
+    "release_executor",
+    "spin_until",
+    "wait_for_publishers",
+]
 
 MARKER = "PHER_TEST_PROCESS"
 """An environment variable every NodeProcess gets, with a value of its own; its descendants inherit it."""
@@ -137,37 +149,18 @@ def release_executor(node: Node) -> None:
         executor.shutdown()  # type: ignore[attr-defined]
 
 
-def spin_until(node: Node, predicate: Callable[[], bool], timeout: float) -> bool:
-    """Spin ``node`` until ``predicate()`` holds or ``timeout`` seconds pass; returns the predicate's last value."""
-    executor = executor_for(node)
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        executor.spin_once(timeout_sec=0.02)  # type: ignore[attr-defined]
-    return predicate()
-
-
-def spin_for(node: Node, seconds: float) -> None:
-    """Spin ``node`` for ``seconds`` (to collect whatever arrives)."""
-    spin_until(node, lambda: False, seconds)
-
-
 def wait_for_publishers(
     node: Node, topics: Sequence[str], timeout: float, processes: Sequence[NodeProcess] = ()
 ) -> None:
-    """Block until every topic has a publisher in the graph; raise with the processes' logs if not."""
-    deadline = time.monotonic() + timeout
-    missing = list(topics)
-    while time.monotonic() < deadline:
-        missing = [t for t in topics if node.count_publishers(t) == 0]
-        if not missing:
-            return
-        dead = [p for p in processes if p.returncode is not None]
-        if dead:
-            raise RuntimeError(
-                f"{dead[0].name} exited with {dead[0].returncode} before {missing} appeared:\n{dead[0].log()}"
-            )
-        time.sleep(0.05)
-    logs = "\n".join(f"--- {p.name}\n{p.log()[-3000:]}" for p in processes)
-    raise TimeoutError(f"no publisher for {missing} after {timeout}s\n{logs}")
+    """Block until every topic has a publisher in ``node``'s graph; fail with the processes' logs if not."""
+
+    def missing() -> list[str]:
+        return [t for t in topics if node.count_publishers(t) == 0]
+
+    wait_for(
+        lambda: not missing(),
+        timeout,
+        "a publisher on every one of " + ", ".join(topics),
+        describe=lambda: f"missing {missing()}\n" + "\n".join(f"--- {p.name}\n{p.log()[-3000:]}" for p in processes),
+        processes=processes,
+    )

@@ -14,8 +14,10 @@ import time
 import rclpy
 from std_msgs.msg import UInt8MultiArray
 
+from pher_msgs_py.qos_profiles import LATCHED_QOS
 from pher_msgs_py.ros_env import ensure_ros_isolation
-from pher_msgs_py.topics import LATCHED_QOS, POLICY_WEIGHTS_TOPIC
+from pher_msgs_py.ros_messages import to_msg
+from pher_msgs_py.topics import POLICY_WEIGHTS_TOPIC
 from tests.pher_learner_node.policy.test_core import trained_payload
 
 
@@ -25,7 +27,7 @@ def main() -> int:
     rclpy.init()
     node = rclpy.create_node("rogue_weights")
     publisher = node.create_publisher(UInt8MultiArray, POLICY_WEIGHTS_TOPIC, LATCHED_QOS)
-    publisher.publish(trained_payload(version, seed=seed, eval_round=9, eval_episodes=3).to_msg(key or None))
+    publisher.publish(to_msg(trained_payload(version, seed=seed, eval_round=9, eval_episodes=3), key or None))
     print("published", flush=True)
     try:
         while True:

@@ -79,8 +79,8 @@ def test_pickled_objects_are_never_loaded(tmp_path: Path) -> None:
 
 
 def test_a_bad_file_is_reported_in_one_line_without_torchs_advice(tmp_path: Path) -> None:
-    """Regression: a corrupted checkpoint's error carried torch's weights-only paragraph (six lines, advising
-    ``weights_only=False``), so the learner node's one-line start-up error was six lines long."""
+    """A corrupted checkpoint's error is one line without torch's weights-only paragraph (six lines, advising
+    ``weights_only=False``), so the learner node's start-up error stays one line."""
     garbage, evil = tmp_path / "garbage.pt", tmp_path / "evil.pt"
     garbage.write_bytes(b"not a checkpoint")
     torch.save({"schema": "pher_learner_checkpoint", "version": VERSION, "payload": {"x": Arbitrary()}}, evil)

@@ -24,6 +24,7 @@ from pher_learner_node.config import (
         (lambda: ReplayConfig(priority_epsilon=0.0), "replay.priority_epsilon"),
         (lambda: ReplayConfig(mode="pher"), "replay.mode"),  # type: ignore[arg-type]
         (lambda: NetworkConfig(hidden_size=0), "network.hidden_size"),
+        (lambda: NetworkConfig(layer_norm=1), "network.layer_norm"),  # type: ignore[arg-type]
         (lambda: DDPGConfig(gamma=1.0), "ddpg.gamma"),
         (lambda: DDPGConfig(batch_size=True), "ddpg.batch_size"),  # type: ignore[arg-type]
         (lambda: DDPGConfig(actor_lr=float("nan")), "ddpg.actor_lr"),
@@ -32,7 +33,7 @@ from pher_learner_node.config import (
         (lambda: TrainConfig(env_id=""), "train.env_id"),
         (lambda: TrainConfig(overlap_updates=1), "train.overlap_updates"),  # type: ignore[arg-type]
         (lambda: TrainConfig(env_processes=0), "train.env_processes"),
-        # regression: train.epochs 0 was accepted, and run_stack started every node to train nothing
+        # train.epochs 0 is refused, so run_stack never starts every node to train nothing
         (lambda: TrainConfig(epochs=0), "train.epochs"),
         (lambda: TrainConfig(env_processes=True), "train.env_processes"),  # type: ignore[arg-type]
     ],

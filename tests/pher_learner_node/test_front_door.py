@@ -48,7 +48,7 @@ def test_paths(tmp_path: Path) -> None:
     with pytest.raises(FrontDoorError, match="must be a new or empty folder"):
         check_new_or_empty_dir(tmp_path, "--record")
     assert not check_new_or_empty_dir(tmp_path / "bag", "--record").exists()  # checked, not created
-    # regression: a new folder under missing parents had its parents created, and an error named the parent
+    # a new folder under missing parents: its parents are not created, and an error names the folder itself
     assert not check_new_or_empty_dir(tmp_path / "a" / "b" / "bag", "--record").exists()
     assert not (tmp_path / "a").exists()
     with pytest.raises(FrontDoorError, match=r"^--record /proc/x/bag: cannot create or write there"):

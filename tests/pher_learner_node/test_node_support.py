@@ -1,12 +1,11 @@
 """node_support: a learner or policy node given a bad parameter ends with one line and exit code 2.
 
-Regression: a parameter out of range (ConfigError) or of the wrong type for rclpy (ParameterException) ended the
-learner node, and a wrong-typed one the policy node, with a traceback and exit code 1, which a supervisor
-respawns (three times, failing the same way) instead of reporting a config error.
+A parameter out of range (ConfigError) or of the wrong type for rclpy (ParameterException) ends the learner
+node, and a wrong-typed one the policy node, with one error line and exit code 2, a config error that a
+supervisor reports instead of respawning (a traceback and exit code 1 would be respawned, failing the same way).
 
-Regression: the learner node started with ``resume:=true`` and no ``out_dir``, or an ``out_dir`` without a
-readable checkpoint, ended with a ValueError or CheckpointError traceback and exit code 1 (respawned, failing the
-same way).
+The learner node started with ``resume:=true`` and no ``out_dir``, or an ``out_dir`` without a readable
+checkpoint, likewise ends with one error line and exit code 2, not a ValueError or CheckpointError traceback.
 """
 
 from __future__ import annotations
@@ -25,8 +24,8 @@ CASES = [("learner", *OUT_OF_RANGE), ("learner", *WRONG_TYPE),
          ("learner", "checkpoint_period_s:=soon", "Trying to set parameter 'checkpoint_period_s' to 'soon'"),
          ("policy", *OUT_OF_RANGE), ("policy", *WRONG_TYPE),
          ("policy", "wait_for_learner:=maybe", "Trying to set parameter 'wait_for_learner' to 'maybe'"),
-         # the nodes' own parameters (regression: each ended with a ValueError traceback and exit 1, and a zero
-         # stats period ran a timer with period 0, a busy loop)
+         # the nodes' own parameters (each one line and exit 2, not a ValueError traceback and exit 1; a zero
+         # stats period is refused, not run as a timer with period 0, a busy loop)
          ("policy", "sim_ids:=[BadName]", "parameter sim_ids: sim_id 'BadName' must match"),
          ("policy", "eval_sim_ids:=[x-y]", "parameter eval_sim_ids: sim_id 'x-y' must match"),
          ("policy", "seed:=-1", "parameter seed must be >= 0, got -1"),
@@ -34,7 +33,7 @@ CASES = [("learner", *OUT_OF_RANGE), ("learner", *WRONG_TYPE),
          ("policy", "stats_period_s:=0.0", "parameter stats_period_s must be a finite number > 0, got 0.0"),
          ("learner", "sim_ids:=[BadName]", "parameter sim_ids: sim_id 'BadName' must match"),
          ("learner", "stats_period_s:=0.0", "parameter stats_period_s must be a finite number > 0, got 0.0"),
-         # a run id no sim id can start with (regression: the node ran and never found a sim)
+         # a run id no sim id can start with is refused (the node would run and never find a sim)
          ("policy", "run_id:=Bad-Run", "parameter run_id 'Bad-Run' must be 1-16 of a-z"),
          ("learner", "run_id:=Bad-Run", "parameter run_id 'Bad-Run' must be 1-16 of a-z"),
          ("learner", "host_label:=Lab-PC", "parameter host_label 'Lab-PC' must be 1-20 of a-z")]  # fmt: skip

@@ -77,3 +77,29 @@ def test_learner_yaml_mirrors_the_dataclasses() -> None:
     del expected["ddpg.matmul_precision"]
     assert flat == expected
     assert "# matmul_precision is not set here" in (ROOT / "config" / "learner.yaml").read_text()
+
+
+def test_the_network_and_relabel_options_are_flags_and_old_records_read_as_before() -> None:
+    """``network.layer_norm``, ``replay.relabel`` and its fractions are flags like every field, and a
+    record written before the fields existed (a checkpoint's or run folder's flat config) reads as
+    the values those runs had, which are the defaults: no LayerNorm, HER future relabelling."""
+    from pher_learner_node.config import RelabelStrategy
+    from pher_learner_node.params import unflatten_recorded
+
+    parser = argparse.ArgumentParser(allow_abbrev=False)
+    add_arguments(parser, LearnerConfig)
+    args = ["--network.layer_norm", "true", "--replay.relabel", "future_actual", "--replay.future_fraction", "0.5",
+            "--replay.actual_fraction", "0.3"]  # fmt: skip
+    overrides = overrides_from_args(parser.parse_args(args), LearnerConfig)
+    assert overrides == {"network.layer_norm": True, "replay.relabel": "future_actual", "replay.future_fraction": 0.5,
+                         "replay.actual_fraction": 0.3}  # fmt: skip
+    config = unflatten(LearnerConfig, overrides)
+    assert config.network.layer_norm is True and config.replay.relabel is RelabelStrategy.FUTURE_ACTUAL
+    assert (config.replay.future_fraction, config.replay.actual_fraction) == (0.5, 0.3)
+    with pytest.raises(SystemExit):
+        parser.parse_args(["--replay.relabel", "final"])
+    recorded = flatten(LearnerConfig())
+    for name in ("network.layer_norm", "replay.relabel", "replay.future_fraction", "replay.actual_fraction"):
+        del recorded[name]
+    old = unflatten_recorded(LearnerConfig, recorded)
+    assert old.network.layer_norm is False and old.replay.relabel is RelabelStrategy.FUTURE

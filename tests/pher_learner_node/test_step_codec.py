@@ -12,24 +12,25 @@ from std_msgs.msg import Float64MultiArray
 
 from pher_learner_node.step_codec import BatchCodec, StepCodec
 from pher_msgs_py import ContractError, JointCommand, StepRecord, batch
+from pher_msgs_py.ros_messages import to_msg
 from tests.pher_learner_node.policy.test_core import _bad_messages, record, spec
 
 
 def test_codec_slices_what_the_record_holds() -> None:
     codec = StepCodec(spec("train_0"))
     rec = record(5, 7)
-    view = codec.decode(rec.to_msg(), 1.5)
+    view = codec.decode(to_msg(rec), 1.5)
     assert (view.episode, view.step, view.done, view.received_s) == (5, 7, False, 1.5)
     assert view.observation.tobytes() == rec.observation.tobytes()
     assert view.desired_goal.tobytes() == rec.desired_goal.tobytes()
-    assert codec.decode(record(5, 50, done=True).to_msg(), 0.0).done
+    assert codec.decode(to_msg(record(5, 50, done=True)), 0.0).done
 
 
 def test_command_bytes_equal_the_contract_codec() -> None:
     codec = StepCodec(spec("train_0"))
     action = np.array([0.5, -0.25, 1.0, -1.0])
     ours = codec.command(9, 3, action)
-    reference = JointCommand(9, 3, action).to_msg()
+    reference = to_msg(JointCommand(9, 3, action))
     assert bytes(ours.data) == bytes(reference.data)
     assert [(d.label, d.size, d.stride) for d in ours.layout.dim] == [
         (d.label, d.size, d.stride) for d in reference.layout.dim
@@ -44,7 +45,7 @@ def test_command_bytes_equal_the_contract_codec() -> None:
 def test_fast_record_decode_equals_the_contract_codec(name: str) -> None:
     """StepCodec.record (the learner's fast path) accepts and rejects exactly what StepRecord.from_msg does."""
     messages = _bad_messages()
-    bad_flag = record(1, 2).to_msg()
+    bad_flag = to_msg(record(1, 2))
     values = np.frombuffer(bad_flag.data, dtype=np.float64).copy()
     values[-2] = 0.5
     bad_flag.data = array.array("d", values.tobytes())
@@ -97,7 +98,7 @@ def test_batch_codec_joins_sims_by_spec_and_rejects_batches_naming_others() -> N
         codec.add(replace(spec("other"), batch="sims_b1"))
     codec.add(specs[0])
     records = [(s.sim_id, record(1, 3, seed=i)) for i, s in enumerate(specs)]
-    raw = serialize_message(batch.encode_steps(records))
+    raw = serialize_message(to_msg(batch.encode_steps(records)))
     with pytest.raises(ContractError, match="not in this batch"):
         codec.records(raw)
     codec.add(specs[1])

@@ -16,18 +16,10 @@ from std_msgs.msg import Float64MultiArray, String, UInt8MultiArray
 
 from pher_learner_node.policy.core import PolicyCore, PolicyMode, RejectReason
 from pher_msgs_py import JointCommand, PolicyStats
+from pher_msgs_py.qos_profiles import COMMAND_QOS, LATCHED_QOS, STATS_QOS, STEP_QOS
+from pher_msgs_py.ros_messages import to_msg
 from pher_msgs_py.stack_key import KEY_VARIABLE
-from pher_msgs_py.topics import (
-    COMMAND_QOS,
-    LATCHED_QOS,
-    POLICY_STATS_TOPIC,
-    POLICY_WEIGHTS_TOPIC,
-    STATS_QOS,
-    STEP_QOS,
-    command_topic,
-    spec_topic,
-    step_topic,
-)
+from pher_msgs_py.topics import POLICY_STATS_TOPIC, POLICY_WEIGHTS_TOPIC, command_topic, spec_topic, step_topic
 from tests.harness.processes import spin_until, wait_for_publishers
 from tests.pher_learner_node.policy.test_core import CONFIG, record, spec, trained_payload
 
@@ -39,9 +31,9 @@ SIM = "eval_0"
 def test_the_core_with_a_key_counts_wrong_and_missing_signatures_as_malformed() -> None:
     core = PolicyCore(CONFIG, seed=0, weights_key=KEY.encode())
     core.add_sim(spec(SIM), PolicyMode.EVAL)
-    assert core.on_weights(trained_payload(1).to_msg(KEY.encode()))
-    assert not core.on_weights(trained_payload(2, seed=9).to_msg(ROGUE_KEY.encode()))
-    assert not core.on_weights(trained_payload(3, seed=9).to_msg())
+    assert core.on_weights(to_msg(trained_payload(1), KEY.encode()))
+    assert not core.on_weights(to_msg(trained_payload(2, seed=9), ROGUE_KEY.encode()))
+    assert not core.on_weights(to_msg(trained_payload(3, seed=9)))
     assert core.counters.weights_version == 1 and core.counters.weights_loaded == 1
     assert core.counters.weights_rejected == 2
     assert core.counters.rejected[RejectReason.MALFORMED_WEIGHTS] == 2
@@ -50,7 +42,7 @@ def test_the_core_with_a_key_counts_wrong_and_missing_signatures_as_malformed() 
 @pytest.mark.dds
 def test_a_rogue_publisher_with_a_wrong_key_changes_nothing(ros_node, spawn) -> None:
     node = ros_node
-    node.create_publisher(String, spec_topic(SIM), LATCHED_QOS).publish(spec(SIM).to_msg())
+    node.create_publisher(String, spec_topic(SIM), LATCHED_QOS).publish(to_msg(spec(SIM)))
     step_publisher = node.create_publisher(Float64MultiArray, step_topic(SIM), STEP_QOS)
     learner_weights = node.create_publisher(UInt8MultiArray, POLICY_WEIGHTS_TOPIC, LATCHED_QOS)
     commands: list[JointCommand] = []
@@ -73,13 +65,13 @@ def test_a_rogue_publisher_with_a_wrong_key_changes_nothing(ros_node, spawn) -> 
     def ask(episode: int, step: int) -> JointCommand:
         before = len(commands)
         for _ in range(50):  # republish like a lockstep sim until answered
-            step_publisher.publish(record(episode, step).to_msg())
+            step_publisher.publish(to_msg(record(episode, step)))
             if spin_until(node, lambda: len(commands) > before, 0.2):
                 break
         assert len(commands) > before, f"no command for ({episode}, {step})\n{policy.log()}"
         return commands[-1]
 
-    learner_weights.publish(trained_payload(1, seed=3, eval_round=1, eval_episodes=3).to_msg(KEY.encode()))
+    learner_weights.publish(to_msg(trained_payload(1, seed=3, eval_round=1, eval_episodes=3), KEY.encode()))
     assert spin_until(node, lambda: bool(stats) and stats[-1].weights_loaded == 1, 15.0), policy.log()
     assert ask(0, 0).step == 0
     before = ask(0, 5).action
@@ -97,7 +89,7 @@ def test_a_rogue_publisher_with_a_wrong_key_changes_nothing(ros_node, spawn) -> 
     assert stats[-1].weights_version == 1 and stats[-1].weights_loaded == 1
     assert np.array_equal(before, ask(0, 5).action)  # still the learner's weights, same eval round
 
-    learner_weights.publish(trained_payload(3, seed=9, eval_round=2, eval_episodes=3).to_msg(KEY.encode()))
+    learner_weights.publish(to_msg(trained_payload(3, seed=9, eval_round=2, eval_episodes=3), KEY.encode()))
     assert spin_until(node, lambda: stats[-1].weights_version == 3, 15.0), policy.log()
     assert ask(1, 0).step == 0  # the learner's new round admits a new episode with the new weights
     assert not np.array_equal(before, ask(1, 5).action)  # the real learner still gets through

@@ -5,8 +5,9 @@ from __future__ import annotations
 import rclpy
 from rclpy.executors import ExternalShutdownException
 
+from pher_msgs_py.qos_profiles import LATCHED_QOS
 from pher_msgs_py.ros_env import ensure_ros_isolation
-from pher_msgs_py.topics import LATCHED_QOS
+from pher_msgs_py.ros_messages import to_msg
 from tests.pher_msgs_py.record_samples import samples
 
 
@@ -16,7 +17,7 @@ def main() -> None:
     node = rclpy.create_node("pher_test_record_publisher")
     publishers = []
     for name, record in samples().items():
-        message = record.to_msg()  # type: ignore[attr-defined]
+        message = to_msg(record)  # type: ignore[attr-defined]
         publisher = node.create_publisher(type(message), f"/pher_test/{name}", LATCHED_QOS)
         publisher.publish(message)
         publishers.append(publisher)

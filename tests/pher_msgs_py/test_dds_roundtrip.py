@@ -7,7 +7,8 @@ import sys
 import pytest
 
 from pher_msgs_py import EnvSpec, JointCommand, LearnerStats, PolicyStats, StepRecord, WeightsPayload
-from pher_msgs_py.topics import LATCHED_QOS
+from pher_msgs_py.qos_profiles import LATCHED_QOS
+from pher_msgs_py.ros_messages import to_msg
 from tests.harness.processes import spin_until, wait_for_publishers
 from tests.pher_msgs_py.record_samples import samples
 
@@ -37,7 +38,7 @@ def test_every_record_survives_real_dds(ros_node, spawn) -> None:  # type: ignor
     wait_for_publishers(ros_node, topics, timeout=20.0, processes=[publisher])
     received: dict[str, object] = {}
     for name, record in expected.items():
-        message_type = type(record.to_msg())  # type: ignore[attr-defined]
+        message_type = type(to_msg(record))  # type: ignore[attr-defined]
 
         def store(message: object, name: str = name) -> None:
             received[name] = DECODERS[name](message)  # type: ignore[operator]

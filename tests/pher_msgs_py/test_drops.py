@@ -12,10 +12,10 @@ from typing import Any
 
 import pytest
 from rclpy.event_handler import SubscriptionEventCallbacks
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Empty, Float64MultiArray
 
 from pher_msgs_py.drops import DropCounters, SequenceGaps, StepIdGaps, drops_from_status
-from pher_msgs_py.topics import COMMAND_QOS
+from pher_msgs_py.qos_profiles import COMMAND_QOS, LATCHED_QOS
 from tests.harness.processes import spin_until
 
 
@@ -50,9 +50,13 @@ def test_a_slow_reader_loses_messages_and_the_count_is_exact(ros_node: Any, spaw
     counters = DropCounters()
     received: list[int] = []
 
+    acknowledge = ros_node.create_publisher(Empty, topic + "_ack", LATCHED_QOS)
+
     def on_message(message: Float64MultiArray, info: Any) -> None:
         counters.observe(topic, info)
         received.append(int(message.data[0]))
+        if received == [0]:
+            acknowledge.publish(Empty())  # message 0 taken: the publisher's burst may start
         time.sleep(0.002)  # deliberately slow: the burst overruns the keep_last 10 history
 
     ros_node.create_subscription(

@@ -11,6 +11,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from pher_msgs_py import ContractError, JointCommand, SegmentSizes, StepRecord
 from pher_msgs_py.fast_codec import CommandDecoder, DecodedStep, RawCommandCodec, RawStepCodec, StepDecoder
+from pher_msgs_py.ros_messages import to_msg
 
 SIZES = SegmentSizes(observation=5, goal=3, action=4)
 finite = st.floats(min_value=-1e300, max_value=1e300, allow_nan=False, allow_infinity=False)
@@ -35,7 +36,7 @@ def record(
 @settings(max_examples=200, deadline=None)
 def test_command_decoder_matches_the_reference(episode: int, step: int, action: list[float]) -> None:
     vector = np.asarray(action)
-    decoded = CommandDecoder(4).decode(JointCommand(episode, step, vector).to_msg())
+    decoded = CommandDecoder(4).decode(to_msg(JointCommand(episode, step, vector)))
     assert decoded is not None
     assert decoded[:2] == (episode, step) and decoded[2].tobytes() == vector.tobytes()
 
@@ -48,7 +49,7 @@ def test_step_decoder_matches_the_reference() -> None:
         (2**53, 2**53, (False, True, False)),
     ]:
         item = record(rng, episode, step, flags)
-        decoded = StepDecoder(SIZES).decode(item.to_msg())
+        decoded = StepDecoder(SIZES).decode(to_msg(item))
         assert decoded is not None and decoded.to_record().equals(item)
 
 
@@ -89,14 +90,14 @@ def test_command_decoder_defers_every_bad_message_to_the_reference(name: str) ->
 
 def test_step_decoder_rejects_bad_flags_and_sizes() -> None:
     rng = np.random.default_rng(1)
-    message = record(rng).to_msg()
+    message = to_msg(record(rng))
     data = list(message.data)
     data[-1] = 0.5  # is_success must be 0 or 1
     message.data = data
     assert StepDecoder(SIZES).decode(message) is None
     with pytest.raises(ContractError):
         StepRecord.from_msg(message, SIZES)
-    assert StepDecoder(SegmentSizes(6, 3, 4)).decode(record(rng).to_msg()) is None
+    assert StepDecoder(SegmentSizes(6, 3, 4)).decode(to_msg(record(rng))) is None
 
 
 def test_decoded_step_round_trip() -> None:
@@ -114,11 +115,11 @@ def _same_but_padding(ours: bytes, reference: bytes) -> bool:
 
 
 def test_padding_is_the_only_difference_and_decoding_ignores_it() -> None:
-    """Regression: the raw decoders compared the whole CDR prefix, so messages serialized by rclpy, whose
-    padding bytes are garbage, never took the fast path (and the encoder's bytes differed from rclpy's)."""
+    """The raw decoders compare the CDR prefix without its padding bytes, which rclpy leaves as garbage, so
+    rclpy's messages take the fast path whatever their padding holds."""
     item = record(np.random.default_rng(5))
     codec = RawStepCodec(SIZES)
-    reference = bytearray(serialize_message(item.to_msg()))
+    reference = bytearray(serialize_message(to_msg(item)))
     mask = codec._prefix.mask  # the bytes that are padding
     for index in np.flatnonzero(mask == 0):
         reference[index] = 0xAB
@@ -146,7 +147,7 @@ def test_raw_step_codec_writes_and_reads_the_reference_bytes(sizes: SegmentSizes
             float(rng.normal()),
             *flags,
         )
-        reference = bytes(serialize_message(item.to_msg()))
+        reference = bytes(serialize_message(to_msg(item)))
         encoded = codec.encode(item)
         assert len(encoded) == len(reference)
         assert serialize_message(deserialize_message(encoded, Float64MultiArray)) == reference or _same_but_padding(
@@ -161,7 +162,7 @@ def test_raw_step_codec_writes_and_reads_the_reference_bytes(sizes: SegmentSizes
 @settings(max_examples=100, deadline=None)
 def test_raw_command_codec_matches_the_reference(episode: int, step: int, action: list[float]) -> None:
     vector = np.asarray(action)
-    reference = bytes(serialize_message(JointCommand(episode, step, vector).to_msg()))
+    reference = bytes(serialize_message(to_msg(JointCommand(episode, step, vector))))
     codec = RawCommandCodec(4)
     encoded = codec.encode(episode, step, vector)
     assert _same_but_padding(encoded, reference)
@@ -178,9 +179,9 @@ def test_raw_command_codec_defers_every_bad_message(name: str) -> None:
 
 def test_raw_step_codec_defers_bad_flags_and_other_sizes() -> None:
     rng = np.random.default_rng(4)
-    message = record(rng).to_msg()
+    message = to_msg(record(rng))
     data = list(message.data)
     data[-2] = 2.0  # truncated must be 0 or 1
     message.data = data
     assert RawStepCodec(SIZES).decode(bytes(serialize_message(message))) is None
-    assert RawStepCodec(SegmentSizes(6, 3, 4)).decode(bytes(serialize_message(record(rng).to_msg()))) is None
+    assert RawStepCodec(SegmentSizes(6, 3, 4)).decode(bytes(serialize_message(to_msg(record(rng))))) is None

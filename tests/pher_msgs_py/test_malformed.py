@@ -20,7 +20,7 @@ from pher_msgs_py import (
     Violation,
     WeightsPayload,
 )
-from pher_msgs_py.labelled import encode
+from pher_msgs_py.ros_messages import encode, to_msg
 
 
 def step_segments(**overrides: list[float]) -> list[tuple[str, list[float]]]:
@@ -152,7 +152,7 @@ def test_step_record_refuses_to_encode_nan() -> None:
 
 
 def test_command_wrong_action_length() -> None:
-    message = JointCommand(1, 2, np.zeros(3)).to_msg()
+    message = to_msg(JointCommand(1, 2, np.zeros(3)))
     expect(Violation.WRONG_SIZE, "action", JointCommand.from_msg, message, 4)
 
 
@@ -224,19 +224,19 @@ def weights() -> WeightsPayload:
 
 
 def test_weights_corrupted_payload_fails_checksum() -> None:
-    message = weights().to_msg()
+    message = to_msg(weights())
     message.data[-1] ^= 0xFF
     expect(Violation.CHECKSUM, "payload", WeightsPayload.from_msg, message)
 
 
 def test_weights_truncated() -> None:
-    message = weights().to_msg()
+    message = to_msg(weights())
     message.data = message.data[:-4]
     expect(Violation.WRONG_SIZE, "layout.dim", WeightsPayload.from_msg, message)
 
 
 def test_weights_wrong_labels() -> None:
-    message = weights().to_msg()
+    message = to_msg(weights())
     message.layout.dim[0].label = "header"
     expect(Violation.BAD_LAYOUT, "layout.dim", WeightsPayload.from_msg, message)
 
@@ -274,31 +274,31 @@ def test_weights_manifest_unknown_dtype() -> None:
 
 
 def test_weights_manifest_not_json() -> None:
-    message = weights().to_msg()
+    message = to_msg(weights())
     message.data[0] = 0xFF
     expect(Violation.BAD_JSON, "manifest", WeightsPayload.from_msg, message)
 
 
 def test_weights_refuse_nan_tensor() -> None:
     with pytest.raises(ContractError) as info:
-        WeightsPayload(1, {"w": np.array([np.nan], np.float32)}).to_msg()
+        to_msg(WeightsPayload(1, {"w": np.array([np.nan], np.float32)}))
     assert info.value.violation is Violation.NON_FINITE
 
 
 def test_stats_missing_and_non_integer_counter() -> None:
-    message = LearnerStats(updates=5).to_msg()
+    message = to_msg(LearnerStats(updates=5))
     message.layout.dim = message.layout.dim[1:]
     message.data = message.data[1:]
     for dim in message.layout.dim:
         dim.stride -= 1
     expect(Violation.MISSING_LABEL, "updates", LearnerStats.from_msg, message)
-    message = LearnerStats(updates=5).to_msg()
+    message = to_msg(LearnerStats(updates=5))
     message.data[0] = 5.5
     expect(Violation.NON_INTEGER, "updates", LearnerStats.from_msg, message)
 
 
 def test_stats_inf_is_rejected_but_nan_allowed() -> None:
-    message = LearnerStats().to_msg()
+    message = to_msg(LearnerStats())
     index = [d.label for d in message.layout.dim].index("test_success")
     assert math.isnan(LearnerStats.from_msg(message).test_success)
     message.data[index] = math.inf

@@ -1,6 +1,6 @@
 """rclpy's ``serialize_message`` bytes of every record type must deserialize with rosbags' Jazzy typestore.
 
-Known break (facts.md, re-checked here): rclpy/Fast CDR pads an *empty* float64 sequence to 8-byte
+Known break (rosbags 0.11.9, checked below): rclpy/Fast CDR pads an *empty* float64 sequence to 8-byte
 alignment where rosbags does not, so rosbags rejects e.g. a JointState with empty ``velocity``/``effort``
 or a Float64MultiArray with empty ``data``. The contract avoids the shape: labelled segments are never
 empty (the encoder refuses), and the sim fills JointState position, velocity and effort alike.
@@ -19,7 +19,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from pher_msgs_py import ContractError, EnvSpec, JointCommand, LearnerStats, PolicyStats, StepRecord, WeightsPayload
-from pher_msgs_py.labelled import encode
+from pher_msgs_py.ros_messages import encode, to_msg
 from tests.pher_msgs_py import strategies
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
@@ -33,35 +33,35 @@ def rosbags_read(message: object, type_name: str) -> object:
 @settings(settings.get_profile("rosbags"))
 @given(strategies.step_records())
 def test_step_record_bytes_read_by_rosbags(record: StepRecord) -> None:
-    decoded = rosbags_read(record.to_msg(), "std_msgs/msg/Float64MultiArray")
-    assert [d.label for d in decoded.layout.dim] == [d.label for d in record.to_msg().layout.dim]  # type: ignore[attr-defined]
-    assert decoded.data.tobytes() == np.frombuffer(record.to_msg().data, np.float64).tobytes()  # type: ignore[attr-defined]
+    decoded = rosbags_read(to_msg(record), "std_msgs/msg/Float64MultiArray")
+    assert [d.label for d in decoded.layout.dim] == [d.label for d in to_msg(record).layout.dim]  # type: ignore[attr-defined]
+    assert decoded.data.tobytes() == np.frombuffer(to_msg(record).data, np.float64).tobytes()  # type: ignore[attr-defined]
 
 
 @settings(settings.get_profile("rosbags"))
 @given(strategies.joint_commands)
 def test_command_bytes_read_by_rosbags(command: JointCommand) -> None:
-    decoded = rosbags_read(command.to_msg(), "std_msgs/msg/Float64MultiArray")
+    decoded = rosbags_read(to_msg(command), "std_msgs/msg/Float64MultiArray")
     assert decoded.data[2:].tobytes() == command.action.tobytes()  # type: ignore[attr-defined]
 
 
 @settings(settings.get_profile("rosbags"))
 @given(strategies.env_specs())
 def test_spec_bytes_read_by_rosbags(spec: EnvSpec) -> None:
-    assert EnvSpec.from_json(rosbags_read(spec.to_msg(), "std_msgs/msg/String").data) == spec  # type: ignore[attr-defined]
+    assert EnvSpec.from_json(rosbags_read(to_msg(spec), "std_msgs/msg/String").data) == spec  # type: ignore[attr-defined]
 
 
 @settings(settings.get_profile("rosbags"))
 @given(strategies.weights_payloads())
 def test_weights_bytes_read_by_rosbags(payload: WeightsPayload) -> None:
-    decoded = rosbags_read(payload.to_msg(), "std_msgs/msg/UInt8MultiArray")
-    assert decoded.data.tobytes() == bytes(payload.to_msg().data)  # type: ignore[attr-defined]
+    decoded = rosbags_read(to_msg(payload), "std_msgs/msg/UInt8MultiArray")
+    assert decoded.data.tobytes() == bytes(to_msg(payload).data)  # type: ignore[attr-defined]
 
 
 @pytest.mark.parametrize("stats", [LearnerStats(updates=3, test_success=0.5), PolicyStats(commands_sent=9)])
 def test_stats_bytes_read_by_rosbags(stats: LearnerStats | PolicyStats) -> None:
-    decoded = rosbags_read(stats.to_msg(), "std_msgs/msg/Float64MultiArray")
-    assert decoded.data.tobytes() == np.frombuffer(stats.to_msg().data, np.float64).tobytes()  # type: ignore[attr-defined]
+    decoded = rosbags_read(to_msg(stats), "std_msgs/msg/Float64MultiArray")
+    assert decoded.data.tobytes() == np.frombuffer(to_msg(stats).data, np.float64).tobytes()  # type: ignore[attr-defined]
 
 
 @pytest.mark.parametrize("joints", [1, 2, 3, 15, 24])
@@ -85,7 +85,7 @@ def test_goal_and_clock_read_by_rosbags() -> None:
 
 @pytest.mark.parametrize(("velocity", "effort"), [(0, 0), (3, 0), (0, 3)])
 def test_known_break_empty_float_sequence_in_joint_state(velocity: int, effort: int) -> None:
-    """The shape facts.md reports: still broken in this rosbags, hence the contract's rule."""
+    """rosbags rejects ("size mismatch") rclpy's JointState with an empty velocity or effort: the contract's rule."""
     message = JointState(name=["a", "b", "c"], position=[1.0] * 3, velocity=[1.0] * velocity, effort=[1.0] * effort)
     with pytest.raises(Exception, match="size mismatch"):
         rosbags_read(message, "sensor_msgs/msg/JointState")

@@ -9,14 +9,17 @@ import numpy as np
 import pytest
 
 from pher_msgs_py import ContractError, Violation, WeightsPayload
+from pher_msgs_py.ros_messages import to_msg
 from pher_msgs_py.stack_key import (
     KEY_FILE_VARIABLE,
     KEY_VARIABLE,
     TAG_BYTES,
     StackKeyError,
     load_stack_key,
+    tag_matches,
     weights_tag,
 )
+from pher_msgs_py.weights import INCARNATION_KEY
 
 KEY = b"a-shared-key-of-32-bytes-for-ok!"
 OTHER_KEY = b"a-rogue-key-nobody-else-knows!!!"
@@ -55,7 +58,7 @@ def test_short_missing_and_non_regular_keys_are_refused(tmp_path: Path) -> None:
 
 
 def test_signed_weights_round_trip_with_the_key_and_decode_without_one() -> None:
-    message = payload().to_msg(KEY)
+    message = to_msg(payload(), KEY)
     assert [d.label for d in message.layout.dim] == ["manifest", "payload", "hmac_sha256"]
     assert message.layout.dim[2].size == TAG_BYTES
     assert WeightsPayload.from_msg(message, KEY).equals(payload())
@@ -67,27 +70,65 @@ def test_the_tag_is_the_documented_hmac() -> None:
     import hmac
     import struct
 
-    message = payload().to_msg(KEY)
+    signed = WeightsPayload(7, payload().tensors, {**payload().metadata, INCARNATION_KEY: 1_234})
+    message = to_msg(signed, KEY)
     data = bytes(message.data)
     m, p = message.layout.dim[0].size, message.layout.dim[1].size
-    expected = hmac.new(
-        KEY, b"pher_weights/hmac-sha256/v1\x00" + struct.pack("<Q", m) + data[:m] + data[m : m + p], hashlib.sha256
-    ).digest()
-    assert data[m + p :] == expected == weights_tag(KEY, data[:m], data[m : m + p])
+    prefix = b"pher_weights/hmac-sha256/v2\x00" + struct.pack("<Q", 3) + b"r17" + struct.pack("<QQQ", 1_234, 7, m)
+    expected = hmac.new(KEY, prefix + data[:m] + data[m : m + p], hashlib.sha256).digest()
+    assert to_msg(signed, KEY, "r17").data[m + p :].tobytes() == expected
+    assert data[m + p :] != expected  # the same payload for the single-host run ""
+    assert expected == weights_tag(KEY, data[:m], data[m : m + p], "r17", 1_234, 7)
+
+
+def test_the_tag_binds_the_run_id_the_incarnation_and_the_version() -> None:
+    manifest, body = b'{"a": 1}', b"payload"
+    tag = weights_tag(KEY, manifest, body, "r1", 5, 9)
+    assert tag_matches(KEY, manifest, body, "r1", 5, 9, tag)
+    assert not tag_matches(KEY, manifest, body, "r2", 5, 9, tag) and not tag_matches(KEY, manifest, body, "", 5, 9, tag)
+    assert not tag_matches(KEY, manifest, body, "r1", 6, 9, tag)
+    assert not tag_matches(KEY, manifest, body, "r1", 5, 10, tag)
+    assert not tag_matches(KEY, manifest, body, "r1", -1, 9, tag)
+    assert not tag_matches(KEY, manifest, body, "r1", 5, 2**64, tag)
+
+
+def test_a_payload_signed_for_another_run_does_not_verify() -> None:
+    message = to_msg(payload(), KEY, "run_a")
+    assert WeightsPayload.from_msg(message, KEY, "run_a").equals(payload())
+    with pytest.raises(ContractError) as error:
+        WeightsPayload.from_msg(message, KEY, "run_b")
+    assert error.value.violation is Violation.SIGNATURE
+
+
+def test_a_tag_of_the_older_scheme_does_not_verify() -> None:
+    """A payload signed as before the run and version were bound (domain v1, no order prefix) is refused."""
+    import hashlib
+    import hmac
+    import struct
+
+    message = to_msg(payload(), KEY)
+    data = bytearray(bytes(message.data))
+    m, p = message.layout.dim[0].size, message.layout.dim[1].size
+    v1 = hmac.new(KEY, b"pher_weights/hmac-sha256/v1\x00" + struct.pack("<Q", m) + data[: m + p], hashlib.sha256)
+    data[m + p :] = v1.digest()
+    message.data = array.array("B", bytes(data))
+    with pytest.raises(ContractError) as error:
+        WeightsPayload.from_msg(message, KEY)
+    assert error.value.violation is Violation.SIGNATURE
 
 
 def test_a_wrong_key_or_no_signature_is_rejected_as_a_signature_violation() -> None:
     with pytest.raises(ContractError) as wrong:
-        WeightsPayload.from_msg(payload().to_msg(OTHER_KEY), KEY)
+        WeightsPayload.from_msg(to_msg(payload(), OTHER_KEY), KEY)
     assert wrong.value.violation is Violation.SIGNATURE
     with pytest.raises(ContractError) as unsigned:
-        WeightsPayload.from_msg(payload().to_msg(), KEY)
+        WeightsPayload.from_msg(to_msg(payload()), KEY)
     assert unsigned.value.violation is Violation.SIGNATURE
 
 
 @pytest.mark.parametrize("where", ["manifest", "payload", "tag"])
 def test_any_altered_byte_fails_the_signature(where: str) -> None:
-    message = payload().to_msg(KEY)
+    message = to_msg(payload(), KEY)
     raw = bytearray(bytes(message.data))
     m, p = message.layout.dim[0].size, message.layout.dim[1].size
     index = {"manifest": m // 2, "payload": m + p // 2, "tag": m + p + 3}[where]
@@ -100,7 +141,7 @@ def test_any_altered_byte_fails_the_signature(where: str) -> None:
 
 def test_a_shifted_split_between_manifest_and_payload_fails_the_signature() -> None:
     """Moving the boundary keeps the concatenated bytes; the signed length prefix catches it."""
-    message = payload().to_msg(KEY)
+    message = to_msg(payload(), KEY)
     message.layout.dim[0].size -= 1
     message.layout.dim[1].size += 1
     message.layout.dim[1].stride -= 1
@@ -110,7 +151,7 @@ def test_a_shifted_split_between_manifest_and_payload_fails_the_signature() -> N
 
 
 def test_a_tag_of_the_wrong_size_is_a_layout_error() -> None:
-    message = payload().to_msg(KEY)
+    message = to_msg(payload(), KEY)
     message.data = array.array("B", bytes(message.data)[:-1])
     message.layout.dim[2].size -= 1
     with pytest.raises(ContractError) as error:

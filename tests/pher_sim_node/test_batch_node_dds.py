@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Set
 from typing import Any
 
 import gymnasium as gym
@@ -17,9 +17,10 @@ from rclpy.serialization import serialize_message
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 
-from pher_msgs_py import EnvSpec, JointCommand, batch, topics
+from pher_msgs_py import EnvSpec, JointCommand, batch, qos_profiles, topics
 from pher_msgs_py.batch_codec import RawCommandBatchCodec, RawStepBatchCodec
 from pher_msgs_py.fast_codec import DecodedStep
+from pher_msgs_py.ros_messages import to_msg
 from pher_sim_node import envs  # noqa: F401 - registers the gymnasium-robotics envs for the local replays
 from pher_sim_node.gym_client import RemoteSimError, RosGoalEnv
 from tests.harness.processes import NodeProcess, spin_until, wait_for_publishers
@@ -38,12 +39,12 @@ class BatchClient:
         self.diagnostics: dict[str, dict[str, str]] = {}
         for sim in sims:
             node.create_subscription(String, topics.spec_topic(sim),
-                                     lambda m, s=sim: self.specs.__setitem__(s, EnvSpec.from_msg(m)), topics.LATCHED_QOS)  # fmt: skip
+                                     lambda m, s=sim: self.specs.__setitem__(s, EnvSpec.from_msg(m)), qos_profiles.LATCHED_QOS)  # fmt: skip
         node.create_subscription(Float64MultiArray, topics.step_batch_topic(batch_id), self.batches.append,
-                                 topics.STEP_QOS, raw=True)  # fmt: skip
+                                 qos_profiles.STEP_QOS, raw=True)  # fmt: skip
         node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS_TOPIC, self._on_diagnostics, 10)
         self.publisher = node.create_publisher(
-            Float64MultiArray, topics.command_batch_topic(batch_id), topics.COMMAND_QOS
+            Float64MultiArray, topics.command_batch_topic(batch_id), qos_profiles.COMMAND_QOS
         )
         self.steps: RawStepBatchCodec | None = None
         self.commands = RawCommandBatchCodec([(sim, 4) for sim in sims])
@@ -56,10 +57,25 @@ class BatchClient:
         assert spin_until(self.node, lambda: len(self.specs) == len(self.sims) and bool(self.batches), timeout)
         self.steps = RawStepBatchCodec([(sim, self.specs[sim].sizes) for sim in self.sims])
 
-    def next_batch(self, timeout: float = 10.0) -> list[tuple[int, DecodedStep]]:
-        assert spin_until(self.node, lambda: bool(self.batches), timeout), "no step batch"
+    def next_batch(
+        self, timeout: float = 10.0, skip: Set[tuple[int, int, int]] = frozenset()
+    ) -> list[tuple[int, DecodedStep]]:
+        """The next step batch, passing over any whose every record's ``(env, episode, step)`` is in ``skip``."""
         assert self.steps is not None
-        return self.steps.records(self.batches.pop(0))
+        steps = self.steps
+        taken: list[list[tuple[int, DecodedStep]]] = []
+
+        def fresh() -> bool:
+            while self.batches and not taken:
+                records = steps.records(self.batches.pop(0))
+                if not {(i, d.episode, d.step) for i, d in records} <= skip:
+                    taken.append(records)
+            return bool(taken)
+
+        spin_until(
+            self.node, fresh, timeout, "a step batch" + (f" other than republished {sorted(skip)}" if skip else "")
+        )
+        return taken[0]
 
     def answer(self, records: list[tuple[int, DecodedStep]], actions: dict[int, np.ndarray]) -> None:
         current = {i: d for i, d in records if not d.done}
@@ -126,23 +142,23 @@ def test_batched_envs_equal_local_replays_and_close_episodes_in_one_round(spawn:
 def test_each_env_times_out_alone_a_bad_batch_is_rejected_whole_and_resets_are_per_env(
     spawn: Any, ros_node: Any
 ) -> None:
-    process = start_batch(spawn, "bat_b1", 5, step_timeout_s=0.4, diagnostics_period_s=0.2)
+    # A step timeout well above this client's answer latency on a loaded 2-core machine: envs 0 and 1 are answered
+    # long before env 2's step 0 times out, so env 2's republish is a batch of its own, before theirs.
+    process = start_batch(spawn, "bat_b1", 5, step_timeout_s=1.5, diagnostics_period_s=0.2)
     wait_for_publishers(ros_node, [topics.step_batch_topic("bat_b1")], 60.0, [process])
     client = BatchClient(ros_node, "bat_b1", SIMS)
     client.ready(60.0)
     records = client.next_batch()
-    spin_until(ros_node, lambda: False, 0.3)
-    client.batches.clear()
     # Only envs 0 and 1 are answered: they step; env 2 waits and republishes its step alone after its timeout.
     start = {i: d for i, d in records}
     client.answer(records, {0: np.zeros(4), 1: np.zeros(4)})
-    moved = client.next_batch()
+    moved = client.next_batch(skip={(i, d.episode, d.step) for i, d in records})  # not a republish of the start
     assert [(i, d.step) for i, d in moved] == [(0, start[0].step + 1), (1, start[1].step + 1)]
     republished = client.next_batch(timeout=5.0)
     assert [(i, d.episode, d.step) for i, d in republished] == [(2, start[2].episode, start[2].step)]
     # A batch with one NaN action is rejected whole: no env steps, the rejection is counted per batch.
-    bad = batch.encode_commands([(SIMS[0], JointCommand(start[0].episode, start[0].step + 1, np.zeros(4))),
-                                 (SIMS[2], JointCommand(start[2].episode, start[2].step, np.zeros(4)))])  # fmt: skip
+    bad = to_msg(batch.encode_commands([(SIMS[0], JointCommand(start[0].episode, start[0].step + 1, np.zeros(4))),
+                                 (SIMS[2], JointCommand(start[2].episode, start[2].step, np.zeros(4)))]))  # fmt: skip
     values = list(bad.data)
     values[-1] = float("nan")
     bad.data = values
@@ -186,7 +202,7 @@ def test_free_running_batch_ticks_every_env_in_one_batch_and_holds_each_envs_com
     """Free-running (SimShell's loop with the batch's tick): every tick moves every env, in one step batch; a
     command for env 1's newest step is held by env 1 alone, from the next tick on."""
     # Diagnostics every 0.1 s: the test waits for the report that the command was accepted, and with the default 1 s
-    # that wait could outlast the rest of the episode (regression: CI failed once with no record of the episode left)
+    # that wait could outlast the rest of the episode, leaving no record of it to check
     process = start_batch(spawn, "bat_fr", 3, mode="free_running", rate_hz=40.0, diagnostics_period_s=0.1)
     wait_for_publishers(ros_node, [topics.step_batch_topic("bat_fr")], 60.0, [process])
     client = BatchClient(ros_node, "bat_fr", SIMS)

@@ -167,8 +167,8 @@ def test_duplicate_of_last_applied_and_stale_commands(state: str) -> None:
 
 @pytest.mark.parametrize("value", [float("nan"), float("inf"), -float("inf")])
 def test_handle_decoded_rejects_non_finite_actions(value: float) -> None:
-    """Regression: NaN compares false with both bounds, so a bounds check alone let a NaN action through the
-    pre-decoded path; handle_decoded checks finiteness itself."""
+    """handle_decoded checks finiteness itself: NaN compares false with both bounds, so a bounds check alone
+    would let a NaN action through the pre-decoded path."""
     core = make_core()
     before = _snapshot(core)
     outcome = core.handle_decoded(0, 0, np.array([0.0, value, 0.0, 0.0]))
@@ -330,8 +330,8 @@ def test_free_running_holds_the_last_accepted_action() -> None:
 @pytest.mark.parametrize(
     ("overrides", "match"),
     [
-        ({"env_id": "CartPole-v1"}, "supported ids: .*FetchPush-v4"),
-        ({"env_id": "FetchPush-v1"}, "not a supported goal environment"),
+        ({"env_id": "CartPole-v1"}, "'CartPole-v1' is not a goal environment: observation space is Box"),
+        ({"env_id": "FetchPush-v1"}, "gym.make failed"),
         ({"env_id": "Nope-v0"}, "HandManipulateBlockRotateXYZ-v1"),
         ({"sim_id": "Bad Name"}, "sim_id"),
         ({"seed": -3}, "seed"),
@@ -350,7 +350,7 @@ def test_config_validation(overrides: dict[str, object], match: str) -> None:
 
 
 def test_the_start_up_log_says_when_timeouts_are_off() -> None:
-    """Regression: ``step_timeout_s:=0.0`` (no timeouts) was logged as "timeout 0.0s republish"."""
+    """``step_timeout_s:=0.0`` (no timeouts) is logged as "no step timeout", not "timeout 0.0s republish"."""
     assert SimConfig(env_id=ENV_ID).timeout_summary == "timeout 1.0s republish"
     truncating = SimConfig(env_id=ENV_ID, step_timeout_s=0.5, timeout_policy=TimeoutPolicy.TRUNCATE)
     assert truncating.timeout_summary == "timeout 0.5s truncate"
@@ -373,9 +373,9 @@ def test_physics_cpu_counts_env_steps_and_resets_only() -> None:
 
 
 def test_physics_cpu_is_the_env_calls_alone(monkeypatch: pytest.MonkeyPatch) -> None:
-    """Regression: since the env-failure handling (a998686), building and checking the step record (~15 µs per
-    step for FetchPush) was timed with ``env.step`` and ``env.reset``, so bench_ros_overhead's "sim beyond the
-    physics" left it out. A fake thread clock that only the env calls (1 s each) and the record (100 s) advance
+    """physics_cpu_s times ``env.step`` and ``env.reset`` alone, not the building and checking of the step
+    record (~15 µs per step for FetchPush), which belongs to bench_ros_overhead's "sim beyond the physics".
+    A fake thread clock that only the env calls (1 s each) and the record (100 s) advance
     shows what is counted."""
     from pher_sim_node import core as core_module
 

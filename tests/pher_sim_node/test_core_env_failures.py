@@ -1,9 +1,9 @@
 """DDS-free tests of what SimCore does when its env fails (real MuJoCo, a fault injected by tests/…/faults.py).
 
-The bug these pin: an exception from ``env.step``, or a non-finite observation or reward (which no record may
-carry), escaped ``SimCore``. The single sim node caught it as a "rejected command" without advancing the record,
-so the policy's next command stepped the env again and the stream no longer matched the env's transitions. The
-batch node did not catch it: its lockstep thread died, and with it the open episode of every env in the process.
+What these pin: an exception from ``env.step``, or a non-finite observation or reward (which no record may
+carry), is handled inside ``SimCore``. Escaping it, the failure would be taken by the single sim node for a
+"rejected command" without advancing the record (the next command would step the env again, and the stream
+would not match the env's transitions), and would kill the batch node's lockstep thread with every open episode.
 """
 
 from __future__ import annotations
@@ -36,7 +36,7 @@ def command(core: SimCore, value: float = 0.2) -> JointCommand:
 
 @pytest.mark.parametrize("fault", list(Fault))
 def test_a_failed_step_abandons_the_episode_and_the_next_one_starts_in_step(fault: Fault) -> None:
-    """Regression (module docstring): the failed step yields no record of the old episode, only ``(e+1, 0)``;
+    """See the module docstring: the failed step yields no record of the old episode, only ``(e+1, 0)``;
     it is counted and named; the next episode is exactly the env's next ``reset()``, and the sim goes on."""
     core = faulty_core(3, fault)
     local = gym.make(ENV_ID)

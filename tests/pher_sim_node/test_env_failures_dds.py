@@ -1,9 +1,9 @@
 """Env failures in real pher_sim_node processes (real DDS, real MuJoCo, a fault injected by faults.py).
 
-Regression for: a failed ``env.step`` (or a NaN observation) in a batch process killed its lockstep thread, and
-with it the open episode of every env of the process; in a single sim it desynchronized the stream from the env.
-Now the failed env abandons its episode and starts the next one, the others go on, and only an env that cannot
-reset ends its process (exit 1, one stderr line), for the supervisor to respawn.
+A failed ``env.step`` (or a NaN observation) in a batch process kills neither its lockstep thread nor the other
+envs' open episodes, and in a single sim it keeps the stream in step with the env: the failed env abandons its
+episode and starts the next one, the others go on, and only an env that cannot reset ends its process (exit 1,
+one stderr line), for the supervisor to respawn.
 """
 
 from __future__ import annotations
@@ -19,7 +19,8 @@ import pytest
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from std_msgs.msg import Float64MultiArray
 
-from pher_msgs_py import JointCommand, StepRecord, topics
+from pher_msgs_py import JointCommand, StepRecord, qos_profiles, topics
+from pher_msgs_py.ros_messages import to_msg
 from pher_sim_node import envs  # noqa: F401 - registers the gymnasium-robotics envs for the local replay
 from pher_sim_node.gym_client import EpisodeAbandonedError, RosGoalEnv
 from tests.harness.processes import NodeProcess, spin_until, wait_for_publishers
@@ -77,8 +78,8 @@ def test_a_failed_env_of_a_batch_abandons_its_episode_and_the_others_go_on(spawn
 
 
 def test_a_sim_whose_env_cannot_reset_after_a_failure_exits_1_naming_it(spawn: Any, ros_node: Any) -> None:
-    """...and reports the failure first. Regression: the env failure that preceded the failed reset was counted
-    only in the sim's next periodic ``/diagnostics`` report, which never came, so run_stack never saw it. The period
+    """...and reports the failure first: the dying process's last ``/diagnostics`` report counts the env failure
+    that preceded the failed reset (its next periodic report never comes, so run_stack would not see it). The period
     here (30 s) is longer than the test: the report that names the failure can only be the dying process's last."""
     process = start_faulty(spawn, "fail_reset", "0:2:raise_before:resets_fail",
                            {"sim_id": "fail_reset", "diagnostics_period_s": 30.0})  # fmt: skip
@@ -89,15 +90,17 @@ def test_a_sim_whose_env_cannot_reset_after_a_failure_exits_1_naming_it(spawn: A
     wait_for_publishers(ros_node, [topics.step_topic("fail_reset"), topics.DIAGNOSTICS_TOPIC], 60.0, [process])
     records: list[StepRecord] = []
     ros_node.create_subscription(Float64MultiArray, topics.step_topic("fail_reset"),
-                                 lambda m: records.append(StepRecord.from_msg(m)), topics.STEP_QOS)  # fmt: skip
-    publisher = ros_node.create_publisher(Float64MultiArray, topics.command_topic("fail_reset"), topics.COMMAND_QOS)
+                                 lambda m: records.append(StepRecord.from_msg(m)), qos_profiles.STEP_QOS)  # fmt: skip
+    publisher = ros_node.create_publisher(
+        Float64MultiArray, topics.command_topic("fail_reset"), qos_profiles.COMMAND_QOS
+    )
     answered: set[tuple[int, int]] = set()
 
     def answer_and_check() -> bool:
         for record in records:
             if (record.episode, record.step) not in answered:
                 answered.add((record.episode, record.step))
-                publisher.publish(JointCommand(record.episode, record.step, np.zeros(4)).to_msg())
+                publisher.publish(to_msg(JointCommand(record.episode, record.step, np.zeros(4))))
         return process.returncode is not None
 
     assert spin_until(ros_node, answer_and_check, 30.0), "the sim did not end"

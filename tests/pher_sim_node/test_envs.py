@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from pher_msgs_py import EnvSpec, SegmentSizes
-from pher_sim_node import envs
+from pher_sim_node import env_catalog, envs
 from pher_sim_node.config import SimConfig
 from pher_sim_node.core import SimCore
 
@@ -31,7 +31,9 @@ def test_required_ids_are_supported() -> None:
     supported = envs.supported_env_ids()
     assert set(REQUIRED) <= set(supported)
     assert not [
-        env_id for env_id in supported if not envs.FETCH_PATTERN.match(env_id) and "HandManipulateBlock" not in env_id
+        env_id
+        for env_id in supported
+        if not env_catalog.FETCH_PATTERN.match(env_id) and "HandManipulateBlock" not in env_id
     ]
 
 
@@ -87,9 +89,17 @@ def test_default_sim_id(env_id: str, sim_id: str) -> None:
     assert envs.default_sim_id(env_id) == sim_id
 
 
-@pytest.mark.parametrize("env_id", ["CartPole-v1", "FetchPush-v1", "HandReach-v2", "", "fetchpush-v4"])
-def test_unsupported_ids_list_the_supported_ones(env_id: str) -> None:
+@pytest.mark.parametrize("env_id", ["fetchpush-v4", "NoSuchEnv-v0"])
+def test_unregistered_ids_list_the_supported_ones(env_id: str) -> None:
     with pytest.raises(envs.UnsupportedEnvError, match=r"supported ids: .*FetchReach-v4.*HandManipulateBlock-v1"):
+        envs.check_env_id(env_id)
+
+
+@pytest.mark.parametrize(("env_id", "why"), [("CartPole-v1", "observation space is Box, not a Dict"),
+                                             ("FetchPush-v1", "gym.make failed: DependencyNotInstalled"),
+                                             ("", "is empty")])  # fmt: skip
+def test_other_envs_name_the_rule_they_break(env_id: str, why: str) -> None:
+    with pytest.raises(envs.UnsupportedEnvError, match=why):
         envs.check_env_id(env_id)
 
 

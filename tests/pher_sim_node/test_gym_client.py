@@ -8,9 +8,9 @@ from pher_sim_node.gym_client import qualified_node_name
 
 
 def test_endpoint_without_a_discovered_node_name_is_skipped() -> None:
-    """Regression: RosGoalEnv.reset(seed=...) built ``_NODE_NAMESPACE_UNKNOWN_/_NODE_NAME_UNKNOWN_/set_parameters``
-    when discovery reported the spec publisher before its node's name, then waited 30 s for a service that
-    could not exist. Unnamed endpoints must be skipped (the caller polls until the name is known)."""
+    """Endpoints whose node name is not discovered yet are skipped (the caller polls until the name is known),
+    so RosGoalEnv.reset(seed=...) never builds ``_NODE_NAMESPACE_UNKNOWN_/_NODE_NAME_UNKNOWN_/set_parameters``
+    and waits 30 s for a service that cannot exist."""
     unknown = SimpleNamespace(node_name="_NODE_NAME_UNKNOWN_", node_namespace="_NODE_NAMESPACE_UNKNOWN_")
     named = SimpleNamespace(node_name="pher_sim_node", node_namespace="/")
     assert qualified_node_name([unknown]) is None

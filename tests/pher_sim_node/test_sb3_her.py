@@ -29,8 +29,8 @@ def start_sim(spawn: Callable[..., NodeProcess], sim_id: str, seed: int) -> Node
 
 @pytest.mark.timeout(90)
 def test_compute_reward_is_the_envs_own_and_vectorized(spawn: Callable[..., NodeProcess], ros_node: Any) -> None:
-    """Regression: RosGoalEnv.compute_reward raised NotImplementedError, so SB3's HerReplayBuffer could not
-    relabel goals through the stack although the module promised any gymnasium learner would work."""
+    """RosGoalEnv.compute_reward is the env's own, vectorized, so SB3's HerReplayBuffer relabels goals through
+    the stack as any gymnasium learner may."""
     process = start_sim(spawn, "reward", 0)
     wait_for_publishers(ros_node, [topics.spec_topic("reward")], 30.0, [process])
     remote = RosGoalEnv("reward", context=ros_node.context)
@@ -70,8 +70,8 @@ def success_rate(model: Any, env: RosGoalEnv, episodes: int, seed: int) -> float
 def test_sb3_ddpg_with_her_learns_fetch_reach_through_ros(spawn: Callable[..., NodeProcess], ros_node: Any) -> None:
     """SB3 DDPG + HerReplayBuffer trains through RosGoalEnv (one training sim, one evaluation sim) to
     >= 0.9 deterministic success on FetchReach-v4 within 12,000 env steps (seeded; the time is printed, not
-    asserted). Regression: a wall-clock budget of 180 s failed a run that had reached 1.0 at 7,000 env steps
-    in 182 s, on a CI machine 3× slower than the development one."""
+    asserted: a wall-clock budget of 180 s would fail a run that reaches 1.0 at 7,000 env steps in 182 s on a
+    CI runner 3× slower than a developer's CPU)."""
     import torch
     from stable_baselines3 import DDPG, HerReplayBuffer
     from stable_baselines3.common.noise import NormalActionNoise

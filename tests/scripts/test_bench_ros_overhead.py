@@ -70,9 +70,9 @@ def test_a_tiny_run_prints_finite_per_step_figures(
 def test_a_round_longer_than_the_stall_guard_is_measured(
     capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """Regression: a round had a fixed 90 s budget once commands flowed, so ``--steps 60000`` at x4 (~130 s of
-    stepping) died with "the sims applied too few commands". The guard is now on progress: here a round of
-    several seconds passes a 2 s guard, since the diagnostics (every 0.1 s) keep showing new commands."""
+    """A round's guard is on progress, not a fixed budget (a fixed 90 s would end ``--steps 60000`` at x4, ~130 s
+    of stepping, with "the sims applied too few commands"): here a round of several seconds passes a 2 s guard,
+    since the diagnostics (every 0.1 s) keep showing new commands."""
     bench = load_bench()
     monkeypatch.setattr(bench, "STALL_TIMEOUT_S", 2.0)
     argv = ["--env-id", "FetchReach-v4", "--steps", "3000", "--rounds", "1", "--num-sims", "1"]
@@ -84,9 +84,9 @@ def test_a_round_longer_than_the_stall_guard_is_measured(
 
 
 def test_the_policy_module_is_found_in_old_and_new_checkouts(tmp_path: Path) -> None:
-    """Regression: after the policy node moved to ``pher_learner_node/policy/node.py``, ``--baseline-root`` with
-    an older checkout started a module that checkout does not have, and the run died ("a node process exited
-    early")."""
+    """``--baseline-root`` starts the policy module the given checkout has: ``pher_learner_node/policy/node.py``,
+    or ``pher_learner_node/policy_node.py`` in an older one (a missing module would end the run with "a node
+    process exited early")."""
     bench = load_bench()
     assert bench.policy_module(ROOT) == "pher_learner_node.policy.node"
     old = tmp_path / "old" / "pher_learner_node"
@@ -96,9 +96,9 @@ def test_the_policy_module_is_found_in_old_and_new_checkouts(tmp_path: Path) -> 
 
 
 def test_a_sample_waits_for_every_sims_diagnostics() -> None:
-    """Regression: with two sims, a burst of the first sim's diagnostics made two samples milliseconds apart
-    whose step sums differed by the second sim's whole period while the processes' CPU had not moved, so a
-    tiny run printed "sim 0.000 ... policy 0.000 ms CPU/step (10631 steps/s)"."""
+    """A sample waits for a fresh diagnostics message of every sim: with two sims, a burst of the first sim's
+    diagnostics would make two samples milliseconds apart whose step sums differ by the second sim's whole period
+    while the processes' CPU has not moved (a tiny run would print "sim 0.000 ... policy 0.000 ms CPU/step")."""
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
     bench = load_bench()
@@ -149,12 +149,13 @@ def _describe(pid: int) -> str:
 @pytest.mark.dds
 @pytest.mark.timeout(180)
 def test_the_nodes_never_outlive_a_killed_benchmark(tmp_path: Path) -> None:
-    """Regression: a benchmark killed with SIGTERM left its sim and policy running in lockstep at full speed,
-    and every later benchmark on the machine measured beside them. Now they die with it, even on SIGKILL."""
+    """The sim and policy die with a killed benchmark, on SIGTERM and even on SIGKILL, so they never go on in
+    lockstep at full speed beside every later benchmark on the host."""
     import signal
     import subprocess
 
     from tests.harness.processes import alive
+    from tests.harness.waiting import wait_for
 
     bench = subprocess.Popen(
         [sys.executable, str(ROOT / "scripts" / "bench_ros_overhead.py"), "--env-id", "FetchReach-v4",
@@ -163,18 +164,15 @@ def test_the_nodes_never_outlive_a_killed_benchmark(tmp_path: Path) -> None:
     )  # fmt: skip
     nodes: list[int] = []
     try:
-        deadline = time.monotonic() + 120
-        while time.monotonic() < deadline and len(_children(bench.pid)) < 2:  # the sim and the policy
-            time.sleep(0.5)
+        wait_for(lambda: len(_children(bench.pid)) >= 2, 120.0, "the benchmark's sim and policy", interval=0.5)
         nodes = _children(bench.pid)
-        assert len(nodes) >= 2, "the benchmark started no nodes"
         bench.send_signal(signal.SIGKILL)
         bench.wait(timeout=10)
-        deadline = time.monotonic() + 30  # SIGTERM: a node stops within 2 s, its teardown watchdog ends it by 5.5 s
-        while time.monotonic() < deadline and any(alive(pid) for pid in nodes):
-            time.sleep(0.2)
-        left = [pid for pid in nodes if alive(pid)]
-        assert not left, ("a node outlived the benchmark", [_describe(pid) for pid in left])
+        # SIGTERM: a node stops within 2 s, its teardown watchdog ends it by 5.5 s
+        wait_for(
+            lambda: not any(alive(pid) for pid in nodes), 30.0, "every node ends after the benchmark's SIGKILL",
+            describe=lambda: [_describe(pid) for pid in nodes if alive(pid)], interval=0.2,
+        )  # fmt: skip
     finally:
         if bench.poll() is None:
             bench.kill()

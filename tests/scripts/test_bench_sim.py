@@ -35,10 +35,9 @@ def context() -> Iterator[Any]:
 @pytest.mark.dds
 @pytest.mark.timeout(120)
 def test_round_trips_back_to_back_each_get_replies(context: Any) -> None:
-    """Regression: round_trip_s sent its first ping as soon as its own endpoint counts were non-zero
-    and waited 10 s for the reply. The echo side had not always matched yet, the ping was lost, and
-    ``bench_sim.py`` died with "no reply from the echo process" on its second env. It now pings
-    until a reply comes back and only then times."""
+    """round_trip_s pings until a reply comes back and only then times, so back-to-back round trips
+    each get replies. Its own endpoint counts can be non-zero before the echo side has matched, and a
+    single first ping would then be lost ("no reply from the echo process" on the second env)."""
     bench_sim = load_bench_sim()
     for _ in range(2):
         seconds = bench_sim.round_trip_s(context, bench_sim.STEP_SIZED_PAYLOAD, count=50)

@@ -8,13 +8,13 @@ import csv
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
 import yaml
 
 from tests.harness.processes import alive
+from tests.harness.waiting import wait_for
 
 ROOT = Path(__file__).resolve().parents[2]
 COMPARE = ROOT / "scripts" / "compare.py"
@@ -50,11 +50,14 @@ def test_interrupted_grid_resumes_bit_for_bit_and_plot_only_regenerates(tmp_path
     epochs = 3
     process = subprocess.Popen(compare_command(grid, results, epochs), cwd=ROOT, stdout=subprocess.PIPE,
                                stderr=subprocess.STDOUT, text=True)  # fmt: skip
-    deadline = time.monotonic() + 180
     trainers: list[int] = []
-    while len(rows(progress)) < 1 and time.monotonic() < deadline and process.poll() is None:
-        trainers = children(process.pid) or trainers
-        time.sleep(0.05)
+
+    def first_epoch_or_exit() -> bool:
+        nonlocal trainers
+        trainers = children(process.pid) or trainers  # the trainers while they run, to check they end
+        return len(rows(progress)) >= 1 or process.poll() is not None
+
+    wait_for(first_epoch_or_exit, 180.0, "seed 0's first epoch")
     trainers = children(process.pid) or trainers
     finished_at_interrupt = len(rows(progress))
     process.send_signal(signal.SIGTERM)
@@ -117,10 +120,10 @@ def test_a_negative_progress_period_is_refused_before_anything_runs(tmp_path: Pa
 
 @pytest.mark.timeout(200)
 def test_the_results_grid_file_lists_what_was_exported_not_the_grid_folders_union(tmp_path: Path) -> None:
-    """Regression: compare.py copied the grid folder's grid.yaml into the results folder. That file is
-    the union of every command run in the folder (the Slide 1M grid shares its folder with the
-    five-mode ablation), so the results' grid.yaml named modes and a budget the results did not hold,
-    and the committed-results check failed on it."""
+    """compare.py writes the results folder's grid.yaml from what it exported, not by copying the grid
+    folder's, which is the union of every command run in the folder (the Slide 1M grid shares its folder
+    with the five-mode ablation) and would name modes and a budget the results do not hold, failing the
+    committed-results check."""
     grid, results = tmp_path / "grid", tmp_path / "results"
     grid.mkdir()
     earlier = {"env_id": "FetchReach-v4", "modes": ["uniform", "pher"], "seeds": [0, 1], "epochs": 5,

@@ -57,9 +57,9 @@ def test_each_grid_is_a_compare_command_with_the_issues_budget(name: str) -> Non
 
 
 def test_the_overlays_budget_is_the_full_grid_and_run_stack_applies_it() -> None:
-    """Regression (session 14, the first CPU with native bf16 since the Hand grid): this test compared the
-    stack's DDPG config with the Hand grid's, which pins fp32, so it failed wherever the stack's default
-    precision (``fastest_matmul_precision``) is bf16. The precision is compared on its own now."""
+    """The stack's DDPG config equals each grid's except for the precision, which is compared on its own: the
+    Hand grid pins fp32, and the stack's default (``fastest_matmul_precision``) is bf16 on a CPU with native
+    bf16."""
     for name in ("pickandplace", "slide", "hand"):
         grid = GRIDS[name]
         stack = resolve(grid.env_id, {}, {}).learner_config
@@ -127,8 +127,8 @@ def test_status_counts_each_run_from_its_progress_csv(tmp_path: Path, capsys: py
 
 
 def test_status_says_what_is_committed(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    """Noticed in session 11: ``--status`` read only the run folders, which are not committed, so on a
-    new machine every finished grid read 0 epochs; it now also says what docs/results holds."""
+    """``--status`` also says what docs/results holds, since the run folders are not committed (from the run
+    folders alone, every finished grid would read 0 epochs on a fresh clone)."""
     assert figure6_grids.main(["--status", "pickandplace", "--runs-root", str(tmp_path)]) == 0
     folder = ROOT / "docs" / "results" / "FetchPickAndPlace-v4"
     assert capsys.readouterr().out.splitlines()[-1] == (
@@ -145,8 +145,8 @@ def test_status_says_what_is_committed(tmp_path: Path, capsys: pytest.CaptureFix
 
 
 def test_status_marks_an_optional_grid_as_optional(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    """Noticed in session 13: slide-pairs, run only if the ablation's variants do not separate (they did),
-    read "not yet the whole grid" as if it were owed."""
+    """slide-pairs, run only if the ablation's variants do not separate (they do), is marked optional rather
+    than "not yet the whole grid" as if it were owed."""
     assert figure6_grids.main(["--status", "slide-pairs", "--runs-root", str(tmp_path)]) == 0
     folder = ROOT / "docs" / "results" / "FetchSlide-v4-ablation"
     last = capsys.readouterr().out.splitlines()[-1]
@@ -200,16 +200,16 @@ def test_interim_commits_the_started_runs_as_a_folder_that_regenerates(tmp_path:
     assert (folder / "table.md").read_text().endswith(table)
     assert (folder / "HandManipulateBlock-v1.png").stat().st_size > 0
     assert (folder / "learner_stats.png").read_bytes().startswith(b"\x89PNG")
-    # Noticed in session 12: command.txt said `--interim hand` without the --runs-root / --results-root the
-    # export was made with, so it did not reproduce the folder it sits in.
+    # command.txt names the --runs-root / --results-root the export was made with, so it reproduces the
+    # folder it sits in.
     expected = (
         f"python scripts/figure6_grids.py --interim hand --runs-root {tmp_path / 'runs'} --results-root {results}"
     )
     assert (folder / "command.txt").read_text() == expected + "\n"
     heading = "# HandManipulateBlock-v1 (interim, 2 epochs)\n\nThe grid is not finished"
     assert (folder / "table.md").read_text().startswith(heading)
-    # Noticed in session 11: compare.py --plot-only (the folder's own Regenerate line) rewrote the
-    # heading as "# HandManipulateBlock-v1", dropping "interim"; it now keeps the folder's heading.
+    # compare.py --plot-only (the folder's own Regenerate line) keeps the folder's heading, "interim"
+    # included, rather than rewriting it as "# HandManipulateBlock-v1".
     (folder / "table.md").write_text((folder / "table.md").read_text().replace(table, ""))
     assert compare.main(["--env", "HandManipulateBlock-v1", "--results-dir", str(folder), "--plot-only"]) == 0
     assert (folder / "table.md").read_text().startswith(heading)
@@ -226,7 +226,7 @@ def test_interim_commits_the_started_runs_as_a_folder_that_regenerates(tmp_path:
 def test_status_without_best_includes_the_committed_slide_best(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    """Noticed in session 10: ``--status`` without ``--best`` left slide-best out of the listing."""
+    """``--status`` without ``--best`` lists slide-best too, with the committed best variant."""
     assert figure6_grids.main(["--status", "--runs-root", str(tmp_path)]) == 0
     headers = [line for line in capsys.readouterr().out.splitlines() if line.startswith("# ")]
     assert [line.split(":")[0] for line in headers] == [f"# {name}" for name in figure6_grids.ORDER]

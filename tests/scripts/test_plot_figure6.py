@@ -32,8 +32,8 @@ def test_the_script_skips_a_missing_task_and_fails_clearly_on_a_broken_one(
 
 
 def test_a_default_task_is_drawn_from_its_interim_folder_while_that_exists(tmp_path: Path) -> None:
-    """Noticed in session 11: the default figure drew Hand's 30k smoke runs although its grid's
-    interim (900k) was committed next to them."""
+    """The default figure draws a task's interim grid (e.g. Hand's 900k) while that exists, not the smoke
+    runs committed next to it."""
     write_run(tmp_path / "Hand", "uniform", 0, [0.0])
     assert drawn_folder(tmp_path / "Hand") == tmp_path / "Hand"
     (tmp_path / "Hand-interim").mkdir()  # an interim folder without runs is not drawn

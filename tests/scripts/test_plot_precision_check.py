@@ -45,8 +45,8 @@ def test_the_table_reads_each_seed_over_the_given_window(tmp_path: Path, capsys:
     assert "| in process | 15k, never |" in out and "env steps to 0.9 by epoch 3" in out
     argv[argv.index("--late-epochs") + 1 : argv.index("--late-epochs") + 3] = ["1", "2"]
     assert check_main(argv) == 0
-    # Regression: the 0.9 crossing was read over the whole run, so a longer reference run could show a
-    # crossing after the budget its candidates stopped at (reference seed 0 crosses at epoch 3).
+    # the 0.9 crossing is read up to the window's last epoch, so a longer reference run shows no crossing
+    # after the budget its candidates stopped at (reference seed 0 crosses at epoch 3).
     assert "| in process | never, never |" in capsys.readouterr().out
 
 

@@ -16,7 +16,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pher_learner_node.checkpoint import CheckpointError
 from pher_learner_node.config import LearnerConfig
 from pher_learner_node.params import unflatten
 
@@ -71,10 +70,11 @@ def untrained_checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def test_load_policy_acts_like_the_trainers_actor(untrained_checkpoint: Path) -> None:
-    from pher_learner_node.experiments.render import load_policy
+    from pher_learner_node.policy.file import load_policy_file
     from pher_learner_node.training.train_local import LocalTrainer
 
-    loaded = load_policy(untrained_checkpoint)
+    loaded = load_policy_file(untrained_checkpoint)
+    assert loaded.config is not None
     assert loaded.config.train.env_id == "FetchReach-v4" and loaded.config.network.hidden_size == 32
     assert loaded.epoch == 0
     reference = LocalTrainer(loaded.config, untrained_checkpoint.parent / "again")  # same seed → same init
@@ -85,16 +85,16 @@ def test_load_policy_acts_like_the_trainers_actor(untrained_checkpoint: Path) ->
         want = reference.policy.act(observation, goal, explore=False)
     finally:
         reference.close()
-    np.testing.assert_array_equal(loaded.policy.act(observation, goal, explore=False), want)
+    np.testing.assert_allclose(loaded.actor(observation, goal), want, rtol=0, atol=2e-6)  # numpy vs torch float32
 
 
 def test_load_policy_rejects_a_corrupted_checkpoint(tmp_path: Path) -> None:
-    from pher_learner_node.experiments.render import load_policy
+    from pher_learner_node.policy.file import PolicyFileError, load_policy_file
 
     bad = tmp_path / "checkpoint.pt"
     bad.write_bytes(b"not a torch file")
-    with pytest.raises(CheckpointError, match="corrupted"):
-        load_policy(bad)
+    with pytest.raises(PolicyFileError, match="corrupted"):
+        load_policy_file(bad)
     result = subprocess.run([sys.executable, str(RENDER), str(bad), "--out", str(tmp_path / "x.gif")],
                             cwd=ROOT, capture_output=True, text=True, timeout=120)  # fmt: skip
     assert result.returncode == 2 and "corrupted" in result.stderr

@@ -14,9 +14,10 @@ from pher_learner_node.episode import EpisodeDims
 DIMS = EpisodeDims(observation=5, goal=2, action=3)
 
 
+@pytest.mark.parametrize("layer_norm", [False, True])
 @pytest.mark.parametrize(("hidden_size", "hidden_layers"), [(16, 1), (16, 2), (256, 3), (8, 4)])
-def test_the_manifest_is_the_torch_actors_state_dict(hidden_size: int, hidden_layers: int) -> None:
-    network = NetworkConfig(hidden_size=hidden_size, hidden_layers=hidden_layers)
+def test_the_manifest_is_the_torch_actors_state_dict(hidden_size: int, hidden_layers: int, layer_norm: bool) -> None:
+    network = NetworkConfig(hidden_size=hidden_size, hidden_layers=hidden_layers, layer_norm=layer_norm)
     manifest = actor_tensor_manifest(network, DIMS)
     actor = {
         f"actor.{name}": (tuple(value.shape), np.dtype(np.float32))

@@ -29,12 +29,16 @@ def rows(size: int, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor, torch.Te
     return inputs, action, target, weight
 
 
-def networks(hidden_layers: int, hidden_size: int) -> tuple[Actor, Critic]:
+def networks(hidden_layers: int, hidden_size: int, layer_norm: bool = False) -> tuple[Actor, Critic]:
+    """Seeded networks; a LayerNorm's γ, β are drawn away from their (1, 0) init so that both reach the gradients."""
     torch.manual_seed(1)
-    network = NetworkConfig(hidden_size=hidden_size, hidden_layers=hidden_layers)
+    network = NetworkConfig(hidden_size=hidden_size, hidden_layers=hidden_layers, layer_norm=layer_norm)
     actor, critic = Actor(DIMS, network), Critic(DIMS, network)
     with torch.no_grad():
         critic.net[-1].bias.fill_(-2.0)  # type: ignore[union-attr]
+        for norm in fused_update.norm_layers(actor) + fused_update.norm_layers(critic):
+            norm.weight.uniform_(0.5, 1.5)
+            norm.bias.uniform_(-0.2, 0.2)
     return actor, critic
 
 
@@ -63,12 +67,14 @@ def relative_error(a: list[torch.Tensor], b: list[torch.Tensor]) -> float:
     return float((flat_a - flat_b).norm() / flat_b.norm())
 
 
+@pytest.mark.parametrize("layer_norm", [False, True])
 @pytest.mark.parametrize(("hidden_layers", "hidden_size"), [(1, 8), (2, 16), (3, 256)])
-def test_fp32_gradients_equal_autograd(hidden_layers: int, hidden_size: int) -> None:
+def test_fp32_gradients_equal_autograd(hidden_layers: int, hidden_size: int, layer_norm: bool) -> None:
     """The backward pass written out matches autograd to float32 rounding (measured ≤ 3e-7 relative;
     bound 1e-5) for the critic loss, the actor loss (through the frozen critic, with the action
-    penalty and the tanh) and for 1-3 hidden layers."""
-    actor, critic = networks(hidden_layers, hidden_size)
+    penalty and the tanh) and for 1-3 hidden layers, with and without LayerNorm (its γ and β
+    gradients included, in parameter order)."""
+    actor, critic = networks(hidden_layers, hidden_size, layer_norm)
     inputs, action, target, weight = rows(256)
     loss_ref, grads_ref = autograd_critic(critic, target, inputs, action, weight)
     loss, td, q, grads = fused_update.critic_gradients(critic, target, inputs, action, weight, torch.float32)
@@ -85,11 +91,13 @@ def test_fp32_gradients_equal_autograd(hidden_layers: int, hidden_size: int) -> 
         torch.testing.assert_close(grad, ref, rtol=1e-4, atol=1e-6)
 
 
-def test_bf16_gradients_match_autocast_autograd() -> None:
+@pytest.mark.parametrize("layer_norm", [False, True])
+def test_bf16_gradients_match_autocast_autograd(layer_norm: bool) -> None:
     """At bf16 the fused pass does the autograd path's arithmetic (bf16 hidden layers, float32 output
-    layers); the kernels' summation and rounding order differ. Measured relative gradient error
-    against autocast autograd 1.8e-3 (bound 5e-3); each is 3-6e-3 from fp32."""
-    actor, critic = networks(3, 256)
+    layers, float32 LayerNorm and its ReLU); the kernels' summation and rounding order differ.
+    Measured relative gradient error against autocast autograd 1.8e-3 (2.1-2.2e-3 with LayerNorm;
+    bound 5e-3); each is 3-6e-3 from fp32."""
+    actor, critic = networks(3, 256, layer_norm)
     inputs, action, target, weight = rows(1024)
     with update_precision(MatmulPrecision.BF16):
         _, critic_ref = autograd_critic(critic, target, inputs, action, weight)
@@ -106,9 +114,11 @@ def batch() -> TransitionBatch:
     return random_batch(DIMS)
 
 
-def updated(path: UpdatePath, precision: MatmulPrecision, updates: int = 3) -> tuple[list[dict[str, float]], DDPG]:
+def updated(
+    path: UpdatePath, precision: MatmulPrecision, updates: int = 3, network: NetworkConfig | None = None
+) -> tuple[list[dict[str, float]], DDPG]:
     torch.manual_seed(0)
-    agent = DDPG(DDPGConfig(matmul_precision=precision, update_path=path), NetworkConfig(), DIMS)
+    agent = DDPG(DDPGConfig(matmul_precision=precision, update_path=path), network or NetworkConfig(), DIMS)
     with torch.no_grad():
         for critic in (agent.critic, agent.critic_target):
             critic.net[-1].bias.fill_(-5.0)  # type: ignore[union-attr]
@@ -119,15 +129,23 @@ def updated(path: UpdatePath, precision: MatmulPrecision, updates: int = 3) -> t
     return metrics, agent
 
 
+@pytest.mark.parametrize("layer_norm", [False, True])
 @pytest.mark.parametrize("precision", list(MatmulPrecision))
-def test_fused_updates_follow_the_autograd_updates(precision: MatmulPrecision) -> None:
+def test_fused_updates_follow_the_autograd_updates(precision: MatmulPrecision, layer_norm: bool) -> None:
     """Three whole updates (critic step, actor step on the updated critic, polyak) on the defaults'
-    3x256 networks: the losses agree and the parameters stay together. Measured: fp32 1e-7 on the
-    losses and 1e-8 on the parameters (bounds 1e-6); bf32 identical; bf16 3e-5 on the losses and
-    9e-4 on the parameters (bounds 1e-3 and 5e-3)."""
-    reference_metrics, reference = updated(UpdatePath.AUTOGRAD, precision)
-    metrics, agent = updated(UpdatePath.FUSED, precision)
+    3x256 networks, with and without LayerNorm: the losses agree and the parameters (the norms' γ, β
+    included) stay together. Measured: fp32 1e-7 on the losses and 1e-8 on the parameters (bounds
+    1e-6); bf32 identical; bf16 3e-5 on the losses and 9e-4 on the parameters (bounds 1e-3 and 5e-3).
+    With LayerNorm at fp32 the parameters drift apart more, 3.4e-6 after three updates (bound 1e-5),
+    with aten's own LayerNorm backward as much as with the one written out: a norm makes each row's
+    ∂L/∂z sum to zero, so many gradient elements are near zero, where Adam's first steps
+    (≈ lr g / |g|) turn their float32 rounding differences into whole-step differences."""
+    network = NetworkConfig(layer_norm=layer_norm)
+    reference_metrics, reference = updated(UpdatePath.AUTOGRAD, precision, network=network)
+    metrics, agent = updated(UpdatePath.FUSED, precision, network=network)
     loss_tolerance, parameter_tolerance = (1e-6, 1e-6) if precision is MatmulPrecision.FP32 else (1e-3, 5e-3)
+    if layer_norm and precision is MatmulPrecision.FP32:
+        parameter_tolerance = 1e-5
     for ours, theirs in zip(metrics, reference_metrics, strict=True):
         for name, value in theirs.items():
             assert ours[name] == pytest.approx(value, rel=loss_tolerance, abs=1e-7), name
@@ -161,9 +179,9 @@ def test_a_record_that_predates_the_field_loads_as_autograd() -> None:
 
 
 def test_target_casts_are_dropped_whenever_the_targets_change() -> None:
-    """Regression: a first cache keyed on torch's ``_version`` kept stale bf16 critic weights (the
-    fused Adam step does not bump ``_version``) and the actor loss drifted by 4 % in three updates.
-    The target networks' casts are now dropped by update_targets and load_state_dict."""
+    """update_targets and load_state_dict drop the target networks' cached bf16 casts. A cache keyed on
+    torch's ``_version`` would keep stale weights, since the fused Adam step does not bump ``_version``
+    (the actor loss drifts by 4 % in three updates with such a cache)."""
     layer = torch.nn.Linear(3, 2)
     optimizer = torch.optim.Adam(layer.parameters(), fused=True)
     layer.weight.grad, layer.bias.grad = torch.ones(2, 3), torch.ones(2)
@@ -175,6 +193,18 @@ def test_target_casts_are_dropped_whenever_the_targets_change() -> None:
     agent.update(batch())
     assert agent._target_casts is not None
     cached_critic = agent._target_casts[1]
-    assert torch.equal(cached_critic[0][0], agent.critic_target.net[0].weight.detach().bfloat16())  # type: ignore[index]
+    assert torch.equal(cached_critic[0][0], agent.critic_target.net[0].weight.detach().bfloat16())
     agent.load_state_dict(agent.state_dict())
     assert agent._target_casts is None
+
+
+def test_layer_norm_gradients_flatten_in_parameter_order() -> None:
+    """``Gradients.flat`` puts each hidden layer's γ, β right after its Linear's bias, the order of
+    ``parameters()`` that the optimizer step pairs them with; a network whose LayerNorms do not
+    match its hidden layers is refused."""
+    actor, critic = networks(2, 8, layer_norm=True)
+    _, gradients = fused_update.actor_gradients(actor, critic, rows(16)[0], 1.0, torch.float32)
+    assert [g.shape for g in gradients.flat()] == [p.shape for p in actor.parameters()]
+    assert len(gradients.norm_weights) == len(gradients.norm_biases) == 2
+    with pytest.raises(ValueError, match="1 LayerNorms for 2 hidden layers"):
+        fused_update.cast_layers(torch.nn.Sequential(actor.net[0], *list(actor.net)[2:]), torch.float32)

@@ -30,9 +30,9 @@ def test_the_flags_are_read_from_the_first_processor() -> None:
 
 
 def test_only_avx512_bf16_or_amx_count_as_native() -> None:
-    """Regression: the default was bf16 wherever torch said bf16 is supported, and oneDNN supports it on every
-    AVX-512 core (Skylake-SP, Cascade Lake, Ice Lake) by emulation, slower than fp32: there the default
-    learner update would have run emulated bf16 GEMMs."""
+    """Only avx512_bf16 or amx_bf16 count as native, not torch's bf16 support: oneDNN supports bf16 on every
+    AVX-512 core (Skylake-SP, Cascade Lake, Ice Lake) by emulation, slower than fp32, and a default chosen
+    from torch's answer would run the learner update's GEMMs emulated there."""
     assert not has_native_bf16(cpu_flags(cpuinfo(AVX2_EPYC)) or ())
     assert not has_native_bf16(cpu_flags(cpuinfo(SKYLAKE_SP)) or ())
     assert has_native_bf16(cpu_flags(cpuinfo(ZEN4)) or ())
@@ -41,7 +41,7 @@ def test_only_avx512_bf16_or_amx_count_as_native() -> None:
 
 def test_this_cpu_native_bf16_implies_torchs_bf16_support() -> None:
     """Native bf16 needs oneDNN's bf16 primitives; and on this CPU the answer is its flags'."""
-    from pher_learner_node.agent.precision import bf16_supported
+    from pher_learner_node.agent.native_bf16 import bf16_supported
 
     assert not native_bf16() or bf16_supported()
     if CPUINFO.is_file():

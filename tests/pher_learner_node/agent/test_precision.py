@@ -11,8 +11,8 @@ import pytest
 import torch
 
 from pher_learner_node.agent.ddpg import DDPG
-from pher_learner_node.agent.native_bf16 import native_bf16
-from pher_learner_node.agent.precision import bf16_supported, emulation_warning, update_precision
+from pher_learner_node.agent.native_bf16 import bf16_supported, native_bf16
+from pher_learner_node.agent.precision import emulation_warning, update_precision
 from pher_learner_node.config import (
     DDPGConfig,
     LearnerConfig,
@@ -113,10 +113,10 @@ def test_bf32_switch_is_restored_after_the_update_even_on_error() -> None:
 
 
 def test_the_default_precision_is_this_cpus_fastest() -> None:
-    """Bug (session 11): the default was bf16 on every CPU, and on one without native bf16 (an AVX2
-    AMD EPYC) the fused update died in its first step ("could not create a primitive descriptor for
-    the inner product forward propagation primitive"). The default is now bf16 only where it is native
-    (and, since session 17, native means the CPU flags, not torch's bf16 support: tests/.../test_native_bf16.py)."""
+    """The default precision is bf16 only where bf16 is native (the CPU flags, not torch's bf16 support:
+    tests/.../test_native_bf16.py) and fp32 elsewhere. On a CPU without native bf16 (an AVX2-only AMD EPYC)
+    oneDNN cannot build the fused update's bf16 primitive ("could not create a primitive descriptor for the
+    inner product forward propagation primitive") and emulated bf16 is slower than fp32."""
     expected = MatmulPrecision.BF16 if native_bf16() else MatmulPrecision.FP32
     assert fastest_matmul_precision() is expected
     assert DDPGConfig().matmul_precision is expected and LearnerConfig().ddpg.matmul_precision is expected
@@ -131,8 +131,8 @@ def test_a_recorded_precision_is_kept_whatever_this_cpus_default() -> None:
 
 
 def test_the_fused_bf16_update_runs_on_any_cpu() -> None:
-    """Regression (session 11): on a CPU without native bf16 the fused bf16 path called oneDNN's
-    linear, which cannot build a bf16 primitive there; it now falls back to addmm's emulation."""
+    """On a CPU without native bf16 the fused bf16 path falls back to addmm's emulation, since oneDNN's
+    linear cannot build a bf16 primitive there."""
     torch.manual_seed(0)
     agent = DDPG(DDPGConfig(matmul_precision=MatmulPrecision.BF16, update_path=UpdatePath.FUSED),
                  NetworkConfig(hidden_size=32), DIMS)  # fmt: skip
@@ -142,7 +142,7 @@ def test_the_fused_bf16_update_runs_on_any_cpu() -> None:
 
 
 def test_a_bf16_setting_without_native_bf16_is_warned_about_with_the_fix() -> None:
-    """Noted since session 8: the default (bf16) is slower than fp32 on a CPU without native bf16, silently."""
+    """bf16 (or bf32) on a CPU without native bf16 is slower than fp32, so setting it draws a warning with the fix."""
     for precision in MatmulPrecision:
         assert emulation_warning(precision, native_bf16=True) is None
     assert emulation_warning(MatmulPrecision.FP32, native_bf16=False) is None
@@ -208,8 +208,8 @@ def test_a_bad_precision_names_the_field_and_the_choices() -> None:
 
 
 def test_a_record_that_predates_the_field_loads_as_fp32() -> None:
-    """Regression: a checkpoint or config.yaml written before ``ddpg.matmul_precision`` existed was
-    trained in fp32; read with today's default it would resume (or be reused by config_search) as bf16."""
+    """A checkpoint or config.yaml without ``ddpg.matmul_precision`` loads as fp32, the arithmetic it was
+    trained in, not as today's default (which would resume it, or let config_search reuse it, as bf16)."""
     recorded = flatten(LearnerConfig())
     del recorded["ddpg.matmul_precision"]
     assert unflatten_recorded(LearnerConfig, recorded).ddpg.matmul_precision is MatmulPrecision.FP32

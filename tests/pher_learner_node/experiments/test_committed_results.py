@@ -1,9 +1,9 @@
 """The committed results regenerate from the committed CSVs (what the issue's check does).
 
-Regression: the top-level ``.gitignore`` entry ``runs/`` also matched ``docs/results/<env>/runs/``, so
-no per-run CSV or config was ever committed: a clean clone had the figures and tables but could not
-regenerate any of them (``--plot-only`` said "nothing to plot"). This test runs on the checkout CI
-clones, so a result folder whose CSVs are not in git fails here.
+Every committed result folder holds its per-run CSVs and configs, so a clean clone can regenerate its
+figures and tables (``--plot-only``). A ``.gitignore`` entry such as a bare ``runs/`` would also match
+``docs/results/<env>/runs/``; this test reads what git tracks, so a result folder whose CSVs are not in
+git fails here.
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ def test_the_results_folders_are_there() -> None:
     names = {folder.name for folder in GRIDS}
     for env in ("FetchReach-v4", "FetchPush-v4", "FetchPickAndPlace-v4", "FetchSlide-v4", "HandManipulateBlock-v1"):
         assert any(name == env or name.startswith(f"{env}-") for name in names), env
-    assert [folder.name for folder in SEARCHES] == ["FetchPush-v4-search"]
+    assert [folder.name for folder in SEARCHES] == ["FetchPickAndPlace-v4-search", "FetchPush-v4-search"]
 
 
 @pytest.mark.parametrize("folder", GRIDS, ids=lambda folder: folder.name)

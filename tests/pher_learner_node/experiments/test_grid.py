@@ -24,7 +24,7 @@ from pher_learner_node.experiments.grid import (
     train_local_config,
 )
 from pher_learner_node.params import flatten
-from pher_learner_node.training.train_local import nested
+from pher_learner_node.run_folder import nested
 
 
 def test_epochs_for_budget_rounds_up_and_counts_warmup() -> None:
@@ -107,9 +107,9 @@ def write_run(folder: Path, arguments: list[str], **changed: object) -> None:
 
 
 def test_new_runs_must_share_the_config_of_the_grid_s_runs(tmp_path: Path) -> None:
-    """Regression (issue 13's grids): compare.py checked a grid's arguments but not the defaults
-    behind them, so a run added after a default changed (here ddpg.update_path autograd -> fused)
-    would have joined a grid of runs trained with the old one."""
+    """compare.py checks the resolved config of a grid's new runs, not only its arguments: a run added
+    after a default changed (here ddpg.update_path autograd -> fused) is refused rather than joining a
+    grid of runs trained with the old default."""
     spec = GridSpec("FetchReach-v4", ("pher", "uniform"), (0, 1), 1, ("--batch-size", "64"))
     arguments = ["--env", "FetchReach-v4", "--batch-size", "64"]
     # runs differ by mode, seed and epochs by design: accepted

@@ -1,4 +1,4 @@
-"""Grids on a real two-node Ray cluster on this machine (``ray start --head`` + ``ray start --address``).
+"""Grids on a real two-node Ray cluster on the local host (``ray start --head`` + ``ray start --address``).
 
 - compare.py --executor ray runs each (mode, seed) as a Ray task, on both nodes, and its CSVs equal the
   local runner's in every column but wall-clock;
@@ -32,6 +32,7 @@ pytest.importorskip("ray", reason="Ray is in the optional extra: pip install '.[
 
 from pher_learner_node.experiments.grid import Job
 from pher_learner_node.experiments.ray_runner import STOP_FILE, _run_in_process_group, task_cpus
+from tests.harness.waiting import poll, wait_for
 
 pytestmark = pytest.mark.slow
 ROOT = Path(__file__).resolve().parents[3]
@@ -42,7 +43,7 @@ TINY = ["--cycles", "10", "--episodes-per-cycle", "1", "--num-envs", "1", "--upd
         "--batch-size", "32", "--network.hidden_size", "16", "--test-episodes", "2", "--torch-threads", "1"]  # fmt: skip
 SLOW_EPOCHS = [*TINY, "--cycles", "60"]
 """Epochs of ~3 s on an idle machine (TINY's take 0.7 s): a cancel sent after the first one lands long
-before the second ends (regression: with TINY's epochs a 2-epoch run once finished before the cancel)."""
+before the second ends (with TINY's epochs a 2-epoch run can finish before the cancel lands)."""
 WALL_CLOCK = ("wall_s",)
 
 
@@ -68,11 +69,9 @@ def start_node(argv: list[str], log: Path) -> subprocess.Popen[bytes]:
     handle = open(log, "wb")  # noqa: SIM115 - the node's log while it lives
     process = subprocess.Popen([RAY, "start", *argv, "--block"], stdout=handle, stderr=subprocess.STDOUT,
                                env=environment(), start_new_session=True)  # fmt: skip
-    deadline = time.monotonic() + 150
-    while time.monotonic() < deadline and process.poll() is None:
-        if "Ray runtime started" in log.read_text(errors="replace"):
-            return process
-        time.sleep(0.2)
+    started = lambda: "Ray runtime started" in log.read_text(errors="replace")  # noqa: E731
+    if poll(lambda: started() or process.poll() is not None, 150.0, lambda: time.sleep(0.2)) and started():
+        return process
     stop_group(process)
     raise AssertionError(f"ray start {argv} did not come up:\n{log.read_text(errors='replace')[-3000:]}")
 
@@ -108,8 +107,8 @@ def ray_cluster() -> Iterator[str]:
 
 
 def compare(grid: Path, results: Path, seeds: list[int], epochs: int, ray: str | None,
-            train: list[str] = TINY) -> list[str]:  # fmt: skip
-    executor = ["--executor", "ray", "--ray-address", ray] if ray else []
+            train: list[str] = TINY, jobs: int = 1) -> list[str]:  # fmt: skip
+    executor = ["--executor", "ray", "--ray-address", ray] if ray else ["--jobs", str(jobs)]
     return [sys.executable, str(COMPARE), "--env", "FetchReach-v4", "--modes", "pher", "--seeds", *map(str, seeds),
             "--epochs", str(epochs), "--grid-dir", str(grid), "--results-dir", str(results), *executor, "--", *train]  # fmt: skip
 
@@ -162,25 +161,21 @@ def test_the_task_gets_the_runs_torch_threads_as_cpus() -> None:
 
 def test_a_ray_grid_equals_the_local_grid_and_a_cancelled_one_resumes(ray_cluster: str, tmp_path: Path) -> None:
     local = tmp_path / "local"
-    run(compare(local, tmp_path / "local_results", [0, 1], 2, None, SLOW_EPOCHS), timeout=300)
+    # the reference: both seeds side by side (one core each), as on the two one-CPU Ray nodes
+    run(compare(local, tmp_path / "local_results", [0, 1], 2, None, SLOW_EPOCHS, jobs=2), timeout=300)
 
     # On Ray: cancelled (SIGTERM) once seed 0 has finished its first epoch, then resumed to the end.
     on_ray = tmp_path / "ray"
     progress = on_ray / "pher" / "seed0" / "progress.csv"
     process = subprocess.Popen(compare(on_ray, tmp_path / "ray_results", [0, 1], 2, ray_cluster, SLOW_EPOCHS), cwd=ROOT,
                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=environment())  # fmt: skip
-    deadline = time.monotonic() + 180
-    while not rows(progress) and time.monotonic() < deadline and process.poll() is None:
-        time.sleep(0.05)
+    wait_for(lambda: rows(progress) or process.poll() is not None, 180.0, "seed 0's first epoch on Ray")
     assert len(rows(progress)) == 1, "the first epoch never finished (or the whole run did before the cancel)"
     process.send_signal(signal.SIGTERM)
     output, _ = process.communicate(timeout=90)
     assert process.returncode == 130 and "rerun the same command" in output, output
     assert "[ray] stopped (task cancelled)" in (on_ray / "pher" / "seed0" / "train.log").read_text()
-    deadline = time.monotonic() + 30
-    while trainers_of(on_ray) and time.monotonic() < deadline:
-        time.sleep(0.2)
-    assert not trainers_of(on_ray), "a cancelled Ray task left its train_local running"
+    wait_for(lambda: not trainers_of(on_ray), 30.0, "the cancelled Ray task's train_local ends", interval=0.2)
     assert len(rows(progress)) == 1
     assert not (on_ray / "pher" / "seed0" / STOP_FILE).exists(), "the task left its stop request behind"
 
@@ -218,8 +213,8 @@ def test_a_search_on_ray_stops_a_run_at_its_target(ray_cluster: str, tmp_path: P
 
 
 def test_the_stop_file_alone_stops_a_task_s_run(ray_cluster: str, tmp_path: Path) -> None:
-    """Regression (CI, stop 18's check): a run went on to its end after the driver's ``ray.cancel``.
-    The driver's second channel, the stop file, stops the run without any Ray interrupt."""
+    """The driver's second channel, the stop file, stops a task's run without any Ray interrupt (a run can
+    miss ``ray.cancel`` and would otherwise go on to its end)."""
     import ray
 
     folder = tmp_path / "run"
@@ -230,10 +225,10 @@ def test_the_stop_file_alone_stops_a_task_s_run(ray_cluster: str, tmp_path: Path
         overrides = {"PYTHONPATH": environment()["PYTHONPATH"]}
         task = ray.remote(max_retries=0)(_run_in_process_group)
         reference = task.remote(argv, str(folder), str(ROOT), overrides, 30.0, STOP_FILE)
-        deadline = time.monotonic() + 180
-        while not rows(folder / "progress.csv") and time.monotonic() < deadline:
-            time.sleep(0.05)
-        assert rows(folder / "progress.csv"), (folder / "train.log").read_text(errors="replace")[-3000:]
+        wait_for(
+            lambda: rows(folder / "progress.csv"), 180.0, "the task's first epoch",
+            describe=lambda: (folder / "train.log").read_text(errors="replace")[-3000:],
+        )  # fmt: skip
         (folder / STOP_FILE).touch()
         code = ray.get(reference, timeout=60)
     finally:

@@ -61,6 +61,6 @@ def test_table_heading_is_the_text_above_the_table(tmp_path: Path) -> None:
 
 def test_interim_folder_and_figure_title_are_spelled_once(tmp_path: Path) -> None:
     """figure6_grids --interim writes, and plot_figure6 reads, the same sibling folder; compare.py and the
-    interim export title their figures alike (both were spelled out twice before session 13)."""
+    interim export title their figures alike (each is spelled out once)."""
     assert interim_folder(tmp_path / "HandManipulateBlock-v1") == tmp_path / "HandManipulateBlock-v1-interim"
     assert figure_title("FetchSlide-v4").startswith("FetchSlide-v4: median test success")

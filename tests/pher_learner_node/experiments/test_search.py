@@ -26,7 +26,7 @@ from pher_learner_node.experiments.search import (
     reuse_run,
     summarize_candidate,
 )
-from pher_learner_node.training.train_local import nested
+from pher_learner_node.run_folder import nested
 
 HEADER = "epoch,env_steps,test_success,wall_s\n"
 

@@ -20,6 +20,7 @@ from pher_learner_node.learner.episode_assembly import AssembledEpisode, DropRea
 from pher_msgs_py import SegmentSizes, StepRecord
 from pher_msgs_py.bag import BagRecorderCore, SplitPolicy
 from pher_msgs_py.bag.recorder import STEP_TYPE
+from pher_msgs_py.ros_messages import to_msg
 from tests.harness.processes import NodeProcess, spin_until
 from tests.pher_msgs_py.bag.messages import spec, step_record
 from tests.pher_msgs_py.tools.test_record import sent_counts
@@ -109,10 +110,10 @@ def _record(
     """sim_a's episodes of ``steps`` steps; its spec (max_episode_steps 5) first."""
     core = BagRecorderCore(directory, SplitPolicy(max_episodes=episodes_per_split))
     if with_spec:
-        core.write("/pher/sim_a/spec", "std_msgs/msg/String", serialize_message(spec().to_msg()), 1)
+        core.write("/pher/sim_a/spec", "std_msgs/msg/String", serialize_message(to_msg(spec())), 1)
     for episode in range(episodes):
         for k in range(steps + 1):
-            message = serialize_message(step_record(episode, k, k == steps).to_msg())
+            message = serialize_message(to_msg(step_record(episode, k, k == steps)))
             core.write("/pher/sim_a/step", STEP_TYPE, message, 10 + 100 * episode + k)
     core.close()
 
@@ -129,9 +130,9 @@ def test_killed_or_corrupt_splits_are_skipped_and_listed(tmp_path: Path) -> None
 
 def test_spec_sizes_are_enforced_and_violations_counted(tmp_path: Path) -> None:
     core = BagRecorderCore(tmp_path / "bag")
-    core.write("/pher/sim_a/spec", "std_msgs/msg/String", serialize_message(spec().to_msg()), 1)  # observation 10
+    core.write("/pher/sim_a/spec", "std_msgs/msg/String", serialize_message(to_msg(spec())), 1)  # observation 10
     wrong = StepRecord(0, 0, [0.0] * 9, [0.0] * 3, [0.0] * 3, [0.0] * 4, 0.0, False, False, False)
-    core.write("/pher/sim_a/step", STEP_TYPE, serialize_message(wrong.to_msg()), 2)
+    core.write("/pher/sim_a/step", STEP_TYPE, serialize_message(to_msg(wrong)), 2)
     core.close()
     result = episodes_from_bags([tmp_path / "bag"])
     assert (result.malformed_records, result.step_records, result.episodes) == (1, 1, [])
@@ -152,16 +153,16 @@ def test_expected_steps_come_from_the_spec_as_live_unless_given(tmp_path: Path) 
 def test_republish_and_respawn_are_handled_as_live(tmp_path: Path) -> None:
     core = BagRecorderCore(tmp_path / "bag")
     t = iter(range(1, 1000))
-    core.write("/pher/sim_a/spec", "std_msgs/msg/String", serialize_message(spec().to_msg()), next(t))
+    core.write("/pher/sim_a/spec", "std_msgs/msg/String", serialize_message(to_msg(spec())), next(t))
     for k in range(6):
         for _ in range(2 if k == 0 else 1):  # step 0 republished (the sim timed out waiting for a command)
-            core.write("/pher/sim_a/step", STEP_TYPE, serialize_message(step_record(0, k, k == 5).to_msg()), next(t))
+            core.write("/pher/sim_a/step", STEP_TYPE, serialize_message(to_msg(step_record(0, k, k == 5))), next(t))
     for k in range(3):  # episode 1 is cut short: the sim crashes and is respawned with another seed
-        core.write("/pher/sim_a/step", STEP_TYPE, serialize_message(step_record(1, k, False).to_msg()), next(t))
+        core.write("/pher/sim_a/step", STEP_TYPE, serialize_message(to_msg(step_record(1, k, False))), next(t))
     respawned = dataclasses.replace(spec(), seed=4)
-    core.write("/pher/sim_a/spec", "std_msgs/msg/String", serialize_message(respawned.to_msg()), next(t))
+    core.write("/pher/sim_a/spec", "std_msgs/msg/String", serialize_message(to_msg(respawned)), next(t))
     for k in range(6):  # the respawned sim numbers its episodes from 0 again
-        message = serialize_message(step_record(0, k, k == 5, seed=9).to_msg())
+        message = serialize_message(to_msg(step_record(0, k, k == 5, seed=9)))
         core.write("/pher/sim_a/step", STEP_TYPE, message, next(t))
     core.close()
     result = episodes_from_bags([tmp_path / "bag"])
@@ -187,7 +188,7 @@ def test_clear_errors_for_unusable_input(tmp_path: Path) -> None:
     with pytest.raises(BagIngestError, match=r"missing: not a bag: does not exist"):
         episodes_from_bags([tmp_path / "missing"])
     core = BagRecorderCore(tmp_path / "specs_only")
-    core.write("/pher/sim_a/spec", "std_msgs/msg/String", serialize_message(spec().to_msg()), 1)
+    core.write("/pher/sim_a/spec", "std_msgs/msg/String", serialize_message(to_msg(spec())), 1)
     core.close()
     with pytest.raises(BagIngestError, match="no step records to train from"):
         episodes_from_bags([tmp_path / "specs_only"])

@@ -14,6 +14,7 @@ from pher_msgs_py import SegmentSizes, StepRecord, batch
 from pher_msgs_py.bag import BagRecorderCore, SplitPolicy
 from pher_msgs_py.bag.recorder import STEP_TYPE, is_step_topic
 from pher_msgs_py.batch_codec import RawStepBatchCodec
+from pher_msgs_py.ros_messages import to_msg
 from pher_msgs_py.tools.record import DEFAULT_TOPICS, topic_matches
 from pher_msgs_py.topics import spec_topic, step_batch_topic, step_topic
 from tests.pher_msgs_py.bag.messages import spec, step_record
@@ -50,7 +51,7 @@ def rounds() -> list[Round]:
 
 def _write_specs(core: BagRecorderCore, batch_id: str) -> None:
     for t, sim in enumerate(SIMS):
-        message = dataclasses.replace(spec(sim), batch=batch_id).to_msg()
+        message = to_msg(dataclasses.replace(spec(sim), batch=batch_id))
         core.write(spec_topic(sim), SPEC_TYPE, serialize_message(message), 1 + t)
 
 
@@ -63,7 +64,7 @@ def record_per_sim(directory: Path, rounds_: list[Round], with_spec: bool) -> No
     for entries in rounds_:
         for sim, record in entries:
             t += 1
-            core.write(step_topic(sim), STEP_TYPE, serialize_message(record.to_msg()), t)
+            core.write(step_topic(sim), STEP_TYPE, serialize_message(to_msg(record)), t)
     core.close()
 
 
@@ -84,7 +85,7 @@ def record_batches(
         if i % 2:
             data = codec.encode([(index[sim], record) for sim, record in entries])
         else:
-            data = serialize_message(batch.encode_steps(entries))
+            data = serialize_message(to_msg(batch.encode_steps(entries)))
         core.write(topic, STEP_TYPE, data, 101 + 2 * i)
     core.close()
 
@@ -122,17 +123,17 @@ def test_step_batches_yield_the_episodes_of_per_sim_step_topics(tmp_path: Path, 
 def test_a_malformed_batch_is_counted_and_feeds_none_of_its_records(tmp_path: Path) -> None:
     rounds_ = rounds()
     wrong_size = StepRecord(1, 3, [0.0] * 9, [0.0] * 3, [0.0] * 3, [0.0] * 4, 0.0, False, False, False)
-    nan = batch.encode_steps([(SIMS[0], rounds_[9][0][1]), (SIMS[1], rounds_[9][1][1])])
+    nan = to_msg(batch.encode_steps([(SIMS[0], rounds_[9][0][1]), (SIMS[1], rounds_[9][1][1])]))
     values = np.asarray(nan.data)
     values[RECORD_VALUES + 2] = np.nan  # sim_b's observation[0]
     nan.data = values.tolist()
     bad = {
         # sim_a's record is valid, but sim_c's observation has 9 values where its spec says 10
-        3: serialize_message(batch.encode_steps([(SIMS[0], rounds_[3][0][1]), (SIMS[2], wrong_size)])),
+        3: serialize_message(to_msg(batch.encode_steps([(SIMS[0], rounds_[3][0][1]), (SIMS[2], wrong_size)]))),
         # a sim that no spec of this batch names
-        5: serialize_message(batch.encode_steps([(SIMS[0], rounds_[5][0][1]), ("sim_x", rounds_[5][1][1])])),
+        5: serialize_message(to_msg(batch.encode_steps([(SIMS[0], rounds_[5][0][1]), ("sim_x", rounds_[5][1][1])]))),
         # a plain step record (unprefixed labels) on the batch topic
-        7: serialize_message(rounds_[7][0][1].to_msg()),
+        7: serialize_message(to_msg(rounds_[7][0][1])),
         # a non-finite value in sim_b's record
         9: serialize_message(nan),
     }
@@ -151,13 +152,15 @@ def test_step_batch_and_per_sim_step_topics_are_told_apart(tmp_path: Path) -> No
     core = BagRecorderCore(tmp_path / "mixed")
     _write_specs(core, BATCH)
     alone = dataclasses.replace(spec("sim_d"), max_episode_steps=STEPS)
-    core.write(spec_topic("sim_d"), SPEC_TYPE, serialize_message(alone.to_msg()), 10)
+    core.write(spec_topic("sim_d"), SPEC_TYPE, serialize_message(to_msg(alone)), 10)
     t = 100
     for entries in rounds_:
-        core.write(step_batch_topic(BATCH), STEP_TYPE, serialize_message(batch.encode_steps(entries)), t := t + 1)
+        core.write(
+            step_batch_topic(BATCH), STEP_TYPE, serialize_message(to_msg(batch.encode_steps(entries))), t := t + 1
+        )
     for k in range(STEPS + 1):
         record = step_record(0, k, k == STEPS, seed=7)
-        core.write(step_topic("sim_d"), STEP_TYPE, serialize_message(record.to_msg()), t := t + 1)
+        core.write(step_topic("sim_d"), STEP_TYPE, serialize_message(to_msg(record)), t := t + 1)
     core.close()
     result = episodes_from_bags([tmp_path / "mixed"])
     assert sorted((e.sim_id, e.episode_id) for e in result.episodes) == sorted(

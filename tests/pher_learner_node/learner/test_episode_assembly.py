@@ -88,8 +88,8 @@ def test_identical_republish_is_ignored_not_dropped() -> None:
 
 
 def test_republished_step_zero_is_ignored_not_a_restart() -> None:
-    """Regression: a lockstep republish of step 0 (identical bytes, sent when the first command times out)
-    was taken for a new episode start and dropped the open episode as INCOMPLETE."""
+    """A lockstep republish of step 0 (identical bytes, sent when the first command times out) is counted as
+    republished, not taken for a new episode start that would drop the open episode as INCOMPLETE."""
     records = full(0)
     assembler = EpisodeAssembler(expected_steps=T)
     assert feed(assembler, [records[0], records[0], *records[1:]]) == [0]
@@ -116,8 +116,8 @@ def test_restarted_sim_may_reuse_ids_and_its_cut_episode_is_dropped_by_the_next_
 
 
 def test_restart_keeps_an_episode_whose_records_overtook_the_spec() -> None:
-    """Regression: a changed spec (a re-seed by ``RosGoalEnv.reset(seed=...)``, announced after the new
-    episode's first records) dropped the open episode, so the episode that had just begun was lost."""
+    """A changed spec (a re-seed by ``RosGoalEnv.reset(seed=...)``) announced after the new episode's first
+    records keeps that episode: the restart drops nothing that had just begun."""
     assembler = EpisodeAssembler(expected_steps=T)
     records = full(3)
     feed(assembler, records[:2])

@@ -12,15 +12,14 @@ import pytest
 from pher_learner_node.config import ConfigError, DDPGConfig, LearnerConfig, NetworkConfig, ReplayConfig, TrainConfig
 from pher_learner_node.learner.core import LearnerCore
 from pher_learner_node.learner.loop import (
-    CSV_COLUMNS,
     LearnerLoop,
     LoopSettings,
     episodes_per_epoch,
     epoch_end_episodes,
     updates_due,
 )
+from pher_learner_node.run_folder import STACK_COLUMNS, TRAIN_COLUMNS
 from pher_learner_node.training.rollout import LockstepEnvs
-from pher_learner_node.training.train_local import CSV_COLUMNS as TRAIN_LOCAL_COLUMNS
 from pher_msgs_py import WeightsPayload
 
 
@@ -123,8 +122,8 @@ def test_ratio_weights_epochs_and_evaluation(episodes: list, tmp_path: Path) -> 
     assert [int(r["epoch"]) for r in rows] == [1]
     assert float(rows[0]["test_success"]) == 0.5 and int(rows[0]["env_steps"]) == 200
     assert int(rows[0]["updates"]) == 6 and int(rows[0]["episodes"]) == 4
-    assert list(rows[0])[: len(TRAIN_LOCAL_COLUMNS)] == list(TRAIN_LOCAL_COLUMNS)
-    assert tuple(rows[0]) == CSV_COLUMNS
+    assert list(rows[0])[: len(TRAIN_COLUMNS)] == list(TRAIN_COLUMNS)
+    assert tuple(rows[0]) == STACK_COLUMNS
     assert (tmp_path / "checkpoint.pt").is_file()
     # eval results outside a round are ignored
     loop.submit_eval(True)
@@ -211,10 +210,10 @@ def test_checkpoint_resume_continues_counters_rows_and_the_core(episodes: list, 
 
 
 def test_stats_never_see_an_episode_half_stored(episodes: list) -> None:
-    """Regression (session 14, a flaky two-hosts test): the stats timer read ``transitions_stored`` after
-    an episode went into the replay but ``episodes_stored`` before it was counted (1,000 transitions with
-    19 episodes of 50 steps). Storing and the snapshot now share a lock; a reader thread races the store
-    with a tiny GIL switch interval, and every snapshot must be consistent."""
+    """Storing an episode and the stats snapshot share a lock, so the stats timer never reads
+    ``transitions_stored`` after an episode went into the replay but ``episodes_stored`` before it was counted
+    (e.g. 1,000 transitions with 19 episodes of 50 steps). A reader thread races the store with a tiny GIL
+    switch interval, and every snapshot must be consistent."""
     import sys
     import threading
 

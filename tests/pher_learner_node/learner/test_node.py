@@ -21,16 +21,10 @@ from std_msgs.msg import Float64MultiArray, String, UInt8MultiArray
 
 from pher_learner_node.training.rollout import make_env
 from pher_msgs_py import EnvSpec, LearnerStats, StepRecord, WeightsPayload
-from pher_msgs_py.topics import (
-    LATCHED_QOS,
-    LEARNER_STATS_TOPIC,
-    POLICY_WEIGHTS_TOPIC,
-    STATS_QOS,
-    STEP_QOS,
-    spec_topic,
-    step_topic,
-)
-from tests.harness.processes import spin_until
+from pher_msgs_py.qos_profiles import LATCHED_QOS, STATS_QOS, STEP_QOS
+from pher_msgs_py.ros_messages import to_msg
+from pher_msgs_py.topics import LEARNER_STATS_TOPIC, POLICY_WEIGHTS_TOPIC, spec_topic, step_topic
+from tests.harness.waiting import spin_once, spin_until
 
 pytestmark = pytest.mark.dds
 TRAIN, EVAL = "reach_0", "reach_eval"
@@ -65,7 +59,7 @@ def test_learner_stores_drops_trains_evaluates_checkpoints_and_resumes(ros_node,
     rng = np.random.default_rng(0)
     spec_publishers = {sim: node.create_publisher(String, spec_topic(sim), LATCHED_QOS) for sim in (TRAIN, EVAL)}
     for sim, publisher in spec_publishers.items():
-        publisher.publish(make_spec(sim, env).to_msg())
+        publisher.publish(to_msg(make_spec(sim, env)))
     steps = {sim: node.create_publisher(Float64MultiArray, step_topic(sim), STEP_QOS) for sim in (TRAIN, EVAL)}
     stats: list[LearnerStats] = []
     weights: list[WeightsPayload] = []
@@ -85,12 +79,12 @@ def test_learner_stores_drops_trains_evaluates_checkpoints_and_resumes(ros_node,
 
     def send(sim: str, records: list[StepRecord]) -> None:
         for record in records:
-            steps[sim].publish(record.to_msg())
-            spin_until(node, lambda: False, 0.001)
+            steps[sim].publish(to_msg(record))
+            spin_once(node)
 
     first = episode_records(env, 0, rng)
-    # a lockstep sim republishes step 0 while it waits (regression: each republish of step 0 used to
-    # drop the open episode as incomplete)
+    # a lockstep sim republishes step 0 while it waits: a republish of step 0 must not drop the open
+    # episode as incomplete
     send(TRAIN, [first[0], first[0], first[0], *first[1:]])
     send(TRAIN, episode_records(env, 1, rng)[:20])  # cut short: the sim "crashed"
     send(TRAIN, episode_records(env, 2, rng))
@@ -122,19 +116,27 @@ def test_learner_stores_drops_trains_evaluates_checkpoints_and_resumes(ros_node,
     send(TRAIN, episode_records(env, 11, rng))
     assert spin_until(node, lambda: stats[-1].updates == 8 and stats[-1].episodes_stored == 4, 30.0), resumed.log()
     dropped = stats[-1].dropped_incomplete
-    # regression: a re-seed (RosGoalEnv.reset(seed=...) makes the sim re-announce its spec with the new seed,
-    # after the new episode's first records) was taken for a respawn and dropped the open episode
+
+    def reannounce(spec: EnvSpec) -> None:
+        """Publish the sim's new spec and wait until the learner has taken it (its log says so)."""
+        announced = resumed.log().count(f"{TRAIN} re-announced its spec")
+        spec_publishers[TRAIN].publish(to_msg(spec))
+        spin_until(
+            node, lambda: resumed.log().count(f"{TRAIN} re-announced its spec") > announced, 20.0,
+            f"the learner takes {TRAIN}'s new spec (seed {spec.seed})", processes=[resumed],
+        )  # fmt: skip
+
+    # a re-seed (RosGoalEnv.reset(seed=...) makes the sim re-announce its spec with the new seed, after the
+    # new episode's first records) is not taken for a respawn and keeps the open episode
     reseeded = list(episode_records(env, 12, rng))
     send(TRAIN, reseeded[:5])
-    spec_publishers[TRAIN].publish(replace(make_spec(TRAIN, env), seed=7).to_msg())
-    spin_until(node, lambda: False, 0.5)
+    reannounce(replace(make_spec(TRAIN, env), seed=7))
     send(TRAIN, reseeded[5:])
     assert spin_until(node, lambda: stats[-1].episodes_stored == 5, 20.0), resumed.log()
     assert stats[-1].dropped_incomplete == dropped
     # a respawn: the crash cut episode 13; the new process (new spec) numbers from 0 again
     send(TRAIN, episode_records(env, 13, rng)[:5])
-    spec_publishers[TRAIN].publish(replace(make_spec(TRAIN, env), seed=8).to_msg())
-    spin_until(node, lambda: False, 0.5)
+    reannounce(replace(make_spec(TRAIN, env), seed=8))
     send(TRAIN, episode_records(env, 0, rng))
     assert spin_until(node, lambda: stats[-1].episodes_stored == 6, 20.0), resumed.log()
     assert stats[-1].dropped_incomplete == dropped + 1  # the cut episode 13; episode id 0 is no duplicate
@@ -142,11 +144,11 @@ def test_learner_stores_drops_trains_evaluates_checkpoints_and_resumes(ros_node,
 
 
 def test_a_sim_of_another_env_or_sizes_is_ignored_and_the_right_one_trains(ros_node, spawn, tmp_path: Path) -> None:
-    """Regression: the first sim's spec chose the env. A FetchPush sim heard first by a learner configured for
-    FetchReach (``train.env_id``) was trained on with a warning, the FetchReach sims were then refused, and the
-    checkpoint recorded FetchReach-v4 for a FetchPush actor (so ``pher-export`` wrote a wrong sidecar); a spec
-    whose sizes differ from the local env's raised in the spec callback and ended the node. Now both are
-    ignored with an error line, and a matching sim heard after them trains."""
+    """The learner's configured env (``train.env_id``) chooses the sims, not the first spec heard: a FetchPush
+    sim heard first by a learner configured for FetchReach, and a spec whose sizes differ from the local env's,
+    are each ignored with an error line, and a matching sim heard after them trains. (Training on the first
+    sim would refuse the FetchReach sims and record FetchReach-v4 for a FetchPush actor, so ``pher-export``
+    would write a wrong sidecar.)"""
     node = ros_node
     env = make_env("FetchReach-v4")
     push = replace(make_spec("push_0", env), env_id="FetchPush-v4", observation_size=25)
@@ -158,8 +160,8 @@ def test_a_sim_of_another_env_or_sizes_is_ignored_and_the_right_one_trains(ros_n
     node.create_subscription(
         Float64MultiArray, LEARNER_STATS_TOPIC, lambda m: stats.append(LearnerStats.from_msg(m)), STATS_QOS
     )
-    publishers["push_0"].publish(push.to_msg())
-    publishers["reach_bad"].publish(wrong_sizes.to_msg())
+    publishers["push_0"].publish(to_msg(push))
+    publishers["reach_bad"].publish(to_msg(wrong_sizes))
     argv = [sys.executable, "-m", "pher_learner_node.learner.node", "--ros-args",
             "-p", f"sim_ids:=[push_0, reach_bad, {TRAIN}]", "-p", f"out_dir:={tmp_path}"]  # fmt: skip
     for param in PARAMS:
@@ -173,13 +175,13 @@ def test_a_sim_of_another_env_or_sizes_is_ignored_and_the_right_one_trains(ros_n
 
     assert spin_until(node, logged, 40.0), learner.log()
     assert learner.returncode is None and not stats, learner.log()  # alive, and not training (no stats yet)
-    publishers[TRAIN].publish(good.to_msg())
+    publishers[TRAIN].publish(to_msg(good))
     assert spin_until(node, lambda: node.get_subscriptions_info_by_topic(step_topic(TRAIN)) != [], 20.0)
     assert node.get_subscriptions_info_by_topic(step_topic("push_0")) == []
     assert node.get_subscriptions_info_by_topic(step_topic("reach_bad")) == []
     publisher = node.create_publisher(Float64MultiArray, step_topic(TRAIN), STEP_QOS)
     for record in episode_records(env, 0, np.random.default_rng(1)):
-        publisher.publish(record.to_msg())
-        spin_until(node, lambda: False, 0.001)
+        publisher.publish(to_msg(record))
+        spin_once(node)
     assert spin_until(node, lambda: stats[-1].episodes_stored == 1, 20.0), learner.log()
     assert learner.stop(signal.SIGTERM, timeout=30.0) == 0, learner.log()

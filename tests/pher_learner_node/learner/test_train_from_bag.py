@@ -17,6 +17,7 @@ from pher_learner_node.training.train_local import LocalTrainer, main
 from pher_msgs_py import EnvSpec, StepRecord
 from pher_msgs_py.bag import BagRecorderCore
 from pher_msgs_py.bag.recorder import STEP_TYPE
+from pher_msgs_py.ros_messages import to_msg
 from pher_msgs_py.topics import spec_topic, step_topic
 
 gym.register_envs(gymnasium_robotics)
@@ -51,11 +52,11 @@ def record_bag(directory: Path, sim_id: str, episodes: list[list[StepRecord]]) -
     spec = EnvSpec(sim_id, ENV, 0, 10, 3, 4, ("dx", "dy", "dz", "gripper"), (-1.0,) * 4, (1.0,) * 4, 50, 0.04)
     recorder = BagRecorderCore(directory)
     t_ns = 1_000
-    recorder.write(spec_topic(sim_id), "std_msgs/msg/String", serialize_message(spec.to_msg()), t_ns)
+    recorder.write(spec_topic(sim_id), "std_msgs/msg/String", serialize_message(to_msg(spec)), t_ns)
     for records in episodes:
         for record in records:
             t_ns += 1_000
-            recorder.write(step_topic(sim_id), STEP_TYPE, serialize_message(record.to_msg()), t_ns)
+            recorder.write(step_topic(sim_id), STEP_TYPE, serialize_message(to_msg(record)), t_ns)
     recorder.close()
 
 
@@ -104,9 +105,9 @@ def test_cli_rejects_a_bag_of_another_env_and_a_missing_bag(tmp_path: Path) -> N
     records = rollout_records(seed=2, episodes=1)
     spec = EnvSpec("push_0", "FetchPush-v4", 0, 10, 3, 4, ("a", "b", "c", "d"), (-1.0,) * 4, (1.0,) * 4, 50, 0.04)
     recorder = BagRecorderCore(tmp_path / "bag")
-    recorder.write(spec_topic("push_0"), "std_msgs/msg/String", serialize_message(spec.to_msg()), 1)
+    recorder.write(spec_topic("push_0"), "std_msgs/msg/String", serialize_message(to_msg(spec)), 1)
     for i, record in enumerate(records[0]):
-        recorder.write(step_topic("push_0"), STEP_TYPE, serialize_message(record.to_msg()), 2 + i)
+        recorder.write(step_topic("push_0"), STEP_TYPE, serialize_message(to_msg(record)), 2 + i)
     recorder.close()
     common = ["--env", ENV, "--num-envs", "1", "--test-episodes", "1", "--no-progress", "--no-plot",
               "--replay.capacity_transitions", "10000"]  # fmt: skip

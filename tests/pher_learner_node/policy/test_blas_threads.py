@@ -14,8 +14,8 @@ from pher_learner_node.policy.blas_threads import limit_blas_threads, loaded_ope
 
 
 def test_the_loaded_openblas_is_set_to_one_thread_after_numpy_started_with_more() -> None:
-    """Regression: a policy node started by hand (no OPENBLAS_NUM_THREADS=1, which run_stack sets) ran its
-    8-row actor products on OpenBLAS's threads, 7x the CPU of one thread on a busy machine (blas_threads.py)."""
+    """A policy node started by hand (no OPENBLAS_NUM_THREADS=1, which run_stack sets) runs its 8-row actor
+    products on one OpenBLAS thread; OpenBLAS's threads cost 7x the CPU of one on a busy CPU (blas_threads.py)."""
     script = (
         "import numpy\n"
         "from pher_learner_node.policy.blas_threads import limit_blas_threads, loaded_openblas\n"

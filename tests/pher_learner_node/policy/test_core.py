@@ -18,6 +18,7 @@ from pher_learner_node.episode import EpisodeDims
 from pher_learner_node.policy.core import PolicyCore, PolicyMode, RejectReason
 from pher_learner_node.policy.numpy_actor import NumpyActor
 from pher_msgs_py import EnvSpec, JointCommand, StepRecord, WeightsPayload
+from pher_msgs_py.ros_messages import to_msg
 from pher_msgs_py.weights import INCARNATION_KEY
 from tests.pher_learner_node.policy.records import record, spec
 
@@ -50,22 +51,22 @@ def make_core(train: int = 1, evaluation: int = 0, backlog: int = 0) -> PolicyCo
 
 
 def _bad_messages() -> dict[str, object]:
-    good = record(1, 2).to_msg()
-    wrong_label = record(1, 2).to_msg()
+    good = to_msg(record(1, 2))
+    wrong_label = to_msg(record(1, 2))
     wrong_label.layout.dim[2].label = "obs"
-    nan = record(1, 2).to_msg()
+    nan = to_msg(record(1, 2))
     values = np.frombuffer(nan.data, dtype=np.float64).copy()
     values[3] = math.nan
     nan.data = array.array("d", values.tobytes())
-    fractional = record(1, 2).to_msg()
+    fractional = to_msg(record(1, 2))
     values = np.frombuffer(fractional.data, dtype=np.float64).copy()
     values[0] = 1.5
     fractional.data = array.array("d", values.tobytes())
-    short = record(1, 2).to_msg()
+    short = to_msg(record(1, 2))
     short.data = array.array("d", bytes(short.data)[:-8])
     other_env = StepRecord(1, 2, np.zeros(25), np.zeros(3), np.zeros(3), np.zeros(4), 0.0, False, False, False)
     return {"wrong_label": wrong_label, "nan": nan, "fractional_episode": fractional, "short": short,
-            "other_sizes": other_env.to_msg(), "good": good}  # fmt: skip
+            "other_sizes": to_msg(other_env), "good": good}  # fmt: skip
 
 
 @pytest.mark.parametrize("name", ["wrong_label", "nan", "fractional_episode", "short", "other_sizes"])
@@ -78,8 +79,8 @@ def test_malformed_step_is_counted_and_never_answered(name: str) -> None:
 
 def test_unknown_sim_and_done_records_are_not_answered() -> None:
     core = make_core()
-    core.on_step("nobody", record(0, 0).to_msg(), 0.0)
-    core.on_step("train_0", record(0, 50, done=True).to_msg(), 0.0)
+    core.on_step("nobody", to_msg(record(0, 0)), 0.0)
+    core.on_step("train_0", to_msg(record(0, 50, done=True)), 0.0)
     assert core.act_pending() == []
     assert core.counters.rejected[RejectReason.UNKNOWN_SIM] == 1
     assert core.counters.training_episodes_finished == 1
@@ -88,7 +89,7 @@ def test_unknown_sim_and_done_records_are_not_answered() -> None:
 def test_several_waiting_sims_are_answered_in_one_batch_each_with_its_own_ids() -> None:
     core = make_core(train=3)
     for i in range(3):
-        core.on_step(f"train_{i}", record(i, 4 + i, seed=i).to_msg(), 0.0)
+        core.on_step(f"train_{i}", to_msg(record(i, 4 + i, seed=i)), 0.0)
     commands = core.act_pending()
     assert core.counters.batches == 1 and core.stats().mean_batch_size == 3.0
     decoded = {sim: JointCommand.from_msg(message, 4) for sim, message, _ in commands}
@@ -100,7 +101,7 @@ def test_warm_up_actions_are_uniform_random_until_weights_arrive() -> None:
     core = make_core()
     actions = []
     for step in range(400):
-        core.on_step("train_0", record(0, step).to_msg(), 0.0)
+        core.on_step("train_0", to_msg(record(0, step)), 0.0)
         actions.append(JointCommand.from_msg(core.act_pending()[0][1], 4).action)
     stacked = np.stack(actions)
     assert stacked.min() >= -1.0 and stacked.max() <= 1.0
@@ -123,7 +124,7 @@ def test_serialized_records_and_commands_act_exactly_like_messages() -> None:
     for core in (by_message, by_bytes):
         assert core.load_payload(trained_payload())
     for step in range(20):
-        message = record(0, step, seed=step).to_msg()
+        message = to_msg(record(0, step, seed=step))
         by_message.on_step("train_0", message, 0.0)
         by_bytes.on_step("train_0", serialize_message(message), 0.0)
         ((_, expected, _),) = by_message.act_pending()
@@ -135,14 +136,14 @@ def test_serialized_records_and_commands_act_exactly_like_messages() -> None:
 
 
 def _eval_action(core: PolicyCore, sim: str = "eval_0", episode: int = 0) -> np.ndarray:
-    core.on_step(sim, record(episode, 3).to_msg(), 0.0)
+    core.on_step(sim, to_msg(record(episode, 3)), 0.0)
     ((_, message, _),) = core.act_pending()
     return JointCommand.from_msg(message, 4).action
 
 
 def _open_round(core: PolicyCore, payload: WeightsPayload, episode: int = 0, sim: str = "eval_0") -> None:
     assert core.load_payload(payload)
-    core.on_step(sim, record(episode, 0).to_msg(), 0.0)
+    core.on_step(sim, to_msg(record(episode, 0)), 0.0)
     core.act_pending()
 
 
@@ -171,12 +172,12 @@ def test_bad_weights_are_rejected_and_the_last_good_ones_kept(corruption: str) -
         policy = ActorPolicy(other.network, DIMS, other.exploration)
         tensors = {f"actor.{k}": v.numpy().copy() for k, v in policy.actor.state_dict().items()}
         tensors.update({k: v for k, v in good.tensors.items() if not k.startswith("actor.")})
-        message = WeightsPayload(2, tensors, dict(good.metadata)).to_msg()
+        message = to_msg(WeightsPayload(2, tensors, dict(good.metadata)))
     elif corruption == "missing_tensor":
         tensors = {k: v for k, v in good.tensors.items() if k != "goal_normalizer.std"}
-        message = WeightsPayload(2, tensors, dict(good.metadata)).to_msg()
+        message = to_msg(WeightsPayload(2, tensors, dict(good.metadata)))
     else:
-        message = good.to_msg()
+        message = to_msg(good)
         raw = bytearray(bytes(message.data))
         if corruption == "crc":
             raw[-3] ^= 0xFF
@@ -189,25 +190,25 @@ def test_bad_weights_are_rejected_and_the_last_good_ones_kept(corruption: str) -
     assert core.counters.weights_rejected == 1 and core.counters.weights_version == 1
     assert core.eval_round == 1
     assert np.array_equal(before, _eval_action(core))
-    assert core.on_weights(good.to_msg())  # a later good payload is loaded again
+    assert core.on_weights(to_msg(good))  # a later good payload is loaded again
     assert core.counters.weights_version == 2
 
 
 def test_eval_episodes_run_only_inside_rounds_and_count_at_step_zero() -> None:
     core = make_core(train=0, evaluation=1)
-    core.on_step("eval_0", record(0, 0).to_msg(), 0.0)
+    core.on_step("eval_0", to_msg(record(0, 0)), 0.0)
     assert core.act_pending() == [] and "eval_0" in core.held  # no round yet: the sim waits
     assert core.load_payload(trained_payload(1, eval_round=1, eval_episodes=2))
     assert [c[0] for c in core.act_pending()] == ["eval_0"]  # the held step 0 is released
-    core.on_step("eval_0", record(0, 0).to_msg(), 0.0)  # a republish of the admitted step 0
-    core.on_step("eval_0", record(0, 1).to_msg(), 0.0)
+    core.on_step("eval_0", to_msg(record(0, 0)), 0.0)  # a republish of the admitted step 0
+    core.on_step("eval_0", to_msg(record(0, 1)), 0.0)
     assert len(core.act_pending()) == 1 and core.eval_remaining == 1
-    core.on_step("eval_0", record(0, 50, done=True).to_msg(), 0.0)
-    core.on_step("eval_0", record(1, 0).to_msg(), 0.0)
+    core.on_step("eval_0", to_msg(record(0, 50, done=True)), 0.0)
+    core.on_step("eval_0", to_msg(record(1, 0)), 0.0)
     assert len(core.act_pending()) == 1 and core.eval_remaining == 0
-    core.on_step("eval_0", record(2, 0).to_msg(), 0.0)
+    core.on_step("eval_0", to_msg(record(2, 0)), 0.0)
     assert core.act_pending() == []  # round exhausted: held
-    core.on_step("eval_0", record(7, 5).to_msg(), 0.0)
+    core.on_step("eval_0", to_msg(record(7, 5)), 0.0)
     assert core.act_pending() == []  # steps of an episode that was never admitted
     assert core.load_payload(trained_payload(2, eval_round=1, eval_episodes=2))
     assert core.act_pending() == []  # same round id: nothing new admitted
@@ -219,12 +220,12 @@ def test_throttle_holds_new_training_episodes_while_the_learner_lags() -> None:
     core = make_core(train=1, backlog=2)
     assert core.load_payload(trained_payload(1, backlog_episodes=0), now_s=0.0)
     for episode in range(2):
-        core.on_step("train_0", record(episode, 0).to_msg(), 0.1)
+        core.on_step("train_0", to_msg(record(episode, 0)), 0.1)
         assert len(core.act_pending()) == 1
-        core.on_step("train_0", record(episode, 50, done=True).to_msg(), 0.1)
-    core.on_step("train_0", record(2, 0).to_msg(), 0.2)
+        core.on_step("train_0", to_msg(record(episode, 50, done=True)), 0.1)
+    core.on_step("train_0", to_msg(record(2, 0)), 0.2)
     assert core.act_pending() == [] and core.throttled()
-    core.on_step("train_0", record(1, 7).to_msg(), 0.3)  # mid-episode records are always answered
+    core.on_step("train_0", to_msg(record(1, 7)), 0.3)  # mid-episode records are always answered
     assert len(core.act_pending()) == 1
     assert core.load_payload(trained_payload(2, backlog_episodes=1), now_s=0.4)  # the learner caught up
     assert [sim for sim, _, _ in core.act_pending()] == ["train_0"]
@@ -234,9 +235,9 @@ def test_throttle_gives_up_without_news_from_the_learner() -> None:
     """Episodes the learner never received (it was not listening yet) must not stall the run."""
     core = make_core(train=1, backlog=1)
     assert core.load_payload(trained_payload(1, backlog_episodes=5), now_s=10.0)
-    core.on_step("train_0", record(0, 0).to_msg(), 11.0)
+    core.on_step("train_0", to_msg(record(0, 0)), 11.0)
     assert core.act_pending() == []
-    core.on_step("train_0", record(0, 0).to_msg(), 12.5)  # the sim republishes after its timeout
+    core.on_step("train_0", to_msg(record(0, 0)), 12.5)  # the sim republishes after its timeout
     assert len(core.act_pending()) == 1
 
 
@@ -248,18 +249,18 @@ def test_a_training_episode_starts_only_on_a_sim_a_learner_listens_to() -> None:
     assert core.load_payload(trained_payload(1, eval_round=1, eval_episodes=1), now_s=0.0)
     core.learner_listening = {"train_1"}
     for sim in ("train_0", "train_1", "eval_0"):
-        core.on_step(sim, record(0, 0).to_msg(), 0.1)
+        core.on_step(sim, to_msg(record(0, 0)), 0.1)
     assert sorted(sim for sim, _, _ in core.act_pending()) == ["eval_0", "train_1"]
     assert core.counters.held_step0 == 1 and list(core.held) == ["train_0"]
-    core.on_step("train_1", record(0, 7).to_msg(), 0.2)  # an episode under way goes on, whatever the set says
+    core.on_step("train_1", to_msg(record(0, 7)), 0.2)  # an episode under way goes on, whatever the set says
     core.learner_listening = set()
-    core.on_step("train_1", record(0, 8).to_msg(), 0.3)
+    core.on_step("train_1", to_msg(record(0, 8)), 0.3)
     assert [sim for sim, _, _ in core.act_pending()] == ["train_1"]
     core.learner_listening = {"train_0"}
     core.release_held()
     assert [sim for sim, _, _ in core.act_pending()] == ["train_0"]
     core.learner_listening = None  # the default: never wait
-    core.on_step("train_1", record(1, 0).to_msg(), 0.4)
+    core.on_step("train_1", to_msg(record(1, 0)), 0.4)
     assert [sim for sim, _, _ in core.act_pending()] == ["train_1"]
 
 
@@ -284,8 +285,8 @@ def test_latency_statistics() -> None:
 def test_no_new_training_episodes_once_the_learner_is_done() -> None:
     core = make_core(train=1, evaluation=1)
     assert core.load_payload(trained_payload(1, training_done=1, eval_round=5, eval_episodes=1))
-    core.on_step("train_0", record(0, 0).to_msg(), 0.0)
-    core.on_step("eval_0", record(0, 0).to_msg(), 0.0)
+    core.on_step("train_0", to_msg(record(0, 0)), 0.0)
+    core.on_step("eval_0", to_msg(record(0, 0)), 0.0)
     assert [sim for sim, _, _ in core.act_pending()] == ["eval_0"]  # the last evaluation still runs
 
 
@@ -294,8 +295,8 @@ def _with_incarnation(payload: WeightsPayload, incarnation_ns: int) -> WeightsPa
 
 
 def test_a_replayed_or_older_payload_is_rejected_as_stale_and_a_respawned_learner_is_not() -> None:
-    """Regression (noted since session 5): the policy loaded any validly signed payload, so a replayed one
-    (or a late one) rolled its actor back. Payloads now order by (incarnation_ns, version)."""
+    """Payloads order by (incarnation_ns, version), and only a strictly newer one loads, so a replayed (or late)
+    validly signed payload never rolls the actor back, while a respawned learner's payloads do load."""
     core = make_core(train=1)
     first = _with_incarnation(trained_payload(5, seed=3), 1_000)
     assert core.load_payload(first)
@@ -304,13 +305,13 @@ def test_a_replayed_or_older_payload_is_rejected_as_stale_and_a_respawned_learne
     assert not core.load_payload(replayed)
     assert core.counters.rejected[RejectReason.STALE_WEIGHTS] == 1 and core.counters.weights_version == 5
     assert core.train_actor is loaded  # the loaded actor is kept
-    assert core.load_payload(first)  # the same payload again (a latched re-read) still loads
+    assert not core.load_payload(first)  # the loaded payload again (replayed) does not load again either
     # a respawned learner resumes an older checkpoint's version, but its incarnation is newer
     respawned = _with_incarnation(trained_payload(2, seed=5), 2_000)
     assert core.load_payload(respawned) and core.counters.weights_version == 2
     assert not core.load_payload(_with_incarnation(trained_payload(9, seed=6), 1_000))  # the dead learner's
     assert not core.load_payload(trained_payload(50, seed=6))  # no incarnation: orders as 0
-    assert core.counters.rejected[RejectReason.STALE_WEIGHTS] == 3 and core.counters.weights_rejected == 3
+    assert core.counters.rejected[RejectReason.STALE_WEIGHTS] == 4 and core.counters.weights_rejected == 4
 
 
 def test_payload_order_reads_the_incarnation_and_ignores_a_malformed_one() -> None:
@@ -319,7 +320,7 @@ def test_payload_order_reads_the_incarnation_and_ignores_a_malformed_one() -> No
     assert _with_incarnation(payload, 123).order == (123, 7)
     assert WeightsPayload(7, payload.tensors, {INCARNATION_KEY: "123"}).order == (0, 7)
     assert WeightsPayload(7, payload.tensors, {INCARNATION_KEY: 1.5}).order == (0, 7)
-    message = _with_incarnation(payload, 1_765_000_000_000_000_000).to_msg()
+    message = to_msg(_with_incarnation(payload, 1_765_000_000_000_000_000))
     assert WeightsPayload.from_msg(message).order == (1_765_000_000_000_000_000, 7)  # survives the wire
 
 
@@ -336,6 +337,7 @@ from pher_learner_node.episode import EpisodeDims
 from pher_learner_node.policy.core import PolicyCore, PolicyMode
 from pher_learner_node.policy.node import ACTING_DEFAULTS
 from pher_msgs_py import EnvSpec, StepRecord, WeightsPayload
+from pher_msgs_py.ros_messages import to_msg
 from tests.pher_learner_node.policy.records import record, spec
 config = replace(ACTING_DEFAULTS, network=NetworkConfig(hidden_size=16, hidden_layers=2))
 core = PolicyCore(config, seed=0)
@@ -343,10 +345,10 @@ core.add_sim(spec("train_0"), PolicyMode.TRAIN)
 rng = np.random.default_rng(0)
 manifest = actor_tensor_manifest(config.network, EpisodeDims(10, 3, 4))
 tensors = {n: (rng.uniform(0.5, 1.5, s) if "std" in n else rng.normal(size=s)).astype(d) for n, (s, d) in manifest.items()}
-core.on_step("train_0", record(0, 0).to_msg(), 0.0)
+core.on_step("train_0", to_msg(record(0, 0)), 0.0)
 assert len(core.act_pending()) == 1
 assert core.load_payload(WeightsPayload(1, tensors, {}))
-core.on_step("train_0", record(0, 1).to_msg(), 0.0)
+core.on_step("train_0", to_msg(record(0, 1)), 0.0)
 assert len(core.act_pending()) == 1 and core.counters.weights_loaded == 1
 assert "torch" not in sys.modules, sorted(m for m in sys.modules if m.startswith("torch"))[:5]
 print("ok")
@@ -365,7 +367,7 @@ def test_a_batch_of_decoded_records_is_acted_on_as_the_same_records_one_by_one()
     for core in (by_message, by_batch):
         core.load_payload(trained_payload())
     for sim_id, step_record in records.items():
-        by_message.on_step(sim_id, step_record.to_msg(), 1.0)
+        by_message.on_step(sim_id, to_msg(step_record), 1.0)
         by_batch.on_decoded(sim_id, DecodedStep.from_record(step_record), 1.0)
     by_batch.on_decoded("unknown_sim", DecodedStep.from_record(records["train_0"]), 1.0)
     assert by_batch.counters.rejected[RejectReason.UNKNOWN_SIM] == 1

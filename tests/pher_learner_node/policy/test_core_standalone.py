@@ -7,6 +7,7 @@ import numpy as np
 
 from pher_learner_node.policy.core import PolicyCore, PolicyMode
 from pher_msgs_py import JointCommand
+from pher_msgs_py.ros_messages import to_msg
 from tests.pher_learner_node.policy.test_core import CONFIG, record, spec, trained_payload
 
 
@@ -23,8 +24,8 @@ def test_every_episode_of_every_sim_is_answered_by_the_fixed_actor() -> None:
     sent = []
     for episode in range(3):  # no eval round was ever requested: still admitted
         for sim_id in ("a", "b"):
-            core.on_step(sim_id, record(episode, 0, seed=ord(sim_id)).to_msg(), 0.0)
-            core.on_step(sim_id, record(episode, 0, seed=ord(sim_id)).to_msg(), 0.0)  # republished step 0
+            core.on_step(sim_id, to_msg(record(episode, 0, seed=ord(sim_id))), 0.0)
+            core.on_step(sim_id, to_msg(record(episode, 0, seed=ord(sim_id))), 0.0)  # republished step 0
         sent += core.act_pending()
     assert len(sent) == 6 and core.counters.eval_episodes_admitted == 6 and core.counters.held_step0 == 0
     for sim_id, message, _ in sent:
@@ -38,5 +39,5 @@ def test_weights_payloads_are_ignored_in_standalone_mode() -> None:
     core = PolicyCore(CONFIG, seed=0)
     core.serve_fixed(fixed_actor)
     core.add_sim(spec("a"), PolicyMode.EVAL)
-    assert core.on_weights(trained_payload(eval_round=1, eval_episodes=1).to_msg()) is False
+    assert core.on_weights(to_msg(trained_payload(eval_round=1, eval_episodes=1))) is False
     assert core.eval_actor is fixed_actor and core.counters.weights_loaded == 0

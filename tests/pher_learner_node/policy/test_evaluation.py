@@ -62,6 +62,6 @@ def test_an_episode_that_never_closed_is_skipped_when_the_next_begins() -> None:
 
 
 def test_wilson_interval_contains_the_rate_exactly_at_the_ends() -> None:
-    """Regression: for 10/10 the upper bound came out as 0.9999999999999999, below the success rate 1.0."""
+    """For n/n the upper bound is exactly 1.0 and for 0/n the lower bound exactly 0.0 (not 0.9999999999999999)."""
     for trials in range(1, 60):
         assert wilson_interval(trials, trials)[1] == 1.0 and wilson_interval(0, trials)[0] == 0.0

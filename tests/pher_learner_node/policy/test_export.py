@@ -15,8 +15,16 @@ import numpy as np
 import pytest
 import torch
 
-from pher_learner_node.policy.export import export_checkpoint, main, policy_from_checkpoint
-from pher_learner_node.policy.file import PolicyFileError, PolicyInfo, load_policy_file, sha256_of, sidecar_path
+from pher_learner_node.policy.export import export_checkpoint, export_onnx, main
+from pher_learner_node.policy.file import (
+    OnnxActor,
+    PolicyFileError,
+    PolicyInfo,
+    load_policy_file,
+    policy_from_checkpoint,
+    sha256_of,
+    sidecar_path,
+)
 from pher_learner_node.policy.numpy_actor import NumpyActor
 from pher_learner_node.training.rollout import LockstepEnvs
 from pher_msgs_py import EnvSpec
@@ -47,7 +55,7 @@ def recorded_inputs(actor: NumpyActor, episodes: int = 4) -> tuple[np.ndarray, n
 def test_onnxruntime_equals_the_numpy_and_torch_policy_on_recorded_observations(
     short_checkpoint: Path, exported: Path
 ) -> None:
-    policy, _ = policy_from_checkpoint(short_checkpoint)
+    policy, _, _ = policy_from_checkpoint(short_checkpoint)
     numpy_actor = NumpyActor.from_policy(policy)
     observation, goal = recorded_inputs(numpy_actor)
     assert observation.shape == (4 * 51, 10) and goal.shape == (4 * 51, 3)
@@ -180,3 +188,33 @@ def test_pher_export_cli_writes_both_files_and_refuses_bad_input(short_checkpoin
         lines = result.stderr.strip().splitlines()
         assert len(lines) == 1 and lines[0].startswith("pher-export: error: "), result.stderr
         assert re.search(message, lines[0]), lines[0]
+
+
+def test_a_layer_normed_actor_exports_and_runs_like_the_numpy_and_torch_policy(tmp_path: Path) -> None:
+    """``network.layer_norm``: the checkpoint's LayerNorm parameters reach the policy, the numpy actor
+    normalizes each hidden layer as the torch actor does, and the ONNX graph (LayerNormalization) as both,
+    on real episodes (one short 3x64 epoch, ~5 s)."""
+    from pher_learner_node.training.train_local import main as train_local_main
+
+    run = tmp_path / "run"
+    assert train_local_main(["--env", "FetchReach-v4", "--num-envs", "2", "--test-episodes", "0",
+                             "--network.hidden_size", "64", "--network.layer_norm", "true", "--torch-threads", "1",
+                             "--no-progress", "--no-plot", "--seed", "1", "--epochs", "1", "--cycles", "2",
+                             "--episodes-per-cycle", "4", "--updates-per-cycle", "10", "--out", str(run)]) == 0  # fmt: skip
+    policy, info, _ = policy_from_checkpoint(run / "checkpoint.pt")
+    assert policy.network.layer_norm and info.hidden_layers == 3
+    assert "actor.net.1.weight" in policy.tensors() and "actor.net.9.weight" in policy.tensors()
+    with torch.no_grad():  # γ, β away from their (1, 0) init, so that dropping either would show
+        for norm in (module for module in policy.actor.net if isinstance(module, torch.nn.LayerNorm)):
+            norm.weight.uniform_(0.5, 1.5)
+            norm.bias.uniform_(-0.3, 0.3)
+    numpy_actor = NumpyActor.from_policy(policy)
+    observation, goal = recorded_inputs(numpy_actor)
+    expected = policy.act(observation, goal, explore=False)
+    np.testing.assert_allclose(numpy_actor(observation, goal), expected, rtol=0, atol=2e-6)
+    out = tmp_path / "policy.onnx"
+    export_onnx(policy, out)
+    onnx_actor = OnnxActor(out, info)
+    np.testing.assert_allclose(onnx_actor(observation, goal), expected, rtol=0, atol=2e-6)
+    exported, error = export_checkpoint(run / "checkpoint.pt", tmp_path / "checkpoint_policy.onnx")
+    assert error <= 1e-5 and exported.info.hidden_size == 64

@@ -8,9 +8,9 @@ learner subscribed to the sim's steps (``wait_for_learner``).
 from __future__ import annotations
 
 import array
+import itertools
 import signal
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -19,16 +19,13 @@ import rclpy
 from std_msgs.msg import Float64MultiArray, String, UInt8MultiArray
 
 from pher_msgs_py import JointCommand, PolicyStats
+from pher_msgs_py.qos_profiles import COMMAND_QOS, LATCHED_QOS, LEARNER_STATS_QOS, STATS_QOS, STEP_QOS
+from pher_msgs_py.ros_messages import to_msg
 from pher_msgs_py.topics import (
-    COMMAND_QOS,
-    LATCHED_QOS,
     LEARNER_NODE_NAME,
-    LEARNER_STATS_QOS,
     LEARNER_STATS_TOPIC,
     POLICY_STATS_TOPIC,
     POLICY_WEIGHTS_TOPIC,
-    STATS_QOS,
-    STEP_QOS,
     command_topic,
     spec_topic,
     step_topic,
@@ -44,7 +41,7 @@ def test_malformed_weights_are_rejected_and_the_previous_weights_keep_acting(ros
     """Also: the policy node never loads torch (it acts, validates and loads weights with numpy)."""
     node = ros_node
     spec_publisher = node.create_publisher(String, spec_topic(SIM), LATCHED_QOS)
-    spec_publisher.publish(spec(SIM).to_msg())
+    spec_publisher.publish(to_msg(spec(SIM)))
     step_publisher = node.create_publisher(Float64MultiArray, step_topic(SIM), STEP_QOS)
     weights_publisher = node.create_publisher(UInt8MultiArray, POLICY_WEIGHTS_TOPIC, LATCHED_QOS)
     commands: list[JointCommand] = []
@@ -67,19 +64,19 @@ def test_malformed_weights_are_rejected_and_the_previous_weights_keep_acting(ros
     def ask(episode: int, step: int) -> JointCommand:
         before = len(commands)
         for _ in range(50):  # republish like a lockstep sim until answered
-            step_publisher.publish(record(episode, step).to_msg())
+            step_publisher.publish(to_msg(record(episode, step)))
             if spin_until(node, lambda: len(commands) > before, 0.2):
                 break
         assert len(commands) > before, f"no command for ({episode}, {step})\n{policy.log()}"
         return commands[-1]
 
-    weights_publisher.publish(trained_payload(1, seed=3, eval_round=1, eval_episodes=3).to_msg())
+    weights_publisher.publish(to_msg(trained_payload(1, seed=3, eval_round=1, eval_episodes=3)))
     assert spin_until(node, lambda: bool(stats) and stats[-1].weights_loaded == 1, 15.0), policy.log()
     assert (ask(0, 0).episode, commands[-1].step) == (0, 0)
     before = ask(0, 5).action
     assert np.array_equal(before, ask(0, 5).action)  # eval mode is deterministic
 
-    bad = trained_payload(2, seed=9, eval_round=2, eval_episodes=3).to_msg()
+    bad = to_msg(trained_payload(2, seed=9, eval_round=2, eval_episodes=3))
     raw = bytearray(bytes(bad.data))
     raw[-5] ^= 0x55  # payload corrupted in transit: the CRC no longer matches
     bad.data = array.array("B", bytes(raw))
@@ -89,7 +86,7 @@ def test_malformed_weights_are_rejected_and_the_previous_weights_keep_acting(ros
     after = ask(0, 5).action
     assert np.array_equal(before, after)
 
-    weights_publisher.publish(trained_payload(3, seed=9, eval_round=2, eval_episodes=3).to_msg())
+    weights_publisher.publish(to_msg(trained_payload(3, seed=9, eval_round=2, eval_episodes=3)))
     assert spin_until(node, lambda: stats[-1].weights_version == 3, 15.0), policy.log()
     assert ask(1, 0).step == 0  # the new round admits a new episode with the new weights
     assert not np.array_equal(before, ask(1, 5).action)
@@ -103,7 +100,8 @@ def test_malformed_weights_are_rejected_and_the_previous_weights_keep_acting(ros
 FAKE_LEARNER = """
 import sys, time, rclpy
 from std_msgs.msg import Float64MultiArray
-from pher_msgs_py.topics import LEARNER_NODE_NAME, LEARNER_STATS_QOS, LEARNER_STATS_TOPIC, STEP_QOS, step_topic
+from pher_msgs_py.qos_profiles import LEARNER_STATS_QOS, STEP_QOS
+from pher_msgs_py.topics import LEARNER_NODE_NAME, LEARNER_STATS_TOPIC, step_topic
 rclpy.init()
 node = rclpy.create_node(LEARNER_NODE_NAME)
 node.create_subscription(Float64MultiArray, step_topic(sys.argv[1]), lambda m: None, STEP_QOS)
@@ -118,12 +116,12 @@ def test_training_episodes_wait_for_a_live_learner_subscribed_to_the_sims_steps(
     """wait_for_learner (the default): a training sim's step 0 is answered only while a node that writes the
     learner stats topic subscribes to its step topic and that writer is alive; when it leaves, an episode under
     way goes on but a new one waits. A hung (SIGSTOPped) or SIGKILLed learner is known gone within its liveliness
-    lease (2 s), not the 20 s its endpoints stay in the ROS graph. Regression: the policy acted before the learner
-    subscribed and while it was respawned, and every such episode was lost without being counted (more than ten
-    per env at the start of a FetchReach stack run here)."""
+    lease (2 s), not the 20 s its endpoints stay in the ROS graph. Acting without a learner subscribed (at the
+    start, or while it is respawned) would lose every such episode uncounted (more than ten per env at the
+    start of a FetchReach stack run)."""
     sim = "train_w"
     node = ros_node
-    node.create_publisher(String, spec_topic(sim), LATCHED_QOS).publish(spec(sim).to_msg())
+    node.create_publisher(String, spec_topic(sim), LATCHED_QOS).publish(to_msg(spec(sim)))
     step_publisher = node.create_publisher(Float64MultiArray, step_topic(sim), STEP_QOS)
     commands: list[JointCommand] = []
     node.create_subscription(
@@ -138,23 +136,38 @@ def test_training_episodes_wait_for_a_live_learner_subscribed_to_the_sims_steps(
     def answered(episode: int, step: int, seconds: float) -> bool:
         """Publish (episode, step) like a lockstep sim republishing it, until a command answers it."""
         for _ in range(int(seconds / 0.2)):
-            step_publisher.publish(record(episode, step).to_msg())
+            step_publisher.publish(to_msg(record(episode, step)))
             if spin_until(node, lambda: any((c.episode, c.step) == (episode, step) for c in commands), 0.2):
                 return True
         return False
 
-    assert not answered(0, 0, 2.0), "a training episode started with no learner listening"
-    assert "no learner listens to /pher/train_w/step" in policy.log()
+    probes = itertools.count(1000)
+
+    def assert_held(episode: int, step: int, why: str) -> None:
+        """(episode, step) is taken and not answered. A mid-episode step (always answered) is answered first,
+        so both streams are matched; then the record goes out once, then another mid-episode step. The policy
+        answers each step callback before it takes the next (PolicyNode.spin), on one reliable, ordered command
+        stream: once the second probe's answer is here, an answer to the record would have come before it."""
+        assert answered(next(probes), 1, 20.0), f"no probe answered before ({episode}, {step})\n{policy.log()}"
+        step_publisher.publish(to_msg(record(episode, step)))
+        assert answered(next(probes), 1, 20.0), f"no probe answered after ({episode}, {step})\n{policy.log()}"
+        assert not any((c.episode, c.step) == (episode, step) for c in commands), why
+
+    assert_held(0, 0, "a training episode started with no learner listening")
+    spin_until(
+        node, lambda: "no learner listens to /pher/train_w/step" in policy.log(), 10.0,
+        "the policy logs that no learner listens", processes=[policy],
+    )  # fmt: skip
     # a subscriber without a stats writer (a recorder, say) is not a learner, even one named pher_learner
     recorder = rclpy.create_node(LEARNER_NODE_NAME, context=node.context)
     recorder.create_subscription(Float64MultiArray, step_topic(sim), lambda _m: None, STEP_QOS)
-    assert not answered(0, 0, 1.5)
-    # nor is a stats writer that does not subscribe to this sim's steps (regression: a live stats writer anywhere
-    # and a subscriber named pher_learner made a learner); a learner is known by its stats writer, not its name,
-    # so a remapped one counts (regression: one started with -r __node:=my_learner never opened the gate)
+    assert_held(0, 0, "a subscriber without a stats writer opened the gate")
+    # nor is a stats writer that does not subscribe to this sim's steps (a live stats writer anywhere and a
+    # subscriber named pher_learner do not make a learner); a learner is known by its stats writer, not its name,
+    # so a remapped one counts (one started with -r __node:=my_learner opens the gate)
     learner = rclpy.create_node("my_learner", context=node.context)
     learner.create_publisher(Float64MultiArray, LEARNER_STATS_TOPIC, LEARNER_STATS_QOS)
-    assert not answered(0, 0, 1.5)
+    assert_held(0, 0, "a stats writer not subscribed to this sim's steps opened the gate")
     recorder.destroy_node()
     learner.create_subscription(Float64MultiArray, step_topic(sim), lambda _m: None, STEP_QOS)
     assert answered(0, 0, 10.0), policy.log()
@@ -162,7 +175,7 @@ def test_training_episodes_wait_for_a_live_learner_subscribed_to_the_sims_steps(
     learner.destroy_node()
     assert spin_until(node, lambda: "no learner listens to its steps any more" in policy.log(), 10.0), policy.log()
     assert answered(0, 2, 5.0), "an episode under way goes on"
-    assert not answered(1, 0, 2.0), "a new training episode started after the learner left"
+    assert_held(1, 0, "a new training episode started after the learner left")
     # A learner process that hangs (SIGSTOP): its endpoints stay in the graph, its liveliness ends in 2 s, and
     # the gate closes on that alone; it opens again when the learner goes on (SIGCONT).
     fake = spawn([sys.executable, "-c", FAKE_LEARNER, sim], "fake_learner")
@@ -172,25 +185,28 @@ def test_training_episodes_wait_for_a_live_learner_subscribed_to_the_sims_steps(
         readers = node.get_subscriptions_info_by_topic(step_topic(sim))
         return any(reader.node_name == LEARNER_NODE_NAME for reader in readers)
 
-    # this process discovers the fake on its own schedule, which may be later than the policy's (regression: the
-    # check below failed now and then in CI, taken for endpoints gone early; they had not been discovered yet)
+    # this process discovers the fake on its own schedule, which may be later than the policy's: without this
+    # wait, the check below could take endpoints not yet discovered for endpoints gone early
     assert spin_until(node, fake_in_graph, 20.0), "this test's node never saw the fake learner's subscription"
 
-    def gate_closes_within(seconds: float) -> None:
+    def gate_closes() -> None:
+        """The policy logs the learner gone (within the liveliness lease; the endpoints stay 20 s in the graph,
+        which the caller checks right after: so the gate closed on liveliness alone)."""
         warned = policy.log().count("no learner listens to its steps any more")
-        started = time.monotonic()
-        assert spin_until(node, lambda: policy.log().count("no learner listens to its steps any more") > warned, 10.0)
-        assert time.monotonic() - started < seconds, "the policy took the ROS graph's 20 s to see the learner gone"
+        spin_until(
+            node, lambda: policy.log().count("no learner listens to its steps any more") > warned, 10.0,
+            "the policy sees the learner gone", processes=[policy],
+        )  # fmt: skip
 
     fake.send(signal.SIGSTOP)
-    gate_closes_within(5.0)
+    gate_closes()
     assert fake_in_graph(), "the stopped learner left the graph: the gate did not close on liveliness alone"
-    assert not answered(2, 0, 2.0), "a new training episode started while the learner hung"
+    assert_held(2, 0, "a new training episode started while the learner hung")
     fake.send(signal.SIGCONT)
     assert answered(2, 0, 10.0), "the learner went on, and the gate did not open again"
     # a learner killed with SIGKILL: the gate closes within the lease too, while its endpoints stay in the graph
     fake.send(signal.SIGKILL)
-    gate_closes_within(5.0)
+    gate_closes()
     assert fake_in_graph()
-    assert not answered(3, 0, 2.0), "a new training episode started after the learner was killed"
+    assert_held(3, 0, "a new training episode started after the learner was killed")
     policy.stop()

@@ -16,7 +16,7 @@ from std_msgs.msg import Float64MultiArray
 
 from pher_learner_node.policy.export import export_checkpoint
 from pher_learner_node.policy.file import load_policy_file, sha256_of
-from pher_msgs_py import StepRecord, topics
+from pher_msgs_py import StepRecord, qos_profiles, topics
 from tests.harness.processes import NodeProcess, spin_until, wait_for_publishers
 
 REPOSITORY = Path(__file__).resolve().parents[3]
@@ -46,11 +46,11 @@ def test_standalone_node_drives_a_sim_with_the_onnx_policys_actions(
     short_onnx: Path, spawn: Callable[..., NodeProcess], ros_node: Any
 ) -> None:
     """Every command is the ONNX policy's deterministic action for the record it answers, from a node that
-    never loads torch. Also the regression for the policy node dying with ParameterUninitializedException
-    when ``eval_sim_ids`` was not given."""
+    never loads torch. The node is started without ``eval_sim_ids``, which it must not need (no
+    ParameterUninitializedException)."""
     records: list[StepRecord] = []
     ros_node.create_subscription(Float64MultiArray, topics.step_topic("standalone"),
-                                 lambda m: records.append(StepRecord.from_msg(m)), topics.STEP_QOS)  # fmt: skip
+                                 lambda m: records.append(StepRecord.from_msg(m)), qos_profiles.STEP_QOS)  # fmt: skip
     sim = spawn(sim_args("FetchReach-v4", "standalone"), "sim")
     wait_for_publishers(ros_node, [topics.spec_topic("standalone")], 30.0, [sim])
     policy = spawn(policy_args(short_onnx, "[standalone]"), "policy")
@@ -93,7 +93,7 @@ def test_standalone_node_drives_the_envs_of_a_batch_process(
         for sim_id, record in batch.decode_steps(deserialize_message(raw, Float64MultiArray)):
             per_sim[sim_id].append(record)
 
-    ros_node.create_subscription(Float64MultiArray, topics.step_batch_topic("deploy_b"), on_batch, topics.STEP_QOS,
+    ros_node.create_subscription(Float64MultiArray, topics.step_batch_topic("deploy_b"), on_batch, qos_profiles.STEP_QOS,
                                  raw=True)  # fmt: skip
     sim = spawn([*sim_args("FetchReach-v4", "deploy_b"), "-p", "batch_sim_ids:=[deploy_0, deploy_1]"], "sim")
     wait_for_publishers(ros_node, [topics.step_batch_topic("deploy_b")], 30.0, [sim])
@@ -116,15 +116,18 @@ def test_a_sim_that_does_not_match_the_file_is_refused_before_any_command(
 ) -> None:
     records: list[StepRecord] = []
     ros_node.create_subscription(Float64MultiArray, topics.step_topic("push"),
-                                 lambda m: records.append(StepRecord.from_msg(m)), topics.STEP_QOS)  # fmt: skip
+                                 lambda m: records.append(StepRecord.from_msg(m)), qos_profiles.STEP_QOS)  # fmt: skip
     sim = spawn(sim_args("FetchPush-v4", "push"), "sim")
     wait_for_publishers(ros_node, [topics.spec_topic("push")], 30.0, [sim])
     policy = spawn(policy_args(short_onnx, "[push]"), "policy")
     assert policy.wait(timeout=60) == 2, policy.log()[-2000:]
     errors = [line for line in policy.log().splitlines() if line.startswith("pher_policy_node: error:")]
     assert len(errors) == 1 and "policy env_id is 'FetchReach-v4' but sim push has 'FetchPush-v4'" in errors[0]
-    spin_until(ros_node, lambda: False, 1.0)
-    assert records and all(r.step == 0 for r in records)  # the sim never got a command
+    # the sim republishes its step 0 while it waits: two more after the policy's exit, on the one ordered step
+    # stream, so a step 1 (a command the sim got) would have come before them
+    seen = len(records)
+    spin_until(ros_node, lambda: len(records) >= seen + 2, 30.0, "two more step records of the sim", processes=[sim])
+    assert all(r.step == 0 for r in records)  # the sim never got a command
 
 
 @pytest.mark.parametrize(

@@ -1,4 +1,4 @@
-"""The hindsight-weighting variants (issue 13's ablation) on a hand-computed batch.
+"""The hindsight-weighting variants (an ablation of PHER) on a hand-computed batch.
 
 Setup shared by every test: 2 episodes of T = 2 steps, so N = 4 transitions (ids 0-3), α = 1 (a
 leaf is the priority itself) and β = 1 (``w = 1 / (N P)`` before normalization). The leaves are set
@@ -127,7 +127,8 @@ def _subset(batch: TransitionBatch, keep: np.ndarray) -> TransitionBatch:
     """The rows ``keep`` of a batch (so every pair's leaf is written exactly once)."""
     from dataclasses import fields, replace
 
-    return replace(batch, **{f.name: getattr(batch, f.name)[keep] for f in fields(batch)})
+    present = [f.name for f in fields(batch) if getattr(batch, f.name) is not None]
+    return replace(batch, **{name: getattr(batch, name)[keep] for name in present})
 
 
 def test_pairs_sample_pair_priorities_statistically() -> None:

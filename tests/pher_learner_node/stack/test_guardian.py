@@ -14,6 +14,7 @@ import pytest
 
 from pher_learner_node.stack.guardian import ABORT_GRACE_S, Watched, finish_stop, parse_line, start_ticks
 from tests.harness.processes import alive
+from tests.harness.waiting import wait_for
 from tests.pher_learner_node.stack.test_supervisor import supervise_in_a_process
 
 # Installs a Python SIGTERM handler, as every node does, then blocks on a futex with the GIL held
@@ -44,10 +45,7 @@ def start(code: str) -> subprocess.Popen[bytes]:
 def wait_until_hung(pid: int, timeout_s: float = 20.0) -> None:
     """Until the HUNG_WITH_GIL child's main thread sleeps in the futex: its "up" comes before the lock, and
     a SIGTERM in between runs its Python handler (a clean exit; a CI run once hit that window)."""
-    deadline = time.monotonic() + timeout_s
-    while "futex" not in _text(Path(f"/proc/{pid}/wchan")):
-        assert time.monotonic() < deadline, f"pid {pid} never blocked on its futex"
-        time.sleep(0.02)
+    wait_for(lambda: "futex" in _text(Path(f"/proc/{pid}/wchan")), timeout_s, f"pid {pid} blocks on its futex")
 
 
 def test_parse_line_accepts_pid_timeout_and_start_and_rejects_the_rest() -> None:
@@ -86,8 +84,8 @@ def test_a_child_that_stops_on_sigterm_gets_nothing_more() -> None:
 
 
 def test_a_child_hung_with_the_gil_held_is_aborted_after_its_stop_timeout() -> None:
-    """Regression (session 9): an orphaned sim blocked on a futex with the GIL held ignored SIGTERM for good;
-    nothing escalated, and it went on publishing on a domain id the next test reused."""
+    """A child blocked on a futex with the GIL held ignores SIGTERM for good; the guardian aborts it after its
+    stop timeout, so it cannot go on publishing on a domain id the next test reuses."""
     process = start(HUNG_WITH_GIL)
     wait_until_hung(process.pid)
     os.kill(process.pid, signal.SIGTERM)
@@ -124,25 +122,20 @@ def test_children_already_gone_need_no_stop() -> None:
 
 
 def test_a_killed_supervisor_leaves_no_child_hung_with_the_gil(tmp_path: Path) -> None:
-    """Regression (session 9): run_stack SIGKILLed, its sim hung with the GIL held; the kernel's SIGTERM
-    (PR_SET_PDEATHSIG) did nothing and the orphan lived on. The guardian aborts it after its stop timeout."""
+    """A SIGKILLed supervisor leaves no child hung with the GIL held: the kernel's SIGTERM (PR_SET_PDEATHSIG)
+    does nothing to such a child, and the guardian aborts it after its stop timeout."""
     parent, pid_file = supervise_in_a_process(tmp_path, HUNG_WITH_GIL, stop_timeout_s=1.0)
     child = None
     try:
-        deadline = time.monotonic() + 20
-        while time.monotonic() < deadline and "up" not in _text(tmp_path / "sim.log"):
-            time.sleep(0.05)
+        wait_for(lambda: "up" in _text(tmp_path / "sim.log"), 20.0, "the supervised sim logs up")
         child = int(pid_file.read_text())
         wait_until_hung(child)
         parent.kill()
         parent.wait()
-        began = time.monotonic()
-        while time.monotonic() - began < 1.0 + ABORT_GRACE_S + 5 and alive(child):
-            time.sleep(0.05)
-        assert not alive(child), "the hung child outlived its supervisor"
-        assert time.monotonic() - began >= 0.9  # it had its stop timeout first
+        wait_for(lambda: not alive(child), 1.0 + ABORT_GRACE_S + 5, "the hung child ends after its supervisor")
         log = _text(tmp_path / "guardian.log")
-        assert "SIGTERM" in log and "SIGABRT" in log, log
+        # it had its stop timeout (1 s) after the SIGTERM first, then the abort
+        assert "SIGTERM" in log and f"pid {child} still runs 1 s after SIGTERM: SIGABRT" in log, log
     finally:
         parent.kill()
         if child is not None and alive(child):

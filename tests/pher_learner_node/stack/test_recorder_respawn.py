@@ -1,4 +1,4 @@
-"""Issue 16 end to end: a SIGKILLed recorder is respawned, the run goes on, reindex recovers the killed split.
+"""End to end: a SIGKILLed recorder is respawned, the run goes on, reindex recovers the killed split.
 
 run_stack with ``--record``, every node a real process, real MuJoCo, real DDS. The recorder is SIGKILLed
 mid-episode. The run must go on until the respawned recorder records again, then stop cleanly on SIGINT;
@@ -30,9 +30,12 @@ from pher_learner_node.learner.bag_ingest import episodes_from_bags
 from pher_msgs_py import LearnerStats, StepRecord
 from pher_msgs_py.bag import open_bag_set
 from pher_msgs_py.bag.reindex import McapScan, scan_mcap
+from pher_msgs_py.qos_profiles import STATS_QOS, STEP_QOS
 from pher_msgs_py.shm import clean_zombies, fastdds_files
-from pher_msgs_py.topics import LEARNER_STATS_TOPIC, STATS_QOS, STEP_QOS, step_topic
-from tests.harness.processes import spin_until
+from pher_msgs_py.tools.record import NODE_NAME as RECORDER_NODE
+from pher_msgs_py.topics import LEARNER_STATS_TOPIC, step_topic
+from tests.harness.diagnostics import DropReports
+from tests.harness.waiting import spin_until
 from tests.pher_learner_node.stack.test_run_stack import RUN_STACK, _episode_key, assert_no_orphans, children
 
 pytestmark = [pytest.mark.dds, pytest.mark.slow]
@@ -85,21 +88,55 @@ def test_killed_recorder_is_respawned_and_reindex_recovers_its_split(ros_node: A
         if record.done:
             closed_at.setdefault(record.episode, time.time())
 
-    node.create_subscription(Float64MultiArray, step_topic("fetch_reach_0"), on_step, STEP_QOS)
-    assert spin_until(node, lambda: bool(stats) and stats[-1].episodes_stored >= 5, 240.0), stack.log()[-3000:]
-    # the episodes the learner stored by now closed well before the kill (the sims run ahead of the learner)
-    spin_until(node, lambda: False, 2.0 + CHUNK_PERIOD_S + SLACK_S)
-    assert spin_until(node, lambda: bool(last_step) and 10 <= last_step[-1] <= 40, 60.0), last_step[-20:]
+    step = step_topic("fetch_reach_0")
+    node.create_subscription(Float64MultiArray, step, on_step, STEP_QOS)
+    reports = DropReports(node)
+    recorder_log = run_dir / "logs" / "recorder.log"
+    recording_since: list[float] = []
+
+    def settled_episodes() -> int:
+        """Episodes closed after this test saw the recorder receive steps, more than a chunk period (+ slack) ago:
+        the ones the bag must hold after the kill."""
+        log_file = recorder_log.is_file() and not recording_since
+        if log_file and f"first message on {step}" in recorder_log.read_text(errors="replace"):
+            recording_since.append(time.time())
+        if not recording_since:
+            return 0
+        settled_before = time.time() - CHUNK_PERIOD_S - SLACK_S
+        return sum(recording_since[0] < t < settled_before for t in closed_at.values())
+
+    spin_until(
+        node, lambda: bool(stats) and stats[-1].episodes_stored >= 5, 240.0, "the learner stored 5 episodes",
+        processes=[stack],
+    )  # fmt: skip
+    spin_until(
+        node, lambda: settled_episodes() >= 3, 120.0, "3 recorded episodes a chunk period old", processes=[stack]
+    )
+    spin_until(
+        node, lambda: bool(last_step) and 10 <= last_step[-1] <= 40, 60.0, "a step in the middle of an episode",
+        describe=lambda: last_step[-20:],
+    )  # fmt: skip
     recorder_pid = children(run_dir)["recorder"]["pid"]
     os.kill(recorder_pid, signal.SIGKILL)
     killed_at = time.time()
     cut_episode = max(closed_at) + 1  # the episode in progress at the kill
-    assert spin_until(node, lambda: children(run_dir)["recorder"]["respawns"] >= 1, 30.0)
-    recorder_log = run_dir / "logs" / "recorder.log"
-    assert spin_until(node, lambda: respawn_received(recorder_log, step_topic("fetch_reach_0")), 120.0), (
-        recorder_log.read_text(errors="replace")[-3000:]
-    )
-    spin_until(node, lambda: False, 2.5)  # the recorder's 1 Hz diagnostics carry its counts to run_stack
+    spin_until(node, lambda: children(run_dir)["recorder"]["respawns"] >= 1, 30.0, "the recorder's respawn")
+    spin_until(
+        node, lambda: respawn_received(recorder_log, step_topic("fetch_reach_0")), 120.0,
+        "the respawned recorder receives steps", describe=lambda: recorder_log.read_text(errors="replace")[-3000:],
+    )  # fmt: skip
+    # The respawned recorder's 1 Hz /diagnostics carry its missed count to run_stack: two such reports here, so
+    # run_stack (subscribed since its start) has had the first one a second before the stop.
+    respawned = children(run_dir)["recorder"]["pid"]
+
+    first_missed_report: list[int] = []
+
+    def missed_reported_twice() -> bool:
+        if not first_missed_report and reports.dropped(RECORDER_NODE, respawned, step) > 0:
+            first_missed_report.append(reports.count(RECORDER_NODE, respawned))
+        return bool(first_missed_report) and reports.count(RECORDER_NODE, respawned) > first_missed_report[0]
+
+    spin_until(node, missed_reported_twice, 30.0, "two reports of the respawned recorder's missed messages")
     stack.send(signal.SIGINT)
     code = stack.wait(timeout=400)
     assert code == 0, stack.log()[-3000:]

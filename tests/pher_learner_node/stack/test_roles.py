@@ -12,7 +12,8 @@ from pher_learner_node.stack.roles import StackRole
 from pher_learner_node.stack.settings import SettingsError
 from pher_learner_node.stack.supervisor import ChildRole
 from pher_msgs_py.ros_env import DiscoveryMode, discovery_environment
-from pher_msgs_py.stats import host_counts_from_msg, host_counts_to_msg
+from pher_msgs_py.ros_messages import host_counts_to_msg
+from pher_msgs_py.stats import host_counts_from_msg
 
 KEY = "0123456789abcdef0123"
 

@@ -16,7 +16,8 @@ from rclpy.serialization import deserialize_message
 from std_msgs.msg import Float64MultiArray
 
 from pher_msgs_py import LearnerStats, batch
-from pher_msgs_py.topics import LEARNER_STATS_TOPIC, STATS_QOS, STEP_QOS, step_batch_topic
+from pher_msgs_py.qos_profiles import STATS_QOS, STEP_QOS
+from pher_msgs_py.topics import LEARNER_STATS_TOPIC, step_batch_topic
 from tests.harness.processes import spin_until
 from tests.pher_learner_node.stack.test_run_stack import assert_clean_stop, assert_no_orphans, children
 
@@ -64,9 +65,10 @@ def test_packed_sims_learn_and_a_killed_sim_process_costs_only_its_envs_open_epi
     code = stack.wait(timeout=360)
     assert code == 0, stack.log()[-3000:]
     # A live packed sim is never taken for gone: the learner looks for its batch topic's publisher (it has no
-    # /pher/<sim>/step). Checking the per-sim topic instead dropped both open episodes every 2 s (dozens here);
+    # /pher/<sim>/step). Checking the per-sim topic instead would drop both open episodes every 2 s (dozens a run);
     # allowed: the two the kill cut, and two out of order if the respawned sims were heard mid-episode first.
-    spin_until(node, lambda: False, 1.0)  # take the learner's last stats, delivered while the test waited
+    # take the learner's last stats, delivered while the test waited: run_stack stopped on its report of epoch 5
+    spin_until(node, lambda: stats[-1].epoch >= 5, 30.0, "the learner's stats of its last epoch")
     final = stats[-1]
     assert final.dropped_incomplete + final.dropped_out_of_order <= before.dropped_episodes + 4, final
     rows = list(csv.DictReader((run_dir / "progress.csv").read_text().splitlines()))
@@ -88,7 +90,8 @@ def test_an_env_failure_in_a_packed_sim_costs_one_episode_and_is_reported(spawn,
     run_dir = tmp_path / "run"
     site = ROOT / "tests" / "pher_sim_node" / "fault_site"
     env = dict(os.environ, PHER_TEST_FAULT="1:530:raise_after", PYTHONPATH=f"{site}:{ROOT}")
-    stack = spawn([sys.executable, RUN_STACK, "--env", "FetchReach-v4", "--epochs", "2", "--num-sims", "2",
+    # one epoch (2000 env steps, ~1000 per env): env 1 fails near its middle, both envs run on to its end
+    stack = spawn([sys.executable, RUN_STACK, "--env", "FetchReach-v4", "--epochs", "1", "--num-sims", "2",
                    "--envs-per-process", "2", "--out", str(run_dir), "--no-progress", "--no-plot"], "run_stack", env=env)  # fmt: skip
     code = stack.wait(timeout=240)
     log = stack.log()
@@ -101,6 +104,6 @@ def test_an_env_failure_in_a_packed_sim_costs_one_episode_and_is_reported(spawn,
     sim_log = (run_dir / "logs" / "fetch_reach_b0.log").read_text()
     assert "fetch_reach_1: env failed on the step from (10, 29)" in sim_log and "episode 10 abandoned" in sim_log
     rows = list(csv.DictReader((run_dir / "progress.csv").read_text().splitlines()))
-    assert [int(r["epoch"]) for r in rows] == [1, 2]
+    assert [int(r["epoch"]) for r in rows] == [1] and int(rows[0]["env_steps"]) == 2000
     assert_clean_stop(summary["stop_exit_codes"], run_dir)
     assert_no_orphans(run_dir)

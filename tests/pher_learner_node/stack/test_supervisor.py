@@ -14,6 +14,7 @@ import pytest
 
 from pher_learner_node.stack.supervisor import ChildRole, ChildSpec, EventKind, Supervisor, die_with_parent
 from tests.harness.processes import alive
+from tests.harness.waiting import wait_for
 
 SLEEPER = "import signal, sys, time; signal.signal(signal.SIGINT, lambda *a: sys.exit(0)); print('up', flush=True); time.sleep(60)"
 CRASHER = "import sys; print('crash', sys.argv[1], flush=True); sys.exit(3)"
@@ -29,15 +30,6 @@ def python(code: str, *args: str):
     return lambda respawns: [sys.executable, "-c", code, *args, str(respawns)]
 
 
-def wait_for(predicate, timeout: float = 10.0) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.05)
-    return predicate()
-
-
 def test_crashing_sim_is_respawned_with_new_argv_until_the_limit(tmp_path: Path) -> None:
     supervisor = Supervisor(
         [ChildSpec("sim", ChildRole.SIM, lambda r: [sys.executable, "-c", CRASHER, f"respawn{r}"])],
@@ -45,7 +37,12 @@ def test_crashing_sim_is_respawned_with_new_argv_until_the_limit(tmp_path: Path)
     )  # fmt: skip
     supervisor.start()
     events = []
-    assert wait_for(lambda: bool(events.extend(supervisor.poll())) or any(e.kind is EventKind.FAILED for e in events))
+    wait_for(
+        lambda: bool(events.extend(supervisor.poll())) or any(e.kind is EventKind.FAILED for e in events),
+        10.0,
+        "a FAILED event of the supervisor",
+        describe=lambda: events,
+    )
     assert [(e.kind, e.respawns, e.exit_code) for e in events] == [
         (EventKind.RESPAWNED, 1, 3), (EventKind.RESPAWNED, 2, 3), (EventKind.FAILED, 2, 3),
     ]  # fmt: skip
@@ -57,13 +54,18 @@ def test_crashing_sim_is_respawned_with_new_argv_until_the_limit(tmp_path: Path)
 
 
 def test_a_crashed_recorder_is_respawned_within_max_respawns(tmp_path: Path) -> None:
-    """Issue 16: a recorder crash no longer ends the run; it is respawned like a sim, --max-respawns applies."""
+    """A recorder crash does not end the run: it is respawned like a sim, and --max-respawns applies."""
     supervisor = Supervisor(
         [ChildSpec("recorder", ChildRole.RECORDER, python(CRASHER, "x"))], tmp_path, dict(os.environ), max_respawns=1
     )
     supervisor.start()
     events = []
-    assert wait_for(lambda: bool(events.extend(supervisor.poll())) or any(e.kind is EventKind.FAILED for e in events))
+    wait_for(
+        lambda: bool(events.extend(supervisor.poll())) or any(e.kind is EventKind.FAILED for e in events),
+        10.0,
+        "a FAILED event of the supervisor",
+        describe=lambda: events,
+    )
     assert [(e.kind, e.respawns) for e in events] == [(EventKind.RESPAWNED, 1), (EventKind.FAILED, 1)]
     supervisor.stop()
 
@@ -78,14 +80,14 @@ def test_stop_sends_sigint_then_kills_every_process_group(tmp_path: Path) -> Non
         tmp_path / "logs", dict(os.environ), status_path=tmp_path / "supervisor.json",
     )  # fmt: skip
     supervisor.start()
-    assert wait_for(lambda: pid_file.is_file() and pid_file.read_text().strip() != "")
-    assert wait_for(lambda: "up" in (tmp_path / "logs" / "sim.log").read_text())
+    wait_for(lambda: pid_file.is_file() and pid_file.read_text().strip() != "", 10.0, "the child writes its pid file")
+    wait_for(lambda: "up" in (tmp_path / "logs" / "sim.log").read_text(), 10.0, "the sim logs up")
     grandchild = int(pid_file.read_text())
     children = [supervisor.pid("sim"), supervisor.pid("learner")]
     assert alive(grandchild)
     codes = supervisor.stop()
     assert codes == {"sim": 0, "learner": 0}  # both handled SIGINT themselves
-    assert wait_for(lambda: not alive(grandchild))  # the stubborn grandchild went with its group
+    wait_for(lambda: not alive(grandchild), 10.0, "the stubborn grandchild went with its group")
     assert not any(alive(pid) for pid in children if pid is not None)
     assert json.loads((tmp_path / "supervisor.json").read_text())["stop_exit_codes"] == {"sim": 0, "learner": 0}
 
@@ -95,7 +97,7 @@ def stop_a_stubborn_policy(code: str, tmp_path: Path, environment: dict[str, str
     supervisor = Supervisor([ChildSpec("policy", ChildRole.POLICY, python(code), stop_timeout_s=0.5)],
                             tmp_path, environment)  # fmt: skip
     supervisor.start()
-    assert wait_for(lambda: "up" in (tmp_path / "policy.log").read_text())
+    wait_for(lambda: "up" in (tmp_path / "policy.log").read_text(), 10.0, "the policy logs up")
     start = time.monotonic()
     codes = supervisor.stop()
     assert time.monotonic() - start < 5.0
@@ -154,10 +156,10 @@ def supervise_in_a_process(tmp_path: Path, child_code: str, stop_timeout_s: floa
 
 
 def test_a_child_whose_parent_died_before_its_prctl_never_runs() -> None:
-    """Regression: ``PR_SET_PDEATHSIG`` covers only a parent that dies after the child's prctl. A parent
-    SIGKILLed between the fork and the prctl left a child that exec'd its node and lived on as an orphan (a
-    likely cause of the one time a node outlived its SIGKILLed benchmark, session 16). The child now checks
-    after the prctl that its parent is still the one that started it, and exits with 143 before the exec.
+    """``PR_SET_PDEATHSIG`` covers only a parent that dies after the child's prctl, so a parent SIGKILLed
+    between the fork and the prctl would leave a child that execs its node and lives on as an orphan. The
+    child checks after the prctl that its parent is still the one that started it, and exits with 143
+    before the exec.
 
     Here the dead parent is stood in for by a pid that is not the child's parent (this test's own parent)."""
     import subprocess
@@ -177,11 +179,11 @@ def test_children_die_with_a_killed_supervisor(tmp_path: Path) -> None:
     """Even SIGKILL of run_stack (no chance to stop anyone) leaves no orphan: PR_SET_PDEATHSIG."""
     parent, pid_file = supervise_in_a_process(tmp_path, SLEEPER)
     try:
-        assert wait_for(lambda: pid_file.is_file() and pid_file.read_text() != "")
+        wait_for(lambda: pid_file.is_file() and pid_file.read_text() != "", 10.0, "the child writes its pid file")
         child = int(pid_file.read_text())
-        assert wait_for(lambda: "up" in (tmp_path / "sim.log").read_text())
+        wait_for(lambda: "up" in (tmp_path / "sim.log").read_text(), 10.0, "the sim logs up")
         parent.kill()
         parent.wait()
-        assert wait_for(lambda: not alive(child)), "the child outlived its supervisor"
+        wait_for(lambda: not alive(child), 10.0, "the child exits with its supervisor")
     finally:
         parent.kill()

@@ -1,8 +1,8 @@
 """A child that exits with the config-error code 2 is never respawned, and its error line is reported; and
 run_stack refuses bad input up front (one line, exit 2, no child started).
 
-Regressions: ``run_stack.py --env FetchPush-v9`` started three sims, respawned each three times (they
-exit 2) and ended "failed" with no reason; ``run_stack.py --out /proc/x`` ended in a traceback."""
+``run_stack.py --env FetchPush-v9`` and ``run_stack.py --out /proc/x`` are each one error line and exit 2
+before any child starts: no sims started and respawned for an unknown env, no traceback."""
 
 from __future__ import annotations
 
@@ -17,7 +17,10 @@ from pathlib import Path
 
 import pytest
 
-from pher_learner_node.stack.supervisor import EXIT_CONFIG_ERROR, ChildRole, ChildSpec, EventKind, Supervisor
+from pher_learner_node.stack.supervisor import ChildRole, ChildSpec, EventKind, Supervisor
+from pher_msgs_py.exit_codes import ExitCode
+from tests.harness.processes import alive
+from tests.harness.waiting import poll, wait_for
 
 REPOSITORY = Path(__file__).resolve().parents[3]
 BAD_PARAMETER = (
@@ -33,11 +36,8 @@ def test_a_config_error_exit_is_never_respawned_and_its_error_line_is_reported(r
                             tmp_path / "logs", dict(os.environ), max_respawns=3)  # fmt: skip
     supervisor.start()
     events = []
-    deadline = time.monotonic() + 20
-    while not events and time.monotonic() < deadline:
-        events = supervisor.poll()
-        time.sleep(0.05)
-    assert [(e.kind, e.exit_code, e.respawns) for e in events] == [(EventKind.FAILED, EXIT_CONFIG_ERROR, 0)]
+    wait_for(lambda: events.extend(supervisor.poll()) or events, 20.0, "a supervisor event")
+    assert [(e.kind, e.exit_code, e.respawns) for e in events] == [(EventKind.FAILED, ExitCode.CONFIG_ERROR, 0)]
     assert events[0].error_line == "pher_sim_node: error: env_id is not supported"
     assert supervisor.children["child"].pids and len(supervisor.children["child"].pids) == 1
     supervisor.stop()
@@ -71,13 +71,16 @@ def child_logs(run_dir: Path) -> str:
     PYTHONFAULTHANDLER=1, so each dumps its threads' stacks into its log first)."""
     status = run_dir / "supervisor.json"
     children = json.loads(status.read_text())["children"] if status.is_file() else {}
+    aborted = []
     for child in children.values():
         pid = child.get("pid")
         cmdline = Path(f"/proc/{pid}/cmdline")
         with contextlib.suppress(OSError):  # gone already; and never a reused pid that is not a node of ours
             if pid and b"pher_" in cmdline.read_bytes():
                 os.kill(int(pid), signal.SIGABRT)
-    time.sleep(2.0)
+                aborted.append(int(pid))
+    # each dumps its stacks, then dies of the abort (a report, not an assertion: no raise if one lingers)
+    poll(lambda: not any(alive(pid) for pid in aborted), 10.0, lambda: time.sleep(0.05))
     logs = sorted((run_dir / "logs").glob("*.log")) if (run_dir / "logs").is_dir() else []
     return "\n".join(f"--- {log.name}\n{log.read_text(errors='replace')[-3000:]}" for log in logs)
 
@@ -86,9 +89,9 @@ def child_logs(run_dir: Path) -> str:
 @pytest.mark.timeout(90)
 def test_run_stack_stops_at_a_childs_config_error_and_shows_its_line(tmp_path: Path) -> None:
     """A sim that exits 2 (here: a bad ``sim.timeout_policy`` in the config dir) stops the run at once, without
-    respawns, and run_stack's last line names the child and its error. If the stop ever hangs (once in CI, in
-    session 15: run_stack had printed "stopping the nodes" and was still waiting 50 s later; not reproduced in
-    23 SIGINTs at 0.3-6 s into a learner's start), the failure shows every child's log and stacks."""
+    respawns, and run_stack's last line names the child and its error. If the stop ever hangs (seen once on a CI
+    runner: run_stack printed "stopping the nodes" and was still waiting 50 s later; not reproduced in 23
+    SIGINTs at 0.3-6 s into a learner's start), the failure shows every child's log and stacks."""
     import shutil
 
     config_dir = tmp_path / "config"
@@ -106,5 +109,5 @@ def test_run_stack_stops_at_a_childs_config_error_and_shows_its_line(tmp_path: P
     last = result.stderr.strip().splitlines()[-1]
     assert last.startswith("run_stack: failed (fetch_reach_") and "timeout_policy must be one of" in last, last
     children = json.loads((run_dir / "supervisor.json").read_text())["children"]
-    failed = [name for name, child in children.items() if child["exit_codes"][:1] == [EXIT_CONFIG_ERROR]]
+    failed = [name for name, child in children.items() if child["exit_codes"][:1] == [ExitCode.CONFIG_ERROR]]
     assert failed and all(children[name]["respawns"] == 0 for name in children)

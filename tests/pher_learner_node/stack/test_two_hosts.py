@@ -22,7 +22,6 @@ import shutil
 import signal
 import subprocess
 import sys
-import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,6 +30,7 @@ import pytest
 
 from pher_learner_node.stack.guardian import ABORT_GRACE_S
 from tests.harness.processes import marked_processes
+from tests.harness.waiting import wait_for
 
 pytestmark = pytest.mark.dds
 ROOT = Path(__file__).resolve().parents[3]
@@ -117,9 +117,7 @@ class Capture:
             [*argv_prefix, "tcpdump", "-i", interface, "-n", "-U", "-w", str(path), "udp"],
             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
         )  # fmt: skip
-        deadline = time.monotonic() + 10
-        while time.monotonic() < deadline and not path.exists():
-            time.sleep(0.1)
+        wait_for(path.exists, 10.0, f"tcpdump on {interface} opens {path.name}")
 
     def stop(self) -> None:
         if self.process.poll() is None:
@@ -246,17 +244,18 @@ EPOCHS_JOINING = 8
 
 
 def test_a_sims_host_joining_mid_run_is_used_at_once_on_localhost(spawn, tmp_path: Path) -> None:
-    """No root needed. Also the regression test of: a learner or policy given no ``sim_ids`` crashed
-    (ParameterUninitializedException) instead of discovering its sims, so no learner host could train.
+    """No root needed. The learner and policy are given no ``sim_ids``: they discover their sims (no
+    ParameterUninitializedException), so a learner host trains whatever sims join.
 
-    8 epochs (16k env steps): in CI the learner host's one sim finished a 3-epoch run before the sims host
-    had started its sim (a start-up race, not a join failure), so the run must outlast that start-up."""
+    8 epochs (16k env steps): the learner host's one sim can finish a 3-epoch run before the sims host has
+    started its sim on a slow CI runner (a start-up race, not a join failure), so the run outlasts that start-up."""
     learner_dir, sims_dir = tmp_path / "learner", tmp_path / "sims"
     learner = spawn(stack_argv("learner", "hosta", 1, EPOCHS_JOINING, learner_dir, []), "learner_host")
-    deadline = time.monotonic() + 120
-    while not rows(learner_dir / "progress.csv") and time.monotonic() < deadline and learner.returncode is None:
-        time.sleep(0.2)
-    assert rows(learner_dir / "progress.csv"), learner.log()[-3000:]  # epoch 1 done with the learner host's sim
+    # epoch 1 done with the learner host's sim
+    wait_for(
+        lambda: rows(learner_dir / "progress.csv"), 120.0, "the learner host's epoch 1", processes=[learner],
+        interval=0.2,
+    )  # fmt: skip
     sims = spawn(stack_argv("sims", "hostb", 1, EPOCHS_JOINING, sims_dir, []), "sims_host")
     summary = finish(learner, sims, learner_dir, sims_dir, timeout=400)
     assert summary["env_steps"] == 2000 * EPOCHS_JOINING, summary
@@ -280,9 +279,10 @@ def test_a_sims_host_that_disappears_costs_only_its_open_episodes(
     from std_msgs.msg import Float64MultiArray
 
     from pher_msgs_py import LearnerStats
+    from pher_msgs_py.qos_profiles import STATS_QOS
     from pher_msgs_py.stats import host_counts_from_msg
-    from pher_msgs_py.topics import LEARNER_HOSTS_TOPIC, LEARNER_STATS_TOPIC, STATS_QOS
-    from tests.harness.processes import spin_until
+    from pher_msgs_py.topics import LEARNER_HOSTS_TOPIC, LEARNER_STATS_TOPIC
+    from tests.harness.waiting import spin_until
 
     stats: list[LearnerStats] = []
     hosts: list[dict[str, int]] = []
@@ -297,11 +297,11 @@ def test_a_sims_host_that_disappears_costs_only_its_open_episodes(
     sims.send(signal.SIGKILL)
     sims.wait(timeout=10)
     # the orphans stop on their own (the kernel's SIGTERM, then the guardian's escalation): none may live on
-    # into the next test on this domain id (session 9: a sim hung with the GIL held did, until SIGKILLed)
-    deadline = time.monotonic() + 10.0 + ABORT_GRACE_S + 5.0
-    while marked_processes(sims.marker) and time.monotonic() < deadline:
-        time.sleep(0.1)
-    assert not marked_processes(sims.marker), [log.read_text() for log in (tmp_path / "sims").glob("**/guardian.log")]
+    # into the next test on this domain id (a sim hung with the GIL held ignores SIGTERM, see test_guardian)
+    wait_for(
+        lambda: not marked_processes(sims.marker), 10.0 + ABORT_GRACE_S + 5.0, "every process of the sims host ends",
+        describe=lambda: [log.read_text() for log in (tmp_path / "sims").glob("**/guardian.log")], interval=0.1,
+    )  # fmt: skip
     before = stats[-1]
     # host b's sims were mid-episode (lockstep never rests between episodes): dropped once gone from the graph
     cut = 2 if packed else 1  # packed, both envs go at once (each sim alone may have been between episodes)

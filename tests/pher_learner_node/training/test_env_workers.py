@@ -7,15 +7,15 @@ import os
 import signal
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
 
 from pher_learner_node.episode import Episode
 from pher_learner_node.training.env_workers import EnvWorker, EnvWorkerError
-from pher_learner_node.training.rollout import LockstepEnvs
+from pher_learner_node.training.rollout import LocalEnvs, LockstepEnvs
 from tests.harness.processes import alive
+from tests.harness.waiting import wait_for
 
 SEEDS = [5, 6, 7]
 
@@ -97,7 +97,7 @@ def test_a_killed_worker_is_reported_with_its_seeds() -> None:
 
 def test_a_worker_that_cannot_build_its_envs_says_why() -> None:
     with pytest.raises(EnvWorkerError, match="NoSuchEnv"):
-        EnvWorker("NoSuchEnv-v0", [0])
+        EnvWorker(LocalEnvs, "NoSuchEnv-v0", [0])
 
 
 def test_bad_process_counts_are_refused() -> None:
@@ -123,9 +123,6 @@ def test_workers_do_not_outlive_a_killed_trainer() -> None:
         worker_pid = int(trainer.stdout.readline())
         os.kill(trainer.pid, signal.SIGKILL)
         trainer.wait(timeout=10)
-        deadline = time.monotonic() + 20.0
-        while time.monotonic() < deadline and alive(worker_pid):
-            time.sleep(0.1)
-        assert not alive(worker_pid), f"env worker {worker_pid} outlived its trainer"
+        wait_for(lambda: not alive(worker_pid), 20.0, f"env worker {worker_pid} exits after its trainer's SIGKILL")
     finally:
         trainer.kill()

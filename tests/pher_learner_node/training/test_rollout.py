@@ -27,7 +27,7 @@ def test_start_and_finish_return_what_reset_and_step_return() -> None:
 
 
 def test_finish_without_a_start_raises_a_clear_error() -> None:
-    """Regression: ``finish()`` without a ``start_*()`` was an ``assert``, gone under ``python -O``."""
+    """``finish()`` without a ``start_*()`` raises a RuntimeError, which (unlike an ``assert``) holds under ``-O``."""
     envs = LocalEnvs("FetchReach-v4", [0])
     try:
         with pytest.raises(RuntimeError, match="without a start_reset"):
@@ -48,9 +48,9 @@ def _toward_goal(observation: np.ndarray, goal: np.ndarray) -> np.ndarray:
 @pytest.mark.parametrize("processes", [1, 2])
 @pytest.mark.parametrize("fault", list(Fault))
 def test_a_failed_env_leaves_out_its_episode_and_the_others_are_unchanged(fault: Fault, processes: int) -> None:
-    """Regression: an env exception ended the in-process trainer, and a NaN observation stopped it in the replay
-    buffer. Now the failed env sits out the rest of its episode, which is left out and named; every other
-    episode, and the failed env's next one, equal those of a run without the fault, bit for bit."""
+    """An env exception or a NaN observation ends neither the in-process trainer nor the replay buffer: the
+    failed env sits out the rest of its episode, which is left out and named; every other episode, and the
+    failed env's next one, equal those of a run without the fault, bit for bit."""
     seeds = [3, 4, 5, 6]
     reference, faulty = LockstepEnvs("FetchReach-v4", seeds, processes), LockstepEnvs("FetchReach-v4", seeds, processes)
     try:
@@ -67,8 +67,8 @@ def test_a_failed_env_leaves_out_its_episode_and_the_others_are_unchanged(fault:
                 assert [seed for seed, _ in faulty.last_failures] == [4]
                 cause = "InjectedFaultError" if fault in (Fault.RAISE_BEFORE, Fault.RAISE_AFTER) else "non-finite"
                 assert cause in faulty.last_failures[0][1], faulty.last_failures
-                # the success of the kept episodes only (regression: the failed env counted as a failure, 0, in
-                # train_local's train and test success, where the stack counts only episodes it stored)
+                # the success of the kept episodes only: the failed env does not count as a failure, 0, in
+                # train_local's train and test success, just as the stack counts only episodes it stored
                 assert np.array_equal(success, expected_success[kept])
             else:
                 assert faulty.last_failures == [] and np.array_equal(success, expected_success)

@@ -7,7 +7,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -17,6 +16,8 @@ import torch
 from pher_learner_node.agent.ddpg import DDPG
 from pher_learner_node.config import DDPGConfig, ExplorationConfig, NetworkConfig
 from pher_learner_node.training.rollout_worker import RolloutProcess, Rollouts, RolloutSpec, RolloutWorkerError, Round
+from tests.harness.processes import alive
+from tests.harness.waiting import wait_for
 
 SPEC = RolloutSpec("FetchReach-v4", (11, 12), NetworkConfig(hidden_size=16), ExplorationConfig(), 5.0, (7, 1), 1)
 
@@ -97,14 +98,8 @@ def test_the_child_does_not_outlive_a_killed_trainer(tmp_path: Path) -> None:
     child_pid = int(parent.stdout.readline())
     os.kill(parent.pid, signal.SIGKILL)
     parent.wait(timeout=10)
-    deadline = time.monotonic() + 20
-    while time.monotonic() < deadline:
-        try:
-            state = Path(f"/proc/{child_pid}/stat").read_text().rsplit(")", 1)[-1].split()[0]
-        except OSError:
-            return
-        if state == "Z":
-            return
-        time.sleep(0.1)
-    os.kill(child_pid, signal.SIGKILL)
-    raise AssertionError("the rollout child outlived its killed parent")
+    try:
+        wait_for(lambda: not alive(child_pid), 20.0, "the rollout child exits after its parent's SIGKILL")
+    finally:
+        if alive(child_pid):
+            os.kill(child_pid, signal.SIGKILL)

@@ -10,7 +10,8 @@ import torch
 
 from pher_learner_node.checkpoint import load_checkpoint
 from pher_learner_node.config import MatmulPrecision, UpdatePath
-from pher_learner_node.training.train_local import CSV_COLUMNS, main
+from pher_learner_node.run_folder import TRAIN_COLUMNS
+from pher_learner_node.training.train_local import main
 
 TINY = [
     "--env", "FetchReach-v4", "--replay", "pher_weighted", "--seed", "3", "--cycles", "2",
@@ -32,7 +33,7 @@ def rows(run: Path) -> list[dict[str, str]]:
 def test_resume_continues_bit_for_bit(tmp_path: Path, precision: MatmulPrecision, path: UpdatePath) -> None:
     """Within one ``ddpg.matmul_precision`` and ``ddpg.update_path`` a resumed run equals the
     straight one bit for bit (the fused path's cached target casts are rebuilt after the load).
-    fp32 fused is the default on a CPU without native bf16 (session 11) and was not covered before."""
+    fp32 fused is the default on a CPU without native bf16, so it is covered like the others."""
     straight, resumed = tmp_path / "straight", tmp_path / "resumed"
     tiny = [*TINY, "--ddpg.matmul_precision", precision.value, "--ddpg.update_path", path.value]
     assert main([*tiny, "--epochs", "2", "--out", str(straight)]) == 0
@@ -50,7 +51,7 @@ def test_resume_continues_bit_for_bit(tmp_path: Path, precision: MatmulPrecision
     for network in ("actor", "critic", "actor_target", "critic_target"):
         for name, tensor in state_a[network].items():
             assert torch.equal(tensor, state_b[network][name]), f"{network}.{name} differs after resume"
-    assert tuple(a[0]) == CSV_COLUMNS
+    assert tuple(a[0]) == TRAIN_COLUMNS
     assert (straight / "config.yaml").is_file()
     png = (straight / "success.png").read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 5000
@@ -90,9 +91,9 @@ def test_params_file_under_the_command_line(tmp_path: Path) -> None:
 
 
 def test_a_new_run_refuses_a_folder_with_a_checkpoint(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    """Regression: ``train_local --out DIR`` without ``--resume`` on the folder of an earlier run
-    started a new run there and overwrote its checkpoint, CSV and config at the first epoch (e.g. a
-    grid job launched by hand beside compare.py). Now it exits 2 and leaves the folder as it was."""
+    """``train_local --out DIR`` without ``--resume`` on the folder of an earlier run exits 2 and leaves
+    the folder as it was, rather than overwriting its checkpoint, CSV and config at the first epoch (e.g.
+    a grid job launched by hand beside compare.py)."""
     run = tmp_path / "run"
     assert main([*TINY, "--epochs", "1", "--out", str(run), "--no-plot"]) == 0
     before = {path.name: path.read_bytes() for path in run.iterdir() if path.is_file()}
@@ -105,9 +106,9 @@ def test_a_new_run_refuses_a_folder_with_a_checkpoint(tmp_path: Path, capsys: py
 def test_bad_resume_or_bag_options_end_with_one_line_and_write_nothing(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    """Regression: ``--resume`` on a folder whose checkpoint is corrupted ended with a CheckpointError traceback,
-    and ``--offline-updates`` without ``--from-bag`` was refused only after config.yaml had been written, without
-    the ``train_local: error:`` prefix."""
+    """``--resume`` on a folder whose checkpoint is corrupted is one error line with exit code 2 (no
+    CheckpointError traceback), and ``--offline-updates`` without ``--from-bag`` is refused with the
+    ``train_local: error:`` prefix before config.yaml is written."""
     run = tmp_path / "run"
     run.mkdir()
     (run / "checkpoint.pt").write_bytes(b"not a checkpoint")
@@ -200,8 +201,42 @@ def test_an_env_failure_costs_its_episode_and_the_run_goes_on(
     clean, faulty = rows(tmp_path / "clean")[-1], rows(tmp_path / "faulty")[-1]
     assert int(faulty["episodes"]) == int(clean["episodes"]) - 1
     assert int(faulty["env_steps"]) == int(clean["env_steps"]) - 50
-    # the count survives a resume (regression: it lived in the process only, so a resumed run forgot it)
+    # the count survives a resume: it is in the checkpoint, not only in the process
     assert load_checkpoint(tmp_path / "faulty" / "checkpoint.pt")["trainer"]["env_failures"] == 1
     monkeypatch.setattr(rollout, "make_env", real)
     assert main([*TINY, "--epochs", "2", "--out", str(tmp_path / "faulty"), "--no-plot", "--resume"]) == 0
     assert "train_local: 1 episode(s) lost to env failures in this run" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    "options",
+    [
+        ["--network.layer_norm", "true", "--ddpg.update_path", "fused", "--ddpg.matmul_precision", "fp32"],
+        ["--network.layer_norm", "true", "--ddpg.update_path", "autograd", "--ddpg.matmul_precision", "fp32"],
+        ["--replay.relabel", "future_actual", "--replay.future_fraction", "0.3", "--replay.actual_fraction", "0.5"],
+        ["--replay.relabel", "future_actual", "--replay", "pher", "--network.layer_norm", "true"],
+    ],
+    ids=["layer_norm-fused", "layer_norm-autograd", "future_actual-pher_weighted", "future_actual-pher-layer_norm"],
+)
+def test_the_replay_and_network_options_resume_bit_for_bit(tmp_path: Path, options: list[str]) -> None:
+    """A run with ``network.layer_norm`` or ``replay.relabel future_actual`` stopped after one epoch and
+    resumed (without repeating the options: the checkpoint's config is the run's) writes the same CSV
+    rows and ends with the same parameters, the LayerNorms' included, as an uninterrupted one."""
+    straight, resumed = tmp_path / "straight", tmp_path / "resumed"
+    assert main([*TINY, *options, "--epochs", "2", "--out", str(straight), "--no-plot"]) == 0
+    assert main([*TINY, *options, "--epochs", "1", "--out", str(resumed), "--no-plot"]) == 0
+    assert main([*TINY, "--epochs", "2", "--out", str(resumed), "--resume", "--no-plot"]) == 0
+    for row_a, row_b in zip(rows(straight), rows(resumed), strict=True):
+        assert {k: v for k, v in row_a.items() if k != "wall_s"} == {k: v for k, v in row_b.items() if k != "wall_s"}
+    state_a = load_checkpoint(straight / "checkpoint.pt")["core"]["agent"]
+    state_b = load_checkpoint(resumed / "checkpoint.pt")["core"]["agent"]
+    if "--network.layer_norm" in options:
+        assert "net.1.weight" in state_a["critic"] and "net.1.bias" in state_a["actor_target"]
+    recorded = load_checkpoint(resumed / "checkpoint.pt")["config"]
+    given = dict(zip(options[::2], options[1::2], strict=True))
+    assert recorded["replay.relabel"] == given.get("--replay.relabel", "future")
+    assert recorded["network.layer_norm"] is ("--network.layer_norm" in given)
+    for network in ("actor", "critic", "actor_target", "critic_target"):
+        assert state_a[network].keys() == state_b[network].keys()
+        for name, tensor in state_a[network].items():
+            assert torch.equal(tensor, state_b[network][name]), f"{network}.{name} differs after resume"

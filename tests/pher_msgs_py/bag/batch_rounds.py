@@ -26,6 +26,7 @@ from pher_msgs_py import SegmentSizes, StepRecord, batch
 from pher_msgs_py.bag import BagRecorderCore
 from pher_msgs_py.bag.recorder import STEP_TYPE
 from pher_msgs_py.batch_codec import RawStepBatchCodec
+from pher_msgs_py.ros_messages import to_msg
 from pher_msgs_py.topics import step_batch_topic, step_topic
 from tests.pher_msgs_py.bag.messages import step_record
 
@@ -76,7 +77,7 @@ def batch_messages(rounds_: list[Round]) -> list[bytes]:
         if i % 2:
             out.append(codec.encode([(SIMS.index(sim), record) for sim, record in entries]))
         else:
-            out.append(bytes(serialize_message(batch.encode_steps(entries))))
+            out.append(bytes(serialize_message(to_msg(batch.encode_steps(entries)))))
     return out
 
 
@@ -93,4 +94,4 @@ def write_per_sim(core: BagRecorderCore, rounds_: list[Round]) -> None:
     t = 1_000
     for entries in rounds_:
         for sim, record in entries:
-            core.write(step_topic(sim), STEP_TYPE, serialize_message(record.to_msg()), t := t + 1)
+            core.write(step_topic(sim), STEP_TYPE, serialize_message(to_msg(record)), t := t + 1)

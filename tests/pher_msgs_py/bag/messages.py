@@ -12,6 +12,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 
 from pher_msgs_py import EnvSpec, JointCommand, LearnerStats, PolicyStats, StepRecord, WeightsPayload
+from pher_msgs_py.ros_messages import to_msg
 
 
 def step_record(episode: int, step: int, done: bool, seed: int = 0) -> StepRecord:
@@ -59,14 +60,14 @@ def every_recorded_type() -> list[tuple[str, str, object]]:
     diagnostics.status = [
         DiagnosticStatus(name="sim", message="ok", hardware_id="h", values=[KeyValue(key="k", value="v")])
     ]
-    weights = WeightsPayload(7, {"layer.weight": np.ones((2, 3), dtype=np.float32)}, {"note": "x"}).to_msg()
+    weights = to_msg(WeightsPayload(7, {"layer.weight": np.ones((2, 3), dtype=np.float32)}, {"note": "x"}))
     cases: list[tuple[str, str, object]] = [
-        ("/pher/sim_a/step", "std_msgs/msg/Float64MultiArray", step_record(0, 0, False).to_msg()),
-        ("/pher/sim_a/joint_command", "std_msgs/msg/Float64MultiArray", JointCommand(0, 0, np.full(4, 0.5)).to_msg()),
-        ("/pher/sim_a/spec", "std_msgs/msg/String", spec().to_msg()),
+        ("/pher/sim_a/step", "std_msgs/msg/Float64MultiArray", to_msg(step_record(0, 0, False))),
+        ("/pher/sim_a/joint_command", "std_msgs/msg/Float64MultiArray", to_msg(JointCommand(0, 0, np.full(4, 0.5)))),
+        ("/pher/sim_a/spec", "std_msgs/msg/String", to_msg(spec())),
         ("/pher/sim_a/goal", "geometry_msgs/msg/PoseStamped", goal),
-        ("/pher/learner/stats", "std_msgs/msg/Float64MultiArray", LearnerStats(updates=3, mean_q=math.nan).to_msg()),
-        ("/pher/policy/stats", "std_msgs/msg/Float64MultiArray", PolicyStats(commands_sent=2).to_msg()),
+        ("/pher/learner/stats", "std_msgs/msg/Float64MultiArray", to_msg(LearnerStats(updates=3, mean_q=math.nan))),
+        ("/pher/policy/stats", "std_msgs/msg/Float64MultiArray", to_msg(PolicyStats(commands_sent=2))),
         ("/pher/policy/weights", "std_msgs/msg/UInt8MultiArray", weights),
         ("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", diagnostics),
         ("/pher/sim_a/clock", "rosgraph_msgs/msg/Clock", Clock()),

@@ -16,6 +16,7 @@ from pher_msgs_py.bag import BagRecorderCore
 from pher_msgs_py.bag.cdr import rosbags_can_read, typestore
 from pher_msgs_py.bag.known_layouts import FLOAT64_MULTI_ARRAY, KnownLayout, KnownLayouts
 from pher_msgs_py.bag.recorder import STEP_TYPE, closes_episode
+from pher_msgs_py.ros_messages import to_msg
 from tests.pher_msgs_py.bag.messages import step_record
 
 
@@ -27,7 +28,7 @@ def learned(data: bytes) -> KnownLayout:
 
 def wire(episode: int, step: int, done: bool, terminated: bool = False) -> bytes:
     record = replace(step_record(episode, step, done), terminated=terminated)
-    return bytes(serialize_message(record.to_msg()))
+    return bytes(serialize_message(to_msg(record)))
 
 
 def test_closing_flags_read_at_their_offsets_equal_the_decoded_messages() -> None:
@@ -62,7 +63,7 @@ def test_every_matching_byte_flip_is_still_readable_by_rosbags() -> None:
 def test_other_layouts_and_lengths_do_not_match() -> None:
     layout = learned(wire(0, 0, False))
     data = wire(0, 1, False)
-    command = bytes(serialize_message(JointCommand(0, 0, np.zeros(4)).to_msg()))
+    command = bytes(serialize_message(to_msg(JointCommand(0, 0, np.zeros(4)))))
     empty = bytes(serialize_message(Float64MultiArray()))
     for other in (data[:-8], data + b"\0" * 8, command, empty, data[:-1]):
         assert not layout.matches(other)
@@ -78,7 +79,7 @@ def test_a_nonzero_data_offset_is_not_learned() -> None:
 
 def test_layouts_are_kept_per_topic_and_only_for_float64_multi_arrays() -> None:
     layouts = KnownLayouts()
-    step, command = wire(0, 0, False), bytes(serialize_message(JointCommand(0, 0, np.zeros(4)).to_msg()))
+    step, command = wire(0, 0, False), bytes(serialize_message(to_msg(JointCommand(0, 0, np.zeros(4)))))
     store = typestore()
     layouts.learn("/a/step", FLOAT64_MULTI_ARRAY, store.deserialize_cdr(step, FLOAT64_MULTI_ARRAY), step)
     layouts.learn("/a/cmd", "std_msgs/msg/String", store.deserialize_cdr(step, FLOAT64_MULTI_ARRAY), step)
@@ -90,7 +91,7 @@ def test_layouts_are_kept_per_topic_and_only_for_float64_multi_arrays() -> None:
 
 
 def test_the_recorder_stores_the_same_bytes_and_still_reencodes_what_rosbags_cannot_read(tmp_path: Path) -> None:
-    """Regression guard for the fast path: after a topic's layout is learned, a message on the same topic
+    """The fast path keeps the slow path's output: after a topic's layout is learned, a message on the same topic
     that rosbags cannot read as sent (an empty Float64MultiArray from rclpy) is still re-encoded, and the
     episodes counted through the fast path are the ones the records close."""
     core = BagRecorderCore(tmp_path / "bag")

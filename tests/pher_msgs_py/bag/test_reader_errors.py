@@ -9,6 +9,7 @@ from rclpy.serialization import serialize_message
 
 from pher_msgs_py.bag import BagRecorderCore, CorruptSplitError, SplitNotClosedError, SplitPolicy, open_bag_set
 from pher_msgs_py.bag.recorder import CHECKSUM_FILE, STEP_TYPE
+from pher_msgs_py.ros_messages import to_msg
 from tests.pher_msgs_py.bag.messages import step_record
 
 
@@ -17,7 +18,7 @@ def _three_closed_splits(directory: Path) -> None:
     t = 1_000
     for episode in range(3):
         for k in range(6):
-            core.write("/pher/sim_a/step", STEP_TYPE, serialize_message(step_record(episode, k, k == 5).to_msg()), t)
+            core.write("/pher/sim_a/step", STEP_TYPE, serialize_message(to_msg(step_record(episode, k, k == 5))), t)
             t += 1_000
     core.close()
 
@@ -25,8 +26,8 @@ def _three_closed_splits(directory: Path) -> None:
 def test_open_split_of_a_killed_recorder_is_reported_and_the_closed_ones_load(tmp_path: Path) -> None:
     core = BagRecorderCore(tmp_path / "bag", SplitPolicy(max_episodes=1))
     for k in range(6):
-        core.write("/pher/sim_a/step", STEP_TYPE, serialize_message(step_record(0, k, k == 5).to_msg()), 10 + k)
-    core.write("/pher/sim_a/step", STEP_TYPE, serialize_message(step_record(1, 0, False).to_msg()), 100)
+        core.write("/pher/sim_a/step", STEP_TYPE, serialize_message(to_msg(step_record(0, k, k == 5))), 10 + k)
+    core.write("/pher/sim_a/step", STEP_TYPE, serialize_message(to_msg(step_record(1, 0, False))), 100)
     # no close(): like SIGKILL, split_0001 never gets its metadata.yaml
     bag_set = open_bag_set(tmp_path / "bag")
     assert [s.path.name for s in bag_set.splits] == ["split_0000"]

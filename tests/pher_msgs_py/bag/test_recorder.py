@@ -12,6 +12,7 @@ from rosbags.rosbag2 import Reader
 from pher_msgs_py.bag import BagError, BagRecorderCore, NotABagError, SplitPolicy, open_bag_set
 from pher_msgs_py.bag.cdr import import_message_class, rosbags_can_read, typestore
 from pher_msgs_py.bag.recorder import STEP_TYPE
+from pher_msgs_py.ros_messages import to_msg
 from pher_msgs_py.tools.introspection import to_plain
 from tests.pher_msgs_py.bag.messages import every_recorded_type, step_record
 
@@ -29,7 +30,7 @@ def _write_episodes(core: BagRecorderCore, sims: list[str], episodes: int, steps
         for k in range(steps + 1):
             for sim in sims:
                 record = step_record(episode, k, k == steps, seed=len(sim))
-                core.write(f"/pher/{sim}/step", STEP_TYPE, serialize_message(record.to_msg()), t)
+                core.write(f"/pher/{sim}/step", STEP_TYPE, serialize_message(to_msg(record)), t)
                 t += 1_000
                 written += 1
     return written
@@ -77,7 +78,7 @@ def test_only_bytes_rosbags_cannot_read_are_reencoded(tmp_path: Path) -> None:
         assert (raw == wire[topic]) == readable, topic
         assert (topic in core.counters.reencoded) == (not readable), topic
     assert "/pher/sim_a/step" not in core.counters.reencoded
-    assert "/pher/js_2_1_0/joint_states" in core.counters.reencoded  # facts.md: JointState with empty effort
+    assert "/pher/js_2_1_0/joint_states" in core.counters.reencoded  # JointState, empty effort: rclpy pads it
 
 
 def test_splits_every_n_episodes_each_a_complete_bag(tmp_path: Path) -> None:
@@ -104,7 +105,7 @@ def test_splits_every_n_episodes_each_a_complete_bag(tmp_path: Path) -> None:
 
 
 def test_splits_by_size(tmp_path: Path) -> None:
-    record = serialize_message(step_record(0, 1, False).to_msg())
+    record = serialize_message(to_msg(step_record(0, 1, False)))
     core = BagRecorderCore(tmp_path / "bag", SplitPolicy(max_bytes=10 * len(record)))
     for t in range(25):
         core.write("/pher/sim_a/step", STEP_TYPE, record, 100 + t)
@@ -115,7 +116,7 @@ def test_splits_by_size(tmp_path: Path) -> None:
 def test_timestamps_strictly_increase_and_keep_arrival_order(tmp_path: Path) -> None:
     core = BagRecorderCore(tmp_path / "bag")
     for k, t in enumerate([500, 500, 400, 900]):
-        core.write("/pher/sim_a/step", STEP_TYPE, serialize_message(step_record(0, k, False).to_msg()), t)
+        core.write("/pher/sim_a/step", STEP_TYPE, serialize_message(to_msg(step_record(0, k, False))), t)
     core.close()
     messages = list(open_bag_set(tmp_path / "bag").messages())
     assert [m.t_ns for m in messages] == [500, 501, 502, 900]
@@ -172,7 +173,7 @@ def test_append_continues_after_existing_splits_and_refuses_foreign_files(tmp_pa
     """A respawned recorder (run_stack's supervisor) keeps the killed run's splits and numbers on."""
     first = BagRecorderCore(tmp_path / "bag", SplitPolicy(max_episodes=1))
     _write_episodes(first, ["sim_a"], episodes=2, steps=1)
-    first.write("/pher/sim_a/step", STEP_TYPE, serialize_message(step_record(2, 0, False).to_msg()), 10**9)
+    first.write("/pher/sim_a/step", STEP_TYPE, serialize_message(to_msg(step_record(2, 0, False))), 10**9)
     # killed here: split_0002 stays open
     second = BagRecorderCore(tmp_path / "bag", SplitPolicy(max_episodes=1), append=True)
     _write_episodes(second, ["sim_a"], episodes=1, steps=1, t0=2 * 10**9)

@@ -17,6 +17,7 @@ from pher_msgs_py.bag import BagRecorderCore, SplitPolicy, open_bag_set
 from pher_msgs_py.bag.cdr import typestore
 from pher_msgs_py.bag.known_layouts import FLOAT64_MULTI_ARRAY, MAX_LAYOUTS_PER_TOPIC, KnownLayout, KnownLayouts
 from pher_msgs_py.bag.recorder import STEP_TYPE, batch_closed_episodes, is_step_batch_topic, is_step_topic
+from pher_msgs_py.ros_messages import to_msg
 from pher_msgs_py.topics import step_batch_topic, step_topic
 from tests.pher_msgs_py.bag.batch_rounds import (
     BATCH,
@@ -48,9 +49,9 @@ def test_the_rounds_close_the_episodes_they_are_said_to() -> None:
 
 
 def test_step_batches_count_every_episode_they_close_per_sim(tmp_path: Path) -> None:
-    """Regression: the recorder counted episodes on /pher/<sim>/step only, so a recording of step batches had
-    none (``pher.episodes`` empty). Now each closing record counts for its sim, as the same records on per-sim
-    topics do; the batch id is no sim."""
+    """The recorder counts episodes in step batches too, not only on /pher/<sim>/step: each closing record
+    counts for its sim, as the same records on per-sim topics do (``pher.episodes`` is not empty); the batch
+    id is no sim."""
     rounds_ = rounds()
     core = BagRecorderCore(tmp_path / "batches")
     write_batches(core, rounds_)
@@ -97,7 +98,7 @@ def test_batches_and_per_sim_steps_in_one_recording_are_counted_apart(tmp_path: 
     write_batches(core, rounds_[:3])  # 3 closed: split 0 stays open
     for k in range(3):
         record = step_record(0, k, k == 2, seed=9)
-        core.write(step_topic("sim_d"), STEP_TYPE, serialize_message(record.to_msg()), 2_000_000_000 + k)
+        core.write(step_topic("sim_d"), STEP_TYPE, serialize_message(to_msg(record)), 2_000_000_000 + k)
     write_batches(core, rounds_[3:], t0=3_000_000_000)
     core.close()
     assert core.counters.episodes == {**EPISODES, "sim_d": 1}
@@ -122,21 +123,24 @@ def test_the_fast_path_reads_the_closing_records_the_decoded_message_has() -> No
     (a plain step record on a batch topic, a prefix that is no sim id) count nothing."""
     closing = step_record(0, 2, True)
     both = dataclasses.replace(closing, terminated=True)
-    bad_prefix = batch.encode_steps([("sim_a", closing)])
+    bad_prefix = to_msg(batch.encode_steps([("sim_a", closing)]))
     bad_prefix.layout.dim = [
         MultiArrayDimension(label=d.label.replace("sim_a", "Sim-A"), size=d.size, stride=d.stride)
         for d in bad_prefix.layout.dim
     ]
     cases = [(data, closed_sims(r)) for data, r in zip(batch_messages(rounds()), rounds(), strict=True)]
     cases += [
-        (bytes(serialize_message(batch.encode_steps([("sim_b", both), ("sim_a", closing)]))), ["sim_b", "sim_a"]),
-        (bytes(serialize_message(closing.to_msg())), []),
+        (
+            bytes(serialize_message(to_msg(batch.encode_steps([("sim_b", both), ("sim_a", closing)])))),
+            ["sim_b", "sim_a"],
+        ),
+        (bytes(serialize_message(to_msg(closing))), []),
         (bytes(serialize_message(bad_prefix)), []),
     ]
     for data, expected in cases:
         decoded = typestore().deserialize_cdr(data, FLOAT64_MULTI_ARRAY)
         assert _learned(data).batch_closed_episodes(data) == batch_closed_episodes(decoded) == expected
-    open_round = bytes(serialize_message(batch.encode_steps([("sim_a", step_record(0, 1, False))])))
+    open_round = bytes(serialize_message(to_msg(batch.encode_steps([("sim_a", step_record(0, 1, False))]))))
     assert _learned(open_round).batch_closed_episodes(open_round) == []
     # a per-sim record's layout has no batch records; a batch's has no unprefixed flags
     assert _learned(cases[-2][0]).batch_episode_ends == () and _learned(cases[0][0]).episode_end_offsets == ()

@@ -28,6 +28,7 @@ from pher_msgs_py.bag.reindex import (
     _records,
     reindex,
 )
+from pher_msgs_py.ros_messages import to_msg
 from tests.pher_msgs_py.bag.messages import step_record
 
 TOPIC = "/pher/sim_a/step"
@@ -40,7 +41,7 @@ def _write(directory: Path, episodes: int, close: bool, chunk_bytes: int = 3_000
     written, t = [], 1_000
     for episode in range(episodes):
         for k in range(STEPS):
-            cdr = serialize_message(step_record(episode, k, k == STEPS - 1).to_msg())
+            cdr = serialize_message(to_msg(step_record(episode, k, k == STEPS - 1)))
             core.write(TOPIC, STEP_TYPE, cdr, t, sequence=len(written) + 1)
             written.append(cdr)
             t += 1_000
@@ -216,8 +217,8 @@ def test_a_file_that_is_no_mcap_is_reported_unrecoverable_and_left_alone(tmp_pat
 
 
 def test_a_recovered_split_of_step_batches_counts_their_episodes_per_sim(tmp_path: Path) -> None:
-    """Regression: reindex counted episodes on /pher/<sim>/step only, so a recovered split of step batches
-    said ``pher.episodes`` = "" (and ``pher-bag info`` then showed no episodes for it)."""
+    """reindex counts episodes in step batches too, not only on /pher/<sim>/step, so a recovered split of step
+    batches has its ``pher.episodes`` per sim (and ``pher-bag info`` shows them)."""
     from tests.pher_msgs_py.bag.batch_rounds import EPISODES, rounds, write_batches
 
     bag = tmp_path / "bag"

@@ -29,20 +29,18 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 
 from pher_msgs_py import EnvSpec, JointCommand, LearnerStats, StepRecord
+from pher_msgs_py.qos_profiles import COMMAND_QOS, LATCHED_QOS, SENSOR_QOS, STATS_QOS, STEP_QOS
 from pher_msgs_py.ros_env import ensure_ros_isolation
+from pher_msgs_py.ros_messages import to_msg
 from pher_msgs_py.topics import (
-    COMMAND_QOS,
-    LATCHED_QOS,
     LEARNER_STATS_TOPIC,
-    SENSOR_QOS,
-    STATS_QOS,
-    STEP_QOS,
     command_topic,
     goal_topic,
     joint_states_topic,
     spec_topic,
     step_topic,
 )
+from tests.harness.waiting import poll
 
 OBSERVATION, GOAL, ACTION = 10, 3, 4
 
@@ -103,16 +101,11 @@ def main() -> int:
 
     others = args.wait_subscribers if args.wait_others is None else args.wait_others
     needed = {t: args.wait_subscribers if t.endswith("/step") else others for t in pubs}
-    deadline = time.monotonic() + 15.0
-    while args.wait_subscribers and time.monotonic() < deadline:
-        if all(node.count_subscribers(t) >= n for t, n in needed.items()):
-            break
-        executor.spin_once(timeout_sec=0.05)
-    else:
-        if args.wait_subscribers:
-            missing = {t: node.count_subscribers(t) for t in pubs}
-            print(f"timed out waiting for subscribers: {missing}", file=sys.stderr)
-            return 3
+    subscribed = lambda: all(node.count_subscribers(t) >= n for t, n in needed.items())  # noqa: E731
+    if args.wait_subscribers and not poll(subscribed, 15.0, lambda: executor.spin_once(timeout_sec=0.05)):
+        missing = {t: node.count_subscribers(t) for t in pubs}
+        print(f"timed out waiting for subscribers: {missing}", file=sys.stderr)
+        return 3
     time.sleep(0.3)
     rng = np.random.default_rng(args.seed)
     for sim in sims:
@@ -130,7 +123,7 @@ def main() -> int:
             dt=0.04,
             joint_names=("j1", "j2"),
         )
-        publish(spec_topic(sim), spec.to_msg())
+        publish(spec_topic(sim), to_msg(spec))
     period = 1.0 / args.rate
     next_tick = time.monotonic()
     for episode in range(args.episodes):
@@ -145,11 +138,11 @@ def main() -> int:
                 record = per_sim[sim][k]
                 faulty = args.faults and index == 0
                 if not (faulty and episode == 1 and k == 2):
-                    publish(step_topic(sim), record.to_msg())
+                    publish(step_topic(sim), to_msg(record))
                 if faulty and episode == 2 and k == 3:
-                    publish(step_topic(sim), record.to_msg())
+                    publish(step_topic(sim), to_msg(record))
                 if k < args.steps:
-                    publish(command_topic(sim), JointCommand(episode, k, rng.uniform(-1, 1, size=ACTION)).to_msg())
+                    publish(command_topic(sim), to_msg(JointCommand(episode, k, rng.uniform(-1, 1, size=ACTION))))
                 state = JointState()
                 state.header.stamp = node.get_clock().now().to_msg()
                 state.name = ["j1", "j2"]
@@ -163,14 +156,14 @@ def main() -> int:
             next_tick += period
             time.sleep(max(0.0, next_tick - time.monotonic()))
         stats = LearnerStats(episodes_stored=episode + 1, env_steps=(episode + 1) * args.steps, test_success=math.nan)
-        publish(LEARNER_STATS_TOPIC, stats.to_msg())
+        publish(LEARNER_STATS_TOPIC, to_msg(stats))
     for publisher in pubs.values():
         publisher.wait_for_all_acked(Duration(seconds=5.0))  # type: ignore[attr-defined]
     print("SENT " + json.dumps(sent), flush=True)
     episode = args.episodes
     while args.forever:
         for sim in sims:
-            publish(step_topic(sim), episode_records(rng, episode, 1)[0].to_msg())
+            publish(step_topic(sim), to_msg(episode_records(rng, episode, 1)[0]))
             publish(joint_states_topic(sim), JointState(name=["j1", "j2"], position=[0.0, 1.0]))
         next_tick += period
         time.sleep(max(0.0, next_tick - time.monotonic()))

@@ -14,8 +14,8 @@ import time
 import rclpy
 from std_msgs.msg import Float64MultiArray
 
+from pher_msgs_py.qos_profiles import STEP_QOS
 from pher_msgs_py.ros_env import ensure_ros_isolation
-from pher_msgs_py.topics import STEP_QOS
 
 
 def main() -> None:

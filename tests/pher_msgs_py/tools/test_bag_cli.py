@@ -11,6 +11,7 @@ from rclpy.serialization import serialize_message
 
 from pher_msgs_py.bag import BagRecorderCore, SplitPolicy
 from pher_msgs_py.bag.recorder import STEP_TYPE
+from pher_msgs_py.ros_messages import to_msg
 from tests.pher_msgs_py.bag.messages import spec, step_record
 
 ROOT = Path(__file__).resolve().parents[3]
@@ -29,7 +30,7 @@ def run_bag(*args: str) -> subprocess.CompletedProcess[str]:
 def record_two_sims(directory: Path) -> None:
     """sim_a: episodes 0, 1 (5 steps, as the spec says); sim_b: episode 0, and episode 1 with step 2 missing."""
     core = BagRecorderCore(directory, SplitPolicy(max_episodes=2))
-    core.write("/pher/sim_a/spec", "std_msgs/msg/String", serialize_message(spec("sim_a").to_msg()), 1_000_000_000)
+    core.write("/pher/sim_a/spec", "std_msgs/msg/String", serialize_message(to_msg(spec("sim_a"))), 1_000_000_000)
     t = 2_000_000_000
     for episode in range(2):
         for k in range(6):
@@ -37,7 +38,7 @@ def record_two_sims(directory: Path) -> None:
                 if (sim, episode, k) == ("sim_b", 1, 2):
                     continue
                 core.write(
-                    f"/pher/{sim}/step", STEP_TYPE, serialize_message(step_record(episode, k, k == 5).to_msg()), t
+                    f"/pher/{sim}/step", STEP_TYPE, serialize_message(to_msg(step_record(episode, k, k == 5))), t
                 )
                 t += 250_000_000
     core.close()

@@ -11,6 +11,7 @@ from rclpy.serialization import serialize_message
 
 from pher_msgs_py.bag import BagRecorderCore, SplitPolicy, open_bag_set
 from pher_msgs_py.bag.recorder import STEP_TYPE
+from pher_msgs_py.ros_messages import to_msg
 from pher_msgs_py.tools.bag import episodes_per_sim
 from pher_msgs_py.topics import step_batch_topic, step_topic
 from tests.pher_msgs_py.bag.batch_rounds import BATCH, EPISODES, rounds, write_batches
@@ -27,7 +28,7 @@ def record_batches_and_a_sim(directory: Path) -> None:
     write_batches(core, rounds())
     for k in range(3):
         record = step_record(0, k, k == 2, seed=9)
-        core.write(step_topic("sim_d"), STEP_TYPE, serialize_message(record.to_msg()), 4_000_000_000 + k)
+        core.write(step_topic("sim_d"), STEP_TYPE, serialize_message(to_msg(record)), 4_000_000_000 + k)
     core.close()
 
 
@@ -40,7 +41,7 @@ def drop_episode_counts(directory: Path) -> None:
 
 
 def test_info_counts_the_episodes_closed_in_step_batches_per_sim(tmp_path: Path) -> None:
-    """Regression: before, the recorder counted no episode of a batch and info printed sim_d's alone."""
+    """info lists the episodes closed in step batches per sim, beside sim_d's from its own step topic."""
     record_batches_and_a_sim(tmp_path / "bag")
     result = run_bag("info", str(tmp_path / "bag"))
     assert result.returncode == 0, result.stderr

@@ -12,6 +12,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from pher_msgs_py import LearnerStats, WeightsPayload
+from pher_msgs_py.ros_messages import to_msg
 from pher_msgs_py.tools.introspection import decode_record, dump_yaml, flatten, select_field, to_plain
 from pher_msgs_py.tools.record import DEFAULT_TOPICS, topic_matches
 from tests.pher_msgs_py.bag.messages import spec, step_record
@@ -38,7 +39,7 @@ def test_sequences_are_lists_and_no_arr_summarizes_them() -> None:
 
 def test_decode_step_record_names_every_segment_with_integer_ids() -> None:
     record = step_record(episode=3, step=2, done=True)
-    decoded = decode_record(record.to_msg(), "std_msgs/msg/Float64MultiArray")
+    decoded = decode_record(to_msg(record), "std_msgs/msg/Float64MultiArray")
     assert decoded is not None
     assert list(decoded) == ["episode", "step", "observation", "achieved_goal", "desired_goal", "action", "reward",
                              "terminated", "truncated", "is_success"]  # fmt: skip
@@ -57,23 +58,23 @@ def test_decode_step_batch_names_each_record_with_its_sim() -> None:
     from pher_msgs_py import JointCommand, batch
 
     closing, restart, other = step_record(3, 49, True), step_record(4, 0, False), step_record(7, 12, False)
-    message = batch.encode_steps([("sim_a", closing), ("sim_a", restart), ("sim_b", other)])
+    message = to_msg(batch.encode_steps([("sim_a", closing), ("sim_a", restart), ("sim_b", other)]))
     decoded = decode_record(message, "std_msgs/msg/Float64MultiArray")
     assert [(r["sim"], r["episode"], r["step"], r["truncated"]) for r in decoded] == [
         ("sim_a", 3, 49, 1), ("sim_a", 4, 0, 0), ("sim_b", 7, 12, 0)]  # fmt: skip
     assert decoded[2]["observation"] == other.observation.tolist()
     assert yaml.safe_load(dump_yaml(decoded))[1]["sim"] == "sim_a"
-    commands = batch.encode_commands([("sim_b", JointCommand(7, 12, np.array([0.5, -0.5, 0.0, 1.0])))])
+    commands = to_msg(batch.encode_commands([("sim_b", JointCommand(7, 12, np.array([0.5, -0.5, 0.0, 1.0])))]))
     assert decode_record(commands, "std_msgs/msg/Float64MultiArray") == [
         {"sim": "sim_b", "episode": 7, "step": 12, "action": [0.5, -0.5, 0.0, 1.0]}]  # fmt: skip
 
 
 def test_decode_stats_spec_and_weights() -> None:
-    stats = decode_record(LearnerStats(updates=12, mean_q=-1.5).to_msg(), "std_msgs/msg/Float64MultiArray")
+    stats = decode_record(to_msg(LearnerStats(updates=12, mean_q=-1.5)), "std_msgs/msg/Float64MultiArray")
     assert stats is not None and stats["updates"] == 12 and stats["mean_q"] == -1.5
-    decoded_spec = decode_record(spec().to_msg(), "std_msgs/msg/String")
+    decoded_spec = decode_record(to_msg(spec()), "std_msgs/msg/String")
     assert decoded_spec == json.loads(spec().to_json())
-    weights = WeightsPayload(4, {"w": np.zeros((2, 2), dtype=np.float32)}).to_msg()
+    weights = to_msg(WeightsPayload(4, {"w": np.zeros((2, 2), dtype=np.float32)}))
     decoded_weights = decode_record(weights, "std_msgs/msg/UInt8MultiArray")
     assert decoded_weights is not None
     assert decoded_weights["manifest"]["version"] == 4

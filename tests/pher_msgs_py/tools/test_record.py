@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import signal
 import sys
-import time
 from collections.abc import Callable
 from pathlib import Path
 
@@ -16,7 +15,10 @@ from rclpy.serialization import deserialize_message
 from rosbags.rosbag2 import Reader
 
 from pher_msgs_py.bag.cdr import import_message_class, typestore
+from pher_msgs_py.tools.record import NODE_NAME as RECORDER_NODE
+from tests.harness.diagnostics import DropReports
 from tests.harness.processes import NodeProcess
+from tests.harness.waiting import spin_until
 from tests.pher_msgs_py.tools.cli import bag
 
 pytestmark = pytest.mark.dds
@@ -42,6 +44,19 @@ def recorder(spawn: Callable[..., NodeProcess], directory: Path, name: str, *opt
     return spawn([sys.executable, "-m", "pher_msgs_py.tools.record", str(directory), *options], name)
 
 
+def wait_for_every_message(reports: DropReports, process: NodeProcess, sent: dict[str, int]) -> None:
+    """Spin until ``process``'s drop report counts every reliable message of ``sent`` as received."""
+
+    def short() -> dict[str, tuple[int, int]]:
+        counts = {t: (reports.received(RECORDER_NODE, process.pid, t), sent[t]) for t in RELIABLE_TOPICS}
+        return {t: c for t, c in counts.items() if c[0] < c[1]}
+
+    spin_until(
+        reports.node, lambda: not short(), 30.0, f"{process.name} has received every reliable message sent",
+        describe=lambda: f"(received, sent) short: {short()}", processes=[process],
+    )  # fmt: skip
+
+
 def metadata_counts(split: Path) -> dict[str, int]:
     info = yaml.safe_load((split / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     return {t["topic_metadata"]["name"]: t["message_count"] for t in info["topics_with_message_count"]}
@@ -53,13 +68,17 @@ def test_sigterm_closes_every_split_and_sigkill_loses_only_the_open_one(
     closed_dir, killed_dir = tmp_path / "terminated", tmp_path / "killed"
     terminated = recorder(spawn, closed_dir, "recorder_term", "--split-episodes", "2", "--discovery-period", "0.2")
     killed = recorder(spawn, killed_dir, "recorder_kill", "--split-episodes", "2", "--discovery-period", "0.2")
+    reports = DropReports(ros_node)
     publisher = spawn(
         [sys.executable, "-m", "tests.pher_msgs_py.tools.stack_publisher", "--sims", "sim_a", "--episodes", "3",
          "--steps", "4", "--rate", "200", "--wait-subscribers", "2"],
         "stack_publisher",
     )  # fmt: skip
     sent = sent_counts(publisher)
-    time.sleep(0.5)  # acknowledged means delivered to the reader; give the callbacks a moment to write
+    # Acknowledged means in the reader's history, not yet through the callbacks that write the bag: wait until
+    # each recorder reports (on /diagnostics) that its callbacks took every reliable message that was sent.
+    for process in (terminated, killed):
+        wait_for_every_message(reports, process, sent)
     terminated.send(signal.SIGTERM)
     killed.send(signal.SIGKILL)
     assert terminated.wait(20) == 0, terminated.log()
@@ -109,7 +128,7 @@ def test_refuses_to_overwrite(tmp_path: Path) -> None:
 
 
 def test_a_folder_that_cannot_be_made_is_one_error_line() -> None:
-    """Regression: ``pher-record /proc/z`` ended with a FileNotFoundError traceback."""
+    """``pher-record /proc/z/bag`` is one error line naming the folder, not a FileNotFoundError traceback."""
     from tests.pher_msgs_py.tools.cli import run_tool
 
     result = run_tool("pher_msgs_py.tools.record", ["/proc/z/bag"])

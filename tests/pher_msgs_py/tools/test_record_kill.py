@@ -17,27 +17,23 @@ from collections.abc import Callable
 from pathlib import Path
 
 import pytest
+from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from std_msgs.msg import Float64MultiArray
 
 from pher_msgs_py.bag import open_bag_set
 from pher_msgs_py.bag.reindex import RecoveryStatus, reindex
+from pher_msgs_py.tools.record import NODE_NAME as RECORDER_NODE
+from tests.harness.diagnostics import DropReports
 from tests.harness.processes import NodeProcess
+from tests.harness.waiting import spin_until
 
 pytestmark = pytest.mark.dds
 TOPIC = "/pher/steady/step"
+RATE_HZ = 200
 CHUNK_PERIOD_S = 0.5
 SLACK_S = 0.25
 """Timer period of the recorder's chunk check (0.1 s) + DDS delivery + scheduling on a loaded 2-core machine."""
-
-
-def _wait_for(predicate: Callable[[], bool], timeout: float) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.05)
-    return predicate()
 
 
 def _indices_and_times(split: Path) -> list[tuple[int, float]]:
@@ -50,16 +46,25 @@ def _indices_and_times(split: Path) -> list[tuple[int, float]]:
     return out
 
 
-def test_sigkilled_recorder_loses_at_most_its_chunk_period(spawn: Callable[..., NodeProcess], tmp_path: Path) -> None:
+def test_sigkilled_recorder_loses_at_most_its_chunk_period(
+    ros_node: Node, spawn: Callable[..., NodeProcess], tmp_path: Path
+) -> None:
     bag = tmp_path / "bag"
-    publisher = spawn([sys.executable, "-m", "tests.pher_msgs_py.tools.steady_publisher", TOPIC, "200"], "publisher")
+    reports = DropReports(ros_node)
+    publisher = spawn(
+        [sys.executable, "-m", "tests.pher_msgs_py.tools.steady_publisher", TOPIC, str(RATE_HZ)], "publisher"
+    )
     recorder = spawn(
         [sys.executable, "-m", "pher_msgs_py.tools.record", str(bag), TOPIC, "--chunk-period", str(CHUNK_PERIOD_S),
          "--discovery-period", "0.2"],
         "recorder",
     )  # fmt: skip
-    assert _wait_for(lambda: f"first message on {TOPIC}" in recorder.log(), 40.0), recorder.log()
-    time.sleep(3.0)
+    # 3 s of messages through the recorder's callbacks (its /diagnostics count): the bag must hold >= 2 s of them
+    spin_until(
+        ros_node, lambda: reports.received(RECORDER_NODE, recorder.pid, TOPIC) >= 3 * RATE_HZ, 60.0,
+        f"the recorder has received {3 * RATE_HZ} messages", processes=[recorder, publisher],
+        describe=lambda: reports.received(RECORDER_NODE, recorder.pid, TOPIC),
+    )  # fmt: skip
     recorder.send(signal.SIGKILL)
     killed_at = time.time()
     recorder.wait(10)
@@ -72,16 +77,19 @@ def test_sigkilled_recorder_loses_at_most_its_chunk_period(spawn: Callable[..., 
     window = killed_at - recovered[-1][1]
     print(f"loss window at SIGKILL: {window:.3f} s of messages (chunk period {CHUNK_PERIOD_S} s)")
     assert window <= CHUNK_PERIOD_S + SLACK_S, f"lost {window:.3f} s, the bound is {CHUNK_PERIOD_S} s + slack"
-    assert len(recovered) >= 200 * 2, len(recovered)
+    assert len(recovered) >= 2 * RATE_HZ, len(recovered)
 
-    # a respawned recorder (--append) continues in a new split and counts what it missed meanwhile
-    time.sleep(0.5)
+    # a respawned recorder (--append) continues in a new split and counts what it missed meanwhile (the
+    # publisher goes on at 200 Hz while the new process starts)
     second = spawn(
         [sys.executable, "-m", "pher_msgs_py.tools.record", str(bag), TOPIC, "--append", "--discovery-period", "0.2"],
         "recorder2",
     )  # fmt: skip
-    assert _wait_for(lambda: f"first message on {TOPIC}" in second.log(), 40.0), second.log()
-    time.sleep(1.0)
+    spin_until(
+        ros_node, lambda: reports.dropped(RECORDER_NODE, second.pid, TOPIC) > 0, 60.0,
+        "the respawned recorder reports the messages it missed", processes=[second, publisher],
+        describe=lambda: reports.latest,
+    )  # fmt: skip
     assert second.stop(signal.SIGINT, timeout=30) == 0, second.log()
     publisher.stop()
     resumed = _indices_and_times(bag / "split_0001")

@@ -24,8 +24,8 @@ PATIENT = ("--wait", "15", "--timeout", "15")
 def test_list_echo_hz_info_against_a_publisher(ros_node: Node, spawn: Callable[..., NodeProcess]) -> None:
     """list, echo, hz and info against a real publisher process.
 
-    Regression (info): ``pher-topic info`` printed ``Node name: _NODE_NAME_UNKNOWN_`` when the node-name
-    discovery data lagged the endpoints (one CI run); it now waits, bounded, for the names."""
+    ``pher-topic info`` waits, bounded, for the node names when their discovery data lags the endpoints,
+    rather than printing ``Node name: _NODE_NAME_UNKNOWN_``."""
     publisher = spawn(
         [sys.executable, "-m", "tests.pher_msgs_py.tools.stack_publisher", "--sims", "sim_a", "--episodes", "1",
          "--steps", "3", "--rate", str(RATE_HZ), "--forever"],
