@@ -17,7 +17,7 @@
 #   schedule and the 1M runs continue the same runs (compare.py resumes them) at beta = 1.
 # - train.epochs 198: 10k warm-up + 198 x 5000 = 1M env steps.
 # Kept from FetchPush: 3x256 and batch 1024 (3x512 at batch 2000 costs ~4x per update, ~0.15 s on a 2-core AMX Xeon:
-# a 1M-step run would take ~4 h of updates alone), ~100 samples per env step (mrl: ~125), and
+# a 1M-step run would take ~4 h of updates alone), ~100 samples per env step (mrl: 1,000, one batch-2000 update every 2 env steps), and
 # gamma 0.98: mrl's Slide config uses 0.98 too; we found no published DDPG+HER Slide run with a gamma
 # closer to 1, so changing it would be an untested guess.
 /**:
