@@ -1,6 +1,7 @@
 """scripts/compare.py end to end with real train_local processes on FetchReach (tiny config):
 an interrupted grid resumes where it stopped and gives the same CSV as an uninterrupted run,
-finished runs are skipped, and --plot-only regenerates the figure and table from the CSVs."""
+finished runs are skipped, the results folder's grid.yaml lists what was exported, and --plot-only
+regenerates the figure and table from the CSVs."""
 
 from __future__ import annotations
 
@@ -18,7 +19,7 @@ from tests.harness.waiting import wait_for
 
 ROOT = Path(__file__).resolve().parents[2]
 COMPARE = ROOT / "scripts" / "compare.py"
-TINY = ["--cycles", "10", "--episodes-per-cycle", "1", "--num-envs", "1", "--updates-per-cycle", "2",
+TINY = ["--cycles", "5", "--episodes-per-cycle", "1", "--num-envs", "1", "--updates-per-cycle", "2",
         "--batch-size", "32", "--network.hidden_size", "16", "--test-episodes", "2", "--torch-threads", "1"]  # fmt: skip
 # columns that must match bit for bit between a resumed and an uninterrupted run (not wall_s)
 DETERMINISTIC = ("epoch", "env_steps", "updates", "episodes", "test_success", "train_success", "mean_q",
@@ -45,6 +46,10 @@ def children(pid: int) -> list[int]:
 
 @pytest.mark.timeout(300)
 def test_interrupted_grid_resumes_bit_for_bit_and_plot_only_regenerates(tmp_path: Path) -> None:
+    """Also: compare.py writes the results folder's grid.yaml from what it exported, not by copying the grid
+    folder's, which is the union of every command run in the folder (the Slide 1M grid shares its folder
+    with the five-mode ablation) and would name modes and a budget the results do not hold, failing the
+    committed-results check (the uninterrupted reference run's grid folder holds such a union)."""
     grid, results = tmp_path / "grid", tmp_path / "results"
     progress = grid / "pher" / "seed0" / "progress.csv"
     epochs = 3
@@ -78,13 +83,24 @@ def test_interrupted_grid_resumes_bit_for_bit_and_plot_only_regenerates(tmp_path
                            timeout=180)  # fmt: skip
     assert again.returncode == 0 and "[done]   pher seed 0: 3 epochs" in again.stdout
 
-    reference = tmp_path / "reference"
-    straight = subprocess.run(compare_command(reference, tmp_path / "reference_results", epochs), cwd=ROOT,
+    # the reference grid folder already holds another command's grid.yaml (more modes, seeds and epochs)
+    reference, reference_results = tmp_path / "reference", tmp_path / "reference_results"
+    reference.mkdir()
+    earlier = {"env_id": "FetchReach-v4", "modes": ["uniform", "pher"], "seeds": [0, 1], "epochs": 5,
+               "extra_args": TINY}  # fmt: skip
+    (reference / "grid.yaml").write_text(yaml.safe_dump(earlier, sort_keys=False))
+    straight = subprocess.run(compare_command(reference, reference_results, epochs), cwd=ROOT,
                               capture_output=True, text=True, timeout=180)  # fmt: skip
     assert straight.returncode == 0, straight.stderr
     got, want = rows(progress), rows(reference / "pher" / "seed0" / "progress.csv")
     assert [row["epoch"] for row in got] == ["1", "2", "3"]
     assert [{k: r[k] for k in DETERMINISTIC} for r in got] == [{k: r[k] for k in DETERMINISTIC} for r in want]
+    # the results folder's grid.yaml lists what this command exported; the grid folder's is the union
+    exported = yaml.safe_load((reference_results / "grid.yaml").read_text())
+    assert (exported["modes"], exported["seeds"], exported["epochs"]) == (["pher"], [0], epochs)
+    assert exported["extra_args"] == TINY and exported["env_id"] == "FetchReach-v4"
+    union = yaml.safe_load((reference / "grid.yaml").read_text())
+    assert (union["modes"], union["seeds"], union["epochs"]) == (["uniform", "pher"], [0, 1], 5)
 
     committed = results / "runs" / "pher" / "seed0" / "progress.csv"
     assert rows(committed) == got and (results / "runs" / "pher" / "seed0" / "config.yaml").is_file()
@@ -98,7 +114,7 @@ def test_interrupted_grid_resumes_bit_for_bit_and_plot_only_regenerates(tmp_path
     assert plot_only.returncode == 0, plot_only.stderr
     assert png.stat().st_size > 10_000
     assert (results / "table.md").read_text() == table
-    assert "| pher | 1 | 3 | 1,500 |" in table
+    assert "| pher | 1 | 3 | 750 |" in table
 
 
 def test_plot_only_without_csvs_fails_clearly(tmp_path: Path) -> None:
@@ -116,23 +132,3 @@ def test_a_negative_progress_period_is_refused_before_anything_runs(tmp_path: Pa
     assert result.returncode == 2
     assert "--progress-every must be >= 0 seconds, got -5.0" in result.stderr
     assert not (tmp_path / "grid").exists()
-
-
-@pytest.mark.timeout(200)
-def test_the_results_grid_file_lists_what_was_exported_not_the_grid_folders_union(tmp_path: Path) -> None:
-    """compare.py writes the results folder's grid.yaml from what it exported, not by copying the grid
-    folder's, which is the union of every command run in the folder (the Slide 1M grid shares its folder
-    with the five-mode ablation) and would name modes and a budget the results do not hold, failing the
-    committed-results check."""
-    grid, results = tmp_path / "grid", tmp_path / "results"
-    grid.mkdir()
-    earlier = {"env_id": "FetchReach-v4", "modes": ["uniform", "pher"], "seeds": [0, 1], "epochs": 5,
-               "extra_args": TINY}  # fmt: skip
-    (grid / "grid.yaml").write_text(yaml.safe_dump(earlier, sort_keys=False))
-    run = subprocess.run(compare_command(grid, results, 1), cwd=ROOT, capture_output=True, text=True, timeout=180)
-    assert run.returncode == 0, run.stdout + run.stderr
-    exported = yaml.safe_load((results / "grid.yaml").read_text())
-    assert (exported["modes"], exported["seeds"], exported["epochs"]) == (["pher"], [0], 1)
-    assert exported["extra_args"] == TINY and exported["env_id"] == "FetchReach-v4"
-    union = yaml.safe_load((grid / "grid.yaml").read_text())
-    assert (union["modes"], union["seeds"], union["epochs"]) == (["uniform", "pher"], [0, 1], 5)
