@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import statistics
 import subprocess
 import sys
@@ -84,6 +85,9 @@ def echo_main(idle_s: int, work_ms: float) -> int:
     from rclpy.node import Node
 
     rclpy.init()
+    # SIGTERM ends the loop below (rclpy's own handler only shuts the context down, and the loop went on until
+    # ``idle_s`` without pings: the measuring side waited 10 s for it, then killed it)
+    signal.signal(signal.SIGTERM, signal.default_int_handler)
     node = Node("bench_echo")
     reader, publisher = _direct_pair(node, PING_TOPIC, PONG_TOPIC)
     try:

@@ -34,21 +34,15 @@ def context() -> Iterator[Any]:
 
 @pytest.mark.dds
 @pytest.mark.timeout(120)
-def test_round_trips_back_to_back_each_get_replies(context: Any) -> None:
+def test_round_trips_back_to_back_each_get_replies_and_the_second_includes_the_echos_work(context: Any) -> None:
     """round_trip_s pings until a reply comes back and only then times, so back-to-back round trips
     each get replies. Its own endpoint counts can be non-zero before the echo side has matched, and a
-    single first ping would then be lost ("no reply from the echo process" on the second env)."""
-    bench_sim = load_bench_sim()
-    for _ in range(2):
-        seconds = bench_sim.round_trip_s(context, bench_sim.STEP_SIZED_PAYLOAD, count=50)
-        assert math.isfinite(seconds) and 0.0 < seconds < 0.05
+    single first ping would then be lost ("no reply from the echo process" on the second env).
 
-
-@pytest.mark.dds
-@pytest.mark.timeout(120)
-def test_the_echo_works_before_replying_and_the_spinning_receive_still_gets_replies(context: Any) -> None:
-    """``--wakeup``'s parts: a round trip includes the echo's busy work, and polling before blocking loses
+    The second is ``--wakeup``'s: a round trip includes the echo's busy work, and polling before blocking loses
     no reply."""
     bench_sim = load_bench_sim()
+    seconds = bench_sim.round_trip_s(context, bench_sim.STEP_SIZED_PAYLOAD, count=50)
+    assert math.isfinite(seconds) and 0.0 < seconds < 0.05
     seconds = bench_sim.round_trip_s(context, bench_sim.STEP_SIZED_PAYLOAD, count=50, work_ms=2.0, spin_s=0.0005)
-    assert 0.002 <= seconds < 0.05
+    assert math.isfinite(seconds) and 0.002 <= seconds < 0.05
