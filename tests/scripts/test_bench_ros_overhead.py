@@ -43,19 +43,8 @@ def test_the_overhead_subtracts_the_in_node_physics_and_falls_back_to_the_raw_ba
     assert older.overhead_ms == pytest.approx(1.6 - 1.0 + 0.4)
 
 
-@pytest.mark.dds
-@pytest.mark.timeout(240)
-@pytest.mark.parametrize(("num_sims", "per_process"), [(1, 1), (2, 1), (2, 2)])
-def test_a_tiny_run_prints_finite_per_step_figures(
-    capsys: pytest.CaptureFixture[str], num_sims: int, per_process: int
-) -> None:
-    """(2, 2): both sims in one batched process, read through its step batch."""
-    bench = load_bench()
-    steps = 40 if per_process == 1 else 300  # a batch costs ~0.2 ms of policy CPU per env step: > 1 tick of 10 ms
-    argv = ["--env-id", "FetchReach-v4", "--steps", str(steps), "--rounds", "1", "--num-sims", str(num_sims),
-            "--envs-per-process", str(per_process)]  # fmt: skip
-    assert bench.main(argv) == 0
-    out = capsys.readouterr().out
+def check_figures(out: str, num_sims: int, per_process: int) -> re.Match[str]:
+    """The run's header names its sims, and its row of medians is finite and adds up; returns the row."""
     assert f"{num_sims} sim(s) x[{per_process}] per process" in out
     row = re.search(r"^this" + r"\s+(\S+)" * 6 + "$", out, re.MULTILINE)
     assert row is not None, out
@@ -63,6 +52,23 @@ def test_a_tiny_run_prints_finite_per_step_figures(
     assert all(math.isfinite(v) for v in (sim, physics, beyond, policy, total, rate)), out
     assert sim > physics > 0 and policy > 0 and rate > 0, out
     assert beyond == pytest.approx(sim - physics, abs=2e-3) and total == pytest.approx(beyond + policy, abs=2e-3), out
+    return row
+
+
+@pytest.mark.dds
+@pytest.mark.timeout(240)
+@pytest.mark.parametrize(("num_sims", "per_process"), [(2, 1), (2, 2)])
+def test_a_tiny_run_prints_finite_per_step_figures(
+    capsys: pytest.CaptureFixture[str], num_sims: int, per_process: int
+) -> None:
+    """(2, 2): both sims in one batched process, read through its step batch. One sim in a process of its own is
+    the stall-guard test's run."""
+    bench = load_bench()
+    steps = 40 if per_process == 1 else 300  # a batch costs ~0.2 ms of policy CPU per env step: > 1 tick of 10 ms
+    argv = ["--env-id", "FetchReach-v4", "--steps", str(steps), "--rounds", "1", "--num-sims", str(num_sims),
+            "--envs-per-process", str(per_process)]  # fmt: skip
+    assert bench.main(argv) == 0
+    check_figures(capsys.readouterr().out, num_sims, per_process)
 
 
 @pytest.mark.dds
@@ -72,15 +78,15 @@ def test_a_round_longer_than_the_stall_guard_is_measured(
 ) -> None:
     """A round's guard is on progress, not a fixed budget (a fixed 90 s would end ``--steps 60000`` at x4, ~130 s
     of stepping, with "the sims applied too few commands"): here a round of several seconds passes a 2 s guard,
-    since the diagnostics (every 0.1 s) keep showing new commands."""
+    since the diagnostics (every 0.1 s) keep showing new commands. Its one sim's figures are finite and add up."""
     bench = load_bench()
     monkeypatch.setattr(bench, "STALL_TIMEOUT_S", 2.0)
-    argv = ["--env-id", "FetchReach-v4", "--steps", "3000", "--rounds", "1", "--num-sims", "1"]
+    steps = 2000  # a few hundred steps/s on a 2-core AVX2 EPYC: a round of several seconds
+    argv = ["--env-id", "FetchReach-v4", "--steps", str(steps), "--rounds", "1", "--num-sims", "1"]
     assert bench.main(argv) == 0
     out = capsys.readouterr().out
-    row = re.search(r"^this" + r"\s+(\S+)" * 6 + "$", out, re.MULTILINE)
-    assert row is not None, out
-    assert 3000 / float(row.group(6)) > 2.0, f"the round must outlast the guard to test it: {out}"
+    row = check_figures(out, 1, 1)
+    assert steps / float(row.group(6)) > 2.0, f"the round must outlast the guard to test it: {out}"
 
 
 def test_the_policy_module_is_found_in_old_and_new_checkouts(tmp_path: Path) -> None:
@@ -159,15 +165,15 @@ def test_the_nodes_never_outlive_a_killed_benchmark(tmp_path: Path) -> None:
 
     bench = subprocess.Popen(
         [sys.executable, str(ROOT / "scripts" / "bench_ros_overhead.py"), "--env-id", "FetchReach-v4",
-         "--steps", "6000", "--rounds", "1"],  # the raw baseline first (~4 s), then the nodes (~10 s)
+         "--steps", "300", "--rounds", "1"],  # the raw baseline first (~0.3 s), then the nodes (seconds to start)
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=ROOT,
     )  # fmt: skip
     nodes: list[int] = []
     try:
-        wait_for(lambda: len(_children(bench.pid)) >= 2, 120.0, "the benchmark's sim and policy", interval=0.5)
+        wait_for(lambda: len(_children(bench.pid)) >= 2, 120.0, "the benchmark's sim and policy", interval=0.1)
         nodes = _children(bench.pid)
         bench.send_signal(signal.SIGKILL)
-        bench.wait(timeout=10)
+        assert bench.wait(timeout=10) == -signal.SIGKILL, "the benchmark ended before it was killed"
         # SIGTERM: a node stops within 2 s, its teardown watchdog ends it by 5.5 s
         wait_for(
             lambda: not any(alive(pid) for pid in nodes), 30.0, "every node ends after the benchmark's SIGKILL",
