@@ -45,7 +45,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     os.environ["MUJOCO_GL"] = backend
     if backend in ("egl", "osmesa"):
         os.environ.setdefault("PYOPENGL_PLATFORM", backend)
-    from pher_learner_node.experiments.render import render_episodes, write_animation
     from pher_learner_node.policy.file import PolicyFileError, load_policy_file
 
     try:
@@ -55,6 +54,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except PolicyFileError as error:
         print(f"render_policy.py: {error}", file=sys.stderr)
         return ExitCode.CONFIG_ERROR
+    from pher_learner_node.experiments.render import render_episodes, write_animation  # MuJoCo: a good file only
+
     env_id = args.env or loaded.config.train.env_ref
     if env_id != loaded.config.train.env_ref:
         print(f"note: checkpoint was trained on {loaded.config.train.env_id}, rendering {env_id}", file=sys.stderr)
