@@ -46,7 +46,8 @@ def children(pid: int) -> list[int]:
 
 @pytest.mark.timeout(300)
 def test_interrupted_grid_resumes_bit_for_bit_and_plot_only_regenerates(tmp_path: Path) -> None:
-    """Also: compare.py writes the results folder's grid.yaml from what it exported, not by copying the grid
+    """An interrupted grid resumes bit for bit, a finished run is skipped, and --plot-only regenerates the figure
+    and table. The results folder's grid.yaml is written from what compare.py exported, not copied from the grid
     folder's, which is the union of every command run in the folder (the Slide 1M grid shares its folder
     with the five-mode ablation) and would name modes and a budget the results do not hold, failing the
     committed-results check (the uninterrupted reference run's grid folder holds such a union)."""
