@@ -217,7 +217,7 @@ def test_stats_never_see_an_episode_half_stored(episodes: list) -> None:
     import sys
     import threading
 
-    cfg = config(epochs=1000)
+    cfg = config(epochs=1000, updates_per_cycle=0)  # no updates: only the stores race the reader
     loop, _published = make_loop(cfg, None)
     steps = episodes[0].steps
     assert all(episode.steps == steps for episode in episodes)
