@@ -240,25 +240,30 @@ def test_sims_join_without_multicast(
     assert_no_udp_on_eth0(eth0_capture)
 
 
-EPOCHS_JOINING = 8
+EPOCHS_JOINING = 24
+# 400 env steps an epoch (2 cycles of 4 episodes) and one test episode: the run is counted in env steps
+SMALL_EPOCHS = ["--train.cycles_per_epoch", "2", "--train.test_episodes", "1"]
 
 
 def test_a_sims_host_joining_mid_run_is_used_at_once_on_localhost(spawn, tmp_path: Path) -> None:
     """No root needed. The learner and policy are given no ``sim_ids``: they discover their sims (no
     ParameterUninitializedException), so a learner host trains whatever sims join.
 
-    8 epochs (16k env steps): the learner host's one sim can finish a 3-epoch run before the sims host has
-    started its sim on a slow CI runner (a start-up race, not a join failure), so the run outlasts that start-up."""
+    24 small epochs (9,600 env steps): the learner host's one sim can finish a short run before the sims host
+    has started its sim on a slow CI runner (a start-up race, not a join failure), so the 9,200 steps after
+    epoch 1 outlast that start-up (about 1,200 steps' time here, and a run of 4,000 steps after epoch 1 was
+    once too short on CI)."""
     learner_dir, sims_dir = tmp_path / "learner", tmp_path / "sims"
-    learner = spawn(stack_argv("learner", "hosta", 1, EPOCHS_JOINING, learner_dir, []), "learner_host")
+    learner = spawn([*stack_argv("learner", "hosta", 1, EPOCHS_JOINING, learner_dir, []), *SMALL_EPOCHS],
+                    "learner_host")  # fmt: skip
     # epoch 1 done with the learner host's sim
     wait_for(
         lambda: rows(learner_dir / "progress.csv"), 120.0, "the learner host's epoch 1", processes=[learner],
         interval=0.2,
     )  # fmt: skip
-    sims = spawn(stack_argv("sims", "hostb", 1, EPOCHS_JOINING, sims_dir, []), "sims_host")
+    sims = spawn([*stack_argv("sims", "hostb", 1, EPOCHS_JOINING, sims_dir, []), *SMALL_EPOCHS], "sims_host")
     summary = finish(learner, sims, learner_dir, sims_dir, timeout=400)
-    assert summary["env_steps"] == 2000 * EPOCHS_JOINING, summary
+    assert summary["env_steps"] == 400 * EPOCHS_JOINING, summary
     per_host = summary["episodes_per_host"]
     assert set(per_host) == {"hosta", "hostb"} and per_host["hostb"] > 0, per_host
     children = json.loads((sims_dir / "supervisor.json").read_text())["children"]
