@@ -122,9 +122,9 @@ def test_run_stack_leaves_no_files_of_its_sigkilled_children(tmp_path: Path) -> 
         f"""
         echo before $(ls -A /dev/shm | grep -c fastrtps)
         {sys.executable} scripts/run_stack.py --env FetchReach-v4 --epochs 1 --num-sims 1 --out {run_dir} \\
-            --no-progress --no-plot & stack=$!
-        until [ -f {run_dir}/logs/fetch_reach_0.log ] && grep -q "as /pher" {run_dir}/logs/fetch_reach_0.log; do sleep 0.5; done
-        sleep 5
+            --train.cycles_per_epoch 2 --train.test_episodes 1 --no-progress --no-plot & stack=$!
+        # the learner has heard the sim's spec over DDS: the sim's participant and its shared memory are up
+        until [ -f {run_dir}/logs/learner.log ] && grep -q "listening to fetch_reach_0 (training)" {run_dir}/logs/learner.log; do sleep 0.2; done
         sim=$({sys.executable} -c "import json; print(json.load(open('{run_dir}/supervisor.json'))['children']['fetch_reach_0']['pid'])")
         kill -9 $sim
         wait $stack; echo rc $?
