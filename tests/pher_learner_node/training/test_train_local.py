@@ -19,6 +19,9 @@ TINY = [
     "--network.hidden_size", "16", "--network.hidden_layers", "2", "--test-episodes", "2",
     "--torch-threads", "1", "--replay.capacity_transitions", "20000", "--no-progress",
 ]  # fmt: skip
+SHORT = [*TINY, "--cycles", "1", "--test-episodes", "1"]
+"""TINY with epochs of one cycle (2 episodes, 5 updates) and one test episode, for runs that only compare a
+resumed run with a straight one: the resume is at an epoch boundary whatever the epoch's length."""
 
 
 def rows(run: Path) -> list[dict[str, str]]:
@@ -35,11 +38,11 @@ def test_resume_continues_bit_for_bit(tmp_path: Path, precision: MatmulPrecision
     straight one bit for bit (the fused path's cached target casts are rebuilt after the load).
     fp32 fused is the default on a CPU without native bf16, so it is covered like the others."""
     straight, resumed = tmp_path / "straight", tmp_path / "resumed"
-    tiny = [*TINY, "--ddpg.matmul_precision", precision.value, "--ddpg.update_path", path.value]
+    tiny = [*SHORT, "--ddpg.matmul_precision", precision.value, "--ddpg.update_path", path.value]
     assert main([*tiny, "--epochs", "2", "--out", str(straight)]) == 0
     assert main([*tiny, "--epochs", "1", "--out", str(resumed), "--no-plot"]) == 0
     assert len(rows(resumed)) == 1
-    assert main([*TINY, "--epochs", "2", "--out", str(resumed), "--resume"]) == 0
+    assert main([*SHORT, "--epochs", "2", "--out", str(resumed), "--resume"]) == 0
     recorded = load_checkpoint(resumed / "checkpoint.pt")["config"]
     assert (recorded["ddpg.matmul_precision"], recorded["ddpg.update_path"]) == (precision.value, path.value)
     a, b = rows(straight), rows(resumed)
@@ -125,12 +128,12 @@ def test_bad_resume_or_bag_options_end_with_one_line_and_write_nothing(
 def test_overlapped_updates_resume_bit_for_bit_and_differ_from_the_sequential_loop(tmp_path: Path) -> None:
     """``train.overlap_updates``: deterministic (a resumed run equals the straight one bit for bit),
     and not the sequential loop under another name (the updates see one cycle less of data)."""
-    overlap = [*TINY, "--train.overlap_updates", "true", "--no-plot"]
+    overlap = [*TINY, "--test-episodes", "1", "--train.overlap_updates", "true", "--no-plot"]
     straight, resumed, sequential = tmp_path / "straight", tmp_path / "resumed", tmp_path / "sequential"
     assert main([*overlap, "--epochs", "2", "--out", str(straight)]) == 0
     assert main([*overlap, "--epochs", "1", "--out", str(resumed)]) == 0
     assert main([*overlap, "--epochs", "2", "--out", str(resumed), "--resume"]) == 0
-    assert main([*TINY, "--epochs", "2", "--out", str(sequential), "--no-plot"]) == 0
+    assert main([*TINY, "--test-episodes", "1", "--epochs", "2", "--out", str(sequential), "--no-plot"]) == 0
     assert load_checkpoint(resumed / "checkpoint.pt")["config"]["train.overlap_updates"] is True
 
     def deterministic(run: Path) -> list[dict[str, str]]:
@@ -154,12 +157,13 @@ def test_env_processes_change_only_the_speed_and_may_change_on_resume(
     test envs stepped in two processes), and ``--resume`` may switch it (a speed-only field) without
     the "keeps the run's config" warning."""
     straight, split, resumed = tmp_path / "straight", tmp_path / "split", tmp_path / "resumed"
-    assert main([*TINY, "--epochs", "2", "--out", str(straight), "--no-plot"]) == 0
-    assert main([*TINY, "--epochs", "2", "--out", str(split), "--no-plot", "--train.env_processes", "2"]) == 0
-    assert main([*TINY, "--epochs", "1", "--out", str(resumed), "--no-plot", "--train.env_processes", "2"]) == 0
+    one_cycle = [*TINY, "--cycles", "1"]  # both test episodes kept: the test envs are split over the processes too
+    assert main([*one_cycle, "--epochs", "2", "--out", str(straight), "--no-plot"]) == 0
+    assert main([*one_cycle, "--epochs", "2", "--out", str(split), "--no-plot", "--train.env_processes", "2"]) == 0
+    assert main([*one_cycle, "--epochs", "1", "--out", str(resumed), "--no-plot", "--train.env_processes", "2"]) == 0
     capsys.readouterr()
     resume = ["--no-plot", "--resume", "--train.env_processes", "1"]
-    assert main([*TINY, "--epochs", "2", "--out", str(resumed), *resume]) == 0
+    assert main([*one_cycle, "--epochs", "2", "--out", str(resumed), *resume]) == 0
     assert "ignoring" not in capsys.readouterr().err
     assert load_checkpoint(resumed / "checkpoint.pt")["config"]["train.env_processes"] == 1
     assert load_checkpoint(split / "checkpoint.pt")["config"]["train.env_processes"] == 2
@@ -223,9 +227,9 @@ def test_the_replay_and_network_options_resume_bit_for_bit(tmp_path: Path, optio
     resumed (without repeating the options: the checkpoint's config is the run's) writes the same CSV
     rows and ends with the same parameters, the LayerNorms' included, as an uninterrupted one."""
     straight, resumed = tmp_path / "straight", tmp_path / "resumed"
-    assert main([*TINY, *options, "--epochs", "2", "--out", str(straight), "--no-plot"]) == 0
-    assert main([*TINY, *options, "--epochs", "1", "--out", str(resumed), "--no-plot"]) == 0
-    assert main([*TINY, "--epochs", "2", "--out", str(resumed), "--resume", "--no-plot"]) == 0
+    assert main([*SHORT, *options, "--epochs", "2", "--out", str(straight), "--no-plot"]) == 0
+    assert main([*SHORT, *options, "--epochs", "1", "--out", str(resumed), "--no-plot"]) == 0
+    assert main([*SHORT, "--epochs", "2", "--out", str(resumed), "--resume", "--no-plot"]) == 0
     for row_a, row_b in zip(rows(straight), rows(resumed), strict=True):
         assert {k: v for k, v in row_a.items() if k != "wall_s"} == {k: v for k, v in row_b.items() if k != "wall_s"}
     state_a = load_checkpoint(straight / "checkpoint.pt")["core"]["agent"]
