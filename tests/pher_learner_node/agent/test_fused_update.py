@@ -110,12 +110,16 @@ def test_bf16_gradients_match_autocast_autograd(layer_norm: bool) -> None:
     assert relative_error(critic_grads.flat(), critic_fp32) > 1e-5, "the bf16 pass ran in float32"
 
 
-def batch() -> TransitionBatch:
-    return random_batch(DIMS)
+def batch(size: int = 1024) -> TransitionBatch:
+    return random_batch(DIMS, size=size)
 
 
 def updated(
-    path: UpdatePath, precision: MatmulPrecision, updates: int = 3, network: NetworkConfig | None = None
+    path: UpdatePath,
+    precision: MatmulPrecision,
+    updates: int = 3,
+    network: NetworkConfig | None = None,
+    batch_rows: int = 1024,
 ) -> tuple[list[dict[str, float]], DDPG]:
     torch.manual_seed(0)
     agent = DDPG(DDPGConfig(matmul_precision=precision, update_path=path), network or NetworkConfig(), DIMS)
@@ -124,7 +128,7 @@ def updated(
             critic.net[-1].bias.fill_(-5.0)  # type: ignore[union-attr]
     metrics = []
     for _ in range(updates):
-        metrics.append(agent.update(batch())[0])
+        metrics.append(agent.update(batch(batch_rows))[0])
         agent.update_targets()
     return metrics, agent
 
@@ -135,14 +139,16 @@ def test_fused_updates_follow_the_autograd_updates(precision: MatmulPrecision, l
     """Three whole updates (critic step, actor step on the updated critic, polyak) on the defaults'
     3x256 networks, with and without LayerNorm: the losses agree and the parameters (the norms' γ, β
     included) stay together. Measured: fp32 1e-7 on the losses and 1e-8 on the parameters (bounds
-    1e-6); bf32 identical; bf16 3e-5 on the losses and 9e-4 on the parameters (bounds 1e-3 and 5e-3).
+    1e-6); bf32 identical; bf16, on 256-row batches (1024 elsewhere; emulated bf16 is 30-60x slower on an
+    AVX2-only CPU), 1.3e-4 on the losses and 1.2e-3 on the parameters (bounds 1e-3 and 5e-3).
     With LayerNorm at fp32 the parameters drift apart more, 3.4e-6 after three updates (bound 1e-5),
     with aten's own LayerNorm backward as much as with the one written out: a norm makes each row's
     ∂L/∂z sum to zero, so many gradient elements are near zero, where Adam's first steps
     (≈ lr g / |g|) turn their float32 rounding differences into whole-step differences."""
     network = NetworkConfig(layer_norm=layer_norm)
-    reference_metrics, reference = updated(UpdatePath.AUTOGRAD, precision, network=network)
-    metrics, agent = updated(UpdatePath.FUSED, precision, network=network)
+    rows = 256 if precision is MatmulPrecision.BF16 else 1024
+    reference_metrics, reference = updated(UpdatePath.AUTOGRAD, precision, network=network, batch_rows=rows)
+    metrics, agent = updated(UpdatePath.FUSED, precision, network=network, batch_rows=rows)
     loss_tolerance, parameter_tolerance = (1e-6, 1e-6) if precision is MatmulPrecision.FP32 else (1e-3, 5e-3)
     if layer_norm and precision is MatmulPrecision.FP32:
         parameter_tolerance = 1e-5
