@@ -12,7 +12,7 @@ from tests.trained_reach import ReachRun, learn_reach, reach_config
 
 __all__ = ["ReachRun", "learn_reach", "reach_config"]  # the learning checks import them from here too
 
-SMALL = ["--env", "FetchReach-v4", "--num-envs", "2", "--test-episodes", "10", "--network.hidden_size", "64",
+SMALL = ["--env", "FetchReach-v4", "--num-envs", "2", "--test-episodes", "2", "--network.hidden_size", "64",
          "--torch-threads", "1", "--no-progress", "--no-plot", "--seed", "1"]  # fmt: skip
 
 

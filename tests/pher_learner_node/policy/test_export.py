@@ -174,7 +174,7 @@ def test_pher_export_cli_writes_both_files_and_refuses_bad_input(short_checkpoin
     assert out.is_file() and sidecar_path(out).is_file()
     assert PolicyInfo.from_json(sidecar_path(out).read_text(), "sidecar").onnx_sha256 == sha256_of(out)
     script = [sys.executable, str(REPOSITORY / "scripts" / "export_policy.py")]
-    for args, message in (
+    cases = (
         ([str(tmp_path / "absent.pt"), "--out", str(out)], "checkpoint .*absent.pt: no such file"),
         ([str(short_checkpoint), "--out", str(tmp_path / "policy.txt")], "must end in .onnx"),
         ([str(short_checkpoint), "--out", "/proc/x/policy.onnx"], "cannot create or write"),
@@ -182,11 +182,21 @@ def test_pher_export_cli_writes_both_files_and_refuses_bad_input(short_checkpoin
             [str(sidecar_path(out)), "--out", str(tmp_path / "p.onnx")],
             "corrupted or not a torch file: it holds objects other than tensors|not a torch file",
         ),
-    ):
-        result = subprocess.run([*script, *args], capture_output=True, text=True, timeout=60)
-        assert result.returncode == 2, result.stderr
-        lines = result.stderr.strip().splitlines()
-        assert len(lines) == 1 and lines[0].startswith("pher-export: error: "), result.stderr
+    )
+    # the four refusals are independent processes: started together, their imports overlap
+    processes = [subprocess.Popen([*script, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                 for args, _ in cases]  # fmt: skip
+    try:
+        results = [process.communicate(timeout=120) for process in processes]
+    finally:
+        for process in processes:
+            if process.poll() is None:
+                process.kill()
+                process.wait()
+    for process, (_, stderr), (_, message) in zip(processes, results, cases, strict=True):
+        assert process.returncode == 2, stderr
+        lines = stderr.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("pher-export: error: "), stderr
         assert re.search(message, lines[0]), lines[0]
 
 
