@@ -32,6 +32,8 @@ PARAMS = ["network.hidden_size:=16", "network.hidden_layers:=2", "ddpg.batch_siz
           "train.cycles_per_epoch:=1", "train.episodes_per_cycle:=2", "train.num_envs:=1", "train.updates_per_cycle:=4",
           "train.epochs:=3", "train.test_episodes:=2", "train.torch_threads:=1", "replay.capacity_transitions:=5000",
           "stats_period_s:=0.2", "checkpoint_period_s:=0.0"]  # fmt: skip
+SIM_STEP_S = 0.005
+"""The pace of the records the test publishes at most (a lockstep FetchReach sim's steps come every ~2.5 ms)."""
 
 
 def make_spec(sim_id: str, env) -> EnvSpec:
@@ -80,7 +82,7 @@ def test_learner_stores_drops_trains_evaluates_checkpoints_and_resumes(ros_node,
     def send(sim: str, records: list[StepRecord]) -> None:
         for record in records:
             steps[sim].publish(to_msg(record))
-            spin_once(node)
+            spin_once(node, SIM_STEP_S)
 
     first = episode_records(env, 0, rng)
     # a lockstep sim republishes step 0 while it waits: a republish of step 0 must not drop the open
@@ -182,6 +184,6 @@ def test_a_sim_of_another_env_or_sizes_is_ignored_and_the_right_one_trains(ros_n
     publisher = node.create_publisher(Float64MultiArray, step_topic(TRAIN), STEP_QOS)
     for record in episode_records(env, 0, np.random.default_rng(1)):
         publisher.publish(to_msg(record))
-        spin_once(node)
+        spin_once(node, SIM_STEP_S)
     assert spin_until(node, lambda: stats[-1].episodes_stored == 1, 20.0), learner.log()
     assert learner.stop(signal.SIGTERM, timeout=30.0) == 0, learner.log()
