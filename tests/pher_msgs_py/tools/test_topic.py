@@ -5,6 +5,7 @@ from __future__ import annotations
 import re
 import sys
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 
 import pytest
 import yaml
@@ -33,12 +34,22 @@ def test_list_echo_hz_info_against_a_publisher(ros_node: Node, spawn: Callable[.
     )  # fmt: skip
     wait_for_publishers(ros_node, [STEP, SPEC, STATES], timeout=20, processes=[publisher])
 
-    listing = topic("list", "-t", "--wait", "6")
+    # the read-only commands run at once, each its own process; hz alone after them, so its rate is unloaded
+    with ThreadPoolExecutor(max_workers=6) as pool:
+        runs = [pool.submit(topic, *args) for args in (
+            ("list", "-t", "--wait", "6"),
+            ("echo", STEP, "--once", "--decode", *PATIENT),
+            ("echo", SPEC, "--once", "--decode", "--field", "env_id", *PATIENT),
+            ("echo", STEP, "-n", "2", "--no-arr", *PATIENT),
+            ("echo", STATES, "--once", "--csv", "--field", "name", *PATIENT),  # best-effort publisher
+            ("info", SPEC, "--wait", "15"),
+        )]  # fmt: skip
+        listing, step, env, raw, csv, info = (run.result() for run in runs)
+
     assert listing.returncode == 0, listing.stderr
     assert f"{STEP} [std_msgs/msg/Float64MultiArray]" in listing.stdout.splitlines()
     assert f"{SPEC} [std_msgs/msg/String]" in listing.stdout.splitlines()
 
-    step = topic("echo", STEP, "--once", "--decode", *PATIENT)
     assert step.returncode == 0, step.stderr
     assert step.stdout.endswith("---\n")
     decoded = yaml.safe_load(step.stdout.removesuffix("---\n"))
@@ -46,16 +57,13 @@ def test_list_echo_hz_info_against_a_publisher(ros_node: Node, spawn: Callable[.
     assert len(decoded["observation"]) == 10 and len(decoded["action"]) == 4
 
     # the spec is latched (transient_local): a late echo still gets it, because echo matches the publisher's QoS
-    env = topic("echo", SPEC, "--once", "--decode", "--field", "env_id", *PATIENT)
     assert (env.returncode, env.stdout) == (0, "Fake-v0\n---\n"), env.stderr
 
-    raw = topic("echo", STEP, "-n", "2", "--no-arr", *PATIENT)
     assert raw.returncode == 0, raw.stderr
     documents = [d for d in raw.stdout.split("---\n") if d.strip()]
     assert len(documents) == 2
     assert yaml.safe_load(documents[0])["data"] == "<sequence type: double, length: 26>"
 
-    csv = topic("echo", STATES, "--once", "--csv", "--field", "name", *PATIENT)  # best-effort publisher
     assert (csv.returncode, csv.stdout) == (0, "j1,j2\n"), csv.stderr
 
     hz = topic("hz", STEP, "--timeout", "3.5", "--wait", "15")
@@ -64,7 +72,6 @@ def test_list_echo_hz_info_against_a_publisher(ros_node: Node, spawn: Callable[.
     assert len(rates) >= 2, hz.stdout
     assert 0.7 * RATE_HZ < rates[-1] < 1.3 * RATE_HZ, hz.stdout
 
-    info = topic("info", SPEC, "--wait", "15")
     assert info.returncode == 0, info.stderr
     assert "Type: std_msgs/msg/String\nPublisher count: 1\n" in info.stdout
     publishers = info.stdout.split("Publishers:")[1].split("Subscriptions:")[0]
