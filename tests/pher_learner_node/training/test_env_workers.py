@@ -58,9 +58,10 @@ def reference() -> tuple[list[tuple[list[Episode], np.ndarray]], dict[str, objec
         envs.close()
 
 
-@pytest.mark.parametrize("processes", [2, 3, 5])
+@pytest.mark.parametrize("processes", [2, 5])
 def test_episodes_and_states_are_the_same_for_any_process_count(reference: tuple, processes: int) -> None:
-    """5 processes for 3 envs: one env per process (the count is capped by the envs)."""
+    """2 processes for 3 envs: an uneven split (2 + 1); 5: one env per process (the count is capped by the
+    envs, so 3 processes are the same case)."""
     expected, _, final = reference
     envs = LockstepEnvs("FetchReach-v4", SEEDS, processes=processes)
     try:

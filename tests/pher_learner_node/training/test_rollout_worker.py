@@ -35,7 +35,7 @@ def same(a: list[Round], b: list[Round]) -> bool:
     )  # fmt: skip
 
 
-def test_the_child_collects_the_same_episodes_and_states_round_trip() -> None:
+def test_the_child_collects_the_same_episodes_and_states_round_trip_and_serves_on_after_a_failed_round() -> None:
     local, child = Rollouts(SPEC), RolloutProcess(SPEC)
     try:
         assert child.pid != os.getpid()
@@ -58,24 +58,22 @@ def test_the_child_collects_the_same_episodes_and_states_round_trip() -> None:
         assert same(local.finish(), after)
         with pytest.raises(RuntimeError, match="finish"):
             child.finish()
-    finally:
-        local.close()
-        child.close()
-    assert not child.alive
-
-
-def test_a_failing_child_raises_with_its_traceback() -> None:
-    with pytest.raises(RolloutWorkerError, match="FetchNowhere"):
-        RolloutProcess(RolloutSpec("FetchNowhere-v4", (0,), NetworkConfig(), ExplorationConfig(), 5.0, (0, 1), 1))
-    child = RolloutProcess(SPEC)
-    try:
+        # a round that fails in the child raises here with the child's traceback, and the child serves on
         child.start({"actor.nonsense": np.zeros(3)}, 1)
         with pytest.raises(RolloutWorkerError, match="rollout process failed"):
             child.finish()
         child.start(None, 1)  # still serving after an error
         assert len(child.finish()) == 1
     finally:
+        local.close()
         child.close()
+    assert not child.alive
+
+
+def test_a_child_that_cannot_build_its_envs_raises_with_its_traceback() -> None:
+    """(A child that fails one round is in the test above, on its child process.)"""
+    with pytest.raises(RolloutWorkerError, match="FetchNowhere"):
+        RolloutProcess(RolloutSpec("FetchNowhere-v4", (0,), NetworkConfig(), ExplorationConfig(), 5.0, (0, 1), 1))
 
 
 def test_the_child_does_not_outlive_a_killed_trainer(tmp_path: Path) -> None:
