@@ -40,8 +40,16 @@ def test_the_core_with_a_key_counts_wrong_and_missing_signatures_as_malformed() 
 
 
 @pytest.mark.dds
-def test_a_rogue_publisher_with_a_wrong_key_changes_nothing(ros_node, spawn) -> None:
+def test_a_rogue_publisher_with_a_wrong_key_changes_nothing(ros_node, spawn, tmp_path) -> None:
     node = ros_node
+    # the rogues start with the policy (their start-ups overlap) and publish when the test says
+    environment = {**os.environ}
+    environment.pop(KEY_VARIABLE, None)
+    go_rogue, go_unsigned = tmp_path / "go_rogue", tmp_path / "go_unsigned"
+    rogue = spawn([sys.executable, "-m", "tests.pher_learner_node.rogue_weights", "7", "9", ROGUE_KEY, str(go_rogue)],
+                  "rogue", env=environment)  # fmt: skip
+    unsigned = spawn([sys.executable, "-m", "tests.pher_learner_node.rogue_weights", "8", "11", "", str(go_unsigned)],
+                     "unsigned", env=environment)  # fmt: skip
     node.create_publisher(String, spec_topic(SIM), LATCHED_QOS).publish(to_msg(spec(SIM)))
     step_publisher = node.create_publisher(Float64MultiArray, step_topic(SIM), STEP_QOS)
     learner_weights = node.create_publisher(UInt8MultiArray, POLICY_WEIGHTS_TOPIC, LATCHED_QOS)
@@ -76,14 +84,10 @@ def test_a_rogue_publisher_with_a_wrong_key_changes_nothing(ros_node, spawn) -> 
     assert ask(0, 0).step == 0
     before = ask(0, 5).action
 
-    environment = {**os.environ}
-    environment.pop(KEY_VARIABLE, None)
-    rogue = spawn([sys.executable, "-m", "tests.pher_learner_node.rogue_weights", "7", "9", ROGUE_KEY], "rogue",
-                  env=environment)  # fmt: skip
+    go_rogue.touch()
     assert spin_until(node, lambda: stats[-1].weights_rejected == 1, 30.0), rogue.log() + policy.log()
     rogue.stop()
-    unsigned = spawn([sys.executable, "-m", "tests.pher_learner_node.rogue_weights", "8", "11", ""], "unsigned",
-                     env=environment)  # fmt: skip
+    go_unsigned.touch()
     assert spin_until(node, lambda: stats[-1].weights_rejected == 2, 30.0), unsigned.log() + policy.log()
     unsigned.stop()
     assert stats[-1].weights_version == 1 and stats[-1].weights_loaded == 1
