@@ -13,6 +13,8 @@ import argparse
 import os
 from pathlib import Path
 
+from pher_learner_node.run_folder import CHECKPOINT_NAME
+
 
 class FrontDoorError(ValueError):
     """Bad user input (env id, path, file); the message is the one line to print."""
@@ -51,6 +53,16 @@ def check_output_dir(path: Path, what: str = "--out") -> Path:
         probe.unlink()
     except OSError as error:
         raise FrontDoorError(f"{what} {path}: cannot create or write there ({error.strerror or error})") from None
+    return path
+
+
+def check_no_earlier_run(path: Path, what: str = "--out") -> Path:
+    """``path`` holds no earlier run's checkpoint: a new run there would overwrite it, its CSV and its config at
+    the first epoch (``--resume`` continues such a run instead); FrontDoorError if it does."""
+    if (path / CHECKPOINT_NAME).exists():
+        raise FrontDoorError(
+            f"{what} {path} holds the checkpoint of an earlier run: --resume continues it, or choose another {what}"
+        )
     return path
 
 

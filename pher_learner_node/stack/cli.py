@@ -34,7 +34,7 @@ from pathlib import Path
 from typing import Any
 
 from pher_learner_node.config import LearnerConfig, seed_of_test_episode
-from pher_learner_node.front_door import check_env_id, check_new_or_empty_dir, check_output_dir
+from pher_learner_node.front_door import check_env_id, check_new_or_empty_dir, check_no_earlier_run, check_output_dir
 from pher_learner_node.params import add_arguments, overrides_from_args
 from pher_learner_node.run_folder import PROGRESS_NAME, SUCCESS_PLOT_NAME, SUMMARY_NAME
 from pher_learner_node.stack import roles
@@ -312,6 +312,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"run_stack: no task overlay {overlay}: the default learner config applies", file=sys.stderr)
         if args.record is not None:
             check_new_or_empty_dir(args.record, "--record")
+        if not args.resume:
+            check_no_earlier_run(run_dir)
         check_output_dir(run_dir)  # last: it creates the run folder
     except (SettingsError, ValueError) as error:  # FrontDoorError is a ValueError
         print(f"run_stack: {error}", file=sys.stderr)

@@ -28,7 +28,13 @@ import torch
 from pher_learner_node.agent.policy import ActorPolicy
 from pher_learner_node.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from pher_learner_node.config import SPEED_ONLY_FIELDS, ConfigError, LearnerConfig, seed_of_test_episode
-from pher_learner_node.front_door import FrontDoorError, check_env_id, check_input_file, check_output_dir
+from pher_learner_node.front_door import (
+    FrontDoorError,
+    check_env_id,
+    check_input_file,
+    check_no_earlier_run,
+    check_output_dir,
+)
 from pher_learner_node.learner.bag_ingest import BagIngestError, episodes_from_bags
 from pher_learner_node.learner.core import LearnerCore
 from pher_learner_node.params import (
@@ -343,11 +349,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         else:
             check_env_id(str(overrides.get("train.env_id", LearnerConfig().train.env_id)),
                          module=str(overrides.get("train.env_module", "")))  # fmt: skip
-            if (out / CHECKPOINT_NAME).exists():  # a new run would overwrite it epoch by epoch
-                raise FrontDoorError(
-                    f"--out {out} holds the checkpoint of an earlier run: --resume continues it, "
-                    "or choose another --out"
-                )
+            check_no_earlier_run(out)
         if args.offline_updates and not args.from_bag:
             raise FrontDoorError("--offline-updates needs --from-bag")
         for bag in args.from_bag or []:

@@ -16,6 +16,7 @@ from pher_learner_node.front_door import (
     check_env_id,
     check_input_file,
     check_new_or_empty_dir,
+    check_no_earlier_run,
     check_output_dir,
     check_output_file,
 )
@@ -141,3 +142,12 @@ def test_entry_points_refuse_bad_input_with_one_line_and_exit_2(tmp_path: Path) 
         if any((folder / name).exists() for name in ("run", "grid", "search")):  # nothing was created
             problems.append(f"{args}: created {sorted(p.name for p in folder.iterdir())}")
     assert not problems, "\n".join(problems)
+
+
+def test_an_earlier_runs_checkpoint_is_refused_and_a_folder_without_one_is_not(tmp_path: Path) -> None:
+    assert check_no_earlier_run(tmp_path / "new") == tmp_path / "new"
+    (tmp_path / "progress.csv").write_text("epoch\n")  # a CSV alone is no run to continue
+    assert check_no_earlier_run(tmp_path) == tmp_path
+    (tmp_path / "checkpoint.pt").write_bytes(b"")
+    with pytest.raises(FrontDoorError, match=r"^--out .* holds the checkpoint of an earlier run: --resume continues"):
+        check_no_earlier_run(tmp_path)

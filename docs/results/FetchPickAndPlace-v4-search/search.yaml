@@ -27,3 +27,12 @@ candidates:
   - '0.4'
   - --replay.actual_fraction
   - '0.4'
+  layer_norm:
+  - --network.layer_norm
+  - 'true'
+  updates_40:
+  - --train.updates_per_cycle
+  - '40'
+  target_every_10:
+  - --ddpg.target_update_interval
+  - '10'

@@ -158,3 +158,18 @@ def test_packed_sims_get_the_seeds_and_episode_ids_their_own_processes_would(
 def test_envs_per_process_must_be_positive(tmp_path: Path) -> None:
     with pytest.raises(SettingsError, match="envs_per_process must be >= 1"):
         children(["--envs-per-process", "0"], tmp_path)
+
+
+def test_a_new_run_refuses_a_run_folder_with_a_checkpoint(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    """``run_stack --out DIR`` without ``--resume`` on the folder of an earlier run exits 2 with one line and
+    leaves the folder as it was (a new run would overwrite its checkpoint, CSV and config at the first epoch)."""
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "checkpoint.pt").write_bytes(b"an earlier run's checkpoint")
+    (run / "progress.csv").write_text("epoch\n1\n")
+    before = {path.name: path.read_bytes() for path in run.iterdir()}
+    assert main(["--env", "FetchReach-v4", "--out", str(run), "--no-progress"]) == 2
+    error = capsys.readouterr().err.strip().splitlines()
+    assert error == [f"run_stack: --out {run} holds the checkpoint of an earlier run: --resume continues it, "
+                     "or choose another --out"], error  # fmt: skip
+    assert {path.name: path.read_bytes() for path in run.iterdir()} == before
