@@ -11,7 +11,7 @@ STAMP := $(VENV)/.installed
 ARGS ?=
 PYTEST_WORKERS ?= 2
 
-.PHONY: setup run test lint unit slow clean
+.PHONY: setup run test tests lint unit slow clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -29,16 +29,21 @@ lint: setup
 	$(PY) -m ruff format --check pher_msgs_py pher_sim_node pher_learner_node scripts tests examples
 	$(PY) -m mypy
 
-# Fast tests in parallel, then the learning / end-to-end tests one at a time: they are CPU-bound, so on a 2-core
-# AVX2-only AMD EPYC two at once take as long in all (6:05 against 6:02) and double each one's time.
-# No test asserts a wall-clock budget.
+# The whole suite runs in one pytest-xdist session on $(PYTEST_WORKERS) workers: the slow (learning, end-to-end)
+# tests are collected first (tests/conftest.py), so xdist deals them out across the workers at the start and the
+# ~1,200 short tests fill the workers around them; none of the long ones is left to run alone at the end.
+# `make unit` and `make slow` run either part alone. No test asserts a wall-clock budget: the learning tests
+# count env steps, and every wait is for an event, with a timeout.
+tests: setup
+	$(PY) -m pytest -n $(PYTEST_WORKERS) --timeout 900 --durations 30
+
 unit: setup
 	$(PY) -m pytest -m "not slow" -n $(PYTEST_WORKERS) --timeout 600 --durations 25
 
 slow: setup
-	$(PY) -m pytest -m slow --timeout 900 --durations 0; rc=$$?; [ $$rc -eq 5 ] && rc=0; exit $$rc
+	$(PY) -m pytest -m slow -n $(PYTEST_WORKERS) --timeout 900 --durations 0; rc=$$?; [ $$rc -eq 5 ] && rc=0; exit $$rc
 
-test: lint unit slow
+test: lint tests
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache .hypothesis

@@ -14,6 +14,8 @@ from __future__ import annotations
 import os
 import sys
 
+import pytest
+
 from tests.harness.domain import reserve_domain_id
 
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
@@ -26,3 +28,13 @@ if _root not in sys.path:
     sys.path.insert(0, _root)
 
 pytest_plugins = ["tests.harness.fixtures", "tests.trained_reach"]
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """The slow (learning and end-to-end) tests are collected first, the others after them in their order.
+
+    ``make test`` runs the whole suite in one pytest-xdist session: the few long tests start at once, one per
+    worker, and the many short ones fill the workers around them, so no long test is left alone at the end
+    with the other workers idle (the session lasts about its total CPU time over the cores).
+    """
+    items.sort(key=lambda item: item.get_closest_marker("slow") is None)

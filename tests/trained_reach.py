@@ -1,15 +1,18 @@
 """The one trained FetchReach-v4 policy of the suite: a session fixture (registered for every test by
 tests/conftest.py) shared by the learning check, the ROS evaluation and the robot bridge test, so one session
-trains it once per process."""
+trains it once, whichever pytest-xdist worker asks first (the others wait on a file lock and read its result)."""
 
 from __future__ import annotations
 
 import dataclasses
+import json
+import os
 import time
 from collections.abc import Mapping
 from pathlib import Path
 
 import pytest
+from filelock import FileLock
 
 from pher_learner_node.config import LearnerConfig, ReplayMode
 from pher_learner_node.params import unflatten
@@ -54,8 +57,21 @@ def learn_reach(config: LearnerConfig, out: Path) -> ReachRun:
 
 @pytest.fixture(scope="session")
 def reach_run(tmp_path_factory: pytest.TempPathFactory) -> ReachRun:
-    """One PHER FetchReach-v4 run with :func:`reach_config`, shared by the learning and the evaluation test."""
-    return learn_reach(reach_config(), tmp_path_factory.mktemp("reach_run"))
+    """One PHER FetchReach-v4 run with :func:`reach_config`, shared by the learning and the evaluation test.
+
+    Trained once per pytest session: the folder and its ``reach_run.json`` live in the session's base temp dir
+    (shared by the xdist workers), and the lock makes a second worker wait for the first one's run."""
+    shared = tmp_path_factory.getbasetemp()
+    if "PYTEST_XDIST_WORKER" in os.environ:
+        shared = shared.parent  # the workers' common parent of their own base temp dirs
+    out, record = shared / "reach_run", shared / "reach_run.json"
+    with FileLock(str(shared / "reach_run.lock")):
+        if record.is_file():
+            fields = json.loads(record.read_text())
+            return ReachRun(**{**fields, "out": Path(fields["out"])})
+        run = learn_reach(reach_config(), out)
+        record.write_text(json.dumps({**dataclasses.asdict(run), "out": str(run.out)}))
+        return run
 
 
 @pytest.fixture(scope="session")
