@@ -59,7 +59,7 @@ def learn_reach(config: LearnerConfig, out: Path) -> ReachRun:
 def reach_run(tmp_path_factory: pytest.TempPathFactory) -> ReachRun:
     """One PHER FetchReach-v4 run with :func:`reach_config`, shared by the learning and the evaluation test.
 
-    Trained once per pytest session: the folder and its ``reach_run.json`` live in the session's base temp dir
+    Trained once per pytest run: the folder and its ``reach_run.json`` live in the run's base temp dir
     (shared by the xdist workers), and the lock makes a second worker wait for the first one's run."""
     shared = tmp_path_factory.getbasetemp()
     if "PYTEST_XDIST_WORKER" in os.environ:
